@@ -12,8 +12,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use std::hint::black_box;
 use vgrasp_engine::camera::Intrinsics;
-use vgrasp_engine::servo::{CameraCycle, CameraTask, JacobianMode};
-use vgrasp_engine::sim::EyeToHandController;
+use vgrasp_engine::servo::{control_screw, CameraCycle, CameraTask, JacobianMode};
 
 fn cube_markers() -> Vec<Point3<f64>> {
     let h = 0.05;
@@ -40,10 +39,10 @@ fn control_cycle(c: &mut Criterion) {
     let task = CameraTask::new(k, s_star, None, &cam_T_grip0, Some(&goal_p)).unwrap();
     let mut group = c.benchmark_group("control_cycle_8_points");
     for mode in [JacobianMode::Exact, JacobianMode::Constant, JacobianMode::Mean] {
-        let ctl = EyeToHandController::new(vec![task.clone()], mode, 0.5);
+        let tasks = [task.clone()];
         group.bench_function(mode.as_str(), |b| {
             b.iter(|| {
-                ctl.screw(&[CameraCycle { observed: black_box(&s), current_p_cam: black_box(Some(&p_cam)) }]).unwrap()
+                control_screw(&tasks, &[CameraCycle::all(black_box(&s), black_box(Some(&p_cam)))], mode, 0.5).unwrap()
             })
         });
     }
@@ -62,7 +61,7 @@ fn estimated_cycle(c: &mut Criterion) {
     let s_star: Vec<Vector2<f64>> = markers.iter().map(|m| k.project(&(cam_T_goal * m)).unwrap()).collect();
     let previous = Isometry3::new(Vector3::new(0.021, -0.012, 1.49), Vector3::new(0.301, 0.199, -0.1));
     let task = CameraTask::new(k, s_star, None, &previous, None).unwrap();
-    let ctl = EyeToHandController::new(vec![task], JacobianMode::Exact, 0.5);
+    let tasks = [task];
     let mut est = PoseEstimator::new(&markers, PoseSettings::default()).unwrap();
     let mut p_cam = vec![Point3::origin(); markers.len()];
     c.bench_function("estimated_cycle_8_points", |b| {
@@ -71,7 +70,7 @@ fn estimated_cycle(c: &mut Criterion) {
             for (p, m) in p_cam.iter_mut().zip(&markers) {
                 *p = e.cam_T_grip * m;
             }
-            ctl.screw(&[CameraCycle { observed: &s, current_p_cam: Some(&p_cam) }]).unwrap()
+            control_screw(&tasks, &[CameraCycle::all(&s, Some(&p_cam))], JacobianMode::Exact, 0.5).unwrap()
         })
     });
 }

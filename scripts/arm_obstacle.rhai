@@ -6,8 +6,12 @@
 let arm = robot("robots/ur5e.urdf");
 arm.set_joints(arm.home());
 let h = 0.04;
-let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
-arm.attach(grip);
+// Six markers: when the ball hides one from the camera, the loop goes on
+// with the other five (four is the least it can work with).
+let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h], [h, h, -h], [-h, -h, -h]]);
+// The marker cube rides 10 cm beyond the tool flange, clear of the wrist
+// links, which would otherwise hide some markers from the camera.
+arm.attach(grip, pose([0.0, 0.0, 0.10]));
 let start = arm.gripper_pose;
 let goal = start.rotated([0, 0, 1], deg(20)).translated([0.10, -0.08, -0.06]);
 let at = goal.translation;
@@ -15,11 +19,12 @@ let cam = camera(#{ fx: 1000.0, fy: 1000.0, cx: 320.0, cy: 240.0, width: 640, he
     .look_at([at[0] + 0.9, at[1] + 0.6, at[2] + 0.5], at);
 let target = setpoint(cam, grip, goal);
 
-// A 6 cm ball on the tool's way (60% along, 2 cm below its straight path),
-// and a table well below.
-let s = start.translation;
+// A 6 cm ball on the tool flange's way (60% along, 2 cm below its straight
+// path), and a table well below.
+let s = arm.tip_pose().translation;
+let e = (goal * pose([0.0, 0.0, -0.10])).translation;
 let f = 0.6;
-let mid = [s[0] + f * (at[0] - s[0]), s[1] + f * (at[1] - s[1]), s[2] + f * (at[2] - s[2]) - 0.02];
+let mid = [s[0] + f * (e[0] - s[0]), s[1] + f * (e[1] - s[1]), s[2] + f * (e[2] - s[2]) - 0.02];
 let ball = obstacle_sphere("ball", 0.03, pose(mid));
 let table = obstacle_box("table", [1.5, 1.5, 0.04], pose([0.0, 0.0, -0.05]));
 

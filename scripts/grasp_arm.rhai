@@ -11,7 +11,9 @@ let arm = robot("robots/ur5e.urdf");
 arm.set_joints(arm.home());
 let h = 0.04;
 let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h], [h, h, -h], [-h, -h, -h]]);
-arm.attach(grip);
+// The marker cube rides 10 cm beyond the tool flange, clear of the wrist
+// links, which would otherwise hide some markers from the camera.
+arm.attach(grip, pose([0.0, 0.0, 0.10]));
 
 // The grasp: 10 cm, 8 cm and 6 cm from the home tool pose, turned 20 deg
 // about the vertical, so it suits every arm in robots/.

@@ -41,9 +41,16 @@ let hand = free_gripper(grip, goal_guess.rotated([0, 1, 1], deg(25)).translated(
 let run = servo(hand, cam.with_noise(0.0), target, #{ label: "transfer", max_steps: 500 });
 print(run);
 print(`  position error ${run.position_error_mm} mm, rotation error ${run.rotation_error_deg} deg`);
-assert(run.converged && run.final_error_px < 0.5, run.stop_reason);
-// The grasp lands within 2 mm of the true grasp at 1 m (0.3 mm with this
-// seed; over seeds 0-11 the median is 1.8 mm, the worst 8.4 mm: with one
-// camera the depth is the weak direction, 0.1 px of set-point error is about
-// 1 mm along the optical axis for 8 cm of markers at 1 m).
-assert(run.position_error_mm < 2.0, "position error " + run.position_error_mm + " mm");
+// A transferred set-point carries the lab's and the runtime's noise, so no
+// marker pose reproduces it exactly: the run settles within until_px of the
+// set-point's own residual (the best pose fitted to it), reported as
+// setpoint_residual_px.
+assert(run.converged, run.stop_reason + " " + run.stop_detail);
+assert(run.final_error_px <= run.setpoint_residual_px + 0.5, "did not settle on the set-point");
+// With one runtime camera the depth is the weak direction: 0.1 px of
+// set-point error is about 1 mm along the optical axis for 8 cm of markers
+// at 1 m. Over seeds 0-29 every run converges (126-199 cycles), the grasp
+// error has a median of 2.5 mm and a worst case of 10.7 mm. The bound below
+// catches a broken pipeline, not a noisy seed; the distribution is a job for
+// statistics over trials.
+assert(run.position_error_mm < 25.0, "position error " + run.position_error_mm + " mm");

@@ -41,16 +41,17 @@ pub fn error_norms(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), B
         } else {
             format!("{} ({})", r.label, r.jacobian.as_str())
         };
-        // Dash and gap (px): solid for exact, dashed for constant, dotted for mean.
+        // Dash and gap (px): solid for exact, dashed for the constants (long
+        // for the classic one, dash-dot-like for the paper's), dotted for mean.
         let (dash, gap) = match r.jacobian {
             JacobianMode::Exact => (20, 1),
             JacobianMode::Constant => (10, 6),
+            JacobianMode::PaperConstant => (6, 3),
             JacobianMode::Mean => (3, 4),
         };
         let series = match r.jacobian {
             JacobianMode::Exact => chart.draw_series(LineSeries::new(points, style))?,
-            JacobianMode::Constant => chart.draw_series(DashedLineSeries::new(points, 10, 6, style))?,
-            JacobianMode::Mean => chart.draw_series(DashedLineSeries::new(points, 3, 4, style))?,
+            _ => chart.draw_series(DashedLineSeries::new(points, dash, gap, style))?,
         };
         series.label(label).legend(move |(x, y)| DashedPathElement::new(vec![(x, y), (x + 24, y)], dash, gap, style));
     }

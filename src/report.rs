@@ -47,15 +47,35 @@ pub fn line(r: &ServoRun) -> String {
 }
 
 pub fn trace_csv(runs: &[ServoRun]) -> String {
-    let mut out = String::from("run,label,step,t_s,error_px,x_m,y_m,z_m,vx,vy,vz,wx,wy,wz\n");
+    // Gripper pose in the world frame (origin, quaternion x y z w); screw in
+    // F_g^0 (the body frame for the classic constant Jacobian).
+    let mut out = String::from(
+        "run,label,step,t_s,error_px,visible,world_x_m,world_y_m,world_z_m,world_qx,world_qy,world_qz,world_qw,vx,vy,vz,wx,wy,wz\n",
+    );
     for (i, r) in runs.iter().enumerate() {
         for row in &r.trace {
-            let p = row.world_p_grip;
-            let s = row.screw;
+            let (p, q, s) = (row.world_p_grip, row.world_q_grip, row.screw);
             let _ = writeln!(
                 out,
-                "{i},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                r.label, row.step, row.t_s, row.error_px, p[0], p[1], p[2], s[0], s[1], s[2], s[3], s[4], s[5]
+                "{i},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                r.label,
+                row.step,
+                row.t_s,
+                row.error_px,
+                row.visible,
+                p[0],
+                p[1],
+                p[2],
+                q[0],
+                q[1],
+                q[2],
+                q[3],
+                s[0],
+                s[1],
+                s[2],
+                s[3],
+                s[4],
+                s[5]
             );
         }
     }

@@ -129,7 +129,7 @@ fn bad_input_is_a_clear_error() {
         (
             "bad_mode",
             &format!("{SCENE}\nservo(free_gripper(grip, goal), cam, target, #{{ jacobian: \"fancy\" }});"),
-            "valid: exact, constant, mean",
+            "expected one of `exact`, `constant`, `paper_constant`, `mean`",
         ),
         ("behind", &format!("{SCENE}\nsetpoint(cam, grip, pose([0.0, 0.0, -1.0]));"), "behind the camera"),
         ("outside", &format!("{SCENE}\nsetpoint(cam, grip, pose([2.0, 0.0, 1.0]));"), "outside the 512x512 image"),
@@ -146,7 +146,8 @@ fn bad_input_is_a_clear_error() {
     }
 }
 
-/// A feature leaving the image stops the run with that reason, not a crash.
+/// Features leaving the image stop the run as features_lost, naming them,
+/// not a crash.
 #[test]
 fn features_leaving_the_image_stop_the_run() {
     let dir = scratch("leave_image");
@@ -155,7 +156,8 @@ fn features_leaving_the_image_stop_the_run() {
         "wild.rhai",
         &format!(
             "{SCENE}\nlet hand = free_gripper(grip, goal.rotated([1,1,1], deg(30)).translated([0.0, 0.0, 0.7]));\n\
-             let r = servo(hand, cam, target, #{{ gain: 30.0 }});\nassert(r.stop_reason == \"feature_left_image\", r.stop_reason);\n"
+             let r = servo(hand, cam, target, #{{ gain: 30.0 }});\nassert(r.stop_reason == \"features_lost\", r.stop_reason);\n\
+             assert(r.stop_detail.contains(\"outside the image\"), r.stop_detail);\n"
         ),
     );
     let o = vgrasp(&["run", &s, "--json"]);
@@ -271,7 +273,7 @@ let cam = camera(#{ fx: 1500.0, fy: 1000.0 }).look_at([0.2, 1.1, 0.8], [0.55, 0.
         ("few_for_f", "let part = object(cube_points(7, 0.2)).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26])).setpoint(cam, part, #{ estimator: \"h_refined\" });", "needs at least 8 points, got 7"),
         ("coplanar", "let flat = []; for p in cube_points(20, 0.2) { flat.push([p[0], p[1], 0.0]); }\nlet part = object(flat).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26])).setpoint(cam, part);", "coplanar"),
         ("behind", "let part = object(cube_points(20, 0.2)).placed(pose([3.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26]));", "behind the camera"),
-        ("estimator", "let part = object(cube_points(20, 0.2)).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26])).setpoint(cam, part, #{ estimator: \"magic\" });", "valid: ml, h_refined, linear, resection"),
+        ("estimator", "let part = object(cube_points(20, 0.2)).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26])).setpoint(cam, part, #{ estimator: \"magic\" });", "expected one of `linear`, `h_refined`, `resection`, `ml`"),
     ];
     for (name, body, needle) in cases {
         let s = script(&dir, &format!("{name}.rhai"), &format!("{scene}{body}\n"));

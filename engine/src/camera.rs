@@ -160,6 +160,52 @@ impl Camera {
     }
 }
 
+/// Radial lens distortion (Brown's model, two terms) of a real lens: the
+/// world renders through it, the pinhole controller ignores it.
+///
+/// ```text
+/// (x, y) = (X / Z, Y / Z),   r^2 = x^2 + y^2
+/// (x_d, y_d) = (1 + k1 r^2 + k2 r^4) (x, y)
+/// u = fx x_d + cx,   v = fy y_d + cy
+/// ```
+///
+/// `k1, k2` are dimensionless (normalised image coordinates); a typical
+/// industrial lens has `|k1| < 0.3`. Both zero (the default) is the pinhole.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Distortion {
+    pub k1: f64,
+    pub k2: f64,
+}
+
+impl Distortion {
+    /// Validated: both coefficients finite.
+    pub fn new(k1: f64, k2: f64) -> Result<Self, CameraError> {
+        for (what, value) in [("k1", k1), ("k2", k2)] {
+            if !value.is_finite() {
+                return Err(CameraError::InvalidIntrinsics { what, value, why: "must be finite" });
+            }
+        }
+        Ok(Distortion { k1, k2 })
+    }
+
+    pub fn is_none(&self) -> bool {
+        self.k1 == 0.0 && self.k2 == 0.0
+    }
+
+    /// Projects a camera-frame point through `k` and this distortion.
+    #[inline]
+    pub fn project(&self, k: &Intrinsics, p_cam: &Point3<f64>) -> Result<Vector2<f64>, CameraError> {
+        let z = p_cam.z;
+        if !(z > MIN_DEPTH) {
+            return Err(CameraError::BehindCamera { z });
+        }
+        let (x, y) = (p_cam.x / z, p_cam.y / z);
+        let r2 = x * x + y * y;
+        let f = 1.0 + r2 * (self.k1 + self.k2 * r2);
+        Ok(Vector2::new(k.fx * f * x + k.cx, k.fy * f * y + k.cy))
+    }
+}
+
 /// Independent zero-mean Gaussian noise on each pixel coordinate.
 #[derive(Debug, Clone, Copy)]
 pub struct PixelNoise {
@@ -200,6 +246,21 @@ impl PixelNoise {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn distortion_is_radial_and_vanishes_at_the_centre() {
+        let k = Intrinsics::PAPER;
+        let d = Distortion::new(-0.2, 0.05).unwrap();
+        let on_axis = Point3::new(0.0, 0.0, 2.0);
+        assert_eq!(d.project(&k, &on_axis).unwrap(), k.project(&on_axis).unwrap());
+        // (x, y) = (0.1, 0.2): r^2 = 0.05, factor 1 - 0.2 * 0.05 + 0.05 * 0.0025.
+        let p = Point3::new(0.1, 0.2, 1.0);
+        let f = 1.0 - 0.2 * 0.05 + 0.05 * 0.05 * 0.05;
+        let px = d.project(&k, &p).unwrap();
+        assert!((px.x - (1500.0 * 0.1 * f + 256.0)).abs() < 1e-12 && (px.y - (1000.0 * 0.2 * f + 256.0)).abs() < 1e-12);
+        assert_eq!(Distortion::default().project(&k, &p).unwrap(), k.project(&p).unwrap());
+        assert!(Distortion::new(f64::NAN, 0.0).is_err());
+    }
     use rand::SeedableRng;
 
     #[test]

@@ -71,7 +71,7 @@ use crate::robot::{ChainJoint, GeometryRole, JointKind, KinematicsData, RobotMod
 use nalgebra::{DMatrix, DVector, Isometry3, Point3, Unit, UnitQuaternion, Vector3};
 use parry3d_f64::query::epa::EPA;
 use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
-use parry3d_f64::query::PointQuery;
+use parry3d_f64::query::{PointQuery, Ray, RayCast};
 use parry3d_f64::shape::{Ball, Capsule, ConvexPolyhedron, Cuboid, Cylinder, SupportMap};
 use std::path::{Path, PathBuf};
 
@@ -115,6 +115,16 @@ pub enum ConvexShape {
 
 impl ConvexShape {
     fn support_map(&self) -> &dyn SupportMap {
+        match self {
+            ConvexShape::Ball(s) => s,
+            ConvexShape::Cuboid(s) => s,
+            ConvexShape::Cylinder(s) => s,
+            ConvexShape::Capsule(s) => s,
+            ConvexShape::Hull(s) => s,
+        }
+    }
+
+    fn ray_cast(&self) -> &dyn RayCast {
         match self {
             ConvexShape::Ball(s) => s,
             ConvexShape::Cuboid(s) => s,
@@ -402,6 +412,55 @@ impl Obstacle {
             }
         })
     }
+}
+
+/// What blocks the line of sight from `from` (a camera centre) to `to` (a
+/// marker), both in the world frame: the first obstacle, then the first link
+/// shape of `arm` (its collision model, kinematics after
+/// [`forward_kinematics`](crate::robot::forward_kinematics), and
+/// `world_T_base`), whose segment `from -> to`, stopped `clearance` metres
+/// short of `to`, enters the shape (parry ray casts, solid shapes). Links
+/// with `skip(chain_link)` are ignored (the hand that carries the markers).
+///
+/// No allocation.
+pub fn line_of_sight_blocker(
+    arm: Option<(&CollisionModel, &KinematicsData, &Isometry3<f64>)>,
+    obstacles: &[Obstacle],
+    from: &Point3<f64>,
+    to: &Point3<f64>,
+    clearance: f64,
+    skip: impl Fn(usize) -> bool,
+) -> Result<Option<crate::signals::Occluder>, CollisionError> {
+    use crate::signals::Occluder;
+    let d = to - from;
+    let length = d.norm();
+    if !(length > clearance) {
+        return Ok(None);
+    }
+    let ray = Ray::new(*from, d / length);
+    let reach = length - clearance;
+    for (i, o) in obstacles.iter().enumerate() {
+        let (shape, world_T_obs) = o.parry()?;
+        if shape.ray_cast().cast_ray(&world_T_obs, &ray, reach, true).is_some() {
+            return Ok(Some(Occluder::Obstacle(i)));
+        }
+    }
+    if let Some((model, kin, world_T_base)) = arm {
+        if kin.base_T_link.len() != model.n_links {
+            return Err(CollisionError::SizeMismatch {
+                what: "kinematics link poses",
+                got: kin.base_T_link.len(),
+                expected: model.n_links,
+            });
+        }
+        for ls in model.shapes.iter().filter(|ls| !skip(ls.chain_link)) {
+            let world_T_shape = world_T_base * kin.base_T_link[ls.chain_link] * ls.link_T_shape;
+            if ls.shape.ray_cast().cast_ray(&world_T_shape, &ray, reach, true).is_some() {
+                return Ok(Some(Occluder::Link(ls.chain_link)));
+            }
+        }
+    }
+    Ok(None)
 }
 
 /// The signed distance of one link shape to one obstacle (module doc), world

@@ -22,7 +22,7 @@ use crate::projective::{
     ml_setpoint, transfer_by_resection, transfer_one_camera, transfer_stereo, BundleSettings, ProjectiveError,
     RuntimeFrames, StereoPoints, TransferSettings,
 };
-use crate::sim::Sensor;
+use crate::world::Sensor;
 use nalgebra::{Isometry3, Point3, Vector2};
 use rand::Rng;
 
@@ -43,8 +43,10 @@ pub enum GraspError {
     Unsupported(&'static str),
 }
 
-/// How the set-point is estimated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How the set-point is estimated (script names `"linear"`, `"h_refined"`,
+/// `"resection"`, `"ml"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Estimator {
     /// 8-point F, DLT triangulation, DLT `H^xy`.
     Linear,
@@ -57,19 +59,6 @@ pub enum Estimator {
     /// of both setups, the object and gripper points and all the image
     /// observations, started from the linear pipeline (the default).
     Ml,
-}
-
-impl std::str::FromStr for Estimator {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "linear" => Ok(Estimator::Linear),
-            "h_refined" => Ok(Estimator::HRefined),
-            "resection" => Ok(Estimator::Resection),
-            "ml" => Ok(Estimator::Ml),
-            other => Err(format!("unknown estimator '{other}' (valid: ml, h_refined, linear, resection)")),
-        }
-    }
 }
 
 impl Estimator {
@@ -101,7 +90,7 @@ pub fn observe<R: Rng + ?Sized>(
     let k = &sensor.camera.intrinsics;
     let mut out = Vec::with_capacity(points_world.len());
     for (index, p) in points_world.iter().enumerate() {
-        let px = sensor.camera.project_world(p).map_err(|source| GraspError::Projection {
+        let px = sensor.project_world(p).map_err(|source| GraspError::Projection {
             what,
             index,
             camera: camera_name,
@@ -165,7 +154,8 @@ pub fn plan<R: Rng + ?Sized>(
 }
 
 /// Which lab camera a single runtime camera is paired with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum LabCamera {
     Left,
     Right,
@@ -257,7 +247,7 @@ mod tests {
     fn sensor(fx: f64, fy: f64, cx: f64, cy: f64, eye: [f64; 3], at: [f64; 3], sigma: f64) -> Sensor {
         let k = Intrinsics::new(fx, fy, cx, cy, 640.0, 480.0).unwrap();
         let camera = Camera::look_at(k, &eye.into(), &at.into(), &Vector3::z()).unwrap();
-        Sensor { camera, noise: PixelNoise::new(sigma).unwrap() }
+        Sensor::new(camera, PixelNoise::new(sigma).unwrap())
     }
 
     struct Scene {

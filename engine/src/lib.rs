@@ -25,22 +25,30 @@
 //! [`servo`] (the image Jacobian and control law), [`robot`] (URDF chains,
 //! forward kinematics, Jacobian, limits), [`resolve`] (screw to joint rates
 //! under limits, a QP), [`collision`] (link shapes vs obstacles, closest
-//! pair, velocity dampers; parry), [`sim`] (the simulator and the servo loop).
+//! pair, velocity dampers; parry), [`markers`], [`world`] (the truth: true
+//! cameras, lens, kinematics, markers, obstacles, latency; renders
+//! observations), [`controller`] (what a real controller is given, and the
+//! law on it; cannot name a world type), [`signals`] (what passes between
+//! them), [`sim`] (the loop, stop rules, metrics).
 
 // Frame names keep their capital T (`cam_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
 
 pub mod camera;
 pub mod collision;
+pub mod controller;
 pub mod grasp;
+pub mod markers;
 pub mod pose;
 pub mod projective;
 pub mod resolve;
 pub mod robot;
 pub mod se3;
 pub mod servo;
+pub mod signals;
 pub mod sim;
 #[cfg(test)]
 mod testing;
+pub mod world;
 
 pub use nalgebra;

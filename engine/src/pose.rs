@@ -264,6 +264,10 @@ pub struct PoseEstimator {
     eps: [Vec<f64>; 2],
     /// The coplanar reference method's two final branches (model frame).
     branches: [Option<ModelPose>; 2],
+    /// Scratch of [`PoseEstimator::estimate_visible`]: the visible markers
+    /// and their pixels, compacted.
+    visible_p: Vec<Point3<f64>>,
+    visible_px: Vec<Vector2<f64>>,
 }
 
 impl PoseEstimator {
@@ -329,6 +333,8 @@ impl PoseEstimator {
             xy: vec![Vector2::zeros(); n],
             eps: [vec![0.0; n], vec![0.0; n]],
             branches: [None; 2],
+            visible_p: Vec::with_capacity(n),
+            visible_px: Vec::with_capacity(n),
         })
     }
 
@@ -381,6 +387,51 @@ impl PoseEstimator {
             None => (self.initial_pose_unchecked(k, pixels)?, self.settings.max_iterations),
         };
         refine(k, &self.p_grip, pixels, start, cap, &self.settings)
+    }
+
+    /// The pose from the visible markers only (`visible[j]`, one flag per
+    /// marker), warm-started from `warm` (the last cycle's pose): LM on the
+    /// reprojection error of the visible markers, no allocation. With every
+    /// marker visible it is [`PoseEstimator::estimate`].
+    ///
+    /// Errors as [`PoseEstimator::estimate`], and `TooFewPoints` with fewer
+    /// than [`MIN_POINTS`] visible.
+    pub fn estimate_visible(
+        &mut self,
+        k: &Intrinsics,
+        pixels: &[Vector2<f64>],
+        visible: &[bool],
+        warm: &Isometry3<f64>,
+    ) -> Result<PoseEstimate, PoseError> {
+        if visible.len() != self.p_grip.len() {
+            return Err(PoseError::SizeMismatch {
+                what: "visibility flags",
+                got: visible.len(),
+                expected: self.p_grip.len(),
+            });
+        }
+        if visible.iter().all(|v| *v) {
+            return self.estimate(k, pixels, Some(warm));
+        }
+        k.validate()?;
+        if pixels.len() != self.p_grip.len() {
+            return Err(PoseError::SizeMismatch { what: "pixels", got: pixels.len(), expected: self.p_grip.len() });
+        }
+        if let Some(index) =
+            (0..pixels.len()).find(|&j| visible[j] && !(pixels[j].x.is_finite() && pixels[j].y.is_finite()))
+        {
+            return Err(PoseError::NotFinite { what: "pixels", index });
+        }
+        self.visible_p.clear();
+        self.visible_px.clear();
+        for ((p, px), _) in self.p_grip.iter().zip(pixels).zip(visible).filter(|(_, v)| **v) {
+            self.visible_p.push(*p);
+            self.visible_px.push(*px);
+        }
+        if self.visible_p.len() < MIN_POINTS {
+            return Err(PoseError::TooFewPoints { got: self.visible_p.len(), min: MIN_POINTS });
+        }
+        refine(k, &self.visible_p, &self.visible_px, *warm, self.settings.warm_max_iterations, &self.settings)
     }
 
     /// Cold start for coplanar markers, which have two local minima (the

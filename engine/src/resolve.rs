@@ -53,24 +53,16 @@ pub enum ResolveError {
     SolverFailed { status: &'static str },
 }
 
-/// How the screw is resolved when a bound binds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How the screw is resolved when a bound binds (script names
+/// `"least_squares"`, `"direction"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum ResolveMode {
     /// Closest twist in least squares (the direction may bend).
+    #[serde(rename = "least_squares")]
     LeastSquares,
     /// The whole screw scaled down so the trajectory keeps its direction.
+    #[serde(rename = "direction")]
     PreserveDirection,
-}
-
-impl std::str::FromStr for ResolveMode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "least_squares" => Ok(ResolveMode::LeastSquares),
-            "direction" => Ok(ResolveMode::PreserveDirection),
-            other => Err(format!("unknown resolve mode '{other}' (valid: least_squares, direction)")),
-        }
-    }
 }
 
 /// Settings, with documented defaults.

@@ -513,6 +513,45 @@ impl RobotModel {
         Ok(())
     }
 
+    /// The same robot with a kinematic error: the *true* arm of a world whose
+    /// controller keeps the URDF. For each chain joint `i`, drawn from `rng`:
+    ///
+    /// ```text
+    /// parent_T_joint' = parent_T_joint * (exp([a_i] t_i), d_i) * M_i(z_i)
+    /// |d_i| = link_mm,   angle a_i = link_deg     (uniform random directions)
+    /// z_i   = +- joint_offset_deg (random sign)    revolute and continuous joints
+    /// ```
+    ///
+    /// so a joint reading `q` puts the true link at `q + z_i` (an encoder
+    /// zero offset) and every link origin is `link_mm` and `link_deg` off.
+    /// Fixed joints get the origin error too (the tool flange).
+    pub fn with_kinematic_error<R: rand::Rng + ?Sized>(
+        &self,
+        error: &KinematicError,
+        rng: &mut R,
+    ) -> Result<Self, RobotError> {
+        error.validate()?;
+        use rand_distr::{Distribution, UnitSphere};
+        let mut out = self.clone();
+        for joint in &mut out.joints {
+            let d: [f64; 3] = UnitSphere.sample(rng);
+            let a: [f64; 3] = UnitSphere.sample(rng);
+            let origin_error = Isometry3::from_parts(
+                Translation3::from(Vector3::from(d) * (error.link_mm * 1e-3)),
+                UnitQuaternion::from_scaled_axis(Vector3::from(a) * error.link_deg.to_radians()),
+            );
+            let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            let zero = match joint.kind {
+                JointKind::Revolute | JointKind::Continuous => {
+                    UnitQuaternion::from_axis_angle(&joint.axis, sign * error.joint_offset_deg.to_radians())
+                }
+                JointKind::Prismatic | JointKind::Fixed => UnitQuaternion::identity(),
+            };
+            joint.parent_T_joint = joint.parent_T_joint * origin_error * zero;
+        }
+        Ok(out)
+    }
+
     /// `base_T_tip(q)`. Allocates a workspace: for scripts and tests; the
     /// control loop uses [`forward_kinematics`].
     pub fn fk(&self, q: &[f64]) -> Result<Isometry3<f64>, RobotError> {
@@ -527,6 +566,39 @@ impl RobotModel {
         forward_kinematics(self, &mut data, q)?;
         tip_jacobian(self, &mut data)?;
         Ok(data.jacobian)
+    }
+}
+
+/// A robot's kinematic error in a simulated world (see
+/// [`RobotModel::with_kinematic_error`]); all zero by default.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct KinematicError {
+    /// Encoder zero offset of every revolute joint, degrees (sign random).
+    pub joint_offset_deg: f64,
+    /// Position error of every joint origin, millimetres (direction random).
+    pub link_mm: f64,
+    /// Orientation error of every joint origin, degrees (axis random).
+    pub link_deg: f64,
+}
+
+impl KinematicError {
+    pub fn validate(&self) -> Result<(), RobotError> {
+        for (what, v) in
+            [("joint_offset_deg", self.joint_offset_deg), ("link_mm", self.link_mm), ("link_deg", self.link_deg)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(RobotError::InvalidJoint {
+                    joint: what.to_string(),
+                    why: format!("kinematic error {v} must be finite and >= 0"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    pub fn is_zero(&self) -> bool {
+        self.joint_offset_deg == 0.0 && self.link_mm == 0.0 && self.link_deg == 0.0
     }
 }
 

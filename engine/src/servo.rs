@@ -36,7 +36,6 @@ use crate::se3;
 use nalgebra::{Cholesky, Isometry3, Matrix2x6, Matrix6, Point3, Vector2, Vector6};
 use serde::{Deserialize, Serialize};
 use std::fmt;
-use std::str::FromStr;
 
 /// Relative size of the smallest Cholesky pivot (squared) below which the
 /// normal matrix is considered rank-deficient.
@@ -45,23 +44,21 @@ const RANK_TOLERANCE: f64 = 1e-12;
 /// Errors of the servo law.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ServoError {
-    #[error("the image Jacobian has rank < 6 ({why}); use at least 3 non-collinear markers")]
-    RankDeficient { why: &'static str },
+    #[error("the image Jacobian has rank < 6 ({why}; smallest singular value {sigma_min:.3e}); use at least 3 non-collinear markers")]
+    RankDeficient { why: &'static str, sigma_min: f64 },
     #[error("size mismatch: {what} has {got} entries, expected {expected}")]
     SizeMismatch { what: &'static str, got: usize, expected: usize },
     #[error("marker {index} is at depth {z:.6} m, at or behind the camera: no interaction matrix")]
     BehindCamera { index: usize, z: f64 },
     #[error("non-finite value in {what}")]
     NotFinite { what: &'static str },
-    #[error("unknown Jacobian mode '{0}' (valid: exact, constant, mean)")]
-    UnknownMode(String),
     #[error("invalid weight {value} for point {index} (weights must be finite and >= 0)")]
     InvalidWeight { index: usize, value: f64 },
 }
 
 /// Which model `J^` of the image Jacobian the law uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum JacobianMode {
     /// `L_j` at the current marker positions, every cycle (the paper's
     /// on-line updated Jacobian).
@@ -72,7 +69,14 @@ pub enum JacobianMode {
     /// `ScrewFrame::Current`), as ViSP's eye-to-hand law with the desired
     /// interaction matrix and `cVe` frozen at the goal.
     Constant,
-    /// `(L_j(current) + L_j(goal)) / 2`, as ViSP's `MEAN`.
+    /// The paper's own constant Jacobian (section 5): `L_j` at the goal's
+    /// marker positions, computed once, with the exact `Theta` of the initial
+    /// pose `F_g^0`; the screw is the paper's `T_g` in `F_g^0`.
+    PaperConstant,
+    /// `J = ((L_j(current) + L_j(goal)) / 2) Theta` with the exact `Theta` of
+    /// `F_g^0`: the average of the current and the goal interaction matrices
+    /// (as ViSP's `MEAN`, which averages the interaction matrices only), and
+    /// the screw in `F_g^0`.
     Mean,
 }
 
@@ -81,31 +85,35 @@ impl JacobianMode {
         match self {
             JacobianMode::Exact => "exact",
             JacobianMode::Constant => "constant",
+            JacobianMode::PaperConstant => "paper_constant",
             JacobianMode::Mean => "mean",
         }
     }
 
     /// Whether the mode needs the current markers' camera coordinates.
     pub fn needs_current(&self) -> bool {
-        !matches!(self, JacobianMode::Constant)
+        !matches!(self, JacobianMode::Constant | JacobianMode::PaperConstant)
+    }
+
+    /// Whether the mode needs the interaction matrices at the goal.
+    pub fn needs_goal(&self) -> bool {
+        !matches!(self, JacobianMode::Exact)
+    }
+
+    /// The frame of the screw the law gives: the body frame for the classic
+    /// constant Jacobian (its `Theta` is taken at the goal), `F_g^0` for the
+    /// others.
+    pub fn screw_frame(&self) -> crate::signals::ScrewFrame {
+        match self {
+            JacobianMode::Constant => crate::signals::ScrewFrame::Current,
+            _ => crate::signals::ScrewFrame::Initial,
+        }
     }
 }
 
 impl fmt::Display for JacobianMode {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for JacobianMode {
-    type Err = ServoError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "exact" => Ok(JacobianMode::Exact),
-            "constant" => Ok(JacobianMode::Constant),
-            "mean" => Ok(JacobianMode::Mean),
-            other => Err(ServoError::UnknownMode(other.to_string())),
-        }
     }
 }
 
@@ -216,12 +224,42 @@ impl CameraTask {
     }
 }
 
-/// One camera's data for a cycle: observed pixels and, for modes that need
-/// them, the current (estimated) camera coordinates of the markers.
+/// One camera's data for a cycle: observed pixels, which markers were seen,
+/// and, for modes that need them, the current (estimated) camera coordinates
+/// of the markers.
 #[derive(Debug, Clone, Copy)]
 pub struct CameraCycle<'a> {
     pub observed: &'a [Vector2<f64>],
     pub current_p_cam: Option<&'a [Point3<f64>]>,
+    /// `visible[j] == false` drops marker `j`'s two rows this cycle (its
+    /// weight is taken as 0). Empty: every marker is visible.
+    pub visible: &'a [bool],
+}
+
+impl<'a> CameraCycle<'a> {
+    /// Every marker visible.
+    pub fn all(observed: &'a [Vector2<f64>], current_p_cam: Option<&'a [Point3<f64>]>) -> Self {
+        CameraCycle { observed, current_p_cam, visible: &[] }
+    }
+
+    fn sees(&self, j: usize) -> bool {
+        self.visible.get(j).copied().unwrap_or(true)
+    }
+}
+
+/// How several cameras' rows combine into one screw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stacking {
+    /// Stacked weighted least squares over every camera's rows:
+    /// `T_g = g (sum_c J_c^T W_c J_c)^{-1} sum_c J_c^T W_c e_c`.
+    #[default]
+    LeastSquares,
+    /// The paper's printed two-camera law (end of section 4.3):
+    /// `T_g = g (J^+ J'^+) [e; e'] = g sum_c J_c^+ e_c`, each camera's
+    /// pseudo-inverse on its own (each must have rank 6). With two cameras
+    /// that agree it moves twice as fast as either alone.
+    Sum,
 }
 
 /// The control law of eq. 9 over one or more cameras (rows stacked):
@@ -235,65 +273,104 @@ pub fn control_screw(
     mode: JacobianMode,
     gain: f64,
 ) -> Result<Vector6<f64>, ServoError> {
+    control_screw_with(tasks, cycles, mode, gain, Stacking::LeastSquares)
+}
+
+/// [`control_screw`] with the cameras combined by `stacking`.
+pub fn control_screw_with(
+    tasks: &[CameraTask],
+    cycles: &[CameraCycle<'_>],
+    mode: JacobianMode,
+    gain: f64,
+    stacking: Stacking,
+) -> Result<Vector6<f64>, ServoError> {
     if cycles.len() != tasks.len() {
         return Err(ServoError::SizeMismatch { what: "camera cycles", got: cycles.len(), expected: tasks.len() });
     }
     let mut jtwj = Matrix6::<f64>::zeros();
     let mut jtwe = Vector6::<f64>::zeros();
+    let mut sum = Vector6::<f64>::zeros();
     for (task, cycle) in tasks.iter().zip(cycles) {
-        let n = task.len();
-        if cycle.observed.len() != n {
-            return Err(ServoError::SizeMismatch { what: "observed points", got: cycle.observed.len(), expected: n });
-        }
-        let current = if mode.needs_current() {
-            let p = cycle.current_p_cam.ok_or(ServoError::SizeMismatch {
-                what: "current marker estimate",
-                got: 0,
-                expected: n,
-            })?;
-            if p.len() != n {
-                return Err(ServoError::SizeMismatch { what: "current marker estimate", got: p.len(), expected: n });
+        let (a, b) = camera_normal_equations(task, cycle, mode)?;
+        match stacking {
+            Stacking::LeastSquares => {
+                jtwj += a;
+                jtwe += b;
             }
-            Some(p)
-        } else {
-            None
-        };
-        let goal = match (mode, &task.goal_l) {
-            (JacobianMode::Exact, _) => None,
-            (_, Some(g)) => Some(g.as_slice()),
-            (_, None) => {
-                return Err(ServoError::SizeMismatch { what: "goal interaction matrices", got: 0, expected: n })
-            }
-        };
-        let mut a = Matrix6::<f64>::zeros();
-        let mut b = Vector6::<f64>::zeros();
-        for j in 0..n {
-            let l = match (current, goal) {
-                (Some(p), None) => {
-                    interaction_matrix(&task.intrinsics, &p[j]).map_err(|z| ServoError::BehindCamera { index: j, z })?
-                }
-                (None, Some(g)) => g[j],
-                (Some(p), Some(g)) => {
-                    let lc = interaction_matrix(&task.intrinsics, &p[j])
-                        .map_err(|z| ServoError::BehindCamera { index: j, z })?;
-                    (lc + g[j]) * 0.5
-                }
-                (None, None) => unreachable!("every mode needs the current or the goal matrices"),
-            };
-            let w = task.weights[j];
-            let e = task.setpoint[j] - cycle.observed[j];
-            let lt = l.transpose();
-            a += lt * l * w;
-            b += lt * e * w;
+            Stacking::Sum => sum += solve_normal_equations(a, b)?,
         }
-        let tt = task.theta.transpose();
-        jtwj += tt * a * task.theta;
-        jtwe += tt * b;
     }
+    match stacking {
+        Stacking::LeastSquares => Ok(solve_normal_equations(jtwj, jtwe)? * gain),
+        Stacking::Sum => Ok(sum * gain),
+    }
+}
+
+/// One camera's `(J^T W J, J^T W e)` with `J = L Theta`, over its visible
+/// markers (no allocation).
+fn camera_normal_equations(
+    task: &CameraTask,
+    cycle: &CameraCycle<'_>,
+    mode: JacobianMode,
+) -> Result<(Matrix6<f64>, Vector6<f64>), ServoError> {
+    let n = task.len();
+    if cycle.observed.len() != n {
+        return Err(ServoError::SizeMismatch { what: "observed points", got: cycle.observed.len(), expected: n });
+    }
+    if !cycle.visible.is_empty() && cycle.visible.len() != n {
+        return Err(ServoError::SizeMismatch { what: "visibility flags", got: cycle.visible.len(), expected: n });
+    }
+    let current = if mode.needs_current() {
+        let p = cycle.current_p_cam.ok_or(ServoError::SizeMismatch {
+            what: "current marker estimate",
+            got: 0,
+            expected: n,
+        })?;
+        if p.len() != n {
+            return Err(ServoError::SizeMismatch { what: "current marker estimate", got: p.len(), expected: n });
+        }
+        Some(p)
+    } else {
+        None
+    };
+    let goal = match (mode, &task.goal_l) {
+        (JacobianMode::Exact, _) => None,
+        (_, Some(g)) => Some(g.as_slice()),
+        (_, None) => return Err(ServoError::SizeMismatch { what: "goal interaction matrices", got: 0, expected: n }),
+    };
+    let current_l = |j: usize, p: &[Point3<f64>]| {
+        interaction_matrix(&task.intrinsics, &p[j]).map_err(|z| ServoError::BehindCamera { index: j, z })
+    };
+    let mut a = Matrix6::<f64>::zeros();
+    let mut b = Vector6::<f64>::zeros();
+    for j in (0..n).filter(|&j| cycle.sees(j)) {
+        let l = match (current, goal) {
+            (Some(p), None) => current_l(j, p)?,
+            (None, Some(g)) => g[j],
+            (Some(p), Some(g)) => (current_l(j, p)? + g[j]) * 0.5,
+            (None, None) => unreachable!("every mode needs the current or the goal matrices"),
+        };
+        let w = task.weights[j];
+        let e = task.setpoint[j] - cycle.observed[j];
+        let lt = l.transpose();
+        a += lt * l * w;
+        b += lt * e * w;
+    }
+    let tt = task.theta.transpose();
+    Ok((tt * a * task.theta, tt * b))
+}
+
+/// Solves `(J^T W J) x = J^T W e` by Cholesky; rank < 6 (a relative pivot
+/// below `RANK_TOLERANCE`) is an error carrying `J`'s smallest singular
+/// value.
+fn solve_normal_equations(jtwj: Matrix6<f64>, jtwe: Vector6<f64>) -> Result<Vector6<f64>, ServoError> {
     if !(jtwj.iter().all(|x| x.is_finite()) && jtwe.iter().all(|x| x.is_finite())) {
         return Err(ServoError::NotFinite { what: "normal equations" });
     }
-    let chol = Cholesky::new(jtwj).ok_or(ServoError::RankDeficient { why: "J^T W J is not positive definite" })?;
+    let sigma_min = |m: &Matrix6<f64>| m.symmetric_eigenvalues().min().max(0.0).sqrt();
+    let Some(chol) = Cholesky::new(jtwj) else {
+        return Err(ServoError::RankDeficient { why: "J^T W J is not positive definite", sigma_min: sigma_min(&jtwj) });
+    };
     let l = chol.l_dirty();
     let (mut dmin, mut dmax) = (f64::INFINITY, 0.0f64);
     for i in 0..6 {
@@ -302,9 +379,9 @@ pub fn control_screw(
         dmax = dmax.max(d);
     }
     if !(dmin > RANK_TOLERANCE * dmax) {
-        return Err(ServoError::RankDeficient { why: "J^T W J is numerically singular" });
+        return Err(ServoError::RankDeficient { why: "J^T W J is numerically singular", sigma_min: sigma_min(&jtwj) });
     }
-    Ok(chol.solve(&jtwe) * gain)
+    Ok(chol.solve(&jtwe))
 }
 
 /// The stacked Jacobian `J = [L_1 Theta; ...; L_n Theta]` (2n x 6), for
@@ -394,13 +471,7 @@ mod tests {
         let weights = vec![1.0, 2.0, 0.5, 1.5];
         let task = CameraTask::new(k, s_star.clone(), Some(weights.clone()), &c_T_g0, None).unwrap();
         let gain = 0.7;
-        let screw = control_screw(
-            &[task],
-            &[CameraCycle { observed: &s, current_p_cam: Some(&p_cam) }],
-            JacobianMode::Exact,
-            gain,
-        )
-        .unwrap();
+        let screw = control_screw(&[task], &[CameraCycle::all(&s, Some(&p_cam))], JacobianMode::Exact, gain).unwrap();
         let j = stacked_jacobian(&k, &c_T_g0, &p_cam).unwrap();
         let w = DMatrix::from_diagonal(&DVector::from_iterator(8, weights.iter().flat_map(|w| [*w, *w])));
         let e = DVector::from_iterator(8, s_star.iter().zip(&s).flat_map(|(a, b)| [a.x - b.x, a.y - b.y]));
@@ -416,6 +487,36 @@ mod tests {
         assert!(rel < 1e-9, "relative difference {rel}");
     }
 
+    /// A marker flagged invisible drops its rows: the same screw as a zero
+    /// weight on it. The paper's summed law over two cameras is the sum of
+    /// each camera's own least-squares screw (twice one camera's for two
+    /// identical cameras); with one camera both stackings agree.
+    #[test]
+    fn visibility_drops_rows_and_sum_adds_camera_screws() {
+        let k = Intrinsics::PAPER;
+        let c_T_g0 = cam_T_grip0();
+        let markers: Vec<_> = paper_markers().into_iter().chain([Point3::new(0.05, 0.05, -0.05)]).collect();
+        let p_cam: Vec<_> = markers.iter().map(|m| c_T_g0 * m).collect();
+        let s: Vec<_> = p_cam.iter().map(|p| project(&k, p)).collect();
+        let s_star: Vec<_> = s.iter().enumerate().map(|(i, p)| p + Vector2::new(2.0 - i as f64, 1.0)).collect();
+        let task = CameraTask::new(k, s_star.clone(), None, &c_T_g0, None).unwrap();
+        let zero = CameraTask::new(k, s_star, Some(vec![1.0, 1.0, 0.0, 1.0, 1.0]), &c_T_g0, None).unwrap();
+        let visible = [true, true, false, true, true];
+        let hidden = CameraCycle { observed: &s, current_p_cam: Some(&p_cam), visible: &visible };
+        let a = control_screw(std::slice::from_ref(&task), &[hidden], JacobianMode::Exact, 0.5).unwrap();
+        let b = control_screw(&[zero], &[CameraCycle::all(&s, Some(&p_cam))], JacobianMode::Exact, 0.5).unwrap();
+        assert!((a - b).norm() < 1e-12 * b.norm());
+        let all = CameraCycle::all(&s, Some(&p_cam));
+        let one = control_screw(std::slice::from_ref(&task), &[all], JacobianMode::Exact, 0.5).unwrap();
+        let one_sum =
+            control_screw_with(std::slice::from_ref(&task), &[all], JacobianMode::Exact, 0.5, Stacking::Sum).unwrap();
+        assert!((one - one_sum).norm() < 1e-12 * one.norm());
+        let two = [task.clone(), task];
+        let sum = control_screw_with(&two, &[all, all], JacobianMode::Exact, 0.5, Stacking::Sum).unwrap();
+        let stacked = control_screw(&two, &[all, all], JacobianMode::Exact, 0.5).unwrap();
+        assert!((sum - one * 2.0).norm() < 1e-12 * one.norm() && (stacked - one).norm() < 1e-12 * one.norm());
+    }
+
     #[test]
     fn collinear_markers_are_rank_deficient() {
         let k = Intrinsics::PAPER;
@@ -424,19 +525,12 @@ mod tests {
         let p_cam: Vec<_> = markers.iter().map(|m| c_T_g0 * m).collect();
         let s: Vec<_> = p_cam.iter().map(|p| project(&k, p)).collect();
         let task = CameraTask::new(k, s.clone(), None, &c_T_g0, None).unwrap();
-        let r = control_screw(
-            &[task],
-            &[CameraCycle { observed: &s, current_p_cam: Some(&p_cam) }],
-            JacobianMode::Exact,
-            0.5,
-        );
+        let r = control_screw(&[task], &[CameraCycle::all(&s, Some(&p_cam))], JacobianMode::Exact, 0.5);
         assert!(matches!(r, Err(ServoError::RankDeficient { .. })), "{r:?}");
     }
 
     #[test]
-    fn modes_parse_and_bad_inputs_error() {
-        assert_eq!("mean".parse::<JacobianMode>().unwrap(), JacobianMode::Mean);
-        assert!(matches!("fancy".parse::<JacobianMode>(), Err(ServoError::UnknownMode(_))));
+    fn bad_inputs_error() {
         let k = Intrinsics::PAPER;
         let s = vec![Vector2::new(1.0, 2.0); 4];
         let bad = CameraTask::new(k, s.clone(), Some(vec![1.0; 3]), &Isometry3::identity(), None);
@@ -455,9 +549,9 @@ mod tests {
         let goal: Vec<_> = p_cam.iter().map(|p| p + Vector3::new(0.01, 0.0, -0.1)).collect();
         let s_star: Vec<_> = goal.iter().map(|p| project(&k, p)).collect();
         let tasks = [CameraTask::new(k, s_star, None, &c_T_g0, Some(&goal)).unwrap()];
-        let cycles = [CameraCycle { observed: &s, current_p_cam: Some(&p_cam) }];
+        let cycles = [CameraCycle::all(&s, Some(&p_cam))];
         let before = crate::testing::allocations();
-        for mode in [JacobianMode::Exact, JacobianMode::Constant, JacobianMode::Mean] {
+        for mode in [JacobianMode::Exact, JacobianMode::Constant, JacobianMode::PaperConstant, JacobianMode::Mean] {
             control_screw(&tasks, &cycles, mode, 0.5).unwrap();
         }
         assert_eq!(crate::testing::allocations(), before);

@@ -26,7 +26,9 @@ let cases = [
 
 let steps = [];
 for c in cases {
-    let run = servo(hand, cam, target, #{ jacobian: "exact", label: c.label, intrinsics: c.k, max_steps: 400 });
+    // The world renders through the true camera; the controller is given
+    // the nominal intrinsics.
+    let run = servo(hand, cam.with_nominal(c.k), target, #{ jacobian: "exact", label: c.label, max_steps: 400 });
     print(run);
     assert(run.converged && run.final_error_px < 0.5, c.label + ": " + run.stop_reason);
     steps.push(run.steps);

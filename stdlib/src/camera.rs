@@ -1,23 +1,52 @@
-//! Cameras in scripts: `camera(#{...})`, `.look_at(eye, target)`, `.placed(pose)`.
+//! Cameras in scripts: `camera(#{...})`, `.look_at(eye, target)`, `.placed(pose)`,
+//! and what the world and the controller each know of a camera.
+//!
+//! A script camera is the *true* camera (intrinsics, pose, lens distortion,
+//! noise, latency: the world renders through it) together with the
+//! *nominal* intrinsics the controller is given (by default the true ones).
 //!
 //! ```rhai
 //! let cam = camera(#{ fx: 1500.0, fy: 1000.0, cx: 256.0, cy: 256.0, width: 512, height: 512 });
-//! let side = camera(#{ fx: 900.0, fy: 900.0 }).look_at([1.2, -0.4, 0.9], [0.6, 0.0, 0.0]);
+//! let side = camera(#{ fx: 900.0, fy: 900.0, k1: -0.1, latency_cycles: 1 }).look_at([1.2, -0.4, 0.9], [0.6, 0.0, 0.0]);
+//! let wrong = cam.with_nominal(#{ fx: 1725.0, fy: 850.0 });   // the controller believes these
+//! assert(wrong.nominal.fx == 1725.0 && wrong.fx == 1500.0);
 //! ```
 
-use crate::convert::{engine_error, float_array, options, vec3, Fallible};
+use crate::convert::{engine_error, finite, float_array, options, vec3, Fallible};
 use crate::geometry::Pose;
 use nalgebra::{Point3, Vector3};
-use rhai::{Array, Engine, Map};
+use rhai::{Array, Dynamic, Engine, Map};
 use serde::Deserialize;
-use vgrasp_engine::camera::{Camera, Intrinsics, PixelNoise};
+use vgrasp_engine::camera::{Camera, Distortion, Intrinsics, PixelNoise};
+use vgrasp_engine::world::{Sensor, MAX_LATENCY};
 
-/// A simulated camera (script type `Camera`): its true intrinsics and pose,
-/// and the standard deviation of its image-point noise.
+/// A simulated camera (script type `Camera`): the world's truth (intrinsics,
+/// pose, distortion, noise, latency) and the controller's nominal intrinsics.
 #[derive(Debug, Clone, Copy)]
 pub struct ScriptCamera {
     pub camera: Camera,
     pub noise: PixelNoise,
+    pub distortion: Distortion,
+    pub latency_cycles: usize,
+    /// What the controller is told; `None`: the truth.
+    pub nominal: Option<Intrinsics>,
+}
+
+impl ScriptCamera {
+    /// The world's camera.
+    pub fn sensor(&self) -> Sensor {
+        Sensor {
+            camera: self.camera,
+            distortion: self.distortion,
+            noise: self.noise,
+            latency_cycles: self.latency_cycles,
+        }
+    }
+
+    /// The controller's intrinsics.
+    pub fn nominal(&self) -> Intrinsics {
+        self.nominal.unwrap_or(self.camera.intrinsics)
+    }
 }
 
 /// `camera(#{...})` options. Defaults: a 512x512 image, the principal point
@@ -33,6 +62,13 @@ pub struct CameraOptions {
     pub height: Option<f64>,
     /// Gaussian noise on each image coordinate, pixels.
     pub noise_px: Option<f64>,
+    /// Radial lens distortion (dimensionless, normalised coordinates), which
+    /// the pinhole controller ignores. Default 0.
+    pub k1: Option<f64>,
+    pub k2: Option<f64>,
+    /// Cycles between taking an image and delivering it. Default 0.
+    #[serde(default, deserialize_with = "crate::convert::de_opt_count")]
+    pub latency_cycles: Option<usize>,
 }
 
 /// Partial intrinsics, for the controller's nominal model: each key missing
@@ -64,7 +100,16 @@ pub fn make_camera(o: &CameraOptions) -> Fallible<ScriptCamera> {
     let k = Intrinsics::new(o.fx, o.fy, o.cx.unwrap_or(width / 2.0), o.cy.unwrap_or(height / 2.0), width, height)
         .map_err(engine_error("camera"))?;
     let noise = PixelNoise::new(o.noise_px.unwrap_or(0.0)).map_err(engine_error("camera"))?;
-    Ok(ScriptCamera { camera: Camera::new(k), noise })
+    let distortion = Distortion::new(o.k1.unwrap_or(0.0), o.k2.unwrap_or(0.0)).map_err(engine_error("camera"))?;
+    let latency_cycles = latency(o.latency_cycles.unwrap_or(0))?;
+    Ok(ScriptCamera { camera: Camera::new(k), noise, distortion, latency_cycles, nominal: None })
+}
+
+fn latency(cycles: usize) -> Fallible<usize> {
+    if cycles > MAX_LATENCY {
+        return Err(crate::convert::error(format!("camera: latency_cycles {cycles} is more than {MAX_LATENCY}")));
+    }
+    Ok(cycles)
 }
 
 fn look_at(c: &ScriptCamera, eye: &Array, target: &Array, up: Vector3<f64>) -> Fallible<ScriptCamera> {
@@ -96,14 +141,38 @@ pub fn register(engine: &mut Engine) {
             camera: Camera { world_T_cam: p.0, ..c.camera },
             ..*c
         })
-        .register_fn("with_noise", |c: &mut ScriptCamera, sigma: rhai::Dynamic| -> Fallible<ScriptCamera> {
-            let s = crate::convert::finite(&sigma, "with_noise")?;
+        .register_fn("with_noise", |c: &mut ScriptCamera, sigma: Dynamic| -> Fallible<ScriptCamera> {
+            let s = finite(&sigma, "with_noise")?;
             Ok(ScriptCamera { noise: PixelNoise::new(s).map_err(engine_error("with_noise"))?, ..*c })
         })
         .register_fn("project", |c: &mut ScriptCamera, p: Array| -> Fallible<Array> {
             let px = c.camera.project_world(&Point3::from(vec3(&p, "project")?)).map_err(engine_error("project"))?;
             Ok(float_array([px.x, px.y]))
         })
+        .register_fn("with_nominal", |c: &mut ScriptCamera, m: Map| -> Fallible<ScriptCamera> {
+            let o: IntrinsicsOverride = options(&m, "with_nominal")?;
+            let k = o.apply(&c.nominal());
+            k.validate().map_err(engine_error("with_nominal"))?;
+            Ok(ScriptCamera { nominal: Some(k), ..*c })
+        })
+        .register_fn("with_distortion", |c: &mut ScriptCamera, k1: Dynamic, k2: Dynamic| -> Fallible<ScriptCamera> {
+            let (k1, k2) = (finite(&k1, "with_distortion k1")?, finite(&k2, "with_distortion k2")?);
+            Ok(ScriptCamera { distortion: Distortion::new(k1, k2).map_err(engine_error("with_distortion"))?, ..*c })
+        })
+        .register_fn("with_latency", |c: &mut ScriptCamera, cycles: i64| -> Fallible<ScriptCamera> {
+            let cycles =
+                usize::try_from(cycles).map_err(|_| crate::convert::error("with_latency: cycles must be >= 0"))?;
+            Ok(ScriptCamera { latency_cycles: latency(cycles)?, ..*c })
+        })
+        .register_get("nominal", |c: &mut ScriptCamera| {
+            let k = c.nominal();
+            let mut m = Map::new();
+            for (key, v) in [("fx", k.fx), ("fy", k.fy), ("cx", k.cx), ("cy", k.cy)] {
+                m.insert(key.into(), Dynamic::from_float(v));
+            }
+            m
+        })
+        .register_get("latency_cycles", |c: &mut ScriptCamera| c.latency_cycles as i64)
         .register_get("pose", |c: &mut ScriptCamera| Pose(c.camera.world_T_cam))
         .register_get("fx", |c: &mut ScriptCamera| c.camera.intrinsics.fx)
         .register_get("fy", |c: &mut ScriptCamera| c.camera.intrinsics.fy)
@@ -118,5 +187,18 @@ pub fn register(engine: &mut Engine) {
 
 fn camera_string(c: &ScriptCamera) -> String {
     let k = &c.camera.intrinsics;
-    format!("camera(fx {}, fy {}, cx {}, cy {}, {}x{})", k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+    let mut out = format!("camera(fx {}, fy {}, cx {}, cy {}, {}x{}", k.fx, k.fy, k.cx, k.cy, k.width, k.height);
+    if c.noise.sigma() > 0.0 {
+        out += &format!(", noise {} px", c.noise.sigma());
+    }
+    if !c.distortion.is_none() {
+        out += &format!(", k1 {} k2 {}", c.distortion.k1, c.distortion.k2);
+    }
+    if c.latency_cycles > 0 {
+        out += &format!(", latency {} cycles", c.latency_cycles);
+    }
+    if let Some(n) = c.nominal {
+        out += &format!("; nominal fx {}, fy {}, cx {}, cy {}", n.fx, n.fy, n.cx, n.cy);
+    }
+    out + ")"
 }

@@ -17,6 +17,7 @@
 use crate::camera::ScriptCamera;
 use crate::convert::{de_opt_count, engine_error, error, float_array, options, points3, Fallible};
 use crate::geometry::Pose;
+use crate::servo::ScriptMarkers;
 use crate::Session;
 use nalgebra::{Isometry3, Point3};
 use rand::Rng;
@@ -25,7 +26,7 @@ use serde::Deserialize;
 use vgrasp_engine::collision::Obstacle;
 use vgrasp_engine::grasp::{self, Estimator, GraspPlan, LabCamera, RuntimeView};
 use vgrasp_engine::projective::StereoPoints;
-use vgrasp_engine::sim::{Markers, Sensor, Setpoint};
+use vgrasp_engine::sim::{Sensor, Setpoint};
 
 /// Two cameras (script type `Rig`).
 #[derive(Debug, Clone, Copy)]
@@ -36,10 +37,7 @@ pub struct Rig {
 
 impl Rig {
     pub fn sensors(&self) -> [Sensor; 2] {
-        [
-            Sensor { camera: self.left.camera, noise: self.left.noise },
-            Sensor { camera: self.right.camera, noise: self.right.noise },
-        ]
+        [self.left.sensor(), self.right.sensor()]
     }
 }
 
@@ -88,22 +86,22 @@ struct SetpointOptions {
     frames: Option<usize>,
     /// "ml" (default: bundle adjustment over both setups), "h_refined",
     /// "linear", or "resection" (one camera only).
-    estimator: Option<String>,
+    estimator: Option<Estimator>,
     /// One runtime camera: which lab camera it is combined with,
     /// "left" (default) or "right".
-    lab_camera: Option<String>,
+    lab_camera: Option<LabCamera>,
 }
 
 fn plan_grasp(
     session: &Session,
     lab: &Rig,
     part: &Object,
-    grip: &Markers,
+    grip: &ScriptMarkers,
     grasp_pose: &Pose,
     o: &PlanOptions,
 ) -> Fallible<Grasp> {
     let sensors = lab.sensors();
-    let gripper_world: Vec<Point3<f64>> = grip.points().iter().map(|p| grasp_pose.0 * p).collect();
+    let gripper_world: Vec<Point3<f64>> = grip.truth.points().iter().map(|p| grasp_pose.0 * p).collect();
     let plan = {
         let mut state = session.borrow_mut();
         grasp::plan(
@@ -119,10 +117,7 @@ fn plan_grasp(
 }
 
 fn estimator(o: &SetpointOptions) -> Fallible<Estimator> {
-    match &o.estimator {
-        None => Ok(Estimator::Ml),
-        Some(s) => s.parse().map_err(|e: String| error(format!("setpoint: {e}"))),
-    }
+    Ok(o.estimator.unwrap_or(Estimator::Ml))
 }
 
 fn goal(g: &Grasp, part: &Object) -> Isometry3<f64> {
@@ -136,12 +131,8 @@ fn setpoint_single(
     part: &Object,
     o: &SetpointOptions,
 ) -> Fallible<Setpoint> {
-    let lab = match o.lab_camera.as_deref() {
-        None | Some("left") => LabCamera::Left,
-        Some("right") => LabCamera::Right,
-        Some(other) => return Err(error(format!("setpoint: lab_camera '{other}' (valid: left, right)"))),
-    };
-    let sensor = Sensor { camera: cam.camera, noise: cam.noise };
+    let lab = o.lab_camera.unwrap_or(LabCamera::Left);
+    let sensor = cam.sensor();
     let pixels = {
         let mut state = session.borrow_mut();
         grasp::observe(&sensor, "runtime", "object", &part.world_points(), o.frames.unwrap_or(1), &mut state.rng)
@@ -248,13 +239,13 @@ pub fn register(engine: &mut Engine, session: &Session) {
             .collect())
     });
     let s = session.clone();
-    engine.register_fn("plan_grasp", move |lab: Rig, part: Object, grip: Markers, at: Pose| {
+    engine.register_fn("plan_grasp", move |lab: Rig, part: Object, grip: ScriptMarkers, at: Pose| {
         plan_grasp(&s, &lab, &part, &grip, &at, &PlanOptions::default())
     });
     let s = session.clone();
     engine.register_fn(
         "plan_grasp",
-        move |lab: Rig, part: Object, grip: Markers, at: Pose, m: Map| -> Fallible<Grasp> {
+        move |lab: Rig, part: Object, grip: ScriptMarkers, at: Pose, m: Map| -> Fallible<Grasp> {
             plan_grasp(&s, &lab, &part, &grip, &at, &options(&m, "plan_grasp")?)
         },
     );

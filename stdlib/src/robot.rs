@@ -19,6 +19,7 @@
 
 use crate::convert::{engine_error, error, float_array, numbers, options, Fallible};
 use crate::geometry::Pose;
+use crate::servo::ScriptMarkers;
 use crate::Session;
 use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
@@ -26,26 +27,48 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use vgrasp_engine::collision::{Obstacle, ObstacleShape};
+use vgrasp_engine::robot::KinematicError;
 use vgrasp_engine::robot::RobotModel;
-use vgrasp_engine::sim::Markers;
 
-/// An arm in a script (type `Robot`): the model, its joint state, where it
-/// stands, and the markers on its tip.
+/// An arm in a script (type `Robot`): the controller's model (the URDF),
+/// the world's true arm (the URDF with any kinematic error, and the joint
+/// rate lag), its joint state, where it stands, and the markers on its tip.
 #[derive(Debug, Clone)]
 pub struct ScriptArm {
+    /// The nominal model: what the controller is given.
     pub model: Arc<RobotModel>,
+    /// The true kinematics the world moves (the nominal one unless
+    /// `with_errors` changed it).
+    pub truth: Arc<RobotModel>,
+    /// First-order lag of the joint rates, s (0: none).
+    pub lag_s: f64,
     pub path: PathBuf,
     pub q: Vec<f64>,
     pub home: Vec<f64>,
     pub world_T_base: Isometry3<f64>,
-    pub markers: Option<Markers>,
+    pub markers: Option<ScriptMarkers>,
     pub tip_T_grip: Isometry3<f64>,
 }
 
 impl ScriptArm {
+    /// The gripper's true pose in the world.
     pub fn world_T_grip(&self) -> Fallible<Isometry3<f64>> {
-        Ok(self.world_T_base * self.model.fk(&self.q).map_err(engine_error("robot"))? * self.tip_T_grip)
+        Ok(self.world_T_base * self.truth.fk(&self.q).map_err(engine_error("robot"))? * self.tip_T_grip)
     }
+}
+
+/// `arm.with_errors(#{...})`: the world's arm differs from its URDF.
+#[derive(Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct ArmErrors {
+    /// Encoder zero offset of every revolute joint, degrees.
+    joint_offset_deg: f64,
+    /// Joint origin position error, mm.
+    link_mm: f64,
+    /// Joint origin orientation error, degrees.
+    link_deg: f64,
+    /// First-order joint-rate tracking lag (time constant), s.
+    lag_s: f64,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -126,10 +149,13 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
             .collect(),
     };
     check_joints(&model, &home, "robot home")?;
+    let model = Arc::new(model);
     Ok(ScriptArm {
         q: home.clone(),
         home,
-        model: Arc::new(model),
+        truth: model.clone(),
+        lag_s: 0.0,
+        model,
         path,
         world_T_base: Isometry3::identity(),
         markers: None,
@@ -192,6 +218,16 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("pose", |o: &mut Obstacle| Pose(o.world_T_obstacle));
 
     let s = session.clone();
+    engine.register_fn("with_errors", move |a: &mut ScriptArm, m: Map| -> Fallible<ScriptArm> {
+        let e: ArmErrors = options(&m, "with_errors")?;
+        if !(e.lag_s.is_finite() && e.lag_s >= 0.0) {
+            return Err(error(format!("with_errors: lag_s {} must be finite and >= 0", e.lag_s)));
+        }
+        let k = KinematicError { joint_offset_deg: e.joint_offset_deg, link_mm: e.link_mm, link_deg: e.link_deg };
+        let truth = a.model.with_kinematic_error(&k, &mut s.borrow_mut().rng).map_err(engine_error("with_errors"))?;
+        Ok(ScriptArm { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() })
+    });
+    let s = session.clone();
     engine
         .register_type_with_name::<ScriptArm>("Robot")
         .register_fn("robot", move |path: &str| -> Fallible<ScriptArm> { load(&s, path, &RobotOptions::default()) });
@@ -228,31 +264,33 @@ pub fn register(engine: &mut Engine, session: &Session) {
         })
         .register_fn("set_velocity_limits", |a: &mut ScriptArm, v: Array| -> Fallible<()> {
             let v = numbers(&v, "set_velocity_limits")?;
-            Arc::make_mut(&mut a.model).set_velocity_limits(&v).map_err(engine_error("set_velocity_limits"))
+            Arc::make_mut(&mut a.model).set_velocity_limits(&v).map_err(engine_error("set_velocity_limits"))?;
+            Arc::make_mut(&mut a.truth).set_velocity_limits(&v).map_err(engine_error("set_velocity_limits"))
         })
         .register_fn("set_position_limits", |a: &mut ScriptArm, lo: Array, hi: Array| -> Fallible<()> {
             let (lo, hi) = (numbers(&lo, "set_position_limits")?, numbers(&hi, "set_position_limits")?);
-            Arc::make_mut(&mut a.model).set_position_limits(&lo, &hi).map_err(engine_error("set_position_limits"))
+            Arc::make_mut(&mut a.model).set_position_limits(&lo, &hi).map_err(engine_error("set_position_limits"))?;
+            Arc::make_mut(&mut a.truth).set_position_limits(&lo, &hi).map_err(engine_error("set_position_limits"))
         })
         .register_fn("placed", |a: &mut ScriptArm, p: Pose| ScriptArm { world_T_base: p.0, ..a.clone() })
         .register_get("base", |a: &mut ScriptArm| Pose(a.world_T_base))
-        .register_fn("attach", |a: &mut ScriptArm, m: Markers| {
+        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers| {
             a.markers = Some(m);
             a.tip_T_grip = Isometry3::identity();
         })
-        .register_fn("attach", |a: &mut ScriptArm, m: Markers, tip_T_grip: Pose| {
+        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers, tip_T_grip: Pose| {
             a.markers = Some(m);
             a.tip_T_grip = tip_T_grip.0;
         })
         .register_fn("tip_pose", |a: &mut ScriptArm| -> Fallible<Pose> {
-            Ok(Pose(a.world_T_base * a.model.fk(&a.q).map_err(engine_error("tip_pose"))?))
+            Ok(Pose(a.world_T_base * a.truth.fk(&a.q).map_err(engine_error("tip_pose"))?))
         })
         .register_fn("tip_pose", |a: &mut ScriptArm, q: Array| -> Fallible<Pose> {
             let q = joints_arg(a, &q, "tip_pose")?;
-            Ok(Pose(a.world_T_base * a.model.fk(&q).map_err(engine_error("tip_pose"))?))
+            Ok(Pose(a.world_T_base * a.truth.fk(&q).map_err(engine_error("tip_pose"))?))
         })
         .register_get("gripper_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.world_T_grip()?)) })
-        .register_get("markers", |a: &mut ScriptArm| -> Fallible<Markers> {
+        .register_get("markers", |a: &mut ScriptArm| -> Fallible<ScriptMarkers> {
             a.markers.clone().ok_or_else(|| error("the arm has no markers: call arm.attach(markers) first"))
         })
         .register_fn("to_string", |a: &mut ScriptArm| {

@@ -10,95 +10,38 @@
 //! assert(run.converged, run.stop_reason);
 //! ```
 
-use crate::camera::{IntrinsicsOverride, ScriptCamera};
-use crate::convert::{de_opt_count, engine_error, error, float_array, options, points3, Fallible};
+use crate::camera::ScriptCamera;
+use crate::convert::{engine_error, error, float_array, options, points3, Fallible};
 use crate::geometry::Pose;
 use crate::grasp::{Rig, StereoSetpoint};
 use crate::robot::ScriptArm;
 use crate::Session;
+use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
-use serde::Deserialize;
-use vgrasp_engine::collision::{DamperSettings, Obstacle};
-use vgrasp_engine::resolve::ResolveSettings;
-use vgrasp_engine::servo::JacobianMode;
-use vgrasp_engine::sim::{self, ArmPlant, FreeGripper, Markers, Plant, Sensor, ServoRun, ServoSettings, Setpoint};
+use vgrasp_engine::collision::Obstacle;
+use vgrasp_engine::sim::{
+    self, ArmSetup, Body, FreeGripper, Markers, Nominal, Sensor, ServoRun, ServoSettings, Setpoint, World, WorldArm,
+};
 
-/// `servo(...)` options; every key is optional (defaults in
-/// [`vgrasp_engine::sim::ServoSettings`]).
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ServoOptions {
-    pub label: Option<String>,
-    /// "exact" (default), "constant" or "mean".
-    pub jacobian: Option<String>,
-    pub gain: Option<f64>,
-    pub rate_hz: Option<f64>,
-    pub until_px: Option<f64>,
-    #[serde(default, deserialize_with = "de_opt_count")]
-    pub max_steps: Option<usize>,
-    pub diverge_ratio: Option<f64>,
-    /// Cycles without a new minimum (by 0.1%) before the run stops as
-    /// `stalled` (default 0: never).
-    #[serde(default, deserialize_with = "de_opt_count")]
-    pub stall_cycles: Option<usize>,
-    /// "estimated" (default: from the image, every cycle) or "oracle" (the
-    /// simulator's truth, for comparison studies).
-    pub pose: Option<String>,
-    /// One weight per marker.
-    pub weights: Option<Vec<f64>>,
-    /// The controller's nominal intrinsics, overriding the camera's truth
-    /// key by key: `#{ fx: 1200.0 }`.
-    pub intrinsics: Option<IntrinsicsOverride>,
-    /// Arms: "least_squares" (default) or "direction" (scale the whole screw
-    /// when a limit binds).
-    pub resolve: Option<String>,
-    /// Arms: joint-rate damping lambda (default 1e-4).
-    pub damping: Option<f64>,
-    /// Arms: margin kept inside the position limits, rad or m (default 0.01).
-    pub margin: Option<f64>,
-    /// Arms with obstacles: velocity dampers in the QP, `#{ influence: 0.1,
-    /// security: 0.02, gain: 0.05 }` (m, m, m/s); absent: no dampers.
-    pub dampers: Option<DamperSettings>,
+/// Markers in a script (type `Markers`): the controller's nominal model
+/// and the world's true geometry (the same unless `with_error` displaced it).
+#[derive(Debug, Clone)]
+pub struct ScriptMarkers {
+    pub nominal: Markers,
+    pub truth: Markers,
 }
 
-impl ServoOptions {
-    pub fn resolve_settings(&self) -> Fallible<ResolveSettings> {
-        let d = ResolveSettings::default();
-        let mode = match &self.resolve {
-            Some(s) => s.parse().map_err(|e: String| error(format!("servo: {e}")))?,
-            None => d.mode,
-        };
-        Ok(ResolveSettings {
-            damping: self.damping.unwrap_or(d.damping),
-            margin: self.margin.unwrap_or(d.margin),
-            mode,
-        })
+impl ScriptMarkers {
+    fn exact(m: Markers) -> Self {
+        ScriptMarkers { truth: m.clone(), nominal: m }
     }
+}
 
-    pub fn settings(&self, cam: &ScriptCamera) -> Fallible<ServoSettings> {
-        let d = ServoSettings::default();
-        let jacobian = match &self.jacobian {
-            Some(s) => s.parse::<JacobianMode>().map_err(engine_error("servo"))?,
-            None => d.jacobian,
-        };
-        let pose = match self.pose.as_deref() {
-            None => d.pose,
-            Some(s) => s.parse::<sim::PoseSource>().map_err(|e| error(format!("servo: {e}")))?,
-        };
-        Ok(ServoSettings {
-            label: self.label.clone(),
-            jacobian,
-            gain: self.gain.unwrap_or(d.gain),
-            rate_hz: self.rate_hz.unwrap_or(d.rate_hz),
-            until_px: self.until_px.unwrap_or(d.until_px),
-            max_steps: self.max_steps.unwrap_or(d.max_steps),
-            diverge_ratio: self.diverge_ratio.unwrap_or(d.diverge_ratio),
-            stall_cycles: self.stall_cycles.unwrap_or(d.stall_cycles),
-            pose,
-            weights: self.weights.clone(),
-            nominal: self.intrinsics.as_ref().map(|o| o.apply(&cam.camera.intrinsics)),
-        })
-    }
+/// A free-flying gripper in a script (type `Gripper`).
+#[derive(Debug, Clone)]
+pub struct ScriptGripper {
+    pub markers: ScriptMarkers,
+    pub world_T_grip: Isometry3<f64>,
 }
 
 /// The outcome of `servo(...)` (script type `Run`).
@@ -109,109 +52,120 @@ fn opt(x: Option<f64>) -> Dynamic {
     x.map_or(Dynamic::UNIT, Dynamic::from_float)
 }
 
-/// Runs the servo loop with one or more cameras and records the run.
-fn record<P: Plant>(
+/// Runs the servo loop in `world` with the controller given `nominal`, and
+/// records the run.
+fn record(
     session: &Session,
-    plant: &mut P,
-    markers: &Markers,
-    sensors: &[Sensor],
+    mut world: World,
+    nominal: &Nominal,
     setpoints: &[Setpoint],
     settings: &ServoSettings,
 ) -> Fallible<Run> {
     let run = {
         let mut state = session.borrow_mut();
-        sim::servo_cameras(plant, markers, sensors, setpoints, settings, &mut state.rng)
-            .map_err(engine_error("servo"))?
+        sim::servo(&mut world, nominal, setpoints, settings, &mut state.rng).map_err(engine_error("servo"))?
     };
     session.borrow_mut().runs.push(run.clone());
     Ok(Run(run))
 }
 
-fn one_camera(cam: &ScriptCamera) -> [Sensor; 1] {
-    [Sensor { camera: cam.camera, noise: cam.noise }]
+/// The cameras' world side and the controller's nominal intrinsics.
+fn cameras(cams: &[&ScriptCamera]) -> (Vec<Sensor>, Vec<vgrasp_engine::camera::Intrinsics>) {
+    (cams.iter().map(|c| c.sensor()).collect(), cams.iter().map(|c| c.nominal()).collect())
 }
 
-fn record_rig<P: Plant>(
-    session: &Session,
-    plant: &mut P,
-    markers: &Markers,
-    rig: &Rig,
-    sp: &StereoSetpoint,
-    settings: &ServoSettings,
-) -> Fallible<Run> {
-    record(session, plant, markers, &rig.sensors(), &[sp.left.clone(), sp.right.clone()], settings)
+/// Splits `obstacles: [...]` (script objects, not serde data) off an option
+/// map and reads the rest into the engine's settings.
+fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Vec<Obstacle>)> {
+    let mut rest = m.clone();
+    let obstacles = match rest.remove("obstacles") {
+        None => Vec::new(),
+        Some(list) => {
+            let list =
+                list.try_cast::<Array>().ok_or_else(|| error("servo: obstacles must be an array of obstacles"))?;
+            list.into_iter()
+                .enumerate()
+                .map(|(i, o)| {
+                    let name = o.type_name();
+                    o.try_cast::<Obstacle>()
+                        .ok_or_else(|| error(format!("servo: obstacles[{i}] is a {name}, not an obstacle")))
+                })
+                .collect::<Fallible<Vec<_>>>()?
+        }
+    };
+    Ok((options(&rest, "servo")?, obstacles))
 }
 
 fn servo_free(
     session: &Session,
-    g: &FreeGripper,
-    cam: &ScriptCamera,
-    sp: &Setpoint,
-    o: &ServoOptions,
+    g: &ScriptGripper,
+    cams: &[&ScriptCamera],
+    sps: &[Setpoint],
+    m: &Map,
 ) -> Fallible<Run> {
-    if o.resolve.is_some() || o.damping.is_some() || o.margin.is_some() || o.dampers.is_some() {
+    let (settings, obstacles) = settings_and_obstacles(m)?;
+    if settings.has_arm_settings() {
         return Err(error("servo: resolve, damping, margin and dampers apply to arms, not to a free gripper"));
     }
-    let settings = o.settings(cam)?;
-    record(session, &mut g.clone(), &g.markers, &one_camera(cam), std::slice::from_ref(sp), &settings)
+    let (sensors, intrinsics) = cameras(cams);
+    let body = Body::Free(FreeGripper::new(g.world_T_grip));
+    let world = World::new(sensors, body, g.markers.truth.clone(), obstacles).map_err(engine_error("servo"))?;
+    let nominal = Nominal { markers: g.markers.nominal.clone(), intrinsics, arm: None };
+    record(session, world, &nominal, sps, &settings)
 }
 
-/// Splits `obstacles: [...]` (script objects, not serde data) off an option map.
-fn take_obstacles(m: &Map) -> Fallible<(Map, Vec<Obstacle>)> {
-    let mut rest = m.clone();
-    let Some(list) = rest.remove("obstacles") else { return Ok((rest, Vec::new())) };
-    let list = list.try_cast::<Array>().ok_or_else(|| error("servo: obstacles must be an array of obstacles"))?;
-    let obstacles = list
-        .into_iter()
-        .enumerate()
-        .map(|(i, o)| {
-            let name = o.type_name();
-            o.try_cast::<Obstacle>().ok_or_else(|| error(format!("servo: obstacles[{i}] is a {name}, not an obstacle")))
-        })
-        .collect::<Fallible<Vec<_>>>()?;
-    Ok((rest, obstacles))
-}
-
-fn arm_plant(arm: &ScriptArm, o: &ServoOptions, obstacles: Vec<Obstacle>) -> Fallible<(ArmPlant, Markers)> {
+fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[&ScriptCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
+    let (settings, obstacles) = settings_and_obstacles(m)?;
     let markers =
         arm.markers.clone().ok_or_else(|| error("servo: the arm has no markers: call arm.attach(markers) first"))?;
-    let plant = ArmPlant::new(arm.model.clone(), &arm.q, arm.world_T_base, arm.tip_T_grip, o.resolve_settings()?)
-        .map_err(engine_error("servo"))?
-        .with_obstacles(obstacles, o.dampers)
+    let (sensors, intrinsics) = cameras(cams);
+    let true_arm = WorldArm::new(arm.truth.clone(), &arm.q, arm.world_T_base, arm.tip_T_grip, arm.lag_s)
+        .map_err(engine_error("servo"))?;
+    // The cell layout the controller is given: the obstacles in its base frame.
+    let base_T_world = arm.world_T_base.inverse();
+    let base_obstacles = obstacles
+        .iter()
+        .map(|o| Obstacle { world_T_obstacle: base_T_world * o.world_T_obstacle, ..o.clone() })
+        .collect();
+    let world = World::new(sensors, Body::Arm(Box::new(true_arm)), markers.truth.clone(), obstacles)
         .map_err(|e| error(format!("servo: {e}")))?;
-    Ok((plant, markers))
+    let nominal = Nominal {
+        markers: markers.nominal,
+        intrinsics,
+        arm: Some(ArmSetup { model: arm.model.clone(), tip_T_grip: arm.tip_T_grip, base_obstacles }),
+    };
+    record(session, world, &nominal, sps, &settings)
 }
 
-fn servo_arm(session: &Session, arm: &ScriptArm, cam: &ScriptCamera, sp: &Setpoint, m: &Map) -> Fallible<Run> {
-    let (rest, obstacles) = take_obstacles(m)?;
-    let o: ServoOptions = options(&rest, "servo")?;
-    let settings = o.settings(cam)?;
-    let (mut plant, markers) = arm_plant(arm, &o, obstacles)?;
-    record(session, &mut plant, &markers, &one_camera(cam), std::slice::from_ref(sp), &settings)
+fn stereo(sp: &StereoSetpoint) -> [Setpoint; 2] {
+    [sp.left.clone(), sp.right.clone()]
 }
 
 pub fn register(engine: &mut Engine, session: &Session) {
     engine
-        .register_type_with_name::<Markers>("Markers")
-        .register_type_with_name::<FreeGripper>("Gripper")
+        .register_type_with_name::<ScriptMarkers>("Markers")
+        .register_type_with_name::<ScriptGripper>("Gripper")
         .register_type_with_name::<Setpoint>("Setpoint")
         .register_type_with_name::<Run>("Run")
-        .register_fn("markers", |a: Array| -> Fallible<Markers> {
-            Markers::new(points3(&a, "markers")?).map_err(engine_error("markers"))
+        .register_fn("markers", |a: Array| -> Fallible<ScriptMarkers> {
+            Markers::new(points3(&a, "markers")?).map(ScriptMarkers::exact).map_err(engine_error("markers"))
         })
-        .register_get("len", |m: &mut Markers| m.len() as i64)
-        .register_get("points", |m: &mut Markers| {
-            m.points().iter().map(|p| Dynamic::from_array(float_array([p.x, p.y, p.z]))).collect::<Array>()
+        .register_get("len", |m: &mut ScriptMarkers| m.nominal.len() as i64)
+        .register_get("points", |m: &mut ScriptMarkers| points_array(&m.nominal))
+        .register_get("true_points", |m: &mut ScriptMarkers| points_array(&m.truth))
+        .register_fn("to_string", |m: &mut ScriptMarkers| markers_string(m))
+        .register_fn("to_debug", |m: &mut ScriptMarkers| markers_string(m))
+        .register_fn("free_gripper", |m: ScriptMarkers, p: Pose| ScriptGripper { markers: m, world_T_grip: p.0 })
+        .register_get("pose", |g: &mut ScriptGripper| Pose(g.world_T_grip))
+        .register_get("markers", |g: &mut ScriptGripper| g.markers.clone())
+        .register_fn("setpoint", |c: ScriptCamera, m: ScriptMarkers, goal: Pose| -> Fallible<Setpoint> {
+            Setpoint::from_goal(&c.sensor(), &m.truth, goal.0).map_err(engine_error("setpoint"))
         })
-        .register_fn("free_gripper", |m: Markers, p: Pose| FreeGripper::new(m, p.0))
-        .register_get("pose", |g: &mut FreeGripper| Pose(sim::Plant::world_T_grip(g)))
-        .register_get("markers", |g: &mut FreeGripper| g.markers.clone())
-        .register_fn("setpoint", |c: ScriptCamera, m: Markers, goal: Pose| -> Fallible<Setpoint> {
-            Setpoint::from_goal(&c.camera, &m, goal.0).map_err(engine_error("setpoint"))
+        .register_fn("setpoint", |c: ScriptCamera, g: ScriptGripper, goal: Pose| -> Fallible<Setpoint> {
+            Setpoint::from_goal(&c.sensor(), &g.markers.truth, goal.0).map_err(engine_error("setpoint"))
         })
-        .register_fn("setpoint", |c: ScriptCamera, g: FreeGripper, goal: Pose| -> Fallible<Setpoint> {
-            Setpoint::from_goal(&c.camera, &g.markers, goal.0).map_err(engine_error("setpoint"))
-        })
+        .register_fn("to_string", |s: &mut Setpoint| setpoint_string(s))
+        .register_fn("to_debug", |s: &mut Setpoint| setpoint_string(s))
         .register_get("pixels", |s: &mut Setpoint| {
             s.pixels.iter().map(|p| Dynamic::from_array(float_array([p.x, p.y]))).collect::<Array>()
         })
@@ -244,45 +198,69 @@ pub fn register(engine: &mut Engine, session: &Session) {
             r.0.joints.as_ref().map_or(Dynamic::UNIT, |q| Dynamic::from_array(float_array(q.iter().copied())))
         })
         .register_get("stop_detail", |r: &mut Run| r.0.stop_detail.clone().unwrap_or_default())
+        .register_get("setpoint_residual_px", |r: &mut Run| r.0.setpoint_residual_px)
+        .register_get("min_visible", |r: &mut Run| r.0.min_visible as i64)
+        .register_get("occluded_cycles", |r: &mut Run| r.0.occluded_cycles as i64)
+        .register_get("visible", |r: &mut Run| {
+            r.0.trace.iter().map(|t| Dynamic::from_int(t.visible as i64)).collect::<Array>()
+        })
         .register_fn("to_string", |r: &mut Run| run_string(&r.0))
         .register_fn("to_debug", |r: &mut Run| run_string(&r.0));
 
     let s = session.clone();
-    engine.register_fn("servo", move |g: FreeGripper, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_free(&s, &g, &c, &sp, &options(&m, "servo")?)
+    engine.register_fn("with_error", move |m: &mut ScriptMarkers, mm: Dynamic| -> Fallible<ScriptMarkers> {
+        let mm = crate::convert::finite(&mm, "with_error")?;
+        let truth = m.nominal.displaced(mm, &mut s.borrow_mut().rng).map_err(engine_error("with_error"))?;
+        Ok(ScriptMarkers { nominal: m.nominal.clone(), truth })
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: FreeGripper, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_free(&s, &g, &c, &sp, &ServoOptions::default())
+    engine.register_fn("servo", move |g: ScriptGripper, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
+        servo_free(&s, &g, &[&c], &[sp], &m)
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: FreeGripper, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        let o: ServoOptions = options(&m, "servo")?;
-        let settings = o.settings(&r.left)?;
-        record_rig(&s, &mut g.clone(), &g.markers, &r, &sp, &settings)
+    engine.register_fn("servo", move |g: ScriptGripper, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
+        servo_free(&s, &g, &[&c], &[sp], &Map::new())
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: FreeGripper, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
-        let settings = ServoOptions::default().settings(&r.left)?;
-        record_rig(&s, &mut g.clone(), &g.markers, &r, &sp, &settings)
+    engine.register_fn("servo", move |g: ScriptGripper, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
+        servo_free(&s, &g, &[&r.left, &r.right], &stereo(&sp), &m)
+    });
+    let s = session.clone();
+    engine.register_fn("servo", move |g: ScriptGripper, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
+        servo_free(&s, &g, &[&r.left, &r.right], &stereo(&sp), &Map::new())
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: ScriptArm, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        let (rest, obstacles) = take_obstacles(&m)?;
-        let o: ServoOptions = options(&rest, "servo")?;
-        let settings = o.settings(&r.left)?;
-        let (mut plant, markers) = arm_plant(&a, &o, obstacles)?;
-        record_rig(&s, &mut plant, &markers, &r, &sp, &settings)
+        servo_arm(&s, &a, &[&r.left, &r.right], &stereo(&sp), &m)
     });
-
+    let s = session.clone();
+    engine.register_fn("servo", move |a: ScriptArm, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
+        servo_arm(&s, &a, &[&r.left, &r.right], &stereo(&sp), &Map::new())
+    });
     let s = session.clone();
     engine.register_fn("servo", move |a: ScriptArm, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_arm(&s, &a, &c, &sp, &m)
+        servo_arm(&s, &a, &[&c], &[sp], &m)
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: ScriptArm, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_arm(&s, &a, &c, &sp, &Map::new())
+        servo_arm(&s, &a, &[&c], &[sp], &Map::new())
     });
+}
+
+fn points_array(m: &Markers) -> Array {
+    m.points().iter().map(|p| Dynamic::from_array(float_array([p.x, p.y, p.z]))).collect()
+}
+
+fn markers_string(m: &ScriptMarkers) -> String {
+    let pts: Vec<String> = m.nominal.points().iter().map(|p| format!("[{:.4}, {:.4}, {:.4}]", p.x, p.y, p.z)).collect();
+    let off = m.nominal.points().iter().zip(m.truth.points()).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+    let truth = if off > 0.0 { format!("; the world's are up to {:.2} mm off", off * 1e3) } else { String::new() };
+    format!("markers({} points: {}{truth})", pts.len(), pts.join(", "))
+}
+
+fn setpoint_string(s: &Setpoint) -> String {
+    let px: Vec<String> = s.pixels.iter().map(|p| format!("({:.2}, {:.2})", p.x, p.y)).collect();
+    format!("setpoint({} points: {})", px.len(), px.join(", "))
 }
 
 fn run_string(r: &ServoRun) -> String {

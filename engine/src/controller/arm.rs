@@ -1,0 +1,200 @@
+//! The arm side of the controller: the gripper screw becomes joint rates
+//! through the robot's **nominal** kinematics (its URDF) and the joint-rate
+//! QP, read at the joint encoders.
+//!
+//! The screw `T_g` arrives in `F_g^0` (or the current gripper frame). It goes
+//! to the base frame through the robot's own forward kinematics at the start
+//! of the run, `base_T_grip0 = FK(q0) tip_T_grip` (or the current
+//! `FK(q) tip_T_grip` for a body screw), never through a camera-to-base
+//! transform, which the controller does not have:
+//!
+//! ```text
+//! [v_b; w_b] = Ad(base_T_grip0) T_g             (reference point: base origin)
+//! V_tip      = [v_b + w_b x p_tip; w_b]          (reference point: tip origin)
+//! qd         = resolve(J(q), V_tip)              (engine::resolve, under limits)
+//! ```
+//!
+//! With dampers, the controller's own distance queries (nominal model,
+//! obstacles in its base frame: the cell layout) give the extra QP rows.
+
+use crate::collision::{check_collisions, velocity_dampers, CollisionData, CollisionModel, DamperSettings, Obstacle};
+use crate::resolve::{LinearRows, ResolveSettings, ResolveStatus, Resolver};
+use crate::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
+use crate::se3;
+use crate::signals::{ScrewFrame, Stop, StopReason};
+use nalgebra::{Isometry3, Matrix3xX, Vector3, Vector6};
+use std::sync::Arc;
+
+use super::ServoSettings;
+
+/// Direction-preserving scales below this count toward `stuck`.
+const STUCK_SCALE: f64 = 0.01;
+
+/// What the controller is given about an arm.
+#[derive(Debug, Clone)]
+pub struct ArmSetup {
+    /// The nominal model (the URDF).
+    pub model: Arc<RobotModel>,
+    /// The markers' frame on the tip (hand-tool calibration).
+    pub tip_T_grip: Isometry3<f64>,
+    /// The cell layout: obstacles in the robot's base frame, for dampers.
+    pub base_obstacles: Vec<Obstacle>,
+}
+
+struct Dampers {
+    settings: DamperSettings,
+    model: CollisionModel,
+    data: CollisionData,
+    obstacles: Vec<Obstacle>,
+    rows: LinearRows,
+    jac: Matrix3xX<f64>,
+}
+
+/// The controller's arm workspace, built once per run.
+pub(super) struct ArmResolver {
+    model: Arc<RobotModel>,
+    data: KinematicsData,
+    resolver: Resolver,
+    tip_T_grip: Isometry3<f64>,
+    base_T_grip0: Isometry3<f64>,
+    qd: Vec<f64>,
+    dampers: Option<Dampers>,
+    bound_cycles: usize,
+    low_scale_cycles: usize,
+    stuck_cycles: usize,
+}
+
+impl std::fmt::Debug for ArmResolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ArmResolver").field("robot", &self.model.name).finish()
+    }
+}
+
+impl ArmResolver {
+    /// Builds the workspace and takes `F_g^0` from the nominal FK at the
+    /// encoders' `q0`.
+    pub(super) fn new(setup: &ArmSetup, settings: &ServoSettings, q0: &[f64]) -> Result<Self, String> {
+        let model = setup.model.clone();
+        let d = ResolveSettings::default();
+        let resolve = ResolveSettings {
+            damping: settings.damping.unwrap_or(d.damping),
+            margin: settings.margin.unwrap_or(d.margin),
+            mode: settings.resolve.unwrap_or(d.mode),
+        };
+        let resolver = Resolver::new(model.dof(), resolve).map_err(|e| e.to_string())?;
+        let mut data = KinematicsData::new(&model);
+        forward_kinematics(&model, &mut data, q0).map_err(|e| e.to_string())?;
+        let dampers = match settings.dampers {
+            Some(s) if !setup.base_obstacles.is_empty() => {
+                s.validate().map_err(|e| e.to_string())?;
+                let cm = CollisionModel::new(&model).map_err(|e| e.to_string())?;
+                let data = CollisionData::new(&cm, setup.base_obstacles.len());
+                let capacity = cm.shapes().len() * setup.base_obstacles.len();
+                Some(Dampers {
+                    settings: s,
+                    model: cm,
+                    data,
+                    obstacles: setup.base_obstacles.clone(),
+                    rows: LinearRows::new(capacity, model.dof()),
+                    jac: Matrix3xX::zeros(model.dof()),
+                })
+            }
+            _ => None,
+        };
+        Ok(ArmResolver {
+            base_T_grip0: data.base_T_tip * setup.tip_T_grip,
+            qd: vec![0.0; model.dof()],
+            tip_T_grip: setup.tip_T_grip,
+            resolver,
+            data,
+            dampers,
+            bound_cycles: 0,
+            low_scale_cycles: 0,
+            stuck_cycles: settings.stuck_cycles,
+            model,
+        })
+    }
+
+    pub(super) fn bound_cycles(&self) -> usize {
+        self.bound_cycles
+    }
+
+    /// The joint rates for screw `V` in `frame` at the encoders' `q` (module
+    /// doc). No allocation.
+    pub(super) fn rates(&mut self, V: &Vector6<f64>, frame: ScrewFrame, q: &[f64], dt: f64) -> Result<&[f64], Stop> {
+        let fail = |e: String| Stop::new(StopReason::JointRatesFailed, e);
+        forward_kinematics(&self.model, &mut self.data, q).map_err(|e| fail(e.to_string()))?;
+        tip_jacobian(&self.model, &mut self.data).map_err(|e| fail(e.to_string()))?;
+        let base_T_ref = match frame {
+            ScrewFrame::Initial => self.base_T_grip0,
+            ScrewFrame::Current => self.data.base_T_tip * self.tip_T_grip,
+        };
+        let base_V = se3::adjoint(&base_T_ref) * V;
+        let w: Vector3<f64> = base_V.fixed_rows::<3>(3).into_owned();
+        let p_tip = self.data.base_T_tip.translation.vector;
+        let v_tip = base_V.fixed_rows::<3>(0) + w.cross(&p_tip);
+        let twist = Vector6::new(v_tip.x, v_tip.y, v_tip.z, w.x, w.y, w.z);
+        let m = &self.model;
+        let (lo, hi, v) = (m.lower_limits(), m.upper_limits(), m.velocity_limits());
+        let status = match self.dampers.as_mut() {
+            Some(d) => {
+                check_collisions(&d.model, &self.data, &Isometry3::identity(), &d.obstacles, &mut d.data)
+                    .map_err(|e| fail(e.to_string()))?;
+                d.rows.active = velocity_dampers(
+                    m,
+                    &self.data,
+                    &Isometry3::identity(),
+                    &d.data,
+                    &d.settings,
+                    &mut d.jac,
+                    &mut d.rows.a,
+                    &mut d.rows.b,
+                )
+                .map_err(|e| fail(e.to_string()))?;
+                self.resolver.solve_with_rows(&self.data.jacobian, &twist, q, lo, hi, v, dt, &d.rows, &mut self.qd)
+            }
+            None => self.resolver.solve(&self.data.jacobian, &twist, q, lo, hi, v, dt, &mut self.qd),
+        }
+        .map_err(|e| fail(format!("{e}{}", self.limits_detail(q))))?;
+        if !matches!(status, ResolveStatus::Unconstrained) {
+            self.bound_cycles += 1;
+        }
+        match status {
+            ResolveStatus::Scaled { alpha, .. } if alpha < STUCK_SCALE => self.low_scale_cycles += 1,
+            _ => self.low_scale_cycles = 0,
+        }
+        if self.stuck_cycles > 0 && self.low_scale_cycles >= self.stuck_cycles {
+            return Err(Stop::new(
+                StopReason::Stuck,
+                format!(
+                    "the direction-preserving scale stayed below {STUCK_SCALE} for {} cycles{}",
+                    self.low_scale_cycles,
+                    self.limits_detail(q)
+                ),
+            ));
+        }
+        Ok(&self.qd)
+    }
+
+    /// "; joint 3 (wrist_1_joint) at its upper limit 3.1416" for each joint
+    /// within its margin (plus 1e-6) of a position limit; empty if none.
+    pub(super) fn limits_detail(&self, q: &[f64]) -> String {
+        let m = &self.model;
+        let margin = self.resolver.settings().margin + 1e-6;
+        let mut out = String::new();
+        for (i, x) in q.iter().enumerate() {
+            let (lo, hi) = (m.lower_limits()[i], m.upper_limits()[i]);
+            let side = if *x <= lo + margin {
+                Some(("lower", lo))
+            } else if *x >= hi - margin {
+                Some(("upper", hi))
+            } else {
+                None
+            };
+            if let Some((side, limit)) = side {
+                out.push_str(&format!("; joint {i} ({}) at its {side} limit {limit:.4}", m.joint_names()[i]));
+            }
+        }
+        out
+    }
+}

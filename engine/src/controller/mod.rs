@@ -1,0 +1,623 @@
+//! The controller: what a real eye-to-hand controller is given, and the law
+//! it runs on it. This module cannot name a world type (a test reads its
+//! source to make sure): everything it knows arrives through
+//! [`ControllerSetup`] and, each cycle, through [`Observation`]s and the
+//! joint encoders.
+//!
+//! ## Given
+//!
+//! * per camera: its **nominal** intrinsics (which a scenario may make wrong)
+//!   and the set-point pixels `s*`;
+//! * the **nominal** marker model `B_j^g` (the hand-tool calibration);
+//! * for an arm: the **nominal** robot model (its URDF), the markers' frame
+//!   on the tip, and the cell layout (obstacles in the robot's base frame)
+//!   for velocity dampers ([`ArmSetup`]);
+//! * per cycle: each camera's observation (timestamped pixels, a visibility
+//!   flag per marker) and the joint encoders.
+//!
+//! Never given: a camera's pose, the camera-to-robot transform, the goal
+//! pose, the true intrinsics, distortion or kinematics. The initial gripper
+//! pose in each camera (the paper's `D^gc`, hence `Theta`) comes from pose
+//! estimation on the first image; `cam_T_base` is never needed, since the
+//! screw goes to the base frame through the robot's own forward kinematics.
+//!
+//! ## One cycle
+//!
+//! ```text
+//! e_c  = ||s*_c - s_c||  over the visible markers            (per camera c)
+//! stop: converged  every marker visible and, for all c, e_c < until_px, or
+//!                  e_c <= until_px + r_c with the error settled (no new
+//!                  minimum, by 0.1%, for settle_cycles cycles)
+//!       diverged   ||e|| > diverge_ratio max(||e_0||, until_px)
+//!       stalled    no new minimum (by 0.1%) for stall_cycles cycles
+//!       max_steps
+//! pose: cam_T_grip_c <- LM(warm) on the visible markers        (exact, mean)
+//! law:  T_g = g (J^T W J)^-1 J^T W (s* - s)                    (eq. 9, rows stacked)
+//! arm:  T_g -> base twist by the nominal FK -> joint rates (QP under limits)
+//! ```
+//!
+//! `r_c` is the **set-point residual**: `s*_c` transferred through noisy
+//! images is not exactly the image of any marker pose, so `||s* - s||`
+//! cannot go below the residual of the best pose fitted to `s*_c` (with the
+//! nominal intrinsics and markers). It is reported as `setpoint_residual_px`;
+//! a noise-free set-point has `r_c = 0` and the rule is the plain one. The
+//! residual alone is not enough: with wrong nominal intrinsics the fit is
+//! poor while the true camera can still reach `s*` exactly, so the residual
+//! only counts once the error has stopped falling.
+
+mod arm;
+
+pub use arm::ArmSetup;
+
+use crate::camera::Intrinsics;
+use crate::markers::Markers;
+use crate::pose::{PoseError, PoseEstimator, PoseSettings, MIN_POINTS};
+use crate::resolve::ResolveMode;
+use crate::servo::{control_screw_with, CameraCycle, CameraTask, JacobianMode, ServoError, Stacking};
+use crate::signals::{Command, Observation, Stop, StopReason};
+use arm::ArmResolver;
+use nalgebra::{Isometry3, Point3, Vector2, Vector6};
+use serde::{Deserialize, Serialize};
+
+/// Fewest markers a camera must see for the loop to go on (the pose needs 4).
+pub const MIN_VISIBLE: usize = MIN_POINTS;
+
+/// Most control cycles one run may be given: a servo call runs inside one
+/// script operation, so this is what keeps it from running forever.
+pub const MAX_STEPS: usize = 1_000_000;
+
+/// Most cameras one servo run stacks (the per-cycle inputs live on the stack).
+pub const MAX_CAMERAS: usize = 4;
+
+/// Where the controller's marker depths (the current `x_j, y_j, z_j` and
+/// `cam_T_grip0`) come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PoseSource {
+    /// Estimated from the markers' image points every cycle
+    /// ([`crate::pose::PoseEstimator`], warm-started): what a real
+    /// controller can do. The default.
+    #[default]
+    Estimated,
+    /// Read from the world's truth: for comparison studies only.
+    Oracle,
+}
+
+/// Settings of one servo run, with documented defaults. Script option maps
+/// deserialise straight into it (unknown keys are an error).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServoSettings {
+    /// Run label in reports; default: the Jacobian mode's name.
+    pub label: Option<String>,
+    /// Jacobian model. Default `exact`.
+    pub jacobian: JacobianMode,
+    /// Gain `g` (1/s) of eq. 9. Default 0.5.
+    pub gain: f64,
+    /// Control rate (Hz); `dt = 1 / rate_hz`. Default 10 (the paper's loop).
+    pub rate_hz: f64,
+    /// Converged when every camera's `||s* - s||` is below `until_px`, or
+    /// within `until_px` of its set-point residual once settled (module
+    /// doc). Default 0.5.
+    pub until_px: f64,
+    /// Cycles without a new error minimum (by 0.1%) after which an error
+    /// within `until_px` of the set-point residual counts as converged.
+    /// Default 10.
+    #[serde(deserialize_with = "count")]
+    pub settle_cycles: usize,
+    /// Stop after this many control cycles. Default 1000.
+    #[serde(deserialize_with = "count")]
+    pub max_steps: usize,
+    /// Diverged when `||s* - s||` exceeds this multiple of its initial value.
+    /// Default 10.
+    pub diverge_ratio: f64,
+    /// Stalled when the error has not reached a new minimum (by 0.1%) for
+    /// `stall_cycles` cycles. 0 (the default) disables it: an error may grow
+    /// for a long while and still converge (a constant Jacobian's overshoot).
+    #[serde(deserialize_with = "count")]
+    pub stall_cycles: usize,
+    /// Default [`PoseSource::Estimated`].
+    pub pose: PoseSource,
+    /// Per-marker weights `W` (eq. 9); default all 1.
+    pub weights: Option<Vec<f64>>,
+    /// How several cameras combine. Default stacked least squares.
+    pub stacking: Stacking,
+    /// Arms: how the screw becomes joint rates when a limit binds. Default
+    /// least squares.
+    pub resolve: Option<ResolveMode>,
+    /// Arms: joint-rate damping `lambda` (default 1e-4).
+    pub damping: Option<f64>,
+    /// Arms: margin kept inside the position limits, rad or m (default 0.01).
+    pub margin: Option<f64>,
+    /// Arms with obstacles: velocity dampers in the QP; absent: none.
+    pub dampers: Option<crate::collision::DamperSettings>,
+    /// Arms: stopped as `stuck` when the direction-preserving scale stays
+    /// below 1% for this many cycles. Default 20.
+    #[serde(deserialize_with = "count")]
+    pub stuck_cycles: usize,
+}
+
+impl Default for ServoSettings {
+    fn default() -> Self {
+        ServoSettings {
+            label: None,
+            jacobian: JacobianMode::Exact,
+            gain: 0.5,
+            rate_hz: 10.0,
+            until_px: 0.5,
+            settle_cycles: 10,
+            max_steps: 1000,
+            diverge_ratio: 10.0,
+            stall_cycles: 0,
+            pose: PoseSource::Estimated,
+            weights: None,
+            stacking: Stacking::LeastSquares,
+            resolve: None,
+            damping: None,
+            margin: None,
+            dampers: None,
+            stuck_cycles: 20,
+        }
+    }
+}
+
+/// A count written as a number in a script (Rhai maps may hold it as a
+/// float): a non-negative whole number.
+fn count<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+    let x = <f64 as Deserialize>::deserialize(d)?;
+    if x >= 0.0 && x.fract() == 0.0 && x < 1e12 {
+        Ok(x as usize)
+    } else {
+        Err(serde::de::Error::custom(format!("expected a non-negative whole number, got {x}")))
+    }
+}
+
+impl ServoSettings {
+    /// Rejects non-positive or non-finite values.
+    pub fn validate(&self) -> Result<(), ControllerError> {
+        let positive = [
+            ("gain", self.gain),
+            ("rate_hz", self.rate_hz),
+            ("until_px", self.until_px),
+            ("diverge_ratio", self.diverge_ratio),
+        ];
+        for (name, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(ControllerError::InvalidSetting { name, value, why: "must be finite and > 0" });
+            }
+        }
+        if self.max_steps == 0 || self.max_steps > MAX_STEPS {
+            return Err(ControllerError::InvalidSetting {
+                name: "max_steps",
+                value: self.max_steps as f64,
+                why: "must be between 1 and 1000000 (a runaway guard)",
+            });
+        }
+        Ok(())
+    }
+
+    pub fn dt(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    pub fn label(&self) -> String {
+        self.label.clone().unwrap_or_else(|| self.jacobian.as_str().to_string())
+    }
+
+    /// Whether an arm-only setting is given.
+    pub fn has_arm_settings(&self) -> bool {
+        self.resolve.is_some() || self.damping.is_some() || self.margin.is_some() || self.dampers.is_some()
+    }
+}
+
+/// Errors that stop a controller from starting (misuse, not outcomes).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerError {
+    #[error("invalid setting {name} = {value}: {why}")]
+    InvalidSetting { name: &'static str, value: f64, why: &'static str },
+    #[error("{cameras} cameras: need 1 to {max}, each with a set-point and a first image")]
+    Cameras { cameras: usize, max: usize },
+    #[error("set-point has {got} points but the gripper has {expected} markers")]
+    SetpointSize { got: usize, expected: usize },
+    #[error("pose estimation: {0}")]
+    Pose(PoseError),
+    #[error("the initial gripper pose could not be estimated from the image of camera {camera}: {source}")]
+    InitialPose { camera: usize, source: PoseError },
+    #[error("the goal pose could not be estimated from the set-point of camera {camera}: {source}")]
+    GoalPose { camera: usize, source: PoseError },
+    #[error("{what} needs the goal pose behind the set-point (pose: oracle), and this set-point has none")]
+    NoGoalPose { what: &'static str },
+    #[error("at the start: {0}")]
+    Servo(#[from] ServoError),
+    #[error("{0}")]
+    Arm(String),
+    #[error("observation of camera {camera} has {got} markers, the model {expected}")]
+    ObservationSize { camera: usize, got: usize, expected: usize },
+}
+
+/// What the controller is given about one camera.
+#[derive(Debug, Clone)]
+pub struct CameraSetup {
+    /// Nominal intrinsics.
+    pub intrinsics: Intrinsics,
+    /// `s*`, one pixel per marker.
+    pub setpoint: Vec<Vector2<f64>>,
+    /// `pose: oracle` studies only: the true goal pose in this camera.
+    pub oracle_cam_T_goal: Option<Isometry3<f64>>,
+}
+
+/// Everything the controller is given before a run.
+#[derive(Debug, Clone)]
+pub struct ControllerSetup {
+    /// The nominal marker model.
+    pub markers: Markers,
+    pub cameras: Vec<CameraSetup>,
+    /// Arms only.
+    pub arm: Option<ArmSetup>,
+}
+
+/// One camera's controller state.
+#[derive(Debug, Clone)]
+struct CameraState {
+    estimator: Option<PoseEstimator>,
+    /// The current pose estimate (initial: `D^gc`).
+    cam_T_grip: Isometry3<f64>,
+    p_cam: Vec<Point3<f64>>,
+    visible: Vec<bool>,
+    residual_px: f64,
+    error_px: f64,
+}
+
+/// The eye-to-hand controller of eq. 9 over one or more cameras.
+#[derive(Debug)]
+pub struct Controller {
+    settings: ServoSettings,
+    markers: Markers,
+    tasks: Vec<CameraTask>,
+    cameras: Vec<CameraState>,
+    arm: Option<ArmResolver>,
+    pose_failures: usize,
+    e0: f64,
+    best: (f64, usize),
+    screw: Vector6<f64>,
+}
+
+impl Controller {
+    /// Starts a run from the first images (`first`, one per camera) and, for
+    /// an arm, the joint encoders: estimates each camera's initial gripper
+    /// pose (hence `Theta`), the goal pose for modes that need it, and the
+    /// set-point residuals. A camera that sees fewer than [`MIN_VISIBLE`]
+    /// markers skips its estimates (the run then stops as `features_lost`).
+    pub fn new(
+        setup: &ControllerSetup,
+        settings: &ServoSettings,
+        first: &[&Observation],
+        joints: Option<&[f64]>,
+    ) -> Result<Self, ControllerError> {
+        settings.validate()?;
+        let n = setup.markers.len();
+        let cams = setup.cameras.len();
+        if cams == 0 || cams > MAX_CAMERAS || first.len() != cams {
+            return Err(ControllerError::Cameras { cameras: cams, max: MAX_CAMERAS });
+        }
+        let mut tasks = Vec::with_capacity(cams);
+        let mut cameras = Vec::with_capacity(cams);
+        for (c, (cam, obs)) in setup.cameras.iter().zip(first).enumerate() {
+            if cam.setpoint.len() != n {
+                return Err(ControllerError::SetpointSize { got: cam.setpoint.len(), expected: n });
+            }
+            if obs.pixels.len() != n || obs.visibility.len() != n {
+                return Err(ControllerError::ObservationSize { camera: c, got: obs.pixels.len(), expected: n });
+            }
+            let (task, state) = start_camera(c, cam, obs, &setup.markers, settings)?;
+            tasks.push(task);
+            cameras.push(state);
+        }
+        let arm = match (&setup.arm, joints) {
+            (Some(a), Some(q)) => Some(ArmResolver::new(a, settings, q).map_err(ControllerError::Arm)?),
+            (None, None) => None,
+            _ => return Err(ControllerError::Arm("an arm needs its setup and its joint encoders".into())),
+        };
+        Ok(Controller {
+            settings: settings.clone(),
+            markers: setup.markers.clone(),
+            tasks,
+            cameras,
+            arm,
+            pose_failures: 0,
+            e0: f64::NAN,
+            best: (f64::INFINITY, 0),
+            screw: Vector6::zeros(),
+        })
+    }
+
+    /// Each camera's `||s* - s||` at the last [`Controller::assess`].
+    pub fn camera_errors(&self) -> impl Iterator<Item = f64> + '_ {
+        self.cameras.iter().map(|c| c.error_px)
+    }
+
+    /// Each camera's set-point residual `r_c` (module doc).
+    pub fn setpoint_residuals(&self) -> impl Iterator<Item = f64> + '_ {
+        self.cameras.iter().map(|c| c.residual_px)
+    }
+
+    /// Cycles whose pose estimate failed (the last good one was kept).
+    pub fn pose_failures(&self) -> usize {
+        self.pose_failures
+    }
+
+    /// Arms: cycles in which a limit bound the joint rates.
+    pub fn bound_cycles(&self) -> Option<usize> {
+        self.arm.as_ref().map(|a| a.bound_cycles())
+    }
+
+    /// The screw of the last [`Controller::command`] (`[v; w]`, in the law's
+    /// frame).
+    pub fn last_screw(&self) -> &Vector6<f64> {
+        &self.screw
+    }
+
+    /// Reads this cycle's images: the error per camera and the stacked one,
+    /// and whether the run stops (module doc).
+    pub fn assess(
+        &mut self,
+        step: usize,
+        observations: &[&Observation],
+        joints: Option<&[f64]>,
+    ) -> (f64, Option<Stop>) {
+        let mut all_visible = true;
+        let (mut below, mut within) = (true, true);
+        for (c, obs) in observations.iter().enumerate() {
+            let state = &mut self.cameras[c];
+            let mut sum = 0.0;
+            for (j, s_star) in self.tasks[c].setpoint.iter().enumerate() {
+                state.visible[j] = obs.visibility[j].is_visible();
+                if state.visible[j] {
+                    sum += (s_star - obs.pixels[j]).norm_squared();
+                }
+            }
+            state.error_px = sum.sqrt();
+            all_visible &= state.visible.iter().all(|v| *v);
+            below &= state.error_px < self.settings.until_px;
+            within &= state.error_px <= self.settings.until_px + state.residual_px;
+        }
+        let err = self.cameras.iter().map(|c| c.error_px * c.error_px).sum::<f64>().sqrt();
+        if step == 0 {
+            self.e0 = err;
+        }
+        if err < 0.999 * self.best.0 {
+            self.best = (err, step);
+        }
+        let s = &self.settings;
+        let settled = step - self.best.1 >= s.settle_cycles;
+        let stop = if all_visible && (below || (within && settled)) {
+            Some(Stop::new(StopReason::Converged, ""))
+        } else if !err.is_finite() || err > s.diverge_ratio * self.e0.max(s.until_px) {
+            Some(Stop::new(StopReason::Diverged, format!("error {err:.1} px from {:.1} px at the start", self.e0)))
+        } else if s.stall_cycles > 0 && step - self.best.1 >= s.stall_cycles {
+            let limits = self.limits_detail(joints);
+            Some(Stop::new(
+                StopReason::Stalled,
+                format!(
+                    "no new minimum for {} cycles: best {:.3} px at cycle {}, set-point residual {:.3} px{limits}{}",
+                    s.stall_cycles,
+                    self.best.0,
+                    self.best.1,
+                    self.residual_norm(),
+                    self.hidden_detail()
+                ),
+            ))
+        } else if step >= s.max_steps {
+            Some(Stop::new(
+                StopReason::MaxSteps,
+                format!(
+                    "{step} cycles; error {err:.3} px, set-point residual {:.3} px{}",
+                    self.residual_norm(),
+                    self.hidden_detail()
+                ),
+            ))
+        } else {
+            None
+        };
+        (err, stop)
+    }
+
+    /// "; camera 0 does not see markers 1, 4" (convergence needs them all).
+    fn hidden_detail(&self) -> String {
+        let mut out = String::new();
+        for (c, state) in self.cameras.iter().enumerate() {
+            let hidden: Vec<String> =
+                state.visible.iter().enumerate().filter(|(_, v)| !**v).map(|(j, _)| j.to_string()).collect();
+            if !hidden.is_empty() {
+                out += &format!(
+                    "; camera {c} does not see markers {} (convergence needs every marker)",
+                    hidden.join(", ")
+                );
+            }
+        }
+        out
+    }
+
+    fn residual_norm(&self) -> f64 {
+        self.cameras.iter().map(|c| c.residual_px * c.residual_px).sum::<f64>().sqrt()
+    }
+
+    /// "; joint 3 (wrist_1_joint) at its upper limit 3.1416" for arms with a
+    /// joint at a limit.
+    fn limits_detail(&self, joints: Option<&[f64]>) -> String {
+        match (&self.arm, joints) {
+            (Some(a), Some(q)) => a.limits_detail(q),
+            _ => String::new(),
+        }
+    }
+
+    /// The command for this cycle from its images: pose estimates (warm,
+    /// visible markers), the law (eq. 9), and for an arm the joint rates.
+    /// No allocation.
+    pub fn command(
+        &mut self,
+        observations: &[&Observation],
+        joints: Option<&[f64]>,
+        dt: f64,
+    ) -> Result<Command<'_>, Stop> {
+        let mode = self.settings.jacobian;
+        if mode.needs_current() {
+            for (c, obs) in observations.iter().enumerate() {
+                self.update_pose(c, obs);
+            }
+        }
+        let cycles: [CameraCycle<'_>; MAX_CAMERAS] = std::array::from_fn(|c| match observations.get(c) {
+            Some(obs) => CameraCycle {
+                observed: &obs.pixels,
+                current_p_cam: mode.needs_current().then_some(self.cameras[c].p_cam.as_slice()),
+                visible: &self.cameras[c].visible,
+            },
+            None => CameraCycle::all(&[], None),
+        });
+        let cams = observations.len();
+        let screw = control_screw_with(&self.tasks, &cycles[..cams], mode, self.settings.gain, self.settings.stacking)
+            .map_err(|e| match e {
+                ServoError::BehindCamera { index, z } => Stop::new(
+                    StopReason::BehindCamera,
+                    format!("the pose estimate puts marker {index} at depth {z:.3} m"),
+                ),
+                ServoError::RankDeficient { sigma_min, .. } => {
+                    Stop::new(StopReason::SingularJacobian, format!("smallest singular value of J {sigma_min:.3e}"))
+                }
+                other => Stop::new(StopReason::Diverged, other.to_string()),
+            })?;
+        if !screw.iter().all(|x| x.is_finite()) {
+            return Err(Stop::new(StopReason::Diverged, "the screw is not finite"));
+        }
+        self.screw = screw;
+        let frame = mode.screw_frame();
+        match (&mut self.arm, joints) {
+            (Some(arm), Some(q)) => Ok(Command::JointRates(arm.rates(&screw, frame, q, dt)?)),
+            _ => Ok(Command::Screw { screw, frame }),
+        }
+    }
+
+    /// The current pose in camera `c` from its visible markers (warm start);
+    /// a failure keeps the last good pose and is counted.
+    fn update_pose(&mut self, c: usize, obs: &Observation) {
+        let k = self.tasks[c].intrinsics;
+        let state = &mut self.cameras[c];
+        match (&mut state.estimator, obs.oracle_cam_T_grip) {
+            (Some(est), _) => match est.estimate_visible(&k, &obs.pixels, &state.visible, &state.cam_T_grip) {
+                Ok(e) if e.converged => state.cam_T_grip = e.cam_T_grip,
+                _ => self.pose_failures += 1,
+            },
+            (None, Some(truth)) => state.cam_T_grip = truth,
+            (None, None) => self.pose_failures += 1,
+        }
+        for (p, m) in state.p_cam.iter_mut().zip(self.markers.points()) {
+            *p = state.cam_T_grip * m;
+        }
+    }
+}
+
+/// One camera's task and state at the start of a run: `D^gc` from the first
+/// image, the goal pose (for the modes that use it) from the set-point, and
+/// the set-point residual.
+fn start_camera(
+    c: usize,
+    cam: &CameraSetup,
+    first: &Observation,
+    markers: &Markers,
+    settings: &ServoSettings,
+) -> Result<(CameraTask, CameraState), ControllerError> {
+    let n = markers.len();
+    let visible: Vec<bool> = first.visibility.iter().map(|v| v.is_visible()).collect();
+    let seen = visible.iter().filter(|v| **v).count();
+    let fits = n >= MIN_POINTS;
+    let mut estimator = match (settings.pose, fits) {
+        (PoseSource::Estimated, _) | (PoseSource::Oracle, true) => {
+            Some(PoseEstimator::new(markers.points(), PoseSettings::default()).map_err(ControllerError::Pose)?)
+        }
+        (PoseSource::Oracle, false) => None,
+    };
+    let residual_px = match estimator.as_mut() {
+        Some(est) => est.estimate(&cam.intrinsics, &cam.setpoint, None).map_or(0.0, |e| e.rms_px * (n as f64).sqrt()),
+        None => 0.0,
+    };
+    if settings.pose == PoseSource::Oracle {
+        estimator = None;
+    }
+    let cam_T_grip0 = match (&mut estimator, first.oracle_cam_T_grip) {
+        _ if seen < MIN_VISIBLE => Isometry3::identity(), // stops as features_lost before any use
+        (Some(_), _) => initial_pose(markers, &cam.intrinsics, first, &visible)
+            .map_err(|source| ControllerError::InitialPose { camera: c, source })?,
+        (None, Some(truth)) => truth,
+        (None, None) => return Err(ControllerError::NoGoalPose { what: "pose: oracle" }),
+    };
+    let cam_T_goal = if settings.jacobian.needs_goal() {
+        Some(match (&mut estimator, cam.oracle_cam_T_goal) {
+            (Some(est), _) => est
+                .estimate(&cam.intrinsics, &cam.setpoint, None)
+                .and_then(|e| e.require_converged())
+                .map(|e| e.cam_T_grip)
+                .map_err(|source| ControllerError::GoalPose { camera: c, source })?,
+            (None, Some(goal)) => goal,
+            (None, None) => return Err(ControllerError::NoGoalPose { what: "the constant/mean Jacobian" }),
+        })
+    } else {
+        None
+    };
+    let goal_p_cam: Option<Vec<Point3<f64>>> = cam_T_goal.map(|g| markers.points().iter().map(|m| g * m).collect());
+    // The classic constant Jacobian is J at the goal: L and Theta both there,
+    // mapping a body screw (ViSP's EYETOHAND_L_cVe_eJe with the desired
+    // interaction matrix and cVe frozen at the goal). The others use the
+    // exact Theta of F_g^0.
+    let theta_pose = match (settings.jacobian, cam_T_goal) {
+        (JacobianMode::Constant, Some(goal)) => goal,
+        _ => cam_T_grip0,
+    };
+    let task = CameraTask::new(
+        cam.intrinsics,
+        cam.setpoint.clone(),
+        settings.weights.clone(),
+        &theta_pose,
+        goal_p_cam.as_deref(),
+    )?;
+    let state = CameraState {
+        estimator,
+        cam_T_grip: cam_T_grip0,
+        p_cam: markers.points().iter().map(|m| cam_T_grip0 * m).collect(),
+        visible,
+        residual_px,
+        error_px: f64::NAN,
+    };
+    Ok((task, state))
+}
+
+/// A cold pose estimate from the markers visible in `first` (a subset gets
+/// its own estimator).
+fn initial_pose(
+    markers: &Markers,
+    k: &Intrinsics,
+    first: &Observation,
+    visible: &[bool],
+) -> Result<Isometry3<f64>, PoseError> {
+    let keep = |j: &usize| visible[*j];
+    let p: Vec<Point3<f64>> = (0..markers.len()).filter(keep).map(|j| markers.points()[j]).collect();
+    let px: Vec<Vector2<f64>> = (0..markers.len()).filter(keep).map(|j| first.pixels[j]).collect();
+    let mut est = PoseEstimator::new(&p, PoseSettings::default())?;
+    est.estimate(k, &px, None).and_then(|e| e.require_converged()).map(|e| e.cam_T_grip)
+}
+
+#[cfg(test)]
+mod tests {
+    /// The split is by type: no file of the controller names the world.
+    #[test]
+    fn the_controller_cannot_name_the_world() {
+        for (file, text) in [("mod.rs", include_str!("mod.rs")), ("arm.rs", include_str!("arm.rs"))] {
+            let code: String =
+                text.lines().filter(|l| !l.trim_start().starts_with("//")).collect::<Vec<_>>().join("\n");
+            // Spelled in pieces so that this test does not find itself.
+            for forbidden in [["crate", "world"], ["super", "world"], ["crate", "sim"], ["world", "Sensor"]] {
+                let path = forbidden.join("::");
+                assert!(!code.contains(&path), "controller/{file} names `{path}`");
+            }
+        }
+    }
+}

@@ -1,0 +1,153 @@
+//! What passes between the world and the controller each cycle, and how a
+//! run ends.
+//!
+//! ```text
+//! world --Observation--> controller --Command--> world
+//! ```
+//!
+//! An [`Observation`] is what a camera delivers: timestamped pixels with a
+//! visibility flag per marker (and, for the arm, the joint encoders). A
+//! [`Command`] is what the controller sends back: a gripper screw (free
+//! gripper) or joint rates (arm). Neither side sees the other's types; this
+//! module is the whole interface between them.
+
+use nalgebra::{Isometry3, Vector2, Vector6};
+use serde::Serialize;
+
+/// The frame a commanded gripper screw is expressed in (reference point
+/// its origin).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScrewFrame {
+    /// `F_g^0`, the gripper frame at the start of the run: the paper's `T_g`.
+    Initial,
+    /// The current gripper frame (a body twist): the classic
+    /// constant-Jacobian controller's screw.
+    Current,
+}
+
+/// What hides a marker from a camera.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Occluder {
+    /// The world obstacle of that index.
+    Obstacle(usize),
+    /// The arm's chain link of that index.
+    Link(usize),
+}
+
+/// Whether a marker was seen in one image, and if not why.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Visibility {
+    Visible,
+    /// Projects outside the image rectangle.
+    OutsideImage,
+    /// At or behind the camera plane.
+    BehindCamera,
+    /// The segment from the camera centre to the marker hits something.
+    Occluded(Occluder),
+}
+
+impl Visibility {
+    pub fn is_visible(&self) -> bool {
+        matches!(self, Visibility::Visible)
+    }
+}
+
+/// One camera's image of the markers, as the controller receives it.
+#[derive(Debug, Clone)]
+pub struct Observation {
+    /// When the image was taken (s since the run started): with latency it
+    /// is older than the cycle that receives it.
+    pub t_s: f64,
+    /// One pixel per marker; meaningless where the marker is not visible.
+    pub pixels: Vec<Vector2<f64>>,
+    pub visibility: Vec<Visibility>,
+    /// The gripper's true pose in this camera, filled only for `pose: oracle`
+    /// comparison studies (`None` otherwise): the one privileged reading.
+    pub oracle_cam_T_grip: Option<Isometry3<f64>>,
+}
+
+impl Observation {
+    /// An empty image of `n` markers (all invisible).
+    pub fn new(n: usize) -> Self {
+        Observation {
+            t_s: 0.0,
+            pixels: vec![Vector2::zeros(); n],
+            visibility: vec![Visibility::BehindCamera; n],
+            oracle_cam_T_grip: None,
+        }
+    }
+
+    pub fn visible_count(&self) -> usize {
+        self.visibility.iter().filter(|v| v.is_visible()).count()
+    }
+}
+
+/// What the controller commands for the next cycle.
+#[derive(Debug, Clone, Copy)]
+pub enum Command<'a> {
+    /// A gripper screw `[v; w]` (m/s, rad/s) in `frame`: free grippers.
+    Screw { screw: Vector6<f64>, frame: ScrewFrame },
+    /// Joint rates (rad/s or m/s, one per actuated joint): arms.
+    JointRates(&'a [f64]),
+}
+
+/// Why a run stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// Every marker visible and each camera's `||s* - s||` within `until_px`
+    /// of its set-point residual.
+    Converged,
+    /// `max_steps` cycles without converging.
+    MaxSteps,
+    /// The error grew past `diverge_ratio` times its initial value, or became
+    /// non-finite.
+    Diverged,
+    /// The error stopped decreasing above the convergence threshold.
+    Stalled,
+    /// Fewer than four markers visible in a camera (outside the image,
+    /// behind the camera or occluded), at the start or during the run.
+    FeaturesLost,
+    /// The controller's pose estimate put a marker at or behind the camera.
+    BehindCamera,
+    /// The Jacobian model lost rank 6 during the run.
+    SingularJacobian,
+    /// The joint-rate QP was infeasible or failed.
+    JointRatesFailed,
+    /// The arm's direction-preserving resolution scaled the screw to about
+    /// zero for many cycles: a limit blocks the motion.
+    Stuck,
+    /// The arm or gripper touched an obstacle.
+    Collision,
+}
+
+impl StopReason {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            StopReason::Converged => "converged",
+            StopReason::MaxSteps => "max_steps",
+            StopReason::Diverged => "diverged",
+            StopReason::Stalled => "stalled",
+            StopReason::FeaturesLost => "features_lost",
+            StopReason::BehindCamera => "behind_camera",
+            StopReason::SingularJacobian => "singular_jacobian",
+            StopReason::JointRatesFailed => "joint_rates_failed",
+            StopReason::Stuck => "stuck",
+            StopReason::Collision => "collision",
+        }
+    }
+}
+
+/// A run's end: the reason and, for people, what happened ("marker 2 hidden
+/// by obstacle 'post' in camera 0 at cycle 31").
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stop {
+    pub reason: StopReason,
+    pub detail: String,
+}
+
+impl Stop {
+    pub fn new(reason: StopReason, detail: impl Into<String>) -> Self {
+        Stop { reason, detail: detail.into() }
+    }
+}

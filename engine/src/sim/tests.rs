@@ -1,0 +1,569 @@
+//! The loop end to end: the paper's and ViSP's figures, the controller's
+//! blindness to the truth, visibility, error models, and arms.
+
+use super::*;
+use crate::camera::{Camera, Distortion, PixelNoise};
+use crate::collision::{Obstacle, ObstacleShape};
+use crate::controller::{CameraSetup, Controller, ControllerSetup};
+use crate::robot::{KinematicError, RobotModel};
+use crate::servo::Stacking;
+use crate::signals::Command;
+use nalgebra::{Point3, Unit, UnitQuaternion, Vector3, Vector6};
+use rand::SeedableRng;
+use std::path::Path;
+use std::sync::Arc;
+
+fn rng(seed: u64) -> rand::rngs::StdRng {
+    rand::rngs::StdRng::seed_from_u64(seed)
+}
+
+fn tetrahedron() -> Markers {
+    let h = 0.05;
+    Markers::new(vec![Point3::new(h, h, h), Point3::new(h, -h, -h), Point3::new(-h, h, -h), Point3::new(-h, -h, h)])
+        .unwrap()
+}
+
+/// ARCHITECTURE.md's cross-check scenario: tetrahedron on a 10 cm cube,
+/// goal at 1 m, start rotated `angle_deg` about (1,1,1) and `depth` further away.
+fn scenario(angle_deg: f64, depth: f64) -> (Isometry3<f64>, Sensor, Setpoint) {
+    let d = f64::to_radians;
+    let goal = Isometry3::from_parts(
+        Vector3::new(0.0, 0.0, 1.0).into(),
+        // Rxyz(10, -20, 15) deg = Rx Ry Rz (ViSP's vpRxyzVector).
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), d(10.0))
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), d(-20.0))
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), d(15.0)),
+    );
+    let axis = Unit::new_normalize(Vector3::new(1.0, 1.0, 1.0));
+    let start = Isometry3::from_parts(
+        (goal.translation.vector + Vector3::new(0.0, 0.0, depth)).into(),
+        UnitQuaternion::from_axis_angle(&axis, d(angle_deg)) * goal.rotation,
+    );
+    let sensor = Sensor::new(Camera::new(Intrinsics::PAPER), PixelNoise::none());
+    let setpoint = Setpoint::from_goal(&sensor, &tetrahedron(), goal).unwrap();
+    (start, sensor, setpoint)
+}
+
+/// A free gripper at `start` watched by `sensors`; the controller told the truth.
+fn free_run(
+    start: Isometry3<f64>,
+    markers: &Markers,
+    sensors: &[Sensor],
+    setpoints: &[Setpoint],
+    obstacles: Vec<Obstacle>,
+    settings: &ServoSettings,
+    seed: u64,
+) -> ServoRun {
+    let mut world =
+        World::new(sensors.to_vec(), Body::Free(FreeGripper::new(start)), markers.clone(), obstacles).unwrap();
+    let nominal = Nominal::exact(&world);
+    servo(&mut world, &nominal, setpoints, settings, &mut rng(seed)).unwrap()
+}
+
+fn run(mode: JacobianMode, angle: f64, depth: f64) -> ServoRun {
+    let (start, sensor, sp) = scenario(angle, depth);
+    let settings = ServoSettings { jacobian: mode, ..Default::default() };
+    free_run(start, &tetrahedron(), &[sensor], &[sp], vec![], &settings, 1)
+}
+
+fn peak_ratio(r: &ServoRun) -> f64 {
+    r.error_norm_px.iter().cloned().fold(0.0, f64::max) / r.error_norm_px[0]
+}
+
+#[test]
+fn exact_jacobian_decays_exponentially_like_visp() {
+    let r = run(JacobianMode::Exact, 30.0, 0.7);
+    assert!(r.converged, "{:?}", r.stop_reason);
+    assert!((r.error_norm_px[0] - 94.6).abs() < 0.05, "initial error {}", r.error_norm_px[0]);
+    // ViSP: 103 cycles, per-cycle ratio within 2% of 1 - g dt = 0.95.
+    assert!((100..=106).contains(&r.steps), "steps {}", r.steps);
+    for w in r.error_norm_px.windows(2) {
+        let ratio = w[1] / w[0];
+        assert!((ratio - 0.95).abs() < 0.02 * 0.95, "ratio {ratio}");
+    }
+    let (dp, dr) = (r.position_error_mm.unwrap(), r.rotation_error_deg.unwrap());
+    // 0.5 px left at 1 m: about 2 mm in depth, a tenth of a degree.
+    assert!(dp < 5.0 && dr < 0.2, "{dp} mm {dr} deg");
+    assert!(r.setpoint_residual_px < 1e-6 && r.min_visible == 4 && r.occluded_cycles == 0);
+}
+
+#[test]
+fn constant_jacobian_overshoots_on_the_large_displacement() {
+    let r = run(JacobianMode::Constant, 30.0, 0.7);
+    // ViSP 3.5 on the same scenario: the error grows first (peak 1.86 e0),
+    // then converges in 158 cycles; mean: 134 cycles, peak 1.06.
+    assert!((peak_ratio(&r) - 1.86).abs() < 0.02, "peak ratio {}", peak_ratio(&r));
+    assert!(r.converged && (156..=160).contains(&r.steps), "{} {:?}", r.steps, r.stop_reason);
+    let m = run(JacobianMode::Mean, 30.0, 0.7);
+    assert!(m.converged && (132..=136).contains(&m.steps), "mean {}", m.steps);
+    assert!((peak_ratio(&m) - 1.06).abs() < 0.02, "mean peak {}", peak_ratio(&m));
+}
+
+/// The paper's own constant Jacobian (L at s*, Theta at the start, screw in
+/// F_g^0): slower than the exact one on both displacements, and on the
+/// large one it loses the exponential decay (the paper's Figure 4).
+#[test]
+fn paper_constant_jacobian_converges_without_exponential_decay() {
+    for (angle, depth, exact_steps) in [(15.0, 0.35, 93), (30.0, 0.7, 103)] {
+        let r = run(JacobianMode::PaperConstant, angle, depth);
+        assert!(r.converged, "{angle} deg: {:?}", r.stop_reason);
+        assert!(r.steps > exact_steps, "{angle} deg: {} cycles", r.steps);
+        let ratios: Vec<f64> = r.error_norm_px.windows(2).map(|w| w[1] / w[0]).collect();
+        let spread = ratios.iter().cloned().fold(0.0, f64::max) - ratios.iter().cloned().fold(f64::INFINITY, f64::min);
+        assert!(spread > 0.02, "{angle} deg: ratio spread {spread}");
+    }
+}
+
+#[test]
+fn small_displacement_matches_visp_counts() {
+    let e = run(JacobianMode::Exact, 15.0, 0.35);
+    let c = run(JacobianMode::Constant, 15.0, 0.35);
+    assert!(e.converged && c.converged);
+    // ViSP: exact 93, constant 125.
+    assert!((90..=96).contains(&e.steps), "exact {}", e.steps);
+    assert!((123..=127).contains(&c.steps), "constant {}", c.steps);
+}
+
+fn assert_same_screws(a: &ServoRun, b: &ServoRun, what: &str) {
+    assert_eq!(a.steps, b.steps, "{what}");
+    for (x, y) in a.trace.iter().zip(&b.trace) {
+        for (u, v) in x.screw.iter().zip(&y.screw) {
+            assert!((u - v).abs() < 1e-9, "{what}: {u} vs {v}");
+        }
+    }
+}
+
+/// The controller never reads the camera's true extrinsics: perturbing
+/// them (and moving the scene rigidly with the camera, so the images stay
+/// the same) leaves every command unchanged, with the pose estimated from
+/// the image (the default) and, trivially, with the oracle.
+#[test]
+fn run_is_invariant_to_the_world_frame() {
+    let (start, s1, sp1) = scenario(30.0, 0.7);
+    let s1 = Sensor { noise: PixelNoise::new(0.3).unwrap(), ..s1 };
+    let shift = Isometry3::new(Vector3::new(0.4, -1.0, 0.3), Vector3::new(0.3, 0.2, -0.1));
+    let s2 = Sensor { camera: Camera { world_T_cam: shift * s1.camera.world_T_cam, ..s1.camera }, ..s1 };
+    let sp2 = Setpoint { pixels: sp1.pixels.clone(), world_T_goal: sp1.world_T_goal.map(|g| shift * g) };
+    let m = tetrahedron();
+    for pose in [PoseSource::Estimated, PoseSource::Oracle] {
+        for jacobian in [JacobianMode::Exact, JacobianMode::Constant, JacobianMode::PaperConstant] {
+            let st = ServoSettings { pose, jacobian, until_px: 1.0, max_steps: 200, ..Default::default() };
+            let r1 = free_run(start, &m, &[s1], &[sp1.clone()], vec![], &st, 3);
+            let r2 = free_run(shift * start, &m, &[s2], &[sp2.clone()], vec![], &st, 3);
+            assert!(r1.converged, "{pose:?} {jacobian:?}: {:?}", r1.stop_reason);
+            assert_same_screws(&r1, &r2, &format!("{pose:?} {jacobian:?}"));
+        }
+    }
+}
+
+/// In estimated mode the goal pose behind a set-point is truth the
+/// controller never reads: moving it (pixels unchanged) changes no command,
+/// only the metrics. Under the oracle the constant Jacobian reads it, and
+/// the commands change.
+#[test]
+fn the_goal_pose_is_read_only_by_the_oracle() {
+    let (start, s, sp) = scenario(30.0, 0.7);
+    let moved = Setpoint {
+        pixels: sp.pixels.clone(),
+        world_T_goal: sp.world_T_goal.map(|g| g * Isometry3::translation(0.0, 0.05, 0.0)),
+    };
+    let m = tetrahedron();
+    let est = ServoSettings { jacobian: JacobianMode::Constant, ..Default::default() };
+    let a = free_run(start, &m, &[s], &[sp.clone()], vec![], &est, 0);
+    let b = free_run(start, &m, &[s], &[moved.clone()], vec![], &est, 0);
+    assert_same_screws(&a, &b, "estimated");
+    assert!((b.position_error_mm.unwrap() - 50.0).abs() < 5.0, "{:?}", b.position_error_mm);
+    let oracle = ServoSettings { pose: PoseSource::Oracle, ..est };
+    let c = free_run(start, &m, &[s], &[sp], vec![], &oracle, 0);
+    let d = free_run(start, &m, &[s], &[moved], vec![], &oracle, 0);
+    assert!((c.trace[0].screw[1] - d.trace[0].screw[1]).abs() > 1e-6, "the oracle's goal did not matter");
+}
+
+/// Estimating the pose from the image loses nothing noise-free: the run
+/// is the oracle's, cycle for cycle.
+#[test]
+fn estimated_pose_matches_the_oracle_noise_free() {
+    let (start, s, sp) = scenario(30.0, 0.7);
+    let go = |pose| {
+        let st = ServoSettings { pose, ..Default::default() };
+        free_run(start, &tetrahedron(), &[s], &[sp.clone()], vec![], &st, 0)
+    };
+    let (a, b) = (go(PoseSource::Estimated), go(PoseSource::Oracle));
+    assert_eq!((a.steps, a.pose_failures), (b.steps, 0));
+    for (x, y) in a.error_norm_px.iter().zip(&b.error_norm_px) {
+        assert!((x - y).abs() < 1e-6, "{x} vs {y}");
+    }
+}
+
+fn side_camera() -> Sensor {
+    let side = Camera::look_at(
+        Intrinsics::new(700.0, 700.0, 320.0, 240.0, 640.0, 480.0).unwrap(),
+        &Point3::new(1.3, 0.2, 1.3),
+        &Point3::new(0.0, 0.0, 1.35),
+        &Vector3::y(),
+    )
+    .unwrap();
+    Sensor::new(side, PixelNoise::none())
+}
+
+/// Two cameras, rows stacked (least squares), each with its own Theta:
+/// converges in both images, and the stacked error decays like exp(-g t)
+/// as one camera's does. The paper's printed law (the sum of both
+/// pseudo-inverse terms) converges too, about twice as fast.
+#[test]
+fn two_cameras_stack_and_converge_in_both_images() {
+    let (start, s1, sp1) = scenario(30.0, 0.7);
+    let m = tetrahedron();
+    let s2 = side_camera();
+    let sp2 = Setpoint::from_goal(&s2, &m, sp1.world_T_goal.unwrap()).unwrap();
+    let r = free_run(start, &m, &[s1, s2], &[sp1.clone(), sp2.clone()], vec![], &ServoSettings::default(), 0);
+    assert!(r.converged, "{:?}", r.stop_reason);
+    let per = r.camera_final_error_px.clone().unwrap();
+    assert!(per.len() == 2 && per.iter().all(|e| *e < 0.5), "{per:?}");
+    for w in r.error_norm_px.windows(2) {
+        assert!((w[1] / w[0] - 0.95).abs() < 0.02);
+    }
+    let sum = ServoSettings { stacking: Stacking::Sum, ..Default::default() };
+    let q = free_run(start, &m, &[s1, s2], &[sp1.clone(), sp2], vec![], &sum, 0);
+    assert!(q.converged && q.steps < r.steps * 2 / 3, "sum: {} cycles against {}", q.steps, r.steps);
+    // Mismatched inputs are errors.
+    let mut world = World::new(vec![s1, s2], Body::Free(FreeGripper::new(start)), m.clone(), vec![]).unwrap();
+    let nominal = Nominal::exact(&world);
+    let bad = servo(&mut world, &nominal, &[sp1], &ServoSettings::default(), &mut rng(0));
+    assert!(matches!(bad, Err(SimError::Cameras { .. })));
+}
+
+/// A set-point that no rigid marker pose reproduces (each point pushed
+/// 2 px its own way) cannot be reached to 0.5 px: the controller fits a pose
+/// to it, reports the residual, and settles within until_px of it.
+#[test]
+fn inconsistent_setpoints_settle_at_their_residual() {
+    let (start, s, mut sp) = scenario(15.0, 0.35);
+    for (i, p) in sp.pixels.iter_mut().enumerate() {
+        *p += Vector2::new(if i % 2 == 0 { 2.0 } else { -2.0 }, if i < 2 { 2.0 } else { -2.0 });
+    }
+    let r = free_run(start, &tetrahedron(), &[s], &[sp], vec![], &ServoSettings::default(), 0);
+    assert_eq!(r.stop_reason, StopReason::Converged, "{:?}", r.stop_detail);
+    assert!(r.setpoint_residual_px > 1.0, "residual {}", r.setpoint_residual_px);
+    assert!(r.final_error_px > 1.0 && r.final_error_px <= r.setpoint_residual_px + 0.5);
+    // The residual is the floor: it lies below the final error by little.
+    assert!(r.final_error_px > r.setpoint_residual_px - 1e-6, "{} < {}", r.final_error_px, r.setpoint_residual_px);
+}
+
+#[test]
+fn misuse_is_an_error_and_outcomes_are_reasons() {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let m = tetrahedron();
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![]).unwrap();
+    let nominal = Nominal::exact(&world);
+    let bad = ServoSettings { gain: -1.0, ..Default::default() };
+    assert!(servo(&mut world, &nominal, &[sp.clone()], &bad, &mut rng(0)).is_err());
+    // A huge gain overshoots the markers out of the image.
+    let wild = ServoSettings { gain: 25.0, ..Default::default() };
+    let r = free_run(start, &m, &[sensor], &[sp.clone()], vec![], &wild, 0);
+    assert!(!r.converged, "{:?}", r.stop_reason);
+    let few = ServoSettings { max_steps: 3, ..Default::default() };
+    let r = free_run(start, &m, &[sensor], &[sp.clone()], vec![], &few, 0);
+    assert_eq!((r.stop_reason, r.steps, r.error_norm_px.len()), (StopReason::MaxSteps, 3, 4));
+    assert!(r.stop_detail.unwrap().contains("3 cycles"));
+}
+
+/// Markers outside the image at the start and markers behind the camera at
+/// the start follow one rule: the run stops at step 0 as features_lost,
+/// naming the markers.
+#[test]
+fn a_blind_start_stops_as_features_lost() {
+    let (_, sensor, sp) = scenario(30.0, 0.7);
+    let m = tetrahedron();
+    for (start, why) in [
+        (Isometry3::translation(2.0, 0.0, 1.0), "outside the image"),
+        (Isometry3::translation(0.0, 0.0, -1.0), "behind the camera"),
+    ] {
+        let r = free_run(start, &m, &[sensor], &[sp.clone()], vec![], &ServoSettings::default(), 0);
+        assert_eq!((r.stop_reason, r.steps, r.min_visible), (StopReason::FeaturesLost, 0, 0));
+        let detail = r.stop_detail.unwrap();
+        assert!(detail.contains("marker 0") && detail.contains(why) && detail.contains("cycle 0"), "{detail}");
+    }
+}
+
+/// Six markers; a ball between the camera and one marker hides it for the
+/// first part of the run: its rows drop, pose and law go on with five, and
+/// the run converges once it is back in sight.
+#[test]
+fn an_occluded_marker_drops_its_rows_and_the_run_converges() {
+    let h = 0.05;
+    let m = Markers::new(vec![
+        Point3::new(h, h, h),
+        Point3::new(h, -h, -h),
+        Point3::new(-h, h, -h),
+        Point3::new(-h, -h, h),
+        Point3::new(h, h, -h),
+        Point3::new(-h, -h, -h),
+    ])
+    .unwrap();
+    let (start, sensor, sp4) = scenario(15.0, 0.35);
+    let goal = sp4.world_T_goal.unwrap();
+    let sp = Setpoint::from_goal(&sensor, &m, goal).unwrap();
+    // A small ball on the line of sight of marker 0 at the start (the
+    // camera is at the origin), halfway to the camera.
+    let post_at = Point3::from((start * m.points()[0]).coords * 0.5);
+    let post = Obstacle::new(
+        "post",
+        Isometry3::translation(post_at.x, post_at.y, post_at.z),
+        ObstacleShape::Sphere { radius: 0.012 },
+    );
+    let r = free_run(start, &m, &[sensor], &[sp], vec![post], &ServoSettings::default(), 0);
+    assert!(r.converged, "{:?} {:?}", r.stop_reason, r.stop_detail);
+    assert!(r.occluded_cycles > 0 && r.min_visible == 5, "{} cycles, min {}", r.occluded_cycles, r.min_visible);
+    assert!(r.trace.iter().any(|t| t.visible == 5) && r.trace.last().unwrap().visible == 6);
+}
+
+/// A lens the controller does not model, focal lengths 15 % off, markers
+/// 1 mm off their model, 0.3 px noise and a cycle of latency: the exact law
+/// still settles on the set-point, and the gripper ends within a few mm of
+/// the goal (the set-point was taken through the same lens).
+#[test]
+fn the_exact_law_absorbs_the_error_models() {
+    let (start, sensor, _) = scenario(30.0, 0.7);
+    let sensor = Sensor {
+        distortion: Distortion::new(-0.15, 0.02).unwrap(),
+        noise: PixelNoise::new(0.3).unwrap(),
+        latency_cycles: 1,
+        ..sensor
+    };
+    let nominal_markers = tetrahedron();
+    let true_markers = nominal_markers.displaced(1.0, &mut rng(9)).unwrap();
+    let goal = Isometry3::from_parts(Vector3::new(0.0, 0.0, 1.0).into(), start.rotation);
+    let sp = Setpoint::from_goal(&sensor, &true_markers, goal).unwrap();
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), true_markers, vec![]).unwrap();
+    let k = Intrinsics { fx: 1500.0 * 1.15, fy: 1000.0 * 0.85, ..Intrinsics::PAPER };
+    let nominal = Nominal { markers: nominal_markers, intrinsics: vec![k], arm: None };
+    let r = servo(&mut world, &nominal, &[sp], &ServoSettings::default(), &mut rng(2)).unwrap();
+    assert!(r.converged, "{:?} {:?}", r.stop_reason, r.stop_detail);
+    assert!(r.position_error_mm.unwrap() < 10.0, "{:?} mm", r.position_error_mm);
+}
+
+/// What the controller computes depends on what it is given and nothing
+/// else: fed the images and encoders a world delivered (here recorded from
+/// a run with every error model on), a fresh controller issues the very
+/// same commands, with no world in sight.
+#[test]
+fn the_controller_is_a_function_of_its_observations() {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let sensor =
+        Sensor { noise: PixelNoise::new(0.4).unwrap(), distortion: Distortion::new(0.1, 0.0).unwrap(), ..sensor };
+    let m = tetrahedron();
+    let true_m = m.displaced(2.0, &mut rng(5)).unwrap();
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), true_m, vec![]).unwrap();
+    let settings = ServoSettings { max_steps: 30, ..Default::default() };
+    let setup = ControllerSetup {
+        markers: m.clone(),
+        cameras: vec![CameraSetup {
+            intrinsics: Intrinsics::PAPER,
+            setpoint: sp.pixels.clone(),
+            oracle_cam_T_goal: None,
+        }],
+        arm: None,
+    };
+    let mut r = rng(11);
+    world.begin(settings.dt());
+    world.observe(&mut r).unwrap();
+    let mut recorded = vec![world.delivered(0).clone()];
+    let mut live = Controller::new(&setup, &settings, &[world.delivered(0)], None).unwrap();
+    let mut screws: Vec<Vector6<f64>> = Vec::new();
+    for step in 0..30 {
+        if step > 0 {
+            world.observe(&mut r).unwrap();
+            recorded.push(world.delivered(0).clone());
+        }
+        live.assess(step, &[world.delivered(0)], None);
+        let Command::Screw { screw, frame } = live.command(&[world.delivered(0)], None, settings.dt()).unwrap() else {
+            panic!("a free gripper gets a screw")
+        };
+        screws.push(screw);
+        world.apply(Command::Screw { screw, frame }, settings.dt()).unwrap().unwrap();
+    }
+    let mut replay = Controller::new(&setup, &settings, &[&recorded[0]], None).unwrap();
+    for (step, (obs, screw)) in recorded.iter().zip(&screws).enumerate() {
+        replay.assess(step, &[obs], None);
+        let Command::Screw { screw: again, .. } = replay.command(&[obs], None, settings.dt()).unwrap() else {
+            panic!("a free gripper gets a screw")
+        };
+        assert_eq!(&again, screw, "cycle {step}");
+    }
+}
+
+mod arm {
+    use super::*;
+
+    pub(super) fn load(file: &str, tip: &str) -> Arc<RobotModel> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots");
+        Arc::new(RobotModel::from_urdf_file(dir.join(file), tip).unwrap())
+    }
+
+    pub(super) fn cube() -> Markers {
+        let h = 0.04;
+        Markers::new(vec![
+            Point3::new(h, h, h),
+            Point3::new(h, -h, -h),
+            Point3::new(-h, h, -h),
+            Point3::new(-h, -h, h),
+            Point3::new(h, h, -h),
+            Point3::new(-h, -h, -h),
+        ])
+        .unwrap()
+    }
+
+    pub(super) const UR5E_HOME: [f64; 6] = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0];
+
+    /// The marker cube sits 10 cm beyond the tool flange, clear of the wrist
+    /// links that would otherwise hide some of its markers.
+    pub(super) fn mount() -> Isometry3<f64> {
+        Isometry3::translation(0.0, 0.0, 0.1)
+    }
+
+    /// A camera watching a goal 10 cm and 15 deg from the arm's home tip pose.
+    fn setup(truth: &Arc<RobotModel>, home: &[f64], world_T_base: Isometry3<f64>) -> (World, Setpoint) {
+        let markers = cube();
+        let arm = WorldArm::new(truth.clone(), home, world_T_base, mount(), 0.0).unwrap();
+        let start = arm.world_T_grip();
+        let goal = Isometry3::from_parts(
+            (start.translation.vector + Vector3::new(0.08, -0.06, 0.05)).into(),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.25) * start.rotation,
+        );
+        let target = goal.translation.vector;
+        let eye = target + Vector3::new(0.9, 0.5, 0.4);
+        let camera = Camera::look_at(
+            Intrinsics::new(1000.0, 1000.0, 320.0, 240.0, 640.0, 480.0).unwrap(),
+            &eye.into(),
+            &target.into(),
+            &Vector3::z(),
+        )
+        .unwrap();
+        let sensor = Sensor::new(camera, PixelNoise::none());
+        let setpoint = Setpoint::from_goal(&sensor, &markers, goal).unwrap();
+        (World::new(vec![sensor], Body::Arm(Box::new(arm)), markers, vec![]).unwrap(), setpoint)
+    }
+
+    pub(super) fn nominal(world: &World, model: &Arc<RobotModel>) -> Nominal {
+        Nominal {
+            arm: Some(ArmSetup { model: model.clone(), tip_T_grip: mount(), base_obstacles: vec![] }),
+            ..Nominal::exact(world)
+        }
+    }
+
+    fn go(world: &mut World, model: &Arc<RobotModel>, sp: &Setpoint, st: &ServoSettings) -> ServoRun {
+        let nominal = nominal(world, model);
+        servo(world, &nominal, std::slice::from_ref(sp), st, &mut rng(0)).unwrap()
+    }
+
+    /// A UR5e servoed by a fixed camera converges, never leaving its limits.
+    #[test]
+    fn ur5e_converges_within_limits() {
+        let model = load("ur5e.urdf", "tool0");
+        let (mut world, sp) = setup(&model, &UR5E_HOME, Isometry3::identity());
+        let r = go(&mut world, &model, &sp, &ServoSettings::default());
+        let hidden: Vec<String> = world.delivered(0).visibility.iter().map(|v| world.visibility_name(*v)).collect();
+        assert!(r.converged, "{:?} {:?} after {}; {hidden:?}", r.stop_reason, r.stop_detail, r.steps);
+        assert_eq!(r.limit_violations, Some(0));
+        assert!(r.position_error_mm.unwrap() < 3.0, "{:?}", r.position_error_mm);
+        // Joint-space Euler integration keeps the decay close to exponential.
+        let ratios: Vec<f64> = r.error_norm_px.windows(2).map(|w| w[1] / w[0]).collect();
+        assert!(ratios.iter().all(|x| (x - 0.95).abs() < 0.03), "{ratios:?}");
+    }
+
+    /// The camera-to-base transform is never given to the controller: move
+    /// the robot's base and the camera together in the world and every
+    /// command is the same.
+    #[test]
+    fn commands_do_not_depend_on_the_base_or_camera_placement() {
+        let model = load("panda.urdf", "panda_hand_tcp");
+        let home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+        let (mut w1, sp1) = setup(&model, &home, Isometry3::identity());
+        let shift = Isometry3::new(Vector3::new(1.0, 2.0, -0.5), Vector3::new(0.1, -0.3, 0.7));
+        let (w2_probe, _) = setup(&model, &home, shift);
+        let s1 = w1.sensors()[0];
+        let s2 = Sensor { camera: Camera { world_T_cam: shift * s1.camera.world_T_cam, ..s1.camera }, ..s1 };
+        let Body::Arm(arm2) = w2_probe.into_body() else { unreachable!() };
+        let mut w2 = World::new(vec![s2], Body::Arm(arm2), cube(), vec![]).unwrap();
+        let sp2 = Setpoint { pixels: sp1.pixels.clone(), world_T_goal: sp1.world_T_goal.map(|g| shift * g) };
+        let st = ServoSettings::default();
+        let r1 = go(&mut w1, &model, &sp1, &st);
+        let r2 = go(&mut w2, &model, &sp2, &st);
+        assert!(r1.converged);
+        assert_same_screws(&r1, &r2, "shifted base and camera");
+        assert_eq!(r1.joints.as_ref().map(|q| q.len()), Some(7));
+    }
+
+    /// The world's arm has a kinematic error (1 deg joint offsets, 2 mm and
+    /// 0.5 deg link errors) the controller does not know; its base is placed
+    /// so that the true start pose is the error-free one's. The first image,
+    /// hence the first command, is then the same; later ones differ (the
+    /// true arm moves otherwise than the model says), and the closed loop
+    /// still brings the gripper onto the set-point.
+    #[test]
+    fn kinematic_error_changes_commands_only_through_the_images() {
+        let model = load("ur5e.urdf", "tool0");
+        let error = KinematicError { joint_offset_deg: 1.0, link_mm: 2.0, link_deg: 0.5 };
+        let truth = Arc::new(model.with_kinematic_error(&error, &mut rng(3)).unwrap());
+        let base = model.fk(&UR5E_HOME).unwrap() * truth.fk(&UR5E_HOME).unwrap().inverse();
+        let (mut exact_world, sp) = setup(&model, &UR5E_HOME, Isometry3::identity());
+        let (probe, _) = setup(&truth, &UR5E_HOME, base);
+        let Body::Arm(true_arm) = probe.into_body() else { unreachable!() };
+        let mut off_world = World::new(exact_world.sensors().to_vec(), Body::Arm(true_arm), cube(), vec![]).unwrap();
+        let st = ServoSettings::default();
+        let a = go(&mut exact_world, &model, &sp, &st);
+        let b = go(&mut off_world, &model, &sp, &st);
+        for (x, y) in a.trace[0].screw.iter().zip(&b.trace[0].screw) {
+            assert!((x - y).abs() < 1e-9, "first command {x} vs {y}");
+        }
+        let later = a.trace[20].screw.iter().zip(&b.trace[20].screw).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        assert!(later > 1e-6, "the kinematic error changed nothing");
+        assert!(b.converged && b.position_error_mm.unwrap() < 3.0, "{:?} {:?}", b.stop_reason, b.position_error_mm);
+    }
+
+    /// The control loop allocates nothing per cycle: a run of 200 cycles
+    /// makes as many allocations as one of 20 (only the setup allocates),
+    /// for the free gripper and for an arm, with the pose estimated.
+    #[test]
+    fn the_loop_does_not_allocate_per_cycle() {
+        let count = |steps: usize, arm_plant: bool| {
+            let st = ServoSettings { until_px: 1e-9, max_steps: steps, gain: 0.05, ..Default::default() };
+            let model = load("ur5e.urdf", "tool0");
+            let (world, sp) = setup(&model, &UR5E_HOME, Isometry3::identity());
+            let mut world = if arm_plant {
+                world
+            } else {
+                let start = world.world_T_grip();
+                World::new(world.sensors().to_vec(), Body::Free(FreeGripper::new(start)), cube(), vec![]).unwrap()
+            };
+            let nominal = if arm_plant { nominal(&world, &model) } else { Nominal::exact(&world) };
+            let mut r = rng(0);
+            let before = crate::testing::allocations();
+            let run = servo(&mut world, &nominal, std::slice::from_ref(&sp), &st, &mut r).unwrap();
+            assert_eq!(run.steps, steps, "{:?}", run.stop_reason);
+            crate::testing::allocations() - before
+        };
+        for arm_plant in [false, true] {
+            assert_eq!(count(20, arm_plant), count(200, arm_plant), "arm: {arm_plant}");
+        }
+    }
+
+    /// Tight velocity limits bind the QP: still converges, slower.
+    #[test]
+    fn binding_velocity_limits_converge_slower() {
+        let base = load("ur5e.urdf", "tool0");
+        let (mut world, sp) = setup(&base, &UR5E_HOME, Isometry3::identity());
+        let free = go(&mut world, &base, &sp, &ServoSettings::default());
+        let mut slow_model = RobotModel::clone(&base);
+        slow_model.set_velocity_limits(&[0.01; 6]).unwrap();
+        let slow_model = Arc::new(slow_model);
+        let (mut world, sp) = setup(&slow_model, &UR5E_HOME, Isometry3::identity());
+        let st = ServoSettings { max_steps: 2000, ..Default::default() };
+        let slow = go(&mut world, &slow_model, &sp, &st);
+        assert!(slow.converged, "{:?}", slow.stop_reason);
+        assert!(slow.steps > free.steps, "{} vs {}", slow.steps, free.steps);
+        assert!(slow.bound_cycles.unwrap() > 0);
+        assert_eq!(slow.limit_violations, Some(0));
+    }
+}

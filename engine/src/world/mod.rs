@@ -1,0 +1,333 @@
+//! The world: the truth of a simulated robot cell.
+//!
+//! A [`World`] owns everything a real controller cannot know: the plant's
+//! state (a [`FreeGripper`] or a [`WorldArm`] with its *true* kinematics),
+//! the markers' true geometry, each camera's true intrinsics, pose, lens
+//! distortion, noise and latency ([`Sensor`]), and the obstacles. Each cycle
+//! it renders an [`Observation`] per camera and executes a [`Command`]; that
+//! is all the controller ([`crate::controller`]) ever exchanges with it.
+//!
+//! ## Rendering, per camera and marker `j`
+//!
+//! ```text
+//! p_cam  = cam_T_world world_T_grip B_j         true pose, true marker
+//! behind:   z <= MIN_DEPTH                       -> BehindCamera
+//! pixel  = distort(K, p_cam) + noise             radial k1, k2; Gaussian sigma
+//! outside:  pixel not in [0, w) x [0, h)         -> OutsideImage
+//! hidden:   segment camera centre -> marker hits an obstacle or an arm link
+//!           (parry ray casts, stopped 2 mm short of the marker; the links
+//!           rigidly attached to the tip, which carry the markers, excluded)
+//!                                                -> Occluded
+//! ```
+//!
+//! ## Latency
+//!
+//! A camera with `latency_cycles = L` delivers, at cycle `k`, the image it
+//! took at cycle `max(k - L, 0)` (stamped with that time): the paper's loop
+//! with `L = 1` servos on the image of the previous cycle. Joint encoders
+//! have no latency.
+
+mod arm;
+
+pub use arm::WorldArm;
+
+use crate::camera::{Camera, CameraError, Distortion, PixelNoise, MIN_DEPTH};
+use crate::collision::{line_of_sight_blocker, Obstacle};
+use crate::markers::Markers;
+use crate::se3;
+use crate::signals::{Command, Observation, Occluder, ScrewFrame, Stop, Visibility};
+use nalgebra::{Isometry3, Point3, Vector2, Vector6};
+use rand::Rng;
+
+/// A line of sight stops this far short of the marker (m), so the surface
+/// the marker sits on does not hide it.
+const SIGHT_CLEARANCE: f64 = 2e-3;
+
+/// Most cycles of latency a camera may have.
+pub const MAX_LATENCY: usize = 100;
+
+/// Errors that stop a world from being built or stepped (misuse).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WorldError {
+    #[error("latency of {cycles} cycles is more than {max}")]
+    Latency { cycles: usize, max: usize },
+    #[error("a world needs at least one camera")]
+    NoCamera,
+    #[error("{0}")]
+    Command(&'static str),
+    #[error("{0}")]
+    Start(String),
+    #[error("line-of-sight check: {0}")]
+    Occlusion(String),
+}
+
+/// A camera as the world has it: true intrinsics and pose, the lens's radial
+/// distortion, the noise of its image points, and its latency.
+#[derive(Debug, Clone, Copy)]
+pub struct Sensor {
+    pub camera: Camera,
+    pub distortion: Distortion,
+    pub noise: PixelNoise,
+    /// Cycles between taking an image and delivering it (default 0).
+    pub latency_cycles: usize,
+}
+
+impl Sensor {
+    /// A pinhole camera with `noise`, no distortion, no latency.
+    pub fn new(camera: Camera, noise: PixelNoise) -> Self {
+        Sensor { camera, distortion: Distortion::default(), noise, latency_cycles: 0 }
+    }
+
+    /// The noise-free pixel of a camera-frame point, through the lens.
+    #[inline]
+    pub fn project_cam(&self, p_cam: &Point3<f64>) -> Result<Vector2<f64>, CameraError> {
+        self.distortion.project(&self.camera.intrinsics, p_cam)
+    }
+
+    /// The noise-free pixel of a world point, through the lens.
+    #[inline]
+    pub fn project_world(&self, p_world: &Point3<f64>) -> Result<Vector2<f64>, CameraError> {
+        self.project_cam(&self.camera.world_T_cam.inverse_transform_point(p_world))
+    }
+}
+
+/// A free-flying gripper: its pose integrates the commanded screw exactly,
+/// `g0_T_g(t + dt) = exp(T_g dt) g0_T_g(t)` (a constant screw over the cycle,
+/// expressed in the fixed frame `F_g^0`), or `g0_T_g(t) exp(V dt)` for a body
+/// screw in the current frame.
+#[derive(Debug, Clone)]
+pub struct FreeGripper {
+    world_T_grip: Isometry3<f64>,
+    world_T_grip0: Isometry3<f64>,
+    grip0_T_grip: Isometry3<f64>,
+}
+
+impl FreeGripper {
+    pub fn new(world_T_grip: Isometry3<f64>) -> Self {
+        FreeGripper { world_T_grip, world_T_grip0: world_T_grip, grip0_T_grip: Isometry3::identity() }
+    }
+
+    pub fn world_T_grip(&self) -> Isometry3<f64> {
+        self.world_T_grip
+    }
+
+    fn begin(&mut self) {
+        self.world_T_grip0 = self.world_T_grip;
+        self.grip0_T_grip = Isometry3::identity();
+    }
+
+    fn apply(&mut self, V: &Vector6<f64>, frame: ScrewFrame, dt: f64) {
+        let step = se3::exp(&(V * dt));
+        self.grip0_T_grip = match frame {
+            ScrewFrame::Initial => step * self.grip0_T_grip,
+            ScrewFrame::Current => self.grip0_T_grip * step,
+        };
+        self.world_T_grip = self.world_T_grip0 * self.grip0_T_grip;
+    }
+}
+
+/// What carries the markers.
+#[derive(Debug)]
+pub enum Body {
+    Free(FreeGripper),
+    Arm(Box<WorldArm>),
+}
+
+/// The truth of one scene, stepped by the loop in [`crate::sim`].
+#[derive(Debug)]
+pub struct World {
+    sensors: Vec<Sensor>,
+    body: Body,
+    markers: Markers,
+    obstacles: Vec<Obstacle>,
+    oracle: bool,
+    /// `history[slot][camera]`: the images of the last `max latency + 1`
+    /// cycles, cycle `k` in slot `k % history.len()`.
+    history: Vec<Vec<Observation>>,
+    step: usize,
+    dt: f64,
+}
+
+impl World {
+    /// A world of `sensors` watching the true `markers` on `body`, among
+    /// `obstacles` (which hide markers and, for an arm, stop it on contact).
+    /// Errors for an arm that touches an obstacle at the start (naming the
+    /// link and the obstacle) or whose link shapes cannot be built.
+    pub fn new(
+        sensors: Vec<Sensor>,
+        body: Body,
+        markers: Markers,
+        obstacles: Vec<Obstacle>,
+    ) -> Result<Self, WorldError> {
+        let body = match body {
+            Body::Arm(a) => Body::Arm(Box::new(a.with_obstacles(&obstacles).map_err(WorldError::Start)?)),
+            free => free,
+        };
+        if sensors.is_empty() {
+            return Err(WorldError::NoCamera);
+        }
+        let max_latency = sensors.iter().map(|s| s.latency_cycles).max().unwrap_or(0);
+        if max_latency > MAX_LATENCY {
+            return Err(WorldError::Latency { cycles: max_latency, max: MAX_LATENCY });
+        }
+        let n = markers.len();
+        let history = vec![vec![Observation::new(n); sensors.len()]; max_latency + 1];
+        Ok(World { sensors, body, markers, obstacles, oracle: false, history, step: 0, dt: 0.1 })
+    }
+
+    /// Fills [`Observation::oracle_cam_T_grip`] with the truth (comparison
+    /// studies of `pose: oracle` only).
+    pub fn set_oracle(&mut self, on: bool) {
+        self.oracle = on;
+    }
+
+    pub fn sensors(&self) -> &[Sensor] {
+        &self.sensors
+    }
+
+    pub fn markers(&self) -> &Markers {
+        &self.markers
+    }
+
+    pub fn body(&self) -> &Body {
+        &self.body
+    }
+
+    pub fn into_body(self) -> Body {
+        self.body
+    }
+
+    /// The gripper's true pose.
+    pub fn world_T_grip(&self) -> Isometry3<f64> {
+        match &self.body {
+            Body::Free(g) => g.world_T_grip(),
+            Body::Arm(a) => a.world_T_grip(),
+        }
+    }
+
+    /// The joint encoders (arms), exact and without latency.
+    pub fn joints(&self) -> Option<&[f64]> {
+        match &self.body {
+            Body::Free(_) => None,
+            Body::Arm(a) => Some(a.q()),
+        }
+    }
+
+    /// Starts a run of cycles of `dt` seconds: `F_g^0` is the current pose.
+    pub fn begin(&mut self, dt: f64) {
+        self.step = 0;
+        self.dt = dt;
+        match &mut self.body {
+            Body::Free(g) => g.begin(),
+            Body::Arm(a) => a.begin(),
+        }
+    }
+
+    /// Takes this cycle's image in every camera (read them with
+    /// [`World::delivered`]). Draws the noise from `rng`.
+    pub fn observe<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), WorldError> {
+        let now = self.step % self.history.len();
+        let world_T_grip = self.world_T_grip();
+        let t_s = self.step as f64 * self.dt;
+        for c in 0..self.sensors.len() {
+            let mut image = std::mem::replace(&mut self.history[now][c], Observation::new(0));
+            let rendered = self.render(c, &world_T_grip, t_s, rng, &mut image);
+            self.history[now][c] = image;
+            rendered?;
+        }
+        self.step += 1;
+        Ok(())
+    }
+
+    /// What camera `c` delivers after the last [`World::observe`]: the image
+    /// taken `latency_cycles` cycles before (or the first one).
+    pub fn delivered(&self, c: usize) -> &Observation {
+        let taken = self.step.saturating_sub(1).saturating_sub(self.sensors[c].latency_cycles);
+        &self.history[taken % self.history.len()][c]
+    }
+
+    /// Renders camera `c`'s image of the markers (module doc).
+    fn render<R: Rng + ?Sized>(
+        &self,
+        c: usize,
+        world_T_grip: &Isometry3<f64>,
+        t_s: f64,
+        rng: &mut R,
+        image: &mut Observation,
+    ) -> Result<(), WorldError> {
+        let sensor = &self.sensors[c];
+        let cam_T_world = sensor.camera.world_T_cam.inverse();
+        let centre = Point3::from(sensor.camera.world_T_cam.translation.vector);
+        let arm = match &self.body {
+            Body::Arm(a) => a.sight_model(),
+            Body::Free(_) => None,
+        };
+        image.t_s = t_s;
+        image.oracle_cam_T_grip = self.oracle.then(|| cam_T_world * world_T_grip);
+        for (j, m) in self.markers.points().iter().enumerate() {
+            let p_world = world_T_grip * m;
+            let p_cam = cam_T_world * p_world;
+            if !(p_cam.z > MIN_DEPTH) {
+                image.pixels[j] = Vector2::new(f64::NAN, f64::NAN);
+                image.visibility[j] = Visibility::BehindCamera;
+                continue;
+            }
+            let mut px = sensor.project_cam(&p_cam).expect("depth checked");
+            sensor.noise.apply(rng, &mut px);
+            image.pixels[j] = px;
+            image.visibility[j] = if !sensor.camera.intrinsics.contains(&px) {
+                Visibility::OutsideImage
+            } else {
+                let (shapes, skip_from) = match &arm {
+                    Some((model, kin, base, hand)) => (Some((*model, *kin, *base)), *hand),
+                    None => (None, usize::MAX),
+                };
+                match line_of_sight_blocker(shapes, &self.obstacles, &centre, &p_world, SIGHT_CLEARANCE, |link| {
+                    link >= skip_from
+                }) {
+                    Ok(None) => Visibility::Visible,
+                    Ok(Some(o)) => Visibility::Occluded(o),
+                    Err(e) => return Err(WorldError::Occlusion(e.to_string())),
+                }
+            };
+        }
+        Ok(())
+    }
+
+    /// Executes a command for one cycle. A free gripper takes a screw, an
+    /// arm joint rates.
+    pub fn apply(&mut self, command: Command<'_>, dt: f64) -> Result<Result<(), Stop>, WorldError> {
+        match (&mut self.body, command) {
+            (Body::Free(g), Command::Screw { screw, frame }) => {
+                g.apply(&screw, frame, dt);
+                Ok(Ok(()))
+            }
+            (Body::Arm(a), Command::JointRates(qd)) => Ok(a.apply_rates(qd, dt, &self.obstacles)),
+            (Body::Free(_), Command::JointRates(_)) => Err(WorldError::Command("a free gripper takes a screw")),
+            (Body::Arm(_), Command::Screw { .. }) => Err(WorldError::Command("an arm takes joint rates")),
+        }
+    }
+
+    /// A name for people: "obstacle 'post'", "link 'wrist_2_link'".
+    pub fn occluder_name(&self, o: Occluder) -> String {
+        match o {
+            Occluder::Obstacle(i) => {
+                format!("obstacle '{}'", self.obstacles.get(i).map_or("?", |o| o.name.as_str()))
+            }
+            Occluder::Link(i) => match &self.body {
+                Body::Arm(a) => format!("link '{}'", a.link_name(i)),
+                Body::Free(_) => "a link".to_string(),
+            },
+        }
+    }
+
+    /// Why marker `j` is not visible, for people.
+    pub fn visibility_name(&self, v: Visibility) -> String {
+        match v {
+            Visibility::Visible => "visible".into(),
+            Visibility::OutsideImage => "outside the image".into(),
+            Visibility::BehindCamera => "behind the camera".into(),
+            Visibility::Occluded(o) => format!("hidden by {}", self.occluder_name(o)),
+        }
+    }
+}
