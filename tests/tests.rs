@@ -165,6 +165,27 @@ fn features_leaving_the_image_stop_the_run() {
     assert_eq!(json(&o)["runs"][0]["converged"], false);
 }
 
+/// Issue 8: the occlusion script's JSON shows the cycles run with fewer
+/// markers, and the robustness script settles with every error model on.
+#[test]
+fn occlusion_and_robustness_report_in_json() {
+    let v = json(&vgrasp(&["run", "scripts/occlusion.rhai", "--json"]));
+    let hidden = &v["runs"][1];
+    assert_eq!(hidden["converged"], true);
+    assert_eq!(hidden["min_visible"], 5);
+    assert!(hidden["occluded_cycles"].as_u64().unwrap() > 0);
+    assert_eq!(v["runs"][0]["occluded_cycles"], 0);
+    let o = vgrasp(&["run", "scripts/robustness.rhai", "--json", "--seed", "3"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run = &json(&o)["runs"][0];
+    assert_eq!(run["converged"], true);
+    assert!(run["position_error_mm"].as_f64().unwrap() < 10.0);
+    // The set-point is taken through the true lens and fitted with the wrong
+    // intrinsics: a residual, which the settling rule must not mistake for
+    // the floor (the run goes on until the error stops falling).
+    assert!(run["setpoint_residual_px"].as_f64().unwrap() > 0.0);
+}
+
 #[test]
 fn plot_and_trace_are_written() {
     let dir = scratch("plot");
@@ -185,7 +206,7 @@ fn plot_and_trace_are_written() {
     assert!(text.matches("<polyline").count() + text.matches("<path").count() >= 3, "no curves");
     let trace = std::fs::read_to_string(&csv).unwrap();
     assert!(trace.starts_with("run,label,step,t_s,error_px"));
-    // One row per cycle, per run: 104 + 154 + 135 rows.
+    // One row per cycle, per run (cycles + 1 each).
     let v = json(&vgrasp(&["run", "scripts/paper/large_displacement.rhai", "--json"]));
     let rows: usize = v["runs"].as_array().unwrap().iter().map(|r| r["error_norm_px"].as_array().unwrap().len()).sum();
     assert_eq!(trace.lines().count(), rows + 1);

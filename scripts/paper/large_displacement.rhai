@@ -26,10 +26,14 @@ let opts = #{ gain: 0.5, rate_hz: 10.0, until_px: 0.5, max_steps: 400, pose: "es
 let exact = servo(hand, cam, target, opts + #{ jacobian: "exact", label: "exact" });
 let constant = servo(hand, cam, target, opts + #{ jacobian: "constant", label: "constant" });
 let mean = servo(hand, cam, target, opts + #{ jacobian: "mean", label: "mean" });
+// The paper's own constant Jacobian: L at the set-point, Theta at the start,
+// the screw in the initial gripper frame.
+let paper = servo(hand, cam, target, opts + #{ jacobian: "paper_constant", label: "paper_constant" });
 
 print(exact);
 print(constant);
 print(mean);
+print(paper);
 
 // What we observe (and ViSP agrees): the exact Jacobian decays
 // exponentially, 0.95 per cycle, to 0.5 px in about 103 cycles.
@@ -42,3 +46,6 @@ assert(constant.peak_error_px > 1.8 * constant.initial_error_px, "constant: no o
 assert(constant.converged && constant.steps >= 156 && constant.steps <= 160, "constant took " + constant.steps);
 // The mean Jacobian lies in between.
 assert(mean.converged && mean.steps > exact.steps && mean.steps < constant.steps, "mean took " + mean.steps);
+// The paper's constant Jacobian converges too, in 153 cycles here, slower
+// than the exact one.
+assert(paper.converged && paper.steps >= 151 && paper.steps <= 155, "paper_constant took " + paper.steps);

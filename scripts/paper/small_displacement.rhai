@@ -38,10 +38,14 @@ let opts = #{ gain: 0.5, rate_hz: 10.0, until_px: 0.5, max_steps: 400, pose: "es
 let exact = servo(hand, cam, target, opts + #{ jacobian: "exact", label: "exact" });
 let constant = servo(hand, cam, target, opts + #{ jacobian: "constant", label: "constant" });
 let mean = servo(hand, cam, target, opts + #{ jacobian: "mean", label: "mean" });
+// The paper's own constant Jacobian: L at the set-point, Theta at the start,
+// the screw in the initial gripper frame.
+let paper = servo(hand, cam, target, opts + #{ jacobian: "paper_constant", label: "paper_constant" });
 
 print(exact);
 print(constant);
 print(mean);
+print(paper);
 
 // What we observe (ViSP agrees: exact 93 cycles, constant 125): the exact
 // Jacobian decays exponentially, 0.95 per cycle, to 0.5 px in 93 cycles.
@@ -53,3 +57,6 @@ assert(constant.converged && constant.steps >= 123 && constant.steps <= 127, "co
 assert(ratio_spread(exact.error_norm_px) < 0.01, "exact is not exponential");
 assert(ratio_spread(constant.error_norm_px) > 0.03, "constant looks exponential");
 assert(mean.converged && mean.steps > exact.steps && mean.steps < constant.steps, "mean took " + mean.steps);
+// The paper's constant Jacobian converges too, in 123 cycles here, slower
+// than the exact one.
+assert(paper.converged && paper.steps >= 121 && paper.steps <= 125, "paper_constant took " + paper.steps);
