@@ -23,6 +23,19 @@ fn tetrahedron() -> Markers {
         .unwrap()
 }
 
+/// Six corners of a cube of half-side `h` (the tetrahedron and two more).
+fn six_markers(h: f64) -> Markers {
+    Markers::new(vec![
+        Point3::new(h, h, h),
+        Point3::new(h, -h, -h),
+        Point3::new(-h, h, -h),
+        Point3::new(-h, -h, h),
+        Point3::new(h, h, -h),
+        Point3::new(-h, -h, -h),
+    ])
+    .unwrap()
+}
+
 /// ARCHITECTURE.md's cross-check scenario: tetrahedron on a 10 cm cube,
 /// goal at 1 m, start rotated `angle_deg` about (1,1,1) and `depth` further away.
 fn scenario(angle_deg: f64, depth: f64) -> (Isometry3<f64>, Sensor, Setpoint) {
@@ -291,16 +304,7 @@ fn a_blind_start_stops_as_features_lost() {
 /// the run converges once it is back in sight.
 #[test]
 fn an_occluded_marker_drops_its_rows_and_the_run_converges() {
-    let h = 0.05;
-    let m = Markers::new(vec![
-        Point3::new(h, h, h),
-        Point3::new(h, -h, -h),
-        Point3::new(-h, h, -h),
-        Point3::new(-h, -h, h),
-        Point3::new(h, h, -h),
-        Point3::new(-h, -h, -h),
-    ])
-    .unwrap();
+    let m = six_markers(0.05);
     let (start, sensor, sp4) = scenario(15.0, 0.35);
     let goal = sp4.world_T_goal.unwrap();
     let sp = Setpoint::from_goal(&sensor, &m, goal).unwrap();
@@ -402,16 +406,7 @@ mod arm {
     }
 
     pub(super) fn cube() -> Markers {
-        let h = 0.04;
-        Markers::new(vec![
-            Point3::new(h, h, h),
-            Point3::new(h, -h, -h),
-            Point3::new(-h, h, -h),
-            Point3::new(-h, -h, h),
-            Point3::new(h, h, -h),
-            Point3::new(-h, -h, -h),
-        ])
-        .unwrap()
+        six_markers(0.04)
     }
 
     pub(super) const UR5E_HOME: [f64; 6] = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0];
