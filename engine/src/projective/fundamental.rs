@@ -13,7 +13,7 @@
 //!   (`U, V` rotations updated by `exp([w]x)`, 7 dof).
 //! * Canonical pair: `P = [I | 0]`, `P' = [[e']x F | e']`, `F^T e' = 0`.
 
-use super::linalg::{levenberg_marquardt, symmetric_eigen, unique_null_space};
+use super::linalg::{levenberg_marquardt, svd, unique_null_space};
 use super::normalise::{apply_2d, hartley_2d};
 use super::{check_matches, finite2, ProjectiveCamera, ProjectiveError};
 use crate::se3::skew;
@@ -144,15 +144,23 @@ pub fn refine_fundamental_sampson(
 }
 
 /// `F (I - v3 v3^T)`: the closest rank-2 matrix.
+/// The nearest rank-2 matrix in the Frobenius norm: `U diag(s1, s2, 0) V^T`.
 fn enforce_rank2(f: &Matrix3<f64>) -> Matrix3<f64> {
-    let (_, v) = eig3(&(f.transpose() * f));
-    let v3 = v.column(0).into_owned();
-    f * (Matrix3::identity() - v3 * v3.transpose())
+    match svd3(f) {
+        Some((u, s, v)) => u * Matrix3::from_diagonal(&Vector3::new(s[0], s[1], 0.0)) * v.transpose(),
+        None => *f,
+    }
 }
 
-fn eig3(m: &Matrix3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
-    let (l, v) = symmetric_eigen(&DMatrix::from_column_slice(3, 3, m.as_slice()));
-    (Vector3::from_column_slice(l.as_slice()), Matrix3::from_column_slice(v.as_slice()))
+/// `F = U diag(s) V^T` (faer's SVD), singular values descending; `None` for
+/// a non-finite `F`.
+fn svd3(f: &Matrix3<f64>) -> Option<(Matrix3<f64>, Vector3<f64>, Matrix3<f64>)> {
+    let (u, s, v) = svd(&DMatrix::from_column_slice(3, 3, f.as_slice()))?;
+    Some((
+        Matrix3::from_column_slice(u.as_slice()),
+        Vector3::from_column_slice(s.as_slice()),
+        Matrix3::from_column_slice(v.as_slice()),
+    ))
 }
 
 /// The state of the minimal parametrisation `F = U diag(1, s, 0) V^T`.
@@ -164,17 +172,16 @@ struct Rank2 {
 }
 
 impl Rank2 {
-    /// From a rank-2 `F`, by the eigen-decomposition of `F^T F`.
+    /// From a rank-2 `F`, by its SVD (the third columns made right-handed:
+    /// the third singular value is zero, so they are free).
     fn new(f: &Matrix3<f64>) -> Option<Rank2> {
-        let (l, v) = eig3(&(f.transpose() * f));
-        let (s1, s2) = (l[2].max(0.0).sqrt(), l[1].max(0.0).sqrt());
+        let (u, s, v) = svd3(f)?;
+        let (s1, s2) = (s[0], s[1]);
         if !(s2 > 1e-300 && s1 > 0.0) {
             return None;
         }
-        let v1 = v.column(2).into_owned();
-        let v2 = v.column(1).into_owned();
-        let u1 = f * v1 / s1;
-        let u2 = (f * v2 / s2).normalize();
+        let (v1, v2) = (v.column(0).into_owned(), v.column(1).into_owned());
+        let (u1, u2) = (u.column(0).into_owned(), u.column(1).into_owned());
         let u3 = u1.cross(&u2);
         let v3 = v1.cross(&v2);
         Some(Rank2 { u: Matrix3::from_columns(&[u1, u2, u3]), v: Matrix3::from_columns(&[v1, v2, v3]), s: s2 / s1 })
@@ -209,9 +216,10 @@ fn refine(
 /// The epipoles `(e, e')`: `F e = 0`, `F^T e' = 0`, unit norm (right and left
 /// null vectors of `F`).
 pub fn epipoles(f: &Matrix3<f64>) -> (Vector3<f64>, Vector3<f64>) {
-    let (_, v) = eig3(&(f.transpose() * f));
-    let (_, w) = eig3(&(f * f.transpose()));
-    (v.column(0).into_owned(), w.column(0).into_owned())
+    match svd3(f) {
+        Some((u, _, v)) => (v.column(2).into_owned(), u.column(2).into_owned()),
+        None => (Vector3::repeat(f64::NAN), Vector3::repeat(f64::NAN)),
+    }
 }
 
 /// The canonical camera pair of `F` (Hartley 1994): `P = [I | 0]`,
@@ -222,8 +230,8 @@ pub fn canonical_cameras(f: &Matrix3<f64>) -> Result<[ProjectiveCamera; 2], Proj
     if !f.iter().all(|c| c.is_finite()) {
         return Err(ProjectiveError::NonFinite { what: "canonical cameras", index: 0 });
     }
-    let (l, _) = eig3(&(f.transpose() * f));
-    if !(l[1] > 1e-20 * l[2]) {
+    let rank2 = svd3(f).is_some_and(|(_, s, _)| s[1] > 1e-10 * s[0]);
+    if !rank2 {
         return Err(ProjectiveError::Degenerate { what: "canonical cameras", why: "F has rank < 2" });
     }
     let (_, ep) = epipoles(f);
@@ -254,8 +262,8 @@ mod tests {
                 let e = xp.push(1.0).dot(&fx) / (xp.push(1.0).norm() * fx.norm());
                 assert!(e.abs() < 1e-10, "epipolar residual {e}");
             }
-            let (ls, _) = eig3(&(f.transpose() * f));
-            assert!(ls[0].abs() < 1e-8 * ls[1], "rank 2: {ls}");
+            let (_, sv, _) = svd3(&f).unwrap();
+            assert!(sv[2] < 1e-14 * sv[0], "rank 2: {sv}");
             // Against the true F of the simulated cameras (an independent
             // reference: F = [e']x P' P^+ from the Euclidean cameras).
             let f_true = lab.true_f();
@@ -281,8 +289,8 @@ mod tests {
             let est = estimate_fundamental(l, r, 30).unwrap();
             assert!(est.sampson_refined < est.sampson_linear, "{est:?}");
             assert!((sampson_cost(&est.f, l, r) - est.sampson_refined).abs() < 1e-9 * est.sampson_refined);
-            let (ls, _) = eig3(&(est.f.transpose() * est.f));
-            assert!(ls[0].abs() < 1e-8 * ls[1], "refined F keeps rank 2: {ls}");
+            let (_, sv, _) = svd3(&est.f).unwrap();
+            assert!(sv[2] < 1e-14 * sv[0], "refined F keeps rank 2: {sv}");
             let f8 = fundamental_8point(l, r).unwrap();
             let refined = refine_fundamental_sampson(&f8, l, r, 30).unwrap();
             assert!(refined.final_cost < refined.initial_cost);

@@ -16,7 +16,7 @@
 //!   `H_n` minimising the reprojection error in the target rig's images,
 //!   `sum_i sum_c |pi(P^y_c H A^x_i) - a^y_ci|^2`, target cameras fixed.
 
-use super::linalg::{levenberg_marquardt, symmetric_eigen, tangent_basis, unique_null_space};
+use super::linalg::{levenberg_marquardt, svd, tangent_basis, unique_null_space};
 use super::normalise::{apply_3d, whitening_3d};
 use super::{check_matches, finite2, finite4, ProjectiveCamera, ProjectiveError, StereoPoints};
 use nalgebra::{DMatrix, DVector, Matrix4, Vector4};
@@ -93,8 +93,9 @@ pub fn homography_3d_linear(src: &[Vector4<f64>], dst: &[Vector4<f64>]) -> Resul
         return Err(ProjectiveError::IllConditioned { what: WHAT, condition, limit: HOMOGRAPHY_CONDITION_LIMIT });
     }
     let h_n = Matrix4::from_row_slice(ns.vector.as_slice());
-    let (l, _) = symmetric_eigen(&DMatrix::from_column_slice(4, 4, (h_n.transpose() * h_n).as_slice()));
-    if !(l[0] > 1e-20 * l[3]) {
+    let singular =
+        svd(&DMatrix::from_column_slice(4, 4, h_n.as_slice())).is_none_or(|(_, s, _)| !(s[3] > 1e-10 * s[0]));
+    if singular {
         return Err(ProjectiveError::Degenerate {
             what: WHAT,
             why: "the least-squares H is singular (the point sets are not projectively equivalent)",

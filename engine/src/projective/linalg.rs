@@ -1,101 +1,63 @@
-//! Small dense linear algebra shared by the estimators: a cyclic Jacobi
-//! eigen-solver for symmetric matrices (the null vectors of the DLT systems),
-//! tangent bases of unit spheres (minimal updates of homogeneous unknowns),
-//! and a Levenberg-Marquardt loop over small dense Jacobians.
+//! Small dense linear algebra shared by the estimators: the null vectors of
+//! the DLT systems (faer's SVD), small symmetric eigen-problems (nalgebra's
+//! symmetric QR), tangent bases of unit spheres (minimal updates of
+//! homogeneous unknowns), and a Levenberg-Marquardt loop over small dense
+//! Jacobians.
 //!
-//! Why Jacobi and not `nalgebra::SVD`: nalgebra 0.34's SVD was found to return
-//! a wrong decomposition on an 8x6 matrix (`pinv(A) A != I`). The null vector
-//! of a DLT system `A h = 0` (`|h| = 1`) is the eigenvector of `A^T A` with the
-//! smallest eigenvalue; after Hartley normalisation `A^T A` is well enough
-//! conditioned, and cyclic Jacobi is accurate to a few ulps of `|A^T A|` on
-//! the 4x4 .. 16x16 matrices used here.
+//! Why faer and not `nalgebra::SVD`: nalgebra 0.34's SVD was found to return
+//! a wrong decomposition on an 8x6 matrix (`pinv(A) A != I`), and it has open
+//! correctness reports. The null vector of a DLT system `A h = 0` (`|h| = 1`)
+//! is the right singular vector of the smallest singular value; taking it
+//! from the SVD of `A` itself (not from an eigen-decomposition of `A^T A`)
+//! keeps the condition number of `A`, not its square.
 
 use super::ProjectiveError;
 use nalgebra::{Cholesky, DMatrix, DVector};
 
-/// Eigen-decomposition of a symmetric matrix by cyclic Jacobi rotations
-/// (Golub & Van Loan, alg. 8.5.3). Returns the eigenvalues in ascending order
-/// and the matching unit eigenvectors as columns.
+/// Eigen-decomposition of a small symmetric matrix (nalgebra's symmetric QR
+/// with an iteration cap). Returns the eigenvalues in ascending order and the
+/// matching unit eigenvectors as columns; `NaN`s if it cannot converge (a
+/// non-finite input).
 ///
 /// Only the symmetric part of `a` is used (`(a + a^T)/2`).
 pub fn symmetric_eigen(a: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
     let n = a.nrows();
-    assert_eq!(n, a.ncols(), "symmetric_eigen needs a square matrix");
-    let mut a = (a + a.transpose()) * 0.5;
-    let mut v = DMatrix::<f64>::identity(n, n);
-    for _sweep in 0..60 {
-        let mut off = 0.0;
-        for p in 0..n {
-            for q in (p + 1)..n {
-                off += a[(p, q)] * a[(p, q)];
-            }
-        }
-        if !(off > f64::MIN_POSITIVE) || off <= 1e-34 * a.norm_squared() {
-            break;
-        }
-        for p in 0..n {
-            for q in (p + 1)..n {
-                let apq = a[(p, q)];
-                if apq == 0.0 {
-                    continue;
-                }
-                // Rotation in the (p, q) plane zeroing a_pq:
-                // theta = (a_qq - a_pp) / (2 a_pq), t = tan(phi).
-                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
-                let t = if theta.is_finite() {
-                    let sign = if theta >= 0.0 { 1.0 } else { -1.0 };
-                    sign / (theta.abs() + (theta * theta + 1.0).sqrt())
-                } else {
-                    0.0
-                };
-                if t == 0.0 {
-                    continue;
-                }
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..n {
-                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
-                    a[(k, p)] = c * akp - s * akq;
-                    a[(k, q)] = s * akp + c * akq;
-                }
-                for k in 0..n {
-                    let (apk, aqk) = (a[(p, k)], a[(q, k)]);
-                    a[(p, k)] = c * apk - s * aqk;
-                    a[(q, k)] = s * apk + c * aqk;
-                }
-                for k in 0..n {
-                    let (vkp, vkq) = (v[(k, p)], v[(k, q)]);
-                    v[(k, p)] = c * vkp - s * vkq;
-                    v[(k, q)] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
+    let sym = (a + a.transpose()) * 0.5;
+    let eig = if sym.iter().all(|x| x.is_finite()) {
+        nalgebra::SymmetricEigen::try_new(sym, f64::EPSILON, 10_000)
+    } else {
+        None
+    };
+    let Some(eig) = eig else {
+        return (DVector::from_element(n, f64::NAN), DMatrix::from_element(n, n, f64::NAN));
+    };
     let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&i, &j| a[(i, i)].total_cmp(&a[(j, j)]));
-    let values = DVector::from_iterator(n, order.iter().map(|&i| a[(i, i)]));
+    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
+    let values = DVector::from_iterator(n, order.iter().map(|&i| eig.eigenvalues[i]));
     let mut vectors = DMatrix::zeros(n, n);
     for (col, &i) in order.iter().enumerate() {
-        vectors.set_column(col, &v.column(i));
+        vectors.set_column(col, &eig.eigenvectors.column(i));
     }
     (values, vectors)
 }
 
-/// Relative eigenvalue of `A^T A` (`lambda / lambda_max`) at or below which
-/// a direction counts as null. Forming `A^T A` makes its eigenvalues
-/// accurate to about `1e-16 lambda_max` absolute, so a true zero shows up as
-/// ~1e-16; 1e-13 (a singular-value ratio of ~3e-7) keeps a margin.
+/// Relative squared singular value (`sigma^2 / sigma_max^2`) at or below
+/// which a direction counts as null: a singular-value ratio of about 3e-7,
+/// far above the SVD's rounding (about 1e-16 relative) and far below the
+/// smallest singular value of a well-posed normalised DLT system.
 pub const NULL_TOL: f64 = 1e-13;
 
 /// The least-squares null vector of `A` (`min |A h|`, `|h| = 1`) and the
-/// eigenvalues of `A^T A` in ascending order (`values[0] = |A h|^2`).
+/// squared singular values of `A` in ascending order, padded with zeros to
+/// `A`'s column count when it has fewer rows (`values[0] = |A h|^2`: the
+/// eigenvalues of `A^T A`, computed without forming it).
 pub struct NullSpace {
     pub vector: DVector<f64>,
     pub values: DVector<f64>,
 }
 
 impl NullSpace {
-    /// Number of eigenvalues of `A^T A` at most `rel_tol` times the largest:
+    /// Number of squared singular values at most `rel_tol` times the largest:
     /// the numerical dimension of the null space.
     pub fn dimension(&self, rel_tol: f64) -> usize {
         let max = self.values[self.values.len() - 1].max(f64::MIN_POSITIVE);
@@ -103,17 +65,44 @@ impl NullSpace {
     }
 
     /// Condition number of `A` on the complement of its (one-dimensional)
-    /// null space: `sqrt(lambda_max / lambda_2)`.
+    /// null space: `sigma_max / sigma_2`.
     pub fn condition(&self) -> f64 {
         let n = self.values.len();
         (self.values[n - 1] / self.values[1].max(0.0)).sqrt()
     }
 }
 
-/// Null vector of a DLT system from the Jacobi eigen-decomposition of `A^T A`.
-pub fn null_space(a: &DMatrix<f64>) -> NullSpace {
-    let (values, vectors) = symmetric_eigen(&(a.transpose() * a));
-    NullSpace { vector: vectors.column(0).into_owned(), values }
+/// The null vector of a DLT system from faer's SVD of `A`; `None` if the SVD
+/// does not converge (a non-finite entry).
+pub fn null_space(a: &DMatrix<f64>) -> Option<NullSpace> {
+    let (m, n) = a.shape();
+    if n == 0 || !a.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let svd = faer::Mat::<f64>::from_fn(m, n, |i, j| a[(i, j)]).svd().ok()?;
+    let (sigma, v) = (svd.S().column_vector(), svd.V());
+    let k = m.min(n);
+    let vector = DVector::from_fn(n, |i, _| v[(i, n - 1)]);
+    // Ascending: the missing singular values (n > m) are zeros.
+    let values = DVector::from_fn(n, |i, _| if i < n - k { 0.0 } else { sigma[n - 1 - i].powi(2) });
+    Some(NullSpace { vector, values })
+}
+
+/// The SVD `A = U diag(s) V^T` of a small dense matrix (faer), singular
+/// values descending, `U` and `V` square; `None` if it does not converge (a
+/// non-finite entry).
+pub fn svd(a: &DMatrix<f64>) -> Option<(DMatrix<f64>, DVector<f64>, DMatrix<f64>)> {
+    let (m, n) = a.shape();
+    if !a.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let svd = faer::Mat::<f64>::from_fn(m, n, |i, j| a[(i, j)]).svd().ok()?;
+    let (u, sigma, v) = (svd.U(), svd.S().column_vector(), svd.V());
+    Some((
+        DMatrix::from_fn(m, m, |i, j| u[(i, j)]),
+        DVector::from_fn(m.min(n), |i, _| sigma[i]),
+        DMatrix::from_fn(n, n, |i, j| v[(i, j)]),
+    ))
 }
 
 /// [`null_space`] of a system whose solution must be unique: errors with
@@ -124,7 +113,8 @@ pub fn unique_null_space(
     what: &'static str,
     why: &'static str,
 ) -> Result<NullSpace, ProjectiveError> {
-    let ns = null_space(a);
+    let ns =
+        null_space(a).ok_or(ProjectiveError::Degenerate { what, why: "the SVD of the DLT system did not converge" })?;
     let null_dimension = ns.dimension(NULL_TOL);
     if null_dimension > 1 {
         return Err(ProjectiveError::NotUnique { what, null_dimension, why });
@@ -251,9 +241,9 @@ mod tests {
     }
 
     /// Decomposition identities: A V = V diag(l), V^T V = I, ascending order;
-    /// eigenvalues agree with nalgebra's (independent) symmetric QR solver.
+    /// eigenvalues agree with faer's (independent) self-adjoint solver.
     #[test]
-    fn jacobi_diagonalises_random_symmetric_matrices() {
+    fn symmetric_eigen_diagonalises_random_symmetric_matrices() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);
         for n in [2, 3, 4, 9, 12, 16] {
             let b = random_matrix(&mut rng, n + 3, n);
@@ -263,8 +253,8 @@ mod tests {
             assert!((recon - &a).norm() < 1e-12 * a.norm(), "n = {n}");
             assert!((v.transpose() * &v - DMatrix::identity(n, n)).norm() < 1e-12);
             assert!(l.as_slice().windows(2).all(|w| w[0] <= w[1]));
-            let mut reference: Vec<f64> = a.clone().symmetric_eigenvalues().iter().copied().collect();
-            reference.sort_by(f64::total_cmp);
+            let fa = faer::Mat::<f64>::from_fn(n, n, |i, j| a[(i, j)]);
+            let reference = fa.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
             for (x, y) in l.iter().zip(&reference) {
                 assert!((x - y).abs() < 1e-11 * l[n - 1], "{x} vs {y}");
             }
@@ -284,14 +274,38 @@ mod tests {
                 let d = row.dot(&h0.transpose());
                 row -= h0.transpose() * d;
             }
-            let ns = null_space(&a);
+            let ns = null_space(&a).unwrap();
             assert!((ns.vector.dot(&h0).abs() - 1.0).abs() < 1e-12);
             assert!((&a * &ns.vector).norm() < 1e-12 * a.norm());
             assert_eq!(ns.dimension(NULL_TOL), 1);
             // A wrong candidate (e.g. another eigenvector) has a large residual.
             let (_, vecs) = symmetric_eigen(&(a.transpose() * &a));
             assert!((&a * vecs.column(1)).norm() > 1e-3);
+            // The squared singular values are A^T A's eigenvalues.
+            let (l, _) = symmetric_eigen(&(a.transpose() * &a));
+            for (x, y) in ns.values.iter().zip(l.iter()) {
+                assert!((x - y).abs() < 1e-12 * l[5], "{x} vs {y}");
+            }
         }
+    }
+
+    /// Fewer rows than columns (8 points for the 9 entries of F): the missing
+    /// singular values count as zeros, so a 7x9 system has a 2-D null space;
+    /// NaN is refused, not looped on.
+    #[test]
+    fn wide_systems_and_nan() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let a = random_matrix(&mut rng, 8, 9);
+        let ns = null_space(&a).unwrap();
+        assert_eq!(ns.dimension(NULL_TOL), 1);
+        assert!((&a * &ns.vector).norm() < 1e-12 * a.norm());
+        assert_eq!(null_space(&random_matrix(&mut rng, 7, 9)).unwrap().dimension(NULL_TOL), 2);
+        let mut bad = a.clone();
+        bad[(3, 4)] = f64::NAN;
+        assert!(null_space(&bad).is_none());
+        assert!(matches!(unique_null_space(&bad, "F", "?"), Err(ProjectiveError::Degenerate { .. })));
+        let (l, _) = symmetric_eigen(&(bad.transpose() * &bad));
+        assert!(l.iter().all(|x| x.is_nan()));
     }
 
     #[test]
