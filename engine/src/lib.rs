@@ -38,6 +38,7 @@ pub mod camera;
 pub mod collision;
 pub mod controller;
 pub mod grasp;
+pub mod lm;
 pub mod markers;
 pub mod pose;
 pub mod projective;

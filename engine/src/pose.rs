@@ -836,7 +836,68 @@ fn linearise(
     Ok((a, g, cost))
 }
 
-/// Levenberg-Marquardt from `start` (see the module doc). Allocation-free.
+/// The pose as a problem of the shared driver ([`crate::lm`]): the state is
+/// `cam_T_grip`, a step `delta` (6) moves it to `exp(delta) cam_T_grip`.
+/// One pass over the markers gives the cost and the normal equations
+/// together, so the cost of an accepted trial is also its linearisation.
+struct PoseProblem<'a> {
+    k: &'a Intrinsics,
+    p_grip: &'a [Point3<f64>],
+    pixels: &'a [Vector2<f64>],
+    settings: &'a PoseSettings,
+    /// The normal equations at the current state, and at the last state
+    /// whose cost was asked.
+    current: (Matrix6<f64>, Vector6<f64>),
+    last: (Matrix6<f64>, Vector6<f64>),
+}
+
+impl crate::lm::Problem for PoseProblem<'_> {
+    type State = Isometry3<f64>;
+    type Step = Vector6<f64>;
+
+    fn cost(&mut self, pose: &Isometry3<f64>) -> Option<f64> {
+        let (a, g, c) = linearise(self.k, pose, self.p_grip, self.pixels).ok()?;
+        self.last = (a, g);
+        Some(c)
+    }
+
+    fn linearise(&mut self, _pose: &Isometry3<f64>) -> bool {
+        self.current = self.last;
+        true
+    }
+
+    fn solve(&mut self, lambda: f64) -> Option<Vector6<f64>> {
+        let (a, g) = &self.current;
+        let mut damped = *a;
+        let floor = 1e-15 * a.trace();
+        for i in 0..6 {
+            damped[(i, i)] += lambda * (a[(i, i)] + floor);
+        }
+        Cholesky::new(damped).map(|c| c.solve(g))
+    }
+
+    fn apply(&self, pose: &Isometry3<f64>, delta: &Vector6<f64>) -> Isometry3<f64> {
+        se3::exp(delta) * pose
+    }
+
+    /// `2 delta^T g - delta^T A delta`: below `cost_tolerance * cost` the
+    /// minimum is reached, and a step whose effect is under the cost's
+    /// rounding is not tried.
+    fn predicted_decrease(&self, delta: &Vector6<f64>) -> Option<f64> {
+        let (a, g) = &self.current;
+        Some(2.0 * delta.dot(g) - (delta.transpose() * a * delta)[0])
+    }
+
+    fn negligible(&self, pose: &Isometry3<f64>, delta: &Vector6<f64>) -> bool {
+        let scale = pose.translation.vector.norm().max(1e-3);
+        let tol = self.settings.step_tolerance;
+        delta.fixed_rows::<3>(3).norm() <= tol && delta.fixed_rows::<3>(0).norm() <= tol * scale
+    }
+}
+
+/// Levenberg-Marquardt from `start` (see the module doc) on the shared
+/// driver: damping `diag(A) + 1e-15 tr(A)`, `lambda` from
+/// `initial_damping`, `/10` on success, `*10` on failure. Allocation-free.
 fn refine(
     k: &Intrinsics,
     p_grip: &[Point3<f64>],
@@ -846,74 +907,38 @@ fn refine(
     settings: &PoseSettings,
 ) -> Result<PoseEstimate, PoseError> {
     let n = p_grip.len() as f64;
-    let (mut a, mut g, mut cost) =
-        linearise(k, &start, p_grip, pixels).map_err(|(index, z)| PoseError::BehindCamera { index, z })?;
-    let mut pose = start;
-    let mut lambda = settings.initial_damping;
-    let mut iterations = 0;
-    let mut converged = false;
-    while iterations < max_iterations {
-        if cost == 0.0 {
-            converged = true;
-            break;
-        }
-        iterations += 1;
-        let mut damped = a;
-        let floor = 1e-15 * a.trace();
-        for i in 0..6 {
-            damped[(i, i)] += lambda * (a[(i, i)] + floor);
-        }
-        let Some(chol) = Cholesky::new(damped) else {
-            lambda *= 10.0;
-            continue;
-        };
-        let delta = chol.solve(&g);
-        // Predicted decrease of the linearised cost, ~ 2 delta^T g - delta^T A delta.
-        // Below cost_tolerance * cost the minimum is reached: stop without
-        // evaluating a step whose effect is under the cost's rounding.
-        let predicted = 2.0 * delta.dot(&g) - (delta.transpose() * a * delta)[0];
-        if predicted <= settings.cost_tolerance * cost {
-            converged = true;
-            break;
-        }
-        let scale = pose.translation.vector.norm().max(1e-3);
-        let small = delta.fixed_rows::<3>(3).norm() <= settings.step_tolerance
-            && delta.fixed_rows::<3>(0).norm() <= settings.step_tolerance * scale;
-        let trial = se3::exp(&delta) * pose;
-        match linearise(k, &trial, p_grip, pixels) {
-            Ok((a2, g2, c2)) if c2 <= cost => {
-                let flat = cost - c2 <= settings.cost_tolerance * cost;
-                pose = trial;
-                (a, g, cost) = (a2, g2, c2);
-                lambda = (lambda * 0.1).max(1e-15);
-                if small || flat {
-                    converged = true;
-                    break;
-                }
-            }
-            _ => {
-                if small {
-                    // At the floating-point floor: no smaller cost exists.
-                    converged = true;
-                    break;
-                }
-                lambda *= 10.0;
-                if lambda > 1e16 {
-                    return Err(PoseError::NotConverged {
-                        why: "LM damping overflow: no step decreases the cost",
-                        iterations,
-                        rms_px: (cost / n).sqrt(),
-                    });
-                }
-            }
-        }
+    let (a, g, _) = linearise(k, &start, p_grip, pixels).map_err(|(index, z)| PoseError::BehindCamera { index, z })?;
+    let mut problem = PoseProblem { k, p_grip, pixels, settings, current: (a, g), last: (a, g) };
+    let schedule = crate::lm::Schedule {
+        initial_lambda: settings.initial_damping,
+        up: 10.0,
+        down: 0.1,
+        min_lambda: 1e-15,
+        max_lambda: 1e16,
+        max_iterations,
+        tolerance: settings.cost_tolerance,
+        cost_floor: 0.0,
+    };
+    let out = crate::lm::minimise(&mut problem, start, &schedule).ok_or(PoseError::NotConverged {
+        why: "the reprojection error is undefined at the start",
+        iterations: 0,
+        rms_px: f64::NAN,
+    })?;
+    let rms_px = (out.final_cost / n).sqrt();
+    let iterations = out.iterations;
+    if out.status == crate::lm::Status::Stuck {
+        return Err(PoseError::NotConverged {
+            why: "LM damping overflow: no step decreases the cost",
+            iterations,
+            rms_px,
+        });
     }
-    let rms_px = (cost / n).sqrt();
     if !rms_px.is_finite() {
         return Err(PoseError::NotConverged { why: "non-finite reprojection error", iterations, rms_px });
     }
+    let mut pose = out.state;
     pose.rotation.renormalize();
-    Ok(PoseEstimate { cam_T_grip: pose, rms_px, iterations, converged })
+    Ok(PoseEstimate { cam_T_grip: pose, rms_px, iterations, converged: out.status == crate::lm::Status::Converged })
 }
 
 /// Convenience one-shot [`PoseEstimator::estimate`] with default settings

@@ -52,6 +52,7 @@ use super::resection::resect_camera;
 use super::transfer::{transfer_stereo, TransferSettings};
 use super::triangulate::reconstruct_two_view;
 use super::{finite2, finite4, ProjectiveCamera, ProjectiveError, StereoPoints};
+use crate::lm;
 use nalgebra::{
     Cholesky, DMatrix, DVector, Matrix2x3, Matrix3, Matrix3x4, Matrix4, SMatrix, SVector, Vector2, Vector3, Vector4,
 };
@@ -189,14 +190,59 @@ pub fn bundle_adjust_with_motion(
     observations: &[Observation],
     settings: &BundleSettings,
 ) -> Result<BundleAdjustment, ProjectiveError> {
-    let (nc, np) = (cameras.len(), points.len());
+    validate(cameras, motion, points, observations)?;
+    let moved: &[usize] = motion.map_or(&[], |m| &m.moved);
+    let effective: Vec<ProjectiveCamera> = (0..cameras.len() + moved.len())
+        .map(|c| match c.checked_sub(cameras.len()) {
+            None => cameras[c],
+            Some(i) => ProjectiveCamera(cameras[moved[i]].0 * motion.map_or(Matrix4::identity(), |m| m.motion)),
+        })
+        .collect();
+    let views = Views::group(observations, effective.len(), points.len());
+    views.check(cameras.len(), motion.is_some())?;
+    let initial_cost = reprojection_cost(&effective, points, observations)
+        .ok_or_else(|| at_infinity(&effective, points, observations))?;
+    let frame = Normalisation::new(&effective, points, observations)?;
+    let (state, pairs) = frame.normalised(cameras, motion, points.len(), &views);
+    let mut problem = BundleProblem::new(cameras.len(), points.len(), motion.is_some(), pairs);
+    let schedule = lm::Schedule {
+        initial_lambda: settings.initial_lambda.max(1e-9),
+        up: 8.0,
+        down: 1.0 / 3.0,
+        min_lambda: 1e-9,
+        max_lambda: 1e16,
+        max_iterations: settings.max_iterations,
+        tolerance: settings.relative_tolerance,
+        cost_floor: 1e-30,
+    };
+    let out =
+        lm::minimise(&mut problem, state, &schedule).ok_or_else(|| at_infinity(&effective, points, observations))?;
+    let status = match out.status {
+        lm::Status::MaxIterations => BundleStatus::MaxIterations,
+        lm::Status::Stuck | lm::Status::Failed if out.iterations == 0 => {
+            return Err(ProjectiveError::IllConditioned { what: WHAT, condition: f64::INFINITY, limit: 1e16 })
+        }
+        // No damped step lowers the cost any more: a minimum to round-off.
+        _ => BundleStatus::Converged,
+    };
+    let scatter = views.scatter(observations);
+    Ok(frame.denormalise(out.state, initial_cost, out.final_cost, scatter, out.iterations, status))
+}
+
+/// Refuses inputs the adjustment cannot use (see [`bundle_adjust`]'s errors).
+fn validate(
+    cameras: &[ProjectiveCamera],
+    motion: Option<&RigMotion>,
+    points: &[Vector4<f64>],
+    observations: &[Observation],
+) -> Result<(), ProjectiveError> {
+    let nc = cameras.len();
     if nc == 0 {
         return Err(ProjectiveError::TooFewPoints { what: "bundle adjustment (cameras)", needed: 1, got: 0 });
     }
     if let Some(index) = cameras.iter().position(|c| !(c.0.iter().all(|v| v.is_finite()) && c.0.norm() > 0.0)) {
         return Err(ProjectiveError::NonFinite { what: "bundle adjustment (camera)", index });
     }
-    let moved: &[usize] = motion.map_or(&[], |m| &m.moved);
     if let Some(m) = motion {
         if !(m.motion.iter().all(|v| v.is_finite()) && m.motion.norm() > 0.0) {
             return Err(ProjectiveError::NonFinite { what: "bundle adjustment (rig motion)", index: 0 });
@@ -205,320 +251,431 @@ pub fn bundle_adjust_with_motion(
             return Err(ProjectiveError::Degenerate { what: WHAT, why: "a moved camera names a missing base camera" });
         }
     }
-    let ne = nc + moved.len(); // effective cameras
+    let ne = nc + motion.map_or(0, |m| m.moved.len());
     if let Some(index) = points.iter().position(|p| !finite4(p)) {
         return Err(ProjectiveError::NonFinite { what: "bundle adjustment (point)", index });
     }
     if let Some(index) = observations.iter().position(|o| !finite2(&o.pixel)) {
         return Err(ProjectiveError::NonFinite { what: "bundle adjustment (observation)", index });
     }
-    if observations.iter().any(|o| o.camera >= ne || o.point >= np) {
+    if observations.iter().any(|o| o.camera >= ne || o.point >= points.len()) {
         return Err(ProjectiveError::Degenerate {
             what: WHAT,
             why: "an observation names a camera or point that does not exist",
         });
     }
-    let m_in = motion.map(|m| m.motion);
-    let effective: Vec<ProjectiveCamera> = (0..ne)
-        .map(|c| if c < nc { cameras[c] } else { ProjectiveCamera(cameras[moved[c - nc]].0 * m_in.unwrap()) })
-        .collect();
-    // Group the frames into (camera, point) pairs, point-major.
-    let mut counts = vec![0usize; ne * np];
-    let mut sums = vec![Vector2::zeros(); ne * np];
-    for o in observations {
-        counts[o.point * ne + o.camera] += 1;
-        sums[o.point * ne + o.camera] += o.pixel;
+    Ok(())
+}
+
+/// The frames of each `(camera, point)` pair: count and pixel sum, indexed
+/// `point * cameras + camera` over the effective cameras.
+struct Views {
+    cameras: usize,
+    points: usize,
+    counts: Vec<usize>,
+    sums: Vec<Vector2<f64>>,
+}
+
+impl Views {
+    fn group(observations: &[Observation], cameras: usize, points: usize) -> Self {
+        let mut counts = vec![0usize; cameras * points];
+        let mut sums = vec![Vector2::zeros(); cameras * points];
+        for o in observations {
+            counts[o.point * cameras + o.camera] += 1;
+            sums[o.point * cameras + o.camera] += o.pixel;
+        }
+        Views { cameras, points, counts, sums }
     }
-    let mut views = vec![0usize; np];
-    let mut seen = vec![0usize; ne];
-    for j in 0..np {
-        for c in 0..ne {
-            if counts[j * ne + c] > 0 {
-                views[j] += 1;
-                seen[c] += 1;
+
+    /// Every point seen by 2 distinct cameras, every free camera seeing 6
+    /// distinct points, the moved rig 8 point views in all.
+    fn check(&self, free: usize, with_motion: bool) -> Result<(), ProjectiveError> {
+        let ne = self.cameras;
+        let mut views = vec![0usize; self.points];
+        let mut seen = vec![0usize; ne];
+        for j in 0..self.points {
+            for c in 0..ne {
+                if self.counts[j * ne + c] > 0 {
+                    views[j] += 1;
+                    seen[c] += 1;
+                }
             }
         }
-    }
-    if let Some(&got) = views.iter().find(|&&v| v < 2) {
-        return Err(ProjectiveError::TooFewPoints {
-            what: "bundle adjustment (distinct cameras seeing a point)",
-            needed: 2,
-            got,
-        });
-    }
-    if let Some(&got) = seen[..nc].iter().find(|&&s| s < 6) {
-        return Err(ProjectiveError::TooFewPoints {
-            what: "bundle adjustment (distinct points seen by a camera)",
-            needed: 6,
-            got,
-        });
-    }
-    let moved_views: usize = seen[nc..].iter().sum();
-    if motion.is_some() && moved_views < 8 {
-        return Err(ProjectiveError::TooFewPoints {
-            what: "bundle adjustment (point views of the moved rig)",
-            needed: 8,
-            got: moved_views,
-        });
-    }
-    let initial_cost = reprojection_cost(&effective, points, observations)
-        .ok_or_else(|| at_infinity(&effective, points, observations))?;
-
-    // Normalisation: pixels m_n = T m (one similarity), points X_n = U X,
-    // cameras P_n = T P U^-1, motion M_n = U M U^-1.
-    let pixels: Vec<Vector2<f64>> = observations.iter().map(|o| o.pixel).collect();
-    let t = hartley_2d(&pixels)?;
-    let scale = t[(0, 0)];
-    let t_inv = t.try_inverse().expect("similarity");
-    // Frame-invariant scales for the whitening: unit depth in the first
-    // camera that sees each point.
-    let mut first_cam = vec![usize::MAX; np];
-    for o in observations {
-        if first_cam[o.point] == usize::MAX {
-            first_cam[o.point] = o.camera;
+        if let Some(&got) = views.iter().find(|&&v| v < 2) {
+            return Err(ProjectiveError::TooFewPoints {
+                what: "bundle adjustment (distinct cameras seeing a point)",
+                needed: 2,
+                got,
+            });
         }
+        if let Some(&got) = seen[..free].iter().find(|&&s| s < 6) {
+            return Err(ProjectiveError::TooFewPoints {
+                what: "bundle adjustment (distinct points seen by a camera)",
+                needed: 6,
+                got,
+            });
+        }
+        let moved_views: usize = seen[free..].iter().sum();
+        if with_motion && moved_views < 8 {
+            return Err(ProjectiveError::TooFewPoints {
+                what: "bundle adjustment (point views of the moved rig)",
+                needed: 8,
+                got: moved_views,
+            });
+        }
+        Ok(())
     }
-    let scaled: Vec<Vector4<f64>> = points
-        .iter()
-        .enumerate()
-        .map(|(j, x)| effective[first_cam[j]].depth_scaled(x).unwrap_or_else(|| x.normalize()))
-        .collect();
-    let u = whitening_3d(&scaled)?;
-    let u_inv = u.try_inverse().expect("whitening is invertible");
-    let mut cams: Vec<Vec12> = cameras
-        .iter()
-        .map(|c| {
-            let p = t * c.0 * u_inv;
-            Vec12::from_row_slice(p.transpose().as_slice()).normalize()
-        })
-        .collect();
-    let mut mot: Option<Vec16> =
-        m_in.map(|m| Vec16::from_row_slice((u * m * u_inv).transpose().as_slice()).normalize());
-    let mut pts: Vec<Vector4<f64>> = scaled.iter().map(|x| (u * x).normalize()).collect();
 
-    let mut pairs = Vec::new();
-    let mut scatter = 0.0;
-    for j in 0..np {
-        for c in 0..ne {
-            let n = counts[j * ne + c];
-            if n > 0 {
-                let mean_px = sums[j * ne + c] / n as f64;
-                let (camera, moved_cam) = if c < nc { (c, false) } else { (moved[c - nc], true) };
-                pairs.push(Pair { camera, moved: moved_cam, point: j, weight: n as f64, mean: apply2(&t, &mean_px) });
+    fn mean(&self, point: usize, camera: usize) -> Vector2<f64> {
+        let i = point * self.cameras + camera;
+        self.sums[i] / self.counts[i] as f64
+    }
+
+    /// `sum |m - mbar|^2` over the frames: the part of the cost no
+    /// parameter can remove (the pairs carry the means).
+    fn scatter(&self, observations: &[Observation]) -> f64 {
+        observations.iter().map(|o| (o.pixel - self.mean(o.point, o.camera)).norm_squared()).sum()
+    }
+}
+
+/// The adjustment's coordinates: pixels `m_n = T m` (one similarity),
+/// points `X_n = U X`, cameras `P_n = T P U^-1`, motion `M_n = U M U^-1`.
+struct Normalisation {
+    t: Matrix3<f64>,
+    t_inv: Matrix3<f64>,
+    u: Matrix4<f64>,
+    u_inv: Matrix4<f64>,
+    /// The points depth-scaled for the whitening (input frame).
+    scaled: Vec<Vector4<f64>>,
+}
+
+impl Normalisation {
+    fn new(
+        effective: &[ProjectiveCamera],
+        points: &[Vector4<f64>],
+        observations: &[Observation],
+    ) -> Result<Self, ProjectiveError> {
+        let pixels: Vec<Vector2<f64>> = observations.iter().map(|o| o.pixel).collect();
+        let t = hartley_2d(&pixels)?;
+        let t_inv = t.try_inverse().expect("similarity");
+        // Frame-invariant scales for the whitening: unit depth in the first
+        // camera that sees each point.
+        let mut first_cam = vec![usize::MAX; points.len()];
+        for o in observations {
+            if first_cam[o.point] == usize::MAX {
+                first_cam[o.point] = o.camera;
             }
         }
-    }
-    for o in observations {
-        let mean_px = sums[o.point * ne + o.camera] / counts[o.point * ne + o.camera] as f64;
-        scatter += (o.pixel - mean_px).norm_squared();
-    }
-    // Pair ranges per point (pairs are point-major).
-    let mut starts = vec![0usize; np + 1];
-    for p in &pairs {
-        starts[p.point + 1] += 1;
-    }
-    for j in 0..np {
-        starts[j + 1] += starts[j];
+        let scaled: Vec<Vector4<f64>> = points
+            .iter()
+            .enumerate()
+            .map(|(j, x)| effective[first_cam[j]].depth_scaled(x).unwrap_or_else(|| x.normalize()))
+            .collect();
+        let u = whitening_3d(&scaled)?;
+        let u_inv = u.try_inverse().expect("whitening is invertible");
+        Ok(Normalisation { t, t_inv, u, u_inv, scaled })
     }
 
-    // Camera-side unknowns: 11 per free camera, then 15 for the motion.
-    let dim = 11 * nc + if motion.is_some() { 15 } else { 0 };
-    let motion_offset = 11 * nc;
+    /// The normalised start and the `(camera, point)` pairs (point-major).
+    fn normalised(
+        &self,
+        cameras: &[ProjectiveCamera],
+        motion: Option<&RigMotion>,
+        points: usize,
+        views: &Views,
+    ) -> (BundleState, Vec<Pair>) {
+        let (t, u, u_inv) = (&self.t, &self.u, &self.u_inv);
+        let cams = cameras
+            .iter()
+            .map(|c| {
+                let p = t * c.0 * u_inv;
+                Vec12::from_row_slice(p.transpose().as_slice()).normalize()
+            })
+            .collect();
+        let mot = motion.map(|m| Vec16::from_row_slice((u * m.motion * u_inv).transpose().as_slice()).normalize());
+        let pts = self.scaled.iter().map(|x| (u * x).normalize()).collect();
+        let nc = cameras.len();
+        let moved: &[usize] = motion.map_or(&[], |m| &m.moved);
+        let mut pairs = Vec::new();
+        for j in 0..points {
+            for c in 0..views.cameras {
+                let n = views.counts[j * views.cameras + c];
+                if n > 0 {
+                    let (camera, moved_cam) = if c < nc { (c, false) } else { (moved[c - nc], true) };
+                    let mean = apply2(t, &views.mean(j, c));
+                    pairs.push(Pair { camera, moved: moved_cam, point: j, weight: n as f64, mean });
+                }
+            }
+        }
+        (BundleState { cams, mot, pts }, pairs)
+    }
 
-    let mut cost =
-        pair_cost(&cams, mot.as_ref(), &pts, &pairs).ok_or_else(|| at_infinity(&effective, points, observations))?;
-    let mut lambda = settings.initial_lambda.max(1e-9);
-    let mut iterations = 0;
-    let mut status = BundleStatus::Converged;
-    let mut u_full = DMatrix::zeros(dim, dim);
-    let mut g_c = DVector::zeros(dim);
-    let mut v_blocks = vec![Matrix3::zeros(); np];
-    let mut g_p = vec![Vector3::zeros(); np];
-    // W per pair: the camera block (11x3) and, if moved, the motion block (15x3).
-    let mut w_cam = vec![Mat11x3::zeros(); pairs.len()];
-    let mut w_mot = vec![Mat15x3::zeros(); pairs.len()];
-    let mut v_inv = vec![Matrix3::zeros(); np];
-    let mut s = DMatrix::zeros(dim, dim);
-    let mut rhs = DVector::zeros(dim);
-    'outer: loop {
-        if cost <= 1e-30 {
-            break;
+    /// Back to the input frame: `P = T^-1 P_n U`, `X = U^-1 X_n`,
+    /// `M = U^-1 M_n U`; the cost in px^2 with the frames' scatter added.
+    fn denormalise(
+        &self,
+        state: BundleState,
+        initial_cost: f64,
+        cost: f64,
+        scatter: f64,
+        iterations: usize,
+        status: BundleStatus,
+    ) -> BundleAdjustment {
+        let (t_inv, u, u_inv) = (&self.t_inv, &self.u, &self.u_inv);
+        let scale = self.t[(0, 0)];
+        BundleAdjustment {
+            cameras: state.cams.iter().map(|p| ProjectiveCamera((t_inv * to_matrix(p) * u).normalize())).collect(),
+            motion: state.mot.map(|m| (u_inv * to_matrix4(&m) * u).normalize()),
+            points: state.pts.iter().map(|x| (u_inv * x).normalize()).collect(),
+            initial_cost,
+            final_cost: cost / (scale * scale) + scatter,
+            iterations,
+            status,
         }
-        if iterations >= settings.max_iterations {
-            status = BundleStatus::MaxIterations;
-            break;
+    }
+}
+
+/// The unknowns, normalised: unit 12-vectors (cameras, row-major), an
+/// optional unit 16-vector (the motion), unit 4-vectors (points).
+#[derive(Clone)]
+struct BundleState {
+    cams: Vec<Vec12>,
+    mot: Option<Vec16>,
+    pts: Vec<Vector4<f64>>,
+}
+
+/// A step in the tangent spaces at the last linearisation: 11 per camera
+/// then 15 for the motion (`dc`), 3 per point (`dp`).
+struct BundleStep {
+    dc: DVector<f64>,
+    dp: Vec<Vector3<f64>>,
+}
+
+/// The adjustment as a problem of the shared driver ([`crate::lm`]): the
+/// normal equations by blocks, `U` (cameras and motion), `V_j` (3x3 per
+/// point), `W` (per pair), and the damped step by the Schur complement on
+/// the points.
+struct BundleProblem {
+    nc: usize,
+    np: usize,
+    /// Camera-side unknowns: 11 per free camera, then 15 for the motion.
+    dim: usize,
+    pairs: Vec<Pair>,
+    /// Pair ranges per point (`pairs` is point-major).
+    starts: Vec<usize>,
+    // The linearisation: tangent bases at the current state and the blocks.
+    cam_basis: Vec<Mat12x11>,
+    mot_basis: Option<SMatrix<f64, 16, 15>>,
+    pt_basis: Vec<SMatrix<f64, 4, 3>>,
+    u_full: DMatrix<f64>,
+    g_c: DVector<f64>,
+    v_blocks: Vec<Matrix3<f64>>,
+    g_p: Vec<Vector3<f64>>,
+    /// W per pair: the camera block (11x3) and, if moved, the motion block (15x3).
+    w_cam: Vec<Mat11x3>,
+    w_mot: Vec<Mat15x3>,
+    eps: f64,
+    // Scratch of the damped solve.
+    v_inv: Vec<Matrix3<f64>>,
+    s: DMatrix<f64>,
+    rhs: DVector<f64>,
+}
+
+impl BundleProblem {
+    fn new(nc: usize, np: usize, with_motion: bool, pairs: Vec<Pair>) -> Self {
+        let dim = 11 * nc + if with_motion { 15 } else { 0 };
+        let mut starts = vec![0usize; np + 1];
+        for p in &pairs {
+            starts[p.point + 1] += 1;
         }
-        // Linearise at the current estimate.
-        let cam_basis: Vec<Mat12x11> = cams.iter().map(basis12).collect();
-        let mot_basis: Option<SMatrix<f64, 16, 15>> = mot.as_ref().map(basis16);
-        let mot_m = mot.as_ref().map(to_matrix4);
-        let pt_basis: Vec<SMatrix<f64, 4, 3>> = pts.iter().map(basis4).collect();
-        u_full.fill(0.0);
-        g_c.fill(0.0);
-        v_blocks.iter_mut().for_each(|b| b.fill(0.0));
-        g_p.iter_mut().for_each(|b| b.fill(0.0));
-        for (a, pair) in pairs.iter().enumerate() {
+        for j in 0..np {
+            starts[j + 1] += starts[j];
+        }
+        let n_pairs = pairs.len();
+        BundleProblem {
+            nc,
+            np,
+            dim,
+            pairs,
+            starts,
+            cam_basis: Vec::with_capacity(nc),
+            mot_basis: None,
+            pt_basis: Vec::with_capacity(np),
+            u_full: DMatrix::zeros(dim, dim),
+            g_c: DVector::zeros(dim),
+            v_blocks: vec![Matrix3::zeros(); np],
+            g_p: vec![Vector3::zeros(); np],
+            w_cam: vec![Mat11x3::zeros(); n_pairs],
+            w_mot: vec![Mat15x3::zeros(); n_pairs],
+            eps: 0.0,
+            v_inv: vec![Matrix3::zeros(); np],
+            s: DMatrix::zeros(dim, dim),
+            rhs: DVector::zeros(dim),
+        }
+    }
+
+    fn motion_offset(&self) -> usize {
+        11 * self.nc
+    }
+
+    /// The damped reduced camera system `S dc = rhs` (Schur complement on
+    /// the points); `false` if a damped `V_j` is singular.
+    fn reduce(&mut self, lambda: f64) -> bool {
+        let (dim, mo, eps) = (self.dim, self.motion_offset(), self.eps);
+        self.s.copy_from(&self.u_full);
+        for i in 0..dim {
+            self.s[(i, i)] += lambda * (self.u_full[(i, i)] + eps);
+        }
+        self.rhs.copy_from(&self.g_c);
+        self.rhs.neg_mut();
+        for j in 0..self.np {
+            let mut v = self.v_blocks[j];
+            for i in 0..3 {
+                v[(i, i)] += lambda * (v[(i, i)] + eps);
+            }
+            let Some(vi) = v.try_inverse() else { return false };
+            self.v_inv[j] = vi;
+            let vg = vi * self.g_p[j];
+            for a in self.starts[j]..self.starts[j + 1] {
+                let pa = &self.pairs[a];
+                let oa = 11 * pa.camera;
+                let wav = self.w_cam[a] * vi;
+                let mut ra = self.rhs.fixed_rows_mut::<11>(oa);
+                ra += self.w_cam[a] * vg;
+                let wbv = pa.moved.then(|| self.w_mot[a] * vi);
+                if pa.moved {
+                    let mut rm = self.rhs.fixed_rows_mut::<15>(mo);
+                    rm += self.w_mot[a] * vg;
+                }
+                for b in self.starts[j]..self.starts[j + 1] {
+                    let pb = &self.pairs[b];
+                    let ob = 11 * pb.camera;
+                    let mut blk = self.s.fixed_view_mut::<11, 11>(oa, ob);
+                    blk -= wav * self.w_cam[b].transpose();
+                    if pb.moved {
+                        let mut blk = self.s.fixed_view_mut::<11, 15>(oa, mo);
+                        blk -= wav * self.w_mot[b].transpose();
+                    }
+                    if let Some(wbv) = &wbv {
+                        let mut blk = self.s.fixed_view_mut::<15, 11>(mo, ob);
+                        blk -= wbv * self.w_cam[b].transpose();
+                        if pb.moved {
+                            let mut blk = self.s.fixed_view_mut::<15, 15>(mo, mo);
+                            blk -= wbv * self.w_mot[b].transpose();
+                        }
+                    }
+                }
+            }
+        }
+        true
+    }
+}
+
+impl lm::Problem for BundleProblem {
+    type State = BundleState;
+    type Step = BundleStep;
+
+    fn cost(&mut self, state: &BundleState) -> Option<f64> {
+        pair_cost(state, &self.pairs)
+    }
+
+    /// `U`, `V_j`, `W` and the gradients at `state`, pair by pair, with the
+    /// analytic Jacobians of the module docs.
+    fn linearise(&mut self, state: &BundleState) -> bool {
+        let mo = self.motion_offset();
+        self.cam_basis = state.cams.iter().map(basis12).collect();
+        self.mot_basis = state.mot.as_ref().map(basis16);
+        self.pt_basis = state.pts.iter().map(basis4).collect();
+        let mot_m = state.mot.as_ref().map(to_matrix4);
+        self.u_full.fill(0.0);
+        self.g_c.fill(0.0);
+        self.v_blocks.iter_mut().for_each(|b| b.fill(0.0));
+        self.g_p.iter_mut().for_each(|b| b.fill(0.0));
+        for (a, pair) in self.pairs.iter().enumerate() {
             let (c, j) = (pair.camera, pair.point);
-            let p = to_matrix(&cams[c]);
-            let x = &pts[j];
+            let p = to_matrix(&state.cams[c]);
+            let x = &state.pts[j];
             let w = pair.weight;
             let oc = 11 * c;
-            let (ja, jp, r): (Mat2x11, Matrix2x3<f64>, Vector2<f64>) = if pair.moved {
-                let mm = mot_m.unwrap();
-                let y = mm * x;
-                let (jh, r) = projection_jacobian(&(p * y), &pair.mean);
-                let jb: SMatrix<f64, 2, 15> = jh * (p * motion_rows(mot_basis.as_ref().unwrap(), x));
-                let ja = jh * camera_rows(&cam_basis[c], &y);
-                let jp = jh * (p * mm * pt_basis[j]);
-                let mut um = u_full.fixed_view_mut::<15, 15>(motion_offset, motion_offset);
-                um += jb.transpose() * jb * w;
-                let cross: SMatrix<f64, 11, 15> = ja.transpose() * jb * w;
-                let mut uc = u_full.fixed_view_mut::<11, 15>(oc, motion_offset);
-                uc += cross;
-                let mut ucm = u_full.fixed_view_mut::<15, 11>(motion_offset, oc);
-                ucm += cross.transpose();
-                let mut gm = g_c.fixed_rows_mut::<15>(motion_offset);
-                gm += jb.transpose() * r * w;
-                w_mot[a] = jb.transpose() * jp * w;
-                (ja, jp, r)
-            } else {
-                let (jh, r) = projection_jacobian(&(p * x), &pair.mean);
-                (jh * camera_rows(&cam_basis[c], x), jh * (p * pt_basis[j]), r)
+            let (ja, jp, r): (Mat2x11, Matrix2x3<f64>, Vector2<f64>) = match (pair.moved, mot_m, &self.mot_basis) {
+                (true, Some(mm), Some(mb)) => {
+                    let y = mm * x;
+                    let (jh, r) = projection_jacobian(&(p * y), &pair.mean);
+                    let jb: SMatrix<f64, 2, 15> = jh * (p * motion_rows(mb, x));
+                    let ja = jh * camera_rows(&self.cam_basis[c], &y);
+                    let jp = jh * (p * mm * self.pt_basis[j]);
+                    let mut um = self.u_full.fixed_view_mut::<15, 15>(mo, mo);
+                    um += jb.transpose() * jb * w;
+                    let cross: SMatrix<f64, 11, 15> = ja.transpose() * jb * w;
+                    let mut uc = self.u_full.fixed_view_mut::<11, 15>(oc, mo);
+                    uc += cross;
+                    let mut ucm = self.u_full.fixed_view_mut::<15, 11>(mo, oc);
+                    ucm += cross.transpose();
+                    let mut gm = self.g_c.fixed_rows_mut::<15>(mo);
+                    gm += jb.transpose() * r * w;
+                    self.w_mot[a] = jb.transpose() * jp * w;
+                    (ja, jp, r)
+                }
+                (true, _, _) => return false,
+                (false, _, _) => {
+                    let (jh, r) = projection_jacobian(&(p * x), &pair.mean);
+                    (jh * camera_rows(&self.cam_basis[c], x), jh * (p * self.pt_basis[j]), r)
+                }
             };
-            let mut ucc = u_full.fixed_view_mut::<11, 11>(oc, oc);
+            let mut ucc = self.u_full.fixed_view_mut::<11, 11>(oc, oc);
             ucc += ja.transpose() * ja * w;
-            let mut gc = g_c.fixed_rows_mut::<11>(oc);
+            let mut gc = self.g_c.fixed_rows_mut::<11>(oc);
             gc += ja.transpose() * r * w;
-            v_blocks[j] += jp.transpose() * jp * w;
-            g_p[j] += jp.transpose() * r * w;
-            w_cam[a] = ja.transpose() * jp * w;
+            self.v_blocks[j] += jp.transpose() * jp * w;
+            self.g_p[j] += jp.transpose() * r * w;
+            self.w_cam[a] = ja.transpose() * jp * w;
         }
-        let eps = 1e-12 * (u_full.trace() + v_blocks.iter().map(|b| b.trace()).sum::<f64>()) / (dim + 3 * np) as f64;
-        loop {
-            // Damped, reduced camera system.
-            s.copy_from(&u_full);
-            for i in 0..dim {
-                s[(i, i)] += lambda * (u_full[(i, i)] + eps);
-            }
-            rhs.copy_from(&g_c);
-            rhs.neg_mut();
-            let mut ok = true;
-            for j in 0..np {
-                let mut v = v_blocks[j];
-                for i in 0..3 {
-                    v[(i, i)] += lambda * (v[(i, i)] + eps);
-                }
-                let Some(vi) = v.try_inverse() else {
-                    ok = false;
-                    break;
-                };
-                v_inv[j] = vi;
-                let vg = vi * g_p[j];
-                for a in starts[j]..starts[j + 1] {
-                    let pa = &pairs[a];
-                    let oa = 11 * pa.camera;
-                    let wav = w_cam[a] * vi;
-                    let mut ra = rhs.fixed_rows_mut::<11>(oa);
-                    ra += w_cam[a] * vg;
-                    let wbv = pa.moved.then(|| w_mot[a] * vi);
-                    if pa.moved {
-                        let mut rm = rhs.fixed_rows_mut::<15>(motion_offset);
-                        rm += w_mot[a] * vg;
-                    }
-                    for b in starts[j]..starts[j + 1] {
-                        let pb = &pairs[b];
-                        let ob = 11 * pb.camera;
-                        let mut blk = s.fixed_view_mut::<11, 11>(oa, ob);
-                        blk -= wav * w_cam[b].transpose();
-                        if pb.moved {
-                            let mut blk = s.fixed_view_mut::<11, 15>(oa, motion_offset);
-                            blk -= wav * w_mot[b].transpose();
-                        }
-                        if let Some(wbv) = &wbv {
-                            let mut blk = s.fixed_view_mut::<15, 11>(motion_offset, ob);
-                            blk -= wbv * w_cam[b].transpose();
-                            if pb.moved {
-                                let mut blk = s.fixed_view_mut::<15, 15>(motion_offset, motion_offset);
-                                blk -= wbv * w_mot[b].transpose();
-                            }
-                        }
-                    }
-                }
-            }
-            let chol = if ok { Cholesky::new(s.clone()) } else { None };
-            let Some(chol) = chol else {
-                lambda *= 8.0;
-                if lambda > 1e16 {
-                    if iterations == 0 {
-                        return Err(ProjectiveError::IllConditioned {
-                            what: WHAT,
-                            condition: f64::INFINITY,
-                            limit: 1e16,
-                        });
-                    }
-                    break 'outer;
-                }
-                continue;
-            };
-            let dc = chol.solve(&rhs);
-            let mut new_cams = cams.clone();
-            for c in 0..nc {
-                let d: Vec11 = dc.fixed_rows::<11>(11 * c).into_owned();
-                new_cams[c] = (cams[c] + cam_basis[c] * d).normalize();
-            }
-            let new_mot = mot.as_ref().map(|m| {
-                let d: SVector<f64, 15> = dc.fixed_rows::<15>(motion_offset).into_owned();
-                (m + mot_basis.as_ref().unwrap() * d).normalize()
-            });
-            let mut new_pts = pts.clone();
-            for j in 0..np {
-                let mut b = g_p[j];
-                for a in starts[j]..starts[j + 1] {
-                    let pa = &pairs[a];
-                    b += w_cam[a].transpose() * dc.fixed_rows::<11>(11 * pa.camera);
-                    if pa.moved {
-                        b += w_mot[a].transpose() * dc.fixed_rows::<15>(motion_offset);
-                    }
-                }
-                let dj = -(v_inv[j] * b);
-                new_pts[j] = (pts[j] + pt_basis[j] * dj).normalize();
-            }
-            match pair_cost(&new_cams, new_mot.as_ref(), &new_pts, &pairs) {
-                Some(new_cost) if new_cost < cost => {
-                    let decrease = cost - new_cost;
-                    cams = new_cams;
-                    mot = new_mot;
-                    pts = new_pts;
-                    cost = new_cost;
-                    iterations += 1;
-                    lambda = (lambda / 3.0).max(1e-9);
-                    if decrease <= settings.relative_tolerance * cost {
-                        break 'outer;
-                    }
-                    break;
-                }
-                _ => {
-                    lambda *= 8.0;
-                    if lambda > 1e16 {
-                        break 'outer;
-                    }
-                }
-            }
-        }
+        self.eps = 1e-12 * (self.u_full.trace() + self.v_blocks.iter().map(|b| b.trace()).sum::<f64>())
+            / (self.dim + 3 * self.np) as f64;
+        true
     }
-    // Undo the normalisation: P = T^-1 P_n U, X = U^-1 X_n, M = U^-1 M_n U.
-    let cameras_out: Vec<ProjectiveCamera> =
-        cams.iter().map(|p| ProjectiveCamera((t_inv * to_matrix(p) * u).normalize())).collect();
-    let points_out: Vec<Vector4<f64>> = pts.iter().map(|x| (u_inv * x).normalize()).collect();
-    Ok(BundleAdjustment {
-        cameras: cameras_out,
-        motion: mot.map(|m| (u_inv * to_matrix4(&m) * u).normalize()),
-        points: points_out,
-        initial_cost,
-        final_cost: cost / (scale * scale) + scatter,
-        iterations,
-        status,
-    })
+
+    /// The camera step from the reduced system, then each point's by back
+    /// substitution: `dp_j = -V_j^-1 (g_j + sum_a W_a^T dc)`.
+    fn solve(&mut self, lambda: f64) -> Option<BundleStep> {
+        if !self.reduce(lambda) {
+            return None;
+        }
+        let dc = Cholesky::new(self.s.clone())?.solve(&self.rhs);
+        let mo = self.motion_offset();
+        let dp = (0..self.np)
+            .map(|j| {
+                let mut b = self.g_p[j];
+                for a in self.starts[j]..self.starts[j + 1] {
+                    let pa = &self.pairs[a];
+                    b += self.w_cam[a].transpose() * dc.fixed_rows::<11>(11 * pa.camera);
+                    if pa.moved {
+                        b += self.w_mot[a].transpose() * dc.fixed_rows::<15>(mo);
+                    }
+                }
+                -(self.v_inv[j] * b)
+            })
+            .collect();
+        Some(BundleStep { dc, dp })
+    }
+
+    fn apply(&self, state: &BundleState, step: &BundleStep) -> BundleState {
+        let cams = (0..self.nc)
+            .map(|c| {
+                let d: Vec11 = step.dc.fixed_rows::<11>(11 * c).into_owned();
+                (state.cams[c] + self.cam_basis[c] * d).normalize()
+            })
+            .collect();
+        let mot = match (&state.mot, &self.mot_basis) {
+            (Some(m), Some(b)) => {
+                let d: SVector<f64, 15> = step.dc.fixed_rows::<15>(self.motion_offset()).into_owned();
+                Some((m + b * d).normalize())
+            }
+            _ => None,
+        };
+        let pts = (0..self.np).map(|j| (state.pts[j] + self.pt_basis[j] * step.dp[j]).normalize()).collect();
+        BundleState { cams, mot, pts }
+    }
 }
 
 fn at_infinity(cameras: &[ProjectiveCamera], points: &[Vector4<f64>], observations: &[Observation]) -> ProjectiveError {
@@ -570,12 +727,12 @@ fn projection_jacobian(h: &Vector3<f64>, m: &Vector2<f64>) -> (Matrix2x3<f64>, V
 
 /// Weighted pair cost `sum n |pi(P X) - mbar|^2` (normalised units; `P M X`
 /// for moved pairs); `None` if a point is (numerically) on a principal plane.
-fn pair_cost(cams: &[Vec12], motion: Option<&Vec16>, pts: &[Vector4<f64>], pairs: &[Pair]) -> Option<f64> {
-    let m = motion.map(to_matrix4);
+fn pair_cost(state: &BundleState, pairs: &[Pair]) -> Option<f64> {
+    let m = state.mot.as_ref().map(to_matrix4);
     let mut e = 0.0;
     for pair in pairs {
-        let p = to_matrix(&cams[pair.camera]);
-        let x = if pair.moved { m? * pts[pair.point] } else { pts[pair.point] };
+        let p = to_matrix(&state.cams[pair.camera]);
+        let x = if pair.moved { m? * state.pts[pair.point] } else { state.pts[pair.point] };
         let h = p * x;
         if !(h.z.abs() > super::AT_INFINITY_TOL * x.norm()) {
             return None;

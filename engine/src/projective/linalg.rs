@@ -1,8 +1,8 @@
 //! Small dense linear algebra shared by the estimators: the null vectors of
 //! the DLT systems (faer's SVD), small symmetric eigen-problems (nalgebra's
 //! symmetric QR), tangent bases of unit spheres (minimal updates of
-//! homogeneous unknowns), and a Levenberg-Marquardt loop over small dense
-//! Jacobians.
+//! homogeneous unknowns), and small dense problems for the shared
+//! Levenberg-Marquardt driver ([`crate::lm`]).
 //!
 //! Why faer and not `nalgebra::SVD`: nalgebra 0.34's SVD was found to return
 //! a wrong decomposition on an 8x6 matrix (`pinv(A) A != I`), and it has open
@@ -152,15 +152,71 @@ pub struct LmOutcome<S> {
     pub iterations: usize,
 }
 
-/// Levenberg-Marquardt on `min_s |r(s)|^2` over a manifold state `S` updated
-/// by `retract(s, delta)`, `delta` in `R^dim` (the update is local: the
-/// Jacobian is taken at `delta = 0` by central differences with step `1e-7`,
-/// so parameters must be of unit scale, as they are after normalisation).
+/// A problem of [`crate::lm`] whose Jacobian is taken by central
+/// differences (step `1e-7`, so parameters must be of unit scale, as they are
+/// after normalisation).
+struct NumericProblem<'a, S> {
+    dim: usize,
+    residuals: &'a dyn Fn(&S) -> Option<DVector<f64>>,
+    retract: &'a dyn Fn(&S, &DVector<f64>) -> S,
+    jtj: DMatrix<f64>,
+    g: DVector<f64>,
+}
+
+impl<S: Clone> crate::lm::Problem for NumericProblem<'_, S> {
+    type State = S;
+    type Step = DVector<f64>;
+
+    fn cost(&mut self, s: &S) -> Option<f64> {
+        (self.residuals)(s).map(|r| r.norm_squared())
+    }
+
+    fn linearise(&mut self, s: &S) -> bool {
+        const STEP: f64 = 1e-7;
+        let Some(r) = (self.residuals)(s) else { return false };
+        let mut jac = DMatrix::zeros(r.len(), self.dim);
+        for k in 0..self.dim {
+            let mut d = DVector::zeros(self.dim);
+            d[k] = STEP;
+            let plus = (self.residuals)(&(self.retract)(s, &d));
+            d[k] = -STEP;
+            let minus = (self.residuals)(&(self.retract)(s, &d));
+            match (plus, minus) {
+                (Some(p), Some(m)) => jac.set_column(k, &((p - m) / (2.0 * STEP))),
+                _ => return false,
+            }
+        }
+        self.jtj = jac.transpose() * &jac;
+        self.g = jac.transpose() * &r;
+        true
+    }
+
+    fn solve(&mut self, lambda: f64) -> Option<DVector<f64>> {
+        let max_diag = self.jtj.diagonal().max().max(f64::MIN_POSITIVE);
+        let mut a = self.jtj.clone();
+        for i in 0..self.dim {
+            a[(i, i)] += lambda * self.jtj[(i, i)].max(1e-12 * max_diag);
+        }
+        Cholesky::new(a).map(|c| -c.solve(&self.g))
+    }
+
+    fn apply(&self, s: &S, step: &DVector<f64>) -> S {
+        (self.retract)(s, step)
+    }
+
+    fn negligible(&self, _s: &S, step: &DVector<f64>) -> bool {
+        step.norm() < 1e-13
+    }
+}
+
+/// Levenberg-Marquardt ([`crate::lm::minimise`]) on `min_s |r(s)|^2` over a
+/// manifold state `S` updated by `retract(s, delta)`, `delta` in `R^dim`,
+/// with a central-difference Jacobian taken at `delta = 0`.
 ///
-/// Each step solves `(J^T J + lambda diag(J^T J)) delta = -J^T r`, accepts it if
-/// the cost decreases (then `lambda /= 3`) and otherwise retries with
-/// `lambda *= 8`. Residuals returning `None` (e.g. a point projecting to
-/// infinity) reject the step. Returns `None` if `r(start)` is `None`.
+/// Damping `diag(J^T J)` (floored at `1e-12` of its largest entry), `lambda`
+/// from `1e-3`, `/3` on success, `*8` on failure. Residuals returning `None`
+/// (e.g. a point projecting to infinity) reject the step. Returns `None` if
+/// `r(start)` is `None`.
 pub fn levenberg_marquardt<S: Clone>(
     start: S,
     dim: usize,
@@ -168,67 +224,15 @@ pub fn levenberg_marquardt<S: Clone>(
     retract: &dyn Fn(&S, &DVector<f64>) -> S,
     max_iterations: usize,
 ) -> Option<LmOutcome<S>> {
-    const STEP: f64 = 1e-7;
-    let mut state = start;
-    let mut r = residuals(&state)?;
-    let initial_cost = r.norm_squared();
-    let mut cost = initial_cost;
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    'outer: while iterations < max_iterations && cost > 1e-30 {
-        iterations += 1;
-        let mut jac = DMatrix::zeros(r.len(), dim);
-        for k in 0..dim {
-            let mut d = DVector::zeros(dim);
-            d[k] = STEP;
-            let plus = residuals(&retract(&state, &d));
-            d[k] = -STEP;
-            let minus = residuals(&retract(&state, &d));
-            match (plus, minus) {
-                (Some(p), Some(m)) => jac.set_column(k, &((p - m) / (2.0 * STEP))),
-                _ => break 'outer,
-            }
-        }
-        let jtj = jac.transpose() * &jac;
-        let g = jac.transpose() * &r;
-        let max_diag = jtj.diagonal().max().max(f64::MIN_POSITIVE);
-        loop {
-            let mut a = jtj.clone();
-            for i in 0..dim {
-                a[(i, i)] += lambda * jtj[(i, i)].max(1e-12 * max_diag);
-            }
-            let step = Cholesky::new(a).map(|c| -c.solve(&g));
-            let Some(delta) = step else {
-                lambda *= 8.0;
-                if lambda > 1e16 {
-                    break 'outer;
-                }
-                continue;
-            };
-            let candidate = retract(&state, &delta);
-            match residuals(&candidate) {
-                Some(rc) if rc.norm_squared() < cost => {
-                    let new_cost = rc.norm_squared();
-                    let decrease = cost - new_cost;
-                    state = candidate;
-                    r = rc;
-                    cost = new_cost;
-                    lambda = (lambda / 3.0).max(1e-12);
-                    if decrease <= 1e-13 * cost || delta.norm() < 1e-13 {
-                        break 'outer;
-                    }
-                    break;
-                }
-                _ => {
-                    lambda *= 8.0;
-                    if lambda > 1e16 {
-                        break 'outer;
-                    }
-                }
-            }
-        }
-    }
-    Some(LmOutcome { state, initial_cost, final_cost: cost, iterations })
+    let mut problem = NumericProblem { dim, residuals, retract, jtj: DMatrix::zeros(0, 0), g: DVector::zeros(0) };
+    let schedule = crate::lm::Schedule { max_iterations, ..Default::default() };
+    let out = crate::lm::minimise(&mut problem, start, &schedule)?;
+    Some(LmOutcome {
+        state: out.state,
+        initial_cost: out.initial_cost,
+        final_cost: out.final_cost,
+        iterations: out.iterations,
+    })
 }
 
 #[cfg(test)]
