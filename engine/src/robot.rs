@@ -250,168 +250,100 @@ impl RobotModel {
         Self::build(xml, tip, Path::new(""), "string")
     }
 
+    /// Parses the URDF, then: the tree's index (links, child -> joint, the
+    /// one root), the chain from the root to `tip`, each chain joint
+    /// converted (kind, origin, axis, limits), and every link's geometry.
     fn build(xml: &str, tip: &str, dir: &Path, origin: &str) -> Result<Self, RobotError> {
         let robot = urdf_rs::read_from_string(xml)
             .map_err(|e| RobotError::Malformed { origin: origin.to_string(), why: e.to_string() })?;
-        let known: Vec<String> = robot.links.iter().map(|l| l.name.clone()).collect();
-        let mut link_set: HashMap<&str, usize> = HashMap::new();
-        for (i, l) in robot.links.iter().enumerate() {
-            if link_set.insert(l.name.as_str(), i).is_some() {
-                return Err(RobotError::InvalidTree { why: format!("link '{}' is defined twice", l.name) });
-            }
+        let parent_joint = tree_index(&robot, tip)?;
+        let (root, chain) = chain_to(&robot, &parent_joint, tip)?;
+        let mut model = RobotModel {
+            name: robot.name.clone(),
+            links: vec![root],
+            joints: Vec::with_capacity(chain.len()),
+            joint_names: Vec::new(),
+            lower: Vec::new(),
+            upper: Vec::new(),
+            velocity: Vec::new(),
+            geometry: Vec::new(),
+            warnings: Vec::new(),
+        };
+        for &ji in &chain {
+            model.push_joint(&robot.joints[ji], tip)?;
         }
-        if !link_set.contains_key(tip) {
-            return Err(RobotError::UnknownLink { name: tip.to_string(), known });
-        }
-        // child link -> joint index
-        let mut parent_joint: HashMap<&str, usize> = HashMap::new();
-        for (i, j) in robot.joints.iter().enumerate() {
-            for end in [&j.parent.link, &j.child.link] {
-                if !link_set.contains_key(end.as_str()) {
-                    return Err(RobotError::InvalidTree {
-                        why: format!("joint '{}' refers to missing link '{end}'", j.name),
-                    });
-                }
-            }
-            if parent_joint.insert(j.child.link.as_str(), i).is_some() {
-                return Err(RobotError::InvalidTree {
-                    why: format!("link '{}' is the child of two joints", j.child.link),
-                });
-            }
-        }
-        let roots: Vec<&str> =
-            robot.links.iter().map(|l| l.name.as_str()).filter(|n| !parent_joint.contains_key(n)).collect();
-        if roots.len() != 1 {
-            return Err(RobotError::InvalidTree {
-                why: format!(
-                    "expected exactly one root link (a link no joint has as child), found {}: [{}]",
-                    roots.len(),
-                    roots.join(", ")
-                ),
+        model.geometry = link_geometry(&robot, &model.links, dir, &mut model.warnings);
+        Ok(model)
+    }
+
+    /// Appends URDF joint `j` (and its child link) to the chain: its kind
+    /// (floating, planar, spherical and mimic joints refused), origin, unit
+    /// axis, and for an actuated joint its variable and limits.
+    fn push_joint(&mut self, j: &urdf_rs::Joint, tip: &str) -> Result<(), RobotError> {
+        let unsupported = |kind| RobotError::UnsupportedJoint { joint: j.name.clone(), kind, tip: tip.to_string() };
+        let kind = match j.joint_type {
+            urdf_rs::JointType::Revolute => JointKind::Revolute,
+            urdf_rs::JointType::Continuous => JointKind::Continuous,
+            urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+            urdf_rs::JointType::Fixed => JointKind::Fixed,
+            urdf_rs::JointType::Floating => return Err(unsupported("floating")),
+            urdf_rs::JointType::Planar => return Err(unsupported("planar")),
+            urdf_rs::JointType::Spherical => return Err(unsupported("spherical")),
+        };
+        if let (Some(m), true) = (&j.mimic, kind.is_actuated()) {
+            return Err(RobotError::MimicOnChain {
+                joint: j.name.clone(),
+                mimics: m.joint.clone(),
+                tip: tip.to_string(),
             });
         }
-        // Walk from the tip up to the root.
-        let mut chain_rev: Vec<usize> = Vec::new();
-        let mut link = tip;
-        while let Some(&ji) = parent_joint.get(link) {
-            if chain_rev.len() > robot.joints.len() {
-                return Err(RobotError::InvalidTree { why: format!("cycle through link '{link}'") });
+        let invalid = |why: String| RobotError::InvalidJoint { joint: j.name.clone(), why };
+        let parent_T_joint =
+            pose_from_urdf(&j.origin).ok_or_else(|| invalid("non-finite <origin> xyz or rpy".to_string()))?;
+        let a = Vector3::from(j.axis.xyz.0);
+        let axis = if kind.is_actuated() {
+            if !a.iter().all(|c| c.is_finite()) || a.norm() < MIN_AXIS_NORM {
+                return Err(invalid(format!("axis [{} {} {}] is zero or not finite", a.x, a.y, a.z)));
             }
-            chain_rev.push(ji);
-            link = robot.joints[ji].parent.link.as_str();
+            Unit::new_normalize(a)
+        } else {
+            Vector3::x_axis()
+        };
+        let q_index = if kind.is_actuated() { Some(self.push_limits(j, kind)?) } else { None };
+        self.joints.push(ChainJoint { name: j.name.clone(), kind, parent_T_joint, axis, q_index });
+        self.links.push(j.child.link.clone());
+        Ok(())
+    }
+
+    /// The variable of actuated joint `j`: its position limits (unbounded
+    /// for continuous joints) and velocity limit (unbounded, with a warning,
+    /// when missing). Returns its index in `q`.
+    fn push_limits(&mut self, j: &urdf_rs::Joint, kind: JointKind) -> Result<usize, RobotError> {
+        let (lo, hi) = match kind {
+            JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
+            _ => (j.limit.lower, j.limit.upper),
+        };
+        if lo.is_nan() || hi.is_nan() || lo > hi {
+            return Err(RobotError::InvalidJoint {
+                joint: j.name.clone(),
+                why: format!("position limits [{lo}, {hi}] are invalid"),
+            });
         }
-        let mut links = vec![link.to_string()];
-        let mut joints = Vec::with_capacity(chain_rev.len());
-        let mut joint_names = Vec::new();
-        let (mut lower, mut upper, mut velocity) = (Vec::new(), Vec::new(), Vec::new());
-        let mut warnings = Vec::new();
-        for &ji in chain_rev.iter().rev() {
-            let j = &robot.joints[ji];
-            let unsupported = |kind| RobotError::UnsupportedJoint { joint: j.name.clone(), kind, tip: tip.to_string() };
-            let kind = match j.joint_type {
-                urdf_rs::JointType::Revolute => JointKind::Revolute,
-                urdf_rs::JointType::Continuous => JointKind::Continuous,
-                urdf_rs::JointType::Prismatic => JointKind::Prismatic,
-                urdf_rs::JointType::Fixed => JointKind::Fixed,
-                urdf_rs::JointType::Floating => return Err(unsupported("floating")),
-                urdf_rs::JointType::Planar => return Err(unsupported("planar")),
-                urdf_rs::JointType::Spherical => return Err(unsupported("spherical")),
-            };
-            if let Some(m) = &j.mimic {
-                if kind.is_actuated() {
-                    return Err(RobotError::MimicOnChain {
-                        joint: j.name.clone(),
-                        mimics: m.joint.clone(),
-                        tip: tip.to_string(),
-                    });
-                }
-            }
-            let invalid = |why: String| RobotError::InvalidJoint { joint: j.name.clone(), why };
-            let parent_T_joint =
-                pose_from_urdf(&j.origin).ok_or_else(|| invalid("non-finite <origin> xyz or rpy".to_string()))?;
-            let a = Vector3::from(j.axis.xyz.0);
-            let axis = if kind.is_actuated() {
-                if !a.iter().all(|c| c.is_finite()) || a.norm() < MIN_AXIS_NORM {
-                    return Err(invalid(format!("axis [{} {} {}] is zero or not finite", a.x, a.y, a.z)));
-                }
-                Unit::new_normalize(a)
-            } else {
-                Vector3::x_axis()
-            };
-            let q_index = if kind.is_actuated() {
-                let (lo, hi) = match kind {
-                    JointKind::Continuous => (f64::NEG_INFINITY, f64::INFINITY),
-                    _ => (j.limit.lower, j.limit.upper),
-                };
-                if lo.is_nan() || hi.is_nan() || lo > hi {
-                    return Err(invalid(format!("position limits [{lo}, {hi}] are invalid")));
-                }
-                if lo == hi {
-                    warnings
-                        .push(format!("joint '{}': position range [{lo}, {hi}] is empty (missing <limit>?)", j.name));
-                }
-                let v = j.limit.velocity;
-                let v = if v.is_nan() || v <= 0.0 {
-                    warnings.push(format!("joint '{}': no positive velocity limit ({v}); taken as unbounded", j.name));
-                    f64::INFINITY
-                } else {
-                    v
-                };
-                lower.push(lo);
-                upper.push(hi);
-                velocity.push(v);
-                joint_names.push(j.name.clone());
-                Some(joint_names.len() - 1)
-            } else {
-                None
-            };
-            joints.push(ChainJoint { name: j.name.clone(), kind, parent_T_joint, axis, q_index });
-            links.push(j.child.link.clone());
+        if lo == hi {
+            self.warnings.push(format!("joint '{}': position range [{lo}, {hi}] is empty (missing <limit>?)", j.name));
         }
-        let mut geometry = Vec::new();
-        for l in &robot.links {
-            let chain_link = links.iter().position(|c| c == &l.name);
-            let items = l
-                .collision
-                .iter()
-                .map(|c| (GeometryRole::Collision, &c.origin, &c.geometry))
-                .chain(l.visual.iter().map(|v| (GeometryRole::Visual, &v.origin, &v.geometry)));
-            for (role, origin, geom) in items {
-                let Some(link_T_geom) = pose_from_urdf(origin) else {
-                    warnings.push(format!("link '{}': geometry with a non-finite <origin> skipped", l.name));
-                    continue;
-                };
-                let shape = match geom {
-                    urdf_rs::Geometry::Box { size } => Shape::Box { size: Vector3::from(size.0) },
-                    urdf_rs::Geometry::Cylinder { radius, length } => {
-                        Shape::Cylinder { radius: *radius, length: *length }
-                    }
-                    urdf_rs::Geometry::Capsule { radius, length } => {
-                        Shape::Capsule { radius: *radius, length: *length }
-                    }
-                    urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
-                    urdf_rs::Geometry::Mesh { filename, scale } => {
-                        let (path, found) = resolve_mesh(filename, dir);
-                        if !found {
-                            warnings.push(format!(
-                                "link '{}': mesh '{}' not found (looked for '{}'); kinematics unaffected",
-                                l.name,
-                                filename,
-                                path.display()
-                            ));
-                        }
-                        Shape::Mesh {
-                            filename: filename.clone(),
-                            path,
-                            scale: scale.map_or(Vector3::repeat(1.0), |s| Vector3::from(s.0)),
-                            found,
-                        }
-                    }
-                };
-                geometry.push(LinkGeometry { link: l.name.clone(), chain_link, role, link_T_geom, shape });
-            }
-        }
-        Ok(RobotModel { name: robot.name, links, joints, joint_names, lower, upper, velocity, geometry, warnings })
+        let v = j.limit.velocity;
+        let v = if v.is_nan() || v <= 0.0 {
+            self.warnings.push(format!("joint '{}': no positive velocity limit ({v}); taken as unbounded", j.name));
+            f64::INFINITY
+        } else {
+            v
+        };
+        self.lower.push(lo);
+        self.upper.push(hi);
+        self.velocity.push(v);
+        self.joint_names.push(j.name.clone());
+        Ok(self.joint_names.len() - 1)
     }
 
     /// Number of joint variables `n` (actuated joints on the chain).
@@ -689,6 +621,118 @@ pub fn tip_jacobian(model: &RobotModel, data: &mut KinematicsData) -> Result<(),
         data.jacobian.column_mut(k).copy_from(&col);
     }
     Ok(())
+}
+
+/// The URDF tree's index, child link -> joint, after checking that link
+/// names are unique, `tip` is a link, every joint names existing links, no
+/// link has two parents and exactly one link is a root.
+fn tree_index<'a>(robot: &'a urdf_rs::Robot, tip: &str) -> Result<HashMap<&'a str, usize>, RobotError> {
+    let mut link_set: HashMap<&str, usize> = HashMap::new();
+    for (i, l) in robot.links.iter().enumerate() {
+        if link_set.insert(l.name.as_str(), i).is_some() {
+            return Err(RobotError::InvalidTree { why: format!("link '{}' is defined twice", l.name) });
+        }
+    }
+    if !link_set.contains_key(tip) {
+        let known = robot.links.iter().map(|l| l.name.clone()).collect();
+        return Err(RobotError::UnknownLink { name: tip.to_string(), known });
+    }
+    let mut parent_joint: HashMap<&str, usize> = HashMap::new();
+    for (i, j) in robot.joints.iter().enumerate() {
+        for end in [&j.parent.link, &j.child.link] {
+            if !link_set.contains_key(end.as_str()) {
+                return Err(RobotError::InvalidTree {
+                    why: format!("joint '{}' refers to missing link '{end}'", j.name),
+                });
+            }
+        }
+        if parent_joint.insert(j.child.link.as_str(), i).is_some() {
+            return Err(RobotError::InvalidTree { why: format!("link '{}' is the child of two joints", j.child.link) });
+        }
+    }
+    let roots: Vec<&str> =
+        robot.links.iter().map(|l| l.name.as_str()).filter(|n| !parent_joint.contains_key(n)).collect();
+    if roots.len() != 1 {
+        return Err(RobotError::InvalidTree {
+            why: format!(
+                "expected exactly one root link (a link no joint has as child), found {}: [{}]",
+                roots.len(),
+                roots.join(", ")
+            ),
+        });
+    }
+    Ok(parent_joint)
+}
+
+/// The root link and the joints from it to `tip` (root side first), walking
+/// up from the tip; a cycle is an error.
+fn chain_to(
+    robot: &urdf_rs::Robot,
+    parent_joint: &HashMap<&str, usize>,
+    tip: &str,
+) -> Result<(String, Vec<usize>), RobotError> {
+    let mut chain: Vec<usize> = Vec::new();
+    let mut link = tip;
+    while let Some(&ji) = parent_joint.get(link) {
+        if chain.len() > robot.joints.len() {
+            return Err(RobotError::InvalidTree { why: format!("cycle through link '{link}'") });
+        }
+        chain.push(ji);
+        link = robot.joints[ji].parent.link.as_str();
+    }
+    chain.reverse();
+    Ok((link.to_string(), chain))
+}
+
+/// Every link's collision and visual geometry (meshes resolved against
+/// `dir`, see [`RobotModel::from_urdf_file`]), with its chain index when the
+/// link is on the chain; unusable items are skipped with a warning.
+fn link_geometry(
+    robot: &urdf_rs::Robot,
+    chain: &[String],
+    dir: &Path,
+    warnings: &mut Vec<String>,
+) -> Vec<LinkGeometry> {
+    let mut geometry = Vec::new();
+    for l in &robot.links {
+        let chain_link = chain.iter().position(|c| c == &l.name);
+        let items = l
+            .collision
+            .iter()
+            .map(|c| (GeometryRole::Collision, &c.origin, &c.geometry))
+            .chain(l.visual.iter().map(|v| (GeometryRole::Visual, &v.origin, &v.geometry)));
+        for (role, origin, geom) in items {
+            let Some(link_T_geom) = pose_from_urdf(origin) else {
+                warnings.push(format!("link '{}': geometry with a non-finite <origin> skipped", l.name));
+                continue;
+            };
+            let shape = match geom {
+                urdf_rs::Geometry::Box { size } => Shape::Box { size: Vector3::from(size.0) },
+                urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder { radius: *radius, length: *length },
+                urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule { radius: *radius, length: *length },
+                urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
+                urdf_rs::Geometry::Mesh { filename, scale } => {
+                    let (path, found) = resolve_mesh(filename, dir);
+                    if !found {
+                        warnings.push(format!(
+                            "link '{}': mesh '{}' not found (looked for '{}'); kinematics unaffected",
+                            l.name,
+                            filename,
+                            path.display()
+                        ));
+                    }
+                    Shape::Mesh {
+                        filename: filename.clone(),
+                        path,
+                        scale: scale.map_or(Vector3::repeat(1.0), |s| Vector3::from(s.0)),
+                        found,
+                    }
+                }
+            };
+            geometry.push(LinkGeometry { link: l.name.clone(), chain_link, role, link_T_geom, shape });
+        }
+    }
+    geometry
 }
 
 /// The twist `[v; w]` taking `a` to `b` to first order, as used to check the
