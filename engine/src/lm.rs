@@ -162,3 +162,54 @@ pub fn minimise<P: Problem>(problem: &mut P, start: P::State, schedule: &Schedul
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `c(x) = (x - 3)^2 + 1` on the line: the driver reaches `x = 3` and
+    /// reports the cost; a problem whose every step raises the cost ends
+    /// `Stuck`, and the iteration cap ends `MaxIterations`.
+    struct Parabola {
+        slope_sign: f64,
+        x: f64,
+    }
+
+    impl Problem for Parabola {
+        type State = f64;
+        type Step = f64;
+        fn cost(&mut self, x: &f64) -> Option<f64> {
+            Some((x - 3.0).powi(2) + 1.0)
+        }
+        fn linearise(&mut self, x: &f64) -> bool {
+            self.x = *x;
+            true
+        }
+        fn solve(&mut self, lambda: f64) -> Option<f64> {
+            // J = 1, r = x - 3 (plus a constant): (1 + lambda) d = -(x - 3);
+            // the wrong problem always steps 1 uphill, however damped.
+            if self.slope_sign > 0.0 {
+                Some(-(self.x - 3.0) / (1.0 + lambda))
+            } else {
+                Some(1.0)
+            }
+        }
+        fn apply(&self, x: &f64, d: &f64) -> f64 {
+            x + d
+        }
+    }
+
+    #[test]
+    fn the_driver_minimises_and_reports_how_it_ended() {
+        let mut p = Parabola { slope_sign: 1.0, x: 0.0 };
+        let out = minimise(&mut p, 10.0, &Schedule { tolerance: 1e-15, ..Default::default() }).unwrap();
+        assert!((out.state - 3.0).abs() < 1e-6 && (out.final_cost - 1.0).abs() < 1e-12, "{out:?}");
+        assert_eq!((out.initial_cost, out.status), (50.0, Status::Converged));
+        let mut wrong = Parabola { slope_sign: -1.0, x: 0.0 };
+        let out = minimise(&mut wrong, 10.0, &Schedule::default()).unwrap();
+        assert_eq!((out.status, out.iterations, out.state), (Status::Stuck, 0, 10.0));
+        let mut p = Parabola { slope_sign: 1.0, x: 0.0 };
+        let out = minimise(&mut p, 10.0, &Schedule { max_iterations: 2, initial_lambda: 10.0, ..Default::default() });
+        assert_eq!(out.unwrap().status, Status::MaxIterations);
+    }
+}

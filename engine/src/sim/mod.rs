@@ -229,22 +229,7 @@ pub fn servo<R: Rng + ?Sized>(
     }
     let oracle = settings.pose == PoseSource::Oracle;
     world.set_oracle(oracle);
-    let cameras = world
-        .sensors()
-        .iter()
-        .zip(setpoints)
-        .zip(&nominal.intrinsics)
-        .map(|((sensor, sp), k)| CameraSetup {
-            intrinsics: *k,
-            setpoint: sp.pixels.clone(),
-            oracle_cam_T_goal: if oracle {
-                sp.world_T_goal.map(|g| sensor.camera.world_T_cam.inverse() * g)
-            } else {
-                None
-            },
-        })
-        .collect();
-    let setup = ControllerSetup { markers: nominal.markers.clone(), cameras, arm: nominal.arm.clone() };
+    let setup = controller_setup(world, nominal, setpoints, oracle);
     let dt = settings.dt();
     world.begin(dt);
     world.observe(rng)?;
@@ -307,6 +292,27 @@ pub fn servo<R: Rng + ?Sized>(
         trace,
         (min_visible, occluded_cycles),
     ))
+}
+
+/// What the controller is given: `nominal`, the set-points' pixels and,
+/// for `pose: oracle` studies only, the true goal in each camera.
+fn controller_setup(world: &World, nominal: &Nominal, setpoints: &[Setpoint], oracle: bool) -> ControllerSetup {
+    let cameras = world
+        .sensors()
+        .iter()
+        .zip(setpoints)
+        .zip(&nominal.intrinsics)
+        .map(|((sensor, sp), k)| CameraSetup {
+            intrinsics: *k,
+            setpoint: sp.pixels.clone(),
+            oracle_cam_T_goal: if oracle {
+                sp.world_T_goal.map(|g| sensor.camera.world_T_cam.inverse() * g)
+            } else {
+                None
+            },
+        })
+        .collect();
+    ControllerSetup { markers: nominal.markers.clone(), cameras, arm: nominal.arm.clone() }
 }
 
 /// The run's record and its metrics (truth read here, after the run).
