@@ -53,7 +53,9 @@ assert(run.position_error_mm < 10.0, "grasp error " + run.position_error_mm + " 
 // latency (g L dt = 0.6) the loop still converges here, faster (39-53
 // cycles over seeds 0-29), but it overshoots: the image error first grows
 // to 3.0-4.8 times its initial value, the markers swinging far across the
-// image, and a larger start or a narrower image would lose them.
+// image, and a larger start or a narrower image would lose them (with
+// --robot robots/panda.urdf the markers leave the image at cycle 9 and the
+// run stops as features_lost).
 let fast = servo(arm, told.with_latency(3), target, #{ label: "latency 3, gain 2", gain: 2.0, until_px: 1.5, max_steps: 800 });
 print(fast);
 print(`  peak/initial ${fast.peak_error_px / fast.initial_error_px}`);
