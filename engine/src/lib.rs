@@ -25,7 +25,8 @@
 //! [`servo`] (the image Jacobian and control law), [`robot`] (URDF chains,
 //! forward kinematics, Jacobian, limits), [`resolve`] (screw to joint rates
 //! under limits, a QP), [`collision`] (link shapes vs obstacles, closest
-//! pair, velocity dampers; parry), [`markers`], [`world`] (the truth: true
+//! pair, velocity dampers; parry), [`lm`] (the one Levenberg-Marquardt
+//! driver of pose, projective refinements and bundle adjustment), [`markers`], [`world`] (the truth: true
 //! cameras, lens, kinematics, markers, obstacles, latency; renders
 //! observations), [`controller`] (what a real controller is given, and the
 //! law on it; cannot name a world type), [`signals`] (what passes between

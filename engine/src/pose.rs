@@ -907,8 +907,8 @@ fn refine(
     settings: &PoseSettings,
 ) -> Result<PoseEstimate, PoseError> {
     let n = p_grip.len() as f64;
-    let (a, g, _) = linearise(k, &start, p_grip, pixels).map_err(|(index, z)| PoseError::BehindCamera { index, z })?;
-    let mut problem = PoseProblem { k, p_grip, pixels, settings, current: (a, g), last: (a, g) };
+    let zero = (Matrix6::zeros(), Vector6::zeros());
+    let mut problem = PoseProblem { k, p_grip, pixels, settings, current: zero, last: zero };
     let schedule = crate::lm::Schedule {
         initial_lambda: settings.initial_damping,
         up: 10.0,
@@ -919,11 +919,13 @@ fn refine(
         tolerance: settings.cost_tolerance,
         cost_floor: 0.0,
     };
-    let out = crate::lm::minimise(&mut problem, start, &schedule).ok_or(PoseError::NotConverged {
-        why: "the reprojection error is undefined at the start",
-        iterations: 0,
-        rms_px: f64::NAN,
-    })?;
+    let Some(out) = crate::lm::minimise(&mut problem, start, &schedule) else {
+        // The cost is undefined at the start: say which marker is behind.
+        return Err(match linearise(k, &start, p_grip, pixels) {
+            Err((index, z)) => PoseError::BehindCamera { index, z },
+            Ok(_) => PoseError::NotConverged { why: "undefined start", iterations: 0, rms_px: f64::NAN },
+        });
+    };
     let rms_px = (out.final_cost / n).sqrt();
     let iterations = out.iterations;
     if out.status == crate::lm::Status::Stuck {

@@ -453,7 +453,8 @@ impl Controller {
 
     /// The command for this cycle from its images: pose estimates (warm,
     /// visible markers), the law (eq. 9), and for an arm the joint rates.
-    /// No allocation.
+    /// Call it after [`Controller::assess`] on the same images (which reads
+    /// their visibility). No allocation.
     pub fn command(
         &mut self,
         observations: &[&Observation],

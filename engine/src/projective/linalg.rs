@@ -79,7 +79,10 @@ pub fn null_space(a: &DMatrix<f64>) -> Option<NullSpace> {
     if n == 0 || !a.iter().all(|x| x.is_finite()) {
         return None;
     }
-    let svd = faer::Mat::<f64>::from_fn(m, n, |i, j| a[(i, j)]).svd().ok()?;
+    let fa = faer::Mat::<f64>::from_fn(m, n, |i, j| a[(i, j)]);
+    // Tall systems (the usual DLT): the thin SVD has the whole V and a
+    // small U. Wide ones need the full V for the null directions.
+    let svd = if m >= n { fa.thin_svd() } else { fa.svd() }.ok()?;
     let (sigma, v) = (svd.S().column_vector(), svd.V());
     let k = m.min(n);
     let vector = DVector::from_fn(n, |i, _| v[(i, n - 1)]);

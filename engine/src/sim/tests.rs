@@ -349,13 +349,20 @@ fn the_exact_law_absorbs_the_error_models() {
 
 /// What the controller computes depends on what it is given and nothing
 /// else: fed the images and encoders a world delivered (here recorded from
-/// a run with every error model on), a fresh controller issues the very
-/// same commands, with no world in sight.
+/// a run with every error model on: true intrinsics other than the
+/// nominal ones, a lens, noise, displaced markers), a fresh controller
+/// issues the very same commands, with no world in sight.
 #[test]
 fn the_controller_is_a_function_of_its_observations() {
     let (start, sensor, sp) = scenario(30.0, 0.7);
-    let sensor =
-        Sensor { noise: PixelNoise::new(0.4).unwrap(), distortion: Distortion::new(0.1, 0.0).unwrap(), ..sensor };
+    // The true camera differs from what the controller is told (PAPER).
+    let true_k = Intrinsics { fx: 1650.0, cy: 240.0, ..Intrinsics::PAPER };
+    let sensor = Sensor {
+        camera: Camera { intrinsics: true_k, ..sensor.camera },
+        noise: PixelNoise::new(0.4).unwrap(),
+        distortion: Distortion::new(0.1, 0.0).unwrap(),
+        ..sensor
+    };
     let m = tetrahedron();
     let true_m = m.displaced(2.0, &mut rng(5)).unwrap();
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), true_m, vec![]).unwrap();
