@@ -4,6 +4,7 @@
 //! assertion, a runtime error), 2 vgrasp could not run it (usage, I/O,
 //! syntax).
 
+mod atomic;
 mod plot;
 mod report;
 mod study;
@@ -44,6 +45,10 @@ enum Command {
         /// Load this URDF wherever the script calls robot(...): swap the arm.
         #[arg(long, value_name = "URDF")]
         robot: Option<PathBuf>,
+        /// Stop the script after this many seconds of wall-clock time,
+        /// native servo loops included (default: no limit).
+        #[arg(long, value_name = "SECS")]
+        timeout: Option<f64>,
     },
     /// Parse a task script without running it.
     Check { script: PathBuf },
@@ -63,20 +68,46 @@ enum Command {
         jobs: Option<usize>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Print a JSON summary on stdout (the per-script lines go to stderr).
+        #[arg(long)]
+        json: bool,
+        /// Wall-clock seconds each script may run, servo loops included.
+        #[arg(long, value_name = "SECS", default_value_t = testrun::DEFAULT_TIMEOUT_S)]
+        timeout: f64,
+        /// Run only shard i of n (1-based; a stable split by path).
+        #[arg(long, value_name = "i/n", value_parser = testrun::parse_shard)]
+        shard: Option<(usize, usize)>,
     },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Run { script, json, seed, trace, plot, max_operations, robot } => {
+        Command::Run { script, json, seed, trace, plot, max_operations, robot, timeout } => {
             let search_dir = script.parent().map(|d| d.to_path_buf());
-            let config = RunConfig { seed, limits: Limits { max_operations }, robot, search_dir, quiet: false };
+            let timeout = match timeout.map(|t| std::time::Duration::try_from_secs_f64(t)) {
+                None => None,
+                Some(Ok(t)) if !t.is_zero() => Some(t),
+                Some(_) => {
+                    eprintln!("vgrasp run: --timeout must be a positive number of seconds");
+                    return ExitCode::from(2);
+                }
+            };
+            let config =
+                RunConfig { seed, limits: Limits { max_operations }, robot, search_dir, quiet: false, timeout };
             run(&script, json, &config, trace, plot)
         }
         Command::Check { script } => check(&script),
         Command::Study { which } => study::run(which),
-        Command::Test { paths, junit, jobs, seed } => testrun::test(&paths, junit.as_deref(), jobs, seed),
+        Command::Test { paths, junit, jobs, seed, json, timeout, shard } => testrun::test(&testrun::TestOptions {
+            paths: &paths,
+            junit: junit.as_deref(),
+            json,
+            jobs,
+            seed,
+            timeout_s: timeout,
+            shard,
+        }),
     };
     ExitCode::from(code)
 }
@@ -130,13 +161,13 @@ fn run(script: &std::path::Path, json: bool, config: &RunConfig, trace: Option<P
         }
     }
     if let Some(path) = trace {
-        if let Err(e) = std::fs::write(&path, report::trace_csv(&outcome.runs)) {
+        if let Err(e) = atomic::write(&path, report::trace_csv(&outcome.runs).as_bytes()) {
             eprintln!("vgrasp: cannot write {}: {e}", path.display());
             code = code.max(2);
         }
     }
     if let Some(path) = plot {
-        if let Err(e) = plot::error_norms(&path, &name, &outcome.runs) {
+        if let Err(e) = atomic::with_temporary(&path, |tmp| plot::error_norms(tmp, &name, &outcome.runs)) {
             eprintln!("vgrasp: cannot plot to {}: {e}", path.display());
             code = code.max(2);
         }

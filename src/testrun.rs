@@ -1,18 +1,66 @@
 //! `vgrasp test`: every `.rhai` script under the given paths, in parallel,
-//! one line per script, optional JUnit XML; non-zero exit if any fails.
+//! one line per script in path order, optional JUnit XML and JSON summary;
+//! non-zero exit if any fails.
+//!
+//! * Helper modules are not tests: files under a folder named `lib`, and
+//!   files another script imports (`import "NAME"`).
+//! * `--shard i/n` runs the scripts whose path hashes (FNV-1a of the path as
+//!   given) to `i - 1` modulo `n`: a stable assignment, which adding or
+//!   removing other scripts does not change.
+//! * `--timeout SECS` (default [`DEFAULT_TIMEOUT_S`]) bounds each script's
+//!   wall-clock time, native `servo` loops included.
 
 use indicatif::{ProgressBar, ProgressStyle};
+use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use vgrasp_stdlib::RunConfig;
 
+/// Seconds a script may run under `vgrasp test` unless `--timeout` says
+/// otherwise.
+pub const DEFAULT_TIMEOUT_S: f64 = 300.0;
+
+/// What `vgrasp test` was asked.
+pub struct TestOptions<'a> {
+    pub paths: &'a [PathBuf],
+    pub junit: Option<&'a Path>,
+    pub json: bool,
+    pub jobs: Option<usize>,
+    pub seed: u64,
+    pub timeout_s: f64,
+    /// `(i, n)`, 1-based `i`.
+    pub shard: Option<(usize, usize)>,
+}
+
+#[derive(Serialize)]
 struct Case {
     path: PathBuf,
+    ok: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
     error: Option<String>,
     runs: usize,
     seconds: f64,
+    #[serde(skip)]
+    output: String,
+}
+
+/// `i/n` with `1 <= i <= n`.
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("--shard {s}: expected i/n with 1 <= i <= n, for example 2/4");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if n == 0 || i == 0 || i > n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// FNV-1a, 64 bit: stable across runs, platforms and Rust versions.
+fn fnv1a(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
 }
 
 fn collect(path: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
@@ -30,62 +78,114 @@ fn collect(path: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
     Ok(())
 }
 
-fn run_one(path: &Path, seed: u64) -> Case {
+/// The module names scripts import: `import "lib/grasping" as g;` gives
+/// `lib/grasping`.
+fn imported(scripts: &[PathBuf]) -> Vec<String> {
+    let mut names = Vec::new();
+    for s in scripts {
+        let Ok(text) = std::fs::read_to_string(s) else { continue };
+        for line in text.lines() {
+            let line = line.trim_start();
+            if let Some(rest) = line.strip_prefix("import") {
+                if let Some(name) = rest.trim_start().strip_prefix('"').and_then(|r| r.split('"').next()) {
+                    names.push(name.trim_end_matches(".rhai").to_string());
+                }
+            }
+        }
+    }
+    names
+}
+
+/// Helper modules: under a `lib` folder, or imported by some script.
+fn is_helper(path: &Path, imports: &[String]) -> bool {
+    let under_lib = path.parent().is_some_and(|p| p.components().any(|c| c.as_os_str() == "lib"));
+    let stem = path.with_extension("");
+    under_lib || imports.iter().any(|name| stem.ends_with(name))
+}
+
+fn run_one(path: &Path, seed: u64, timeout: Duration) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
-    let (error, runs) = match std::fs::read_to_string(path) {
-        Err(e) => (Some(format!("{name}: cannot read: {e}")), 0),
+    let (error, runs, output) = match std::fs::read_to_string(path) {
+        Err(e) => (Some(format!("{name}: cannot read: {e}")), 0, String::new()),
         Ok(source) => {
             let config = RunConfig {
                 seed,
                 search_dir: path.parent().map(|d| d.to_path_buf()),
                 quiet: true,
+                timeout: Some(timeout),
                 ..RunConfig::default()
             };
             let outcome = vgrasp_stdlib::run(&source, &config);
-            (outcome.error.map(|e| e.render(&name)), outcome.runs.len())
+            (outcome.error.map(|e| e.render(&name)), outcome.runs.len(), outcome.output)
         }
     };
-    Case { path: path.to_path_buf(), error, runs, seconds: start.elapsed().as_secs_f64() }
+    Case { path: path.to_path_buf(), ok: error.is_none(), error, runs, seconds: start.elapsed().as_secs_f64(), output }
 }
 
-fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
-}
-
+/// One testsuite, a testcase per script: classname the script's folder, the
+/// script's prints in `<system-out>`, a failure's message with its position.
 fn junit(cases: &[Case]) -> String {
-    let failures = cases.iter().filter(|c| c.error.is_some()).count();
-    let total: f64 = cases.iter().map(|c| c.seconds).sum();
-    let mut s = format!(
-        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<testsuite name=\"vgrasp scripts\" tests=\"{}\" failures=\"{failures}\" time=\"{total:.3}\">\n",
-        cases.len()
-    );
+    let mut suite = TestSuite::new("vgrasp scripts");
     for c in cases {
-        let name = xml_escape(&c.path.display().to_string());
-        s += &format!("  <testcase classname=\"scripts\" name=\"{name}\" time=\"{:.3}\"", c.seconds);
-        match &c.error {
-            None => s += "/>\n",
-            Some(e) => s += &format!(">\n    <failure message=\"{}\"/>\n  </testcase>\n", xml_escape(e)),
+        let status = match &c.error {
+            None => TestCaseStatus::success(),
+            Some(e) => {
+                let mut s = TestCaseStatus::non_success(NonSuccessKind::Failure);
+                s.set_message(e.as_str());
+                s
+            }
+        };
+        let name = c.path.file_name().map_or_else(|| c.path.display().to_string(), |f| f.to_string_lossy().into());
+        let mut case = TestCase::new(name, status);
+        let folder = c.path.parent().map_or(String::new(), |p| p.display().to_string().replace(['/', '\\'], "."));
+        case.set_classname(folder).set_time(Duration::from_secs_f64(c.seconds));
+        if !c.output.is_empty() {
+            case.set_system_out(c.output.as_str());
         }
+        suite.add_test_case(case);
     }
-    s + "</testsuite>\n"
+    let mut report = Report::new("vgrasp test");
+    report.add_test_suite(suite);
+    report.to_string().unwrap_or_default()
 }
 
-pub fn test(paths: &[PathBuf], junit_path: Option<&Path>, jobs: Option<usize>, seed: u64) -> u8 {
-    let roots = if paths.is_empty() { vec![PathBuf::from("scripts")] } else { paths.to_vec() };
+/// The scripts this shard runs, helpers left out.
+fn select(opts: &TestOptions<'_>) -> Result<Vec<PathBuf>, String> {
+    let roots = if opts.paths.is_empty() { vec![PathBuf::from("scripts")] } else { opts.paths.to_vec() };
     let mut scripts = Vec::new();
     for p in &roots {
-        if let Err(e) = collect(p, &mut scripts) {
+        collect(p, &mut scripts).map_err(|e| e.to_string())?;
+    }
+    let imports = imported(&scripts);
+    scripts.retain(|p| !is_helper(p, &imports));
+    if let Some((i, n)) = opts.shard {
+        scripts.retain(|p| fnv1a(&p.display().to_string()) % n as u64 == (i - 1) as u64);
+    }
+    Ok(scripts)
+}
+
+pub fn test(opts: &TestOptions<'_>) -> u8 {
+    if !(opts.timeout_s.is_finite() && opts.timeout_s > 0.0) {
+        eprintln!("vgrasp test: --timeout {} must be a positive number of seconds", opts.timeout_s);
+        return 2;
+    }
+    let scripts = match select(opts) {
+        Ok(s) => s,
+        Err(e) => {
             eprintln!("vgrasp test: {e}");
             return 2;
         }
-    }
-    if scripts.is_empty() {
-        eprintln!("vgrasp test: no .rhai scripts under {roots:?}");
+    };
+    if scripts.is_empty() && opts.shard.is_none() {
+        eprintln!("vgrasp test: no .rhai scripts under {:?}", opts.paths);
         return 2;
     }
-    let jobs =
-        jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).clamp(1, scripts.len());
+    let timeout = Duration::from_secs_f64(opts.timeout_s);
+    let jobs = opts
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .clamp(1, scripts.len().max(1));
     let bar = ProgressBar::new(scripts.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").expect("valid template"));
     let next = AtomicUsize::new(0);
@@ -95,14 +195,8 @@ pub fn test(paths: &[PathBuf], junit_path: Option<&Path>, jobs: Option<usize>, s
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::SeqCst);
                 let Some(path) = scripts.get(i) else { break };
-                let case = run_one(path, seed);
-                let status = if case.error.is_none() { "ok  " } else { "FAIL" };
-                bar.suspend(|| {
-                    println!("{status} {} ({} runs, {:.2} s)", case.path.display(), case.runs, case.seconds)
-                });
-                if let Some(e) = &case.error {
-                    bar.suspend(|| eprintln!("     {e}"));
-                }
+                let case = run_one(path, opts.seed, timeout);
+                bar.set_message(path.display().to_string());
                 bar.inc(1);
                 results.lock().expect("no poisoned lock")[i] = Some(case);
             });
@@ -110,17 +204,62 @@ pub fn test(paths: &[PathBuf], junit_path: Option<&Path>, jobs: Option<usize>, s
     });
     bar.finish_and_clear();
     let cases: Vec<Case> = results.into_inner().expect("no poisoned lock").into_iter().flatten().collect();
-    let failed = cases.iter().filter(|c| c.error.is_some()).count();
-    println!("scripts: {} passed, {failed} failed", cases.len() - failed);
-    if let Some(path) = junit_path {
-        if let Err(e) = std::fs::write(path, junit(&cases)) {
+    // Lines in path order, whatever order the jobs finished in.
+    for c in &cases {
+        let status = if c.ok { "ok  " } else { "FAIL" };
+        let line = format!("{status} {} ({} runs, {:.2} s)", c.path.display(), c.runs, c.seconds);
+        if opts.json {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+        if let Some(e) = &c.error {
+            eprintln!("     {e}");
+        }
+    }
+    let failed = cases.iter().filter(|c| !c.ok).count();
+    let summary = format!("scripts: {} passed, {failed} failed", cases.len() - failed);
+    if opts.json {
+        eprintln!("{summary}");
+        let v = serde_json::json!({ "seed": opts.seed, "passed": cases.len() - failed, "failed": failed, "scripts": cases });
+        println!("{v}");
+    } else {
+        println!("{summary}");
+    }
+    if let Some(path) = opts.junit {
+        if let Err(e) = crate::atomic::write(path, junit(&cases).as_bytes()) {
             eprintln!("vgrasp test: cannot write {}: {e}", path.display());
             return 2;
         }
     }
-    if failed > 0 {
-        1
-    } else {
-        0
+    u8::from(failed > 0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_parse_and_partition_stably() {
+        assert_eq!(parse_shard("2/4"), Ok((2, 4)));
+        for bad in ["0/4", "5/4", "1/0", "x", "1-2"] {
+            assert!(parse_shard(bad).is_err(), "{bad}");
+        }
+        let names: Vec<String> = (0..50).map(|i| format!("scripts/s{i}.rhai")).collect();
+        let shard_of = |n: &str| fnv1a(n) % 3;
+        // Every script in exactly one shard, and the same one after others
+        // are added.
+        let before: Vec<u64> = names.iter().map(|n| shard_of(n)).collect();
+        assert!((0..3).all(|k| before.contains(&k)));
+        assert_eq!(before, names.iter().map(|n| shard_of(n)).collect::<Vec<_>>());
+        assert_eq!(fnv1a("a"), 0xaf63dc4c8601ec8c);
+    }
+
+    #[test]
+    fn helpers_are_not_tests() {
+        let imports = vec!["lib/common".to_string(), "helpers".to_string()];
+        assert!(is_helper(Path::new("scripts/lib/anything.rhai"), &[]));
+        assert!(is_helper(Path::new("scripts/helpers.rhai"), &imports));
+        assert!(!is_helper(Path::new("scripts/grasp_arm.rhai"), &imports));
     }
 }

@@ -358,3 +358,75 @@ fn urdf_meshes_resolve_through_the_package_path() {
     let err = stderr(&missing);
     assert!(err.contains("tet.stl") && err.contains("meshes.rhai:5:"), "{err}");
 }
+
+/// Issue 10: a script that never ends fails by its timeout, also when the
+/// endless loop sits around a native servo call (which the operation limit
+/// cannot see); within the timeout plus 5 s.
+#[test]
+fn endless_scripts_fail_by_timeout() {
+    let dir = scratch("timeout");
+    let body = format!(
+        "{SCENE}\nlet hand = free_gripper(grip, goal.translated([0.0, 0.0, 0.3]));\n\
+         while true {{ servo(hand, cam, target, #{{ until_px: 1e-9, max_steps: 100000, gain: 0.01 }}); }}\n"
+    );
+    let s = script(&dir, "endless.rhai", &body);
+    let start = std::time::Instant::now();
+    let o = vgrasp(&["test", &s, "--timeout", "2"]);
+    let elapsed = start.elapsed().as_secs_f64();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("timeout") && stderr(&o).contains("endless.rhai:"), "{}", stderr(&o));
+    assert!(elapsed < 2.0 + 5.0, "took {elapsed} s");
+    let o = vgrasp(&["run", &s, "--timeout", "1"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--timeout"), "{}", stderr(&o));
+}
+
+/// Issue 10: the JUnit report parses as JUnit: one testsuite, a testcase per
+/// script (classname its folder, its prints in system-out), a failure with
+/// its message and position; shards split the scripts without overlap;
+/// helper modules are not run; `--json` summarises.
+#[test]
+fn junit_shards_helpers_and_json_summary() {
+    let dir = scratch("ci");
+    std::fs::create_dir_all(dir.join("lib")).unwrap();
+    script(&dir.join("lib"), "helper.rhai", "assert(false, \"a helper is not a test\");");
+    script(&dir, "good.rhai", "print(\"hello from good\");");
+    script(&dir, "bad.rhai", "let x = 1;\nassert(x == 2, \"on purpose\");");
+    let xml = dir.join("report.xml");
+    let d = dir.display().to_string();
+    let o = vgrasp(&["test", &d, "--junit", xml.to_str().unwrap(), "--json"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let v = json(&o);
+    assert_eq!((v["passed"].as_u64(), v["failed"].as_u64()), (Some(1), Some(1)), "{v}");
+    let report = quick_junit::Report::deserialize_from_str(&std::fs::read_to_string(&xml).unwrap()).unwrap();
+    assert_eq!(report.test_suites.len(), 1);
+    let cases = &report.test_suites[0].test_cases;
+    assert_eq!(cases.len(), 2, "the lib/ helper ran as a test");
+    let good = cases.iter().find(|c| c.name.as_str() == "good.rhai").unwrap();
+    assert!(good.system_out.as_ref().is_some_and(|s| s.as_str().contains("hello from good")));
+    assert_eq!(good.classname.as_ref().map(|c| c.as_str().ends_with("ci")), Some(true));
+    let bad = cases.iter().find(|c| c.name.as_str() == "bad.rhai").unwrap();
+    match &bad.status {
+        quick_junit::TestCaseStatus::NonSuccess { message, .. } => {
+            let m = message.as_ref().unwrap().as_str();
+            assert!(m.contains("bad.rhai:2:") && m.contains("on purpose"), "{m}");
+        }
+        other => panic!("bad.rhai: {other:?}"),
+    }
+    // Shards of scripts/: disjoint, and together every script.
+    let mut seen = Vec::new();
+    for i in 1..=3 {
+        let o = vgrasp(&["test", "scripts", "--shard", &format!("{i}/3"), "--json"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        for s in json(&o)["scripts"].as_array().unwrap() {
+            seen.push(s["path"].as_str().unwrap().to_string());
+        }
+    }
+    let all = json(&vgrasp(&["test", "scripts", "--json"]));
+    let mut every: Vec<String> =
+        all["scripts"].as_array().unwrap().iter().map(|s| s["path"].as_str().unwrap().to_string()).collect();
+    seen.sort();
+    every.sort();
+    assert_eq!(seen, every);
+    assert_eq!(vgrasp(&["test", "scripts", "--shard", "4/3"]).status.code(), Some(2));
+}

@@ -34,6 +34,9 @@ pub struct SessionState {
     pub robot_override: Option<std::path::PathBuf>,
     /// See [`RunConfig::search_dir`].
     pub search_dir: Option<std::path::PathBuf>,
+    /// When the script must stop (see [`RunConfig::timeout`]); native loops
+    /// (`servo`) check it too.
+    pub deadline: Option<std::time::Instant>,
 }
 
 impl SessionState {
@@ -67,6 +70,7 @@ pub fn new_session(seed: u64) -> Session {
         runs: Vec::new(),
         robot_override: None,
         search_dir: None,
+        deadline: None,
     }))
 }
 
@@ -82,8 +86,12 @@ pub struct RunConfig {
     /// not found from the working directory: this folder and its ancestors
     /// (the CLI passes the script's folder).
     pub search_dir: Option<std::path::PathBuf>,
-    /// Drop the script's `print` and `debug` output (`vgrasp test`).
+    /// Keep the script's `print` and `debug` output in
+    /// [`Outcome::output`] instead of writing it to stderr (`vgrasp test`).
     pub quiet: bool,
+    /// Wall-clock budget of the whole script, native loops included: past
+    /// it the script stops with an error naming the timeout. `None`: none.
+    pub timeout: Option<std::time::Duration>,
 }
 
 /// Limits that keep a runaway script from hanging the runner.
@@ -102,11 +110,15 @@ impl Default for Limits {
 /// A sandboxed Rhai engine with every vgrasp primitive registered.
 /// `print` goes to stderr so that `--json` output on stdout stays clean.
 pub fn engine(session: &Session, limits: Limits) -> Engine {
-    engine_with_output(session, limits, false)
+    engine_with_output(session, limits, None)
 }
 
-fn engine_with_output(session: &Session, limits: Limits, quiet: bool) -> Engine {
+/// Where a script's `print` and `debug` lines go: stderr, or kept.
+type Output = Option<Rc<RefCell<String>>>;
+
+fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engine {
     let mut engine = Engine::new();
+    let (print_to, debug_to) = (output.clone(), output);
     engine
         .set_max_operations(limits.max_operations)
         .set_max_call_levels(64)
@@ -114,16 +126,31 @@ fn engine_with_output(session: &Session, limits: Limits, quiet: bool) -> Engine 
         .set_max_string_size(1 << 20)
         .set_max_array_size(1 << 20)
         .set_max_map_size(1 << 16)
-        .on_print(move |s| {
-            if !quiet {
-                eprintln!("{s}")
+        .on_print(move |s| match &print_to {
+            Some(out) => {
+                let mut out = out.borrow_mut();
+                out.push_str(s);
+                out.push('\n');
             }
+            None => eprintln!("{s}"),
         })
-        .on_debug(move |s, _, pos| {
-            if !quiet {
-                eprintln!("[debug {pos}] {s}")
+        .on_debug(move |s, _, pos| match &debug_to {
+            Some(out) => out.borrow_mut().push_str(&format!("[debug {pos}] {s}\n")),
+            None => eprintln!("[debug {pos}] {s}"),
+        });
+    // The timeout, checked every 4096 operations (a clock read is not free).
+    let deadline = session.borrow().deadline;
+    if let Some(deadline) = deadline {
+        let ticks = std::cell::Cell::new(0u32);
+        engine.on_progress(move |_| {
+            ticks.set(ticks.get().wrapping_add(1));
+            if ticks.get() % 4096 == 0 && std::time::Instant::now() > deadline {
+                Some(rhai::Dynamic::from("timeout"))
+            } else {
+                None
             }
         });
+    }
     engine
         .register_fn("assert", |ok: bool| -> convert::Fallible<()> {
             if ok {
@@ -195,6 +222,9 @@ impl ScriptError {
             EvalAltResult::ErrorTooManyOperations(_) => {
                 "the script exceeded its operation limit (an endless loop?); raise it with --max-operations".into()
             }
+            EvalAltResult::ErrorTerminated(..) => {
+                "the script ran past its timeout (an endless loop?); raise it with --timeout".into()
+            }
             other => {
                 let s = other.to_string();
                 s.split(" (line ").next().unwrap_or(&s).to_string()
@@ -215,6 +245,8 @@ pub fn check(source: &str) -> Result<AST, ScriptError> {
 pub struct Outcome {
     pub runs: Vec<ServoRun>,
     pub error: Option<ScriptError>,
+    /// The script's `print` and `debug` lines, when [`RunConfig::quiet`].
+    pub output: String,
 }
 
 /// Runs a script. Deterministic: the same source and configuration give
@@ -223,15 +255,18 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
     let session = new_session(config.seed);
     session.borrow_mut().robot_override = config.robot.clone();
     session.borrow_mut().search_dir = config.search_dir.clone();
+    session.borrow_mut().deadline = config.timeout.map(|t| std::time::Instant::now() + t);
+    let output: Output = config.quiet.then(|| Rc::new(RefCell::new(String::new())));
     let error = {
-        let engine = engine_with_output(&session, config.limits, config.quiet);
+        let engine = engine_with_output(&session, config.limits, output.clone());
         match engine.compile(source) {
             Err(e) => Some(ScriptError::from_parse(&e)),
             Ok(ast) => engine.run_ast(&ast).err().map(|e| ScriptError::from_eval(&e)),
         }
     };
     let runs = std::mem::take(&mut session.borrow_mut().runs);
-    Outcome { runs, error }
+    let output = output.map(|o| o.borrow().clone()).unwrap_or_default();
+    Outcome { runs, error, output }
 }
 
 #[cfg(test)]

@@ -63,7 +63,13 @@ fn record(
 ) -> Fallible<Run> {
     let run = {
         let mut state = session.borrow_mut();
-        sim::servo(&mut world, nominal, setpoints, settings, &mut state.rng).map_err(engine_error("servo"))?
+        let deadline = state.deadline;
+        sim::servo_until(&mut world, nominal, setpoints, settings, &mut state.rng, deadline).map_err(|e| match e {
+            sim::SimError::Timeout => {
+                error("the script ran past its timeout inside servo (an endless loop?); raise it with --timeout")
+            }
+            other => error(format!("servo: {other}")),
+        })?
     };
     session.borrow_mut().runs.push(run.clone());
     Ok(Run(run))

@@ -51,6 +51,8 @@ pub enum SimError {
     Controller(#[from] ControllerError),
     #[error(transparent)]
     World(#[from] WorldError),
+    #[error("the run passed its deadline")]
+    Timeout,
 }
 
 /// The image set-point `s*`, and (for evaluation only) the goal pose it was
@@ -222,7 +224,24 @@ pub fn servo<R: Rng + ?Sized>(
     settings: &ServoSettings,
     rng: &mut R,
 ) -> Result<ServoRun, SimError> {
+    servo_until(world, nominal, setpoints, settings, rng, None)
+}
+
+/// [`servo`] that gives up with [`SimError::Timeout`] once the wall clock
+/// passes `deadline` (checked every 64 cycles): a runaway guard for CI,
+/// which never changes a run that finishes in time.
+pub fn servo_until<R: Rng + ?Sized>(
+    world: &mut World,
+    nominal: &Nominal,
+    setpoints: &[Setpoint],
+    settings: &ServoSettings,
+    rng: &mut R,
+    deadline: Option<std::time::Instant>,
+) -> Result<ServoRun, SimError> {
     settings.validate()?;
+    if deadline.is_some_and(|d| std::time::Instant::now() > d) {
+        return Err(SimError::Timeout);
+    }
     let cams = world.sensors().len();
     if setpoints.len() != cams || nominal.intrinsics.len() != cams || cams > MAX_CAMERAS {
         return Err(SimError::Cameras { cameras: cams, setpoints: setpoints.len(), nominal: nominal.intrinsics.len() });
@@ -242,6 +261,9 @@ pub fn servo<R: Rng + ?Sized>(
     let mut steps = 0usize;
     let stop = loop {
         if steps > 0 {
+            if steps % 64 == 0 && deadline.is_some_and(|d| std::time::Instant::now() > d) {
+                return Err(SimError::Timeout);
+            }
             world.observe(rng)?;
         }
         let images = delivered(world);
