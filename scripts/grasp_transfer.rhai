@@ -54,3 +54,21 @@ assert(run.final_error_px <= run.setpoint_residual_px + 0.5, "did not settle on 
 // catches a broken pipeline, not a noisy seed; the distribution is a job for
 // statistics over trials.
 assert(run.position_error_mm < 25.0, "position error " + run.position_error_mm + " mm");
+
+// What holds over seeds: the whole pipeline (lab images, transfer, servo)
+// again in 50 trials, each with its own noise.
+fn transfer_trial(lab, part, grip, moved, cam, start) {
+    let grasp = plan_grasp(lab, part, grip, part.pose * pose([0.0, 0.0, 0.16]), #{ frames: 10 });
+    let target = grasp.setpoint(cam, moved, #{ frames: 10 });
+    servo(free_gripper(grip, start), cam.with_noise(0.0), target, #{ label: "transfer", max_steps: 500 })
+}
+let start = goal_guess.rotated([0, 1, 1], deg(25)).translated([0.12, -0.1, 0.12]);
+let t = trials(50, |seed| transfer_trial(lab, part, grip, moved, cam, start));
+print(t);
+print(`  grasp error over 50 trials: median ${t.median("position_error_mm")} mm, p90 ${t.quantile("position_error_mm", 0.9)} mm, max ${t.max("position_error_mm")} mm`);
+// Over CLI seeds 0-25 (each also draws other object points): every trial
+// converged in each set of 50, the median grasp error was 2.2-4.9 mm and
+// the 90th percentile 5.1-11.0 mm. Asserted with margin, for any seed:
+assert(t.rate(|r| r.converged) >= 0.9, "fewer than 90% of the trials converged");
+assert(t.median("position_error_mm") < 8.0, "median grasp error " + t.median("position_error_mm") + " mm");
+assert(t.quantile("position_error_mm", 0.9) < 16.0, "90th percentile " + t.quantile("position_error_mm", 0.9) + " mm");

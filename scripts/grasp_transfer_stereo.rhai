@@ -37,10 +37,23 @@ let start = (moved.pose * pose([0.0, 0.0, 0.16])).rotated([0, 1, 1], deg(25)).tr
 let run = servo(free_gripper(grip, start), quiet, targets, #{ label: "stereo transfer", max_steps: 500, until_px: 0.8 });
 print(run);
 print(`  per camera ${run.camera_final_error_px} px, position error ${run.position_error_mm} mm`);
-assert(run.converged, run.stop_reason + " " + run.stop_detail);
-let settled = 0.8 + run.setpoint_residual_px;
-assert(run.camera_final_error_px.all(|e| e < settled), "per-camera errors " + run.camera_final_error_px);
-// Two runtime cameras pin the depth down: over seeds 0-29 the grasp error
-// has a median of 0.45 mm and a worst case of 0.9 mm (one camera:
-// 2.5 mm and 10.7 mm). The bound is a gross-failure guard.
-assert(run.position_error_mm < 3.0, "position error " + run.position_error_mm + " mm");
+// One seed proves little (a few runs in a hundred end at max_steps, the
+// two set-points pulling apart): what holds is stated over trials below.
+// Two runtime cameras pin the depth down (one camera: a grasp error of
+// 2-5 mm median, see grasp_transfer.rhai).
+
+// What holds over seeds: the whole pipeline again in 30 trials.
+fn stereo_trial(lab, part, grip, moved, runtime, quiet, start) {
+    let grasp = plan_grasp(lab, part, grip, part.pose * pose([0.0, 0.0, 0.16]), #{ frames: 30 });
+    let targets = grasp.setpoint(runtime, moved, #{ frames: 30 });
+    servo(free_gripper(grip, start), quiet, targets, #{ label: "stereo transfer", max_steps: 500, until_px: 0.8 })
+}
+let t = trials(30, |seed| stereo_trial(lab, part, grip, moved, runtime, quiet, start));
+print(t);
+print(`  grasp error over 30 trials: median ${t.median("position_error_mm")} mm, p90 ${t.quantile("position_error_mm", 0.9)} mm`);
+// Over CLI seeds 0-11: 90-100% of the 30 trials converged, the median grasp
+// error was 0.30-0.41 mm and the 90th percentile 0.47-0.62 mm. Asserted
+// with margin, for any seed:
+assert(t.rate(|r| r.converged) >= 0.75, "fewer than 75% of the trials converged");
+assert(t.median("position_error_mm") < 0.8, "median grasp error " + t.median("position_error_mm") + " mm");
+assert(t.quantile("position_error_mm", 0.9) < 1.5, "90th percentile " + t.quantile("position_error_mm", 0.9) + " mm");

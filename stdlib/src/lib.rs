@@ -6,7 +6,7 @@
 //!
 //! One module per domain: [`geometry`] (poses, rotations), [`camera`],
 //! [`grasp`] (projective planning and transfer), [`robot`] (URDF arms), [`servo`] (markers, gripper, set-points, the servo
-//! loop).
+//! loop), [`trials`] (statistics over seeds).
 
 // Frame names keep their capital T (`world_T_base`), as in the engine.
 #![allow(non_snake_case)]
@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod grasp;
 pub mod robot;
 pub mod servo;
+pub mod trials;
 
 use rand::SeedableRng;
 use rhai::{Engine, EvalAltResult, ParseError, Position, AST};
@@ -172,6 +173,7 @@ fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engi
     grasp::register(&mut engine, session);
     robot::register(&mut engine, session);
     servo::register(&mut engine, session);
+    trials::register(&mut engine, session);
     engine
 }
 
@@ -282,6 +284,7 @@ mod tests {
             ("servo.rs", include_str!("servo.rs")),
             ("robot.rs", include_str!("robot.rs")),
             ("grasp.rs", include_str!("grasp.rs")),
+            ("trials.rs", include_str!("trials.rs")),
         ];
         let mut count = 0;
         for (file, text) in sources {
@@ -309,7 +312,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(count, 5);
+        assert_eq!(count, 6);
     }
 
     #[test]

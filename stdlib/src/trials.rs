@@ -1,0 +1,246 @@
+//! Statistics over seeds in a script: `trials(n, |seed| { ...; run })`.
+//!
+//! With noise in the loop one seed proves little. `trials` runs the closure
+//! `n` times, each with its own random stream (the session's stream is
+//! reseeded from the CLI seed and the trial index, and restored after), and
+//! returns a `Trials` object to state what holds:
+//!
+//! ```rhai
+//! let cam = camera(#{ fx: 1500.0, fy: 1000.0, noise_px: 0.3 });
+//! let h = 0.05;
+//! let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
+//! let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
+//! let target = setpoint(cam, grip, goal);
+//! let t = trials(8, |seed| servo(free_gripper(grip, goal.translated([0, 0, 0.3])), cam, target, #{ until_px: 1.5 }));
+//! assert(t.rate(|r| r.converged) == 1.0);
+//! assert(t.quantile("position_error_mm", 0.9) < 10.0);
+//! print(t);
+//! ```
+//!
+//! The closure may return one run or an array of runs (one per phase); the
+//! statistics are then per run label (`t.label("grasp").median(...)`).
+//! Trials run one after the other (a script is single-threaded); their runs
+//! stay out of the script's `runs` list (the JSON holds the statistics'
+//! input only through what the script prints).
+//! Fields: `final_error_px`, `position_error_mm`, `rotation_error_deg`,
+//! `steps`, `sim_time_s`, `initial_error_px`, `peak_error_px`,
+//! `setpoint_residual_px`, `converged` (0 or 1).
+
+use crate::convert::{error, Fallible};
+use crate::servo::Run;
+use crate::Session;
+use rand::SeedableRng;
+use rhai::{Array, Dynamic, Engine, FnPtr, NativeCallContext};
+use vgrasp_engine::sim::ServoRun;
+
+/// Most trials one call may run.
+pub const MAX_TRIALS: i64 = 100_000;
+
+/// The runs of every trial (script type `Trials`).
+#[derive(Debug, Clone)]
+pub struct Trials {
+    /// Per trial, the runs it returned.
+    pub trials: Vec<Vec<ServoRun>>,
+}
+
+/// The seed of trial `i` under the session seed: splitmix64 of both, so
+/// neighbouring trials get unrelated streams.
+pub fn trial_seed(seed: u64, i: u64) -> u64 {
+    let mut z = seed ^ (i.wrapping_add(1)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+fn field(r: &ServoRun, name: &str) -> Fallible<f64> {
+    Ok(match name {
+        "final_error_px" => r.final_error_px,
+        "position_error_mm" => r.position_error_mm.unwrap_or(f64::NAN),
+        "rotation_error_deg" => r.rotation_error_deg.unwrap_or(f64::NAN),
+        "steps" => r.steps as f64,
+        "sim_time_s" => r.sim_time_s,
+        "initial_error_px" => r.error_norm_px.first().copied().unwrap_or(f64::NAN),
+        "peak_error_px" => r.error_norm_px.iter().copied().fold(f64::NAN, f64::max),
+        "setpoint_residual_px" => r.setpoint_residual_px,
+        "converged" => f64::from(u8::from(r.converged)),
+        other => {
+            return Err(error(format!(
+                "trials: unknown field '{other}' (valid: final_error_px, position_error_mm, rotation_error_deg, \
+                 steps, sim_time_s, initial_error_px, peak_error_px, setpoint_residual_px, converged)"
+            )))
+        }
+    })
+}
+
+/// The `q` quantile (0..1) of `xs` by linear interpolation between order
+/// statistics (NaNs dropped); NaN if empty.
+pub fn quantile(mut xs: Vec<f64>, q: f64) -> f64 {
+    xs.retain(|x| !x.is_nan());
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    xs.sort_by(f64::total_cmp);
+    let h = q.clamp(0.0, 1.0) * (xs.len() - 1) as f64;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    xs[lo] + (h - lo as f64) * (xs[hi] - xs[lo])
+}
+
+impl Trials {
+    /// The runs the statistics are over: each trial's only (or last) run.
+    fn runs(&self) -> impl Iterator<Item = &ServoRun> {
+        self.trials.iter().filter_map(|t| t.last())
+    }
+
+    fn values(&self, name: &str) -> Fallible<Vec<f64>> {
+        self.runs().map(|r| field(r, name)).collect()
+    }
+
+    /// The trials whose runs include `label`, restricted to that run.
+    fn label(&self, label: &str) -> Trials {
+        Trials {
+            trials: self
+                .trials
+                .iter()
+                .filter_map(|t| t.iter().find(|r| r.label == label).map(|r| vec![r.clone()]))
+                .collect(),
+        }
+    }
+
+    fn labels(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for r in self.trials.iter().flatten() {
+            if !out.contains(&r.label) {
+                out.push(r.label.clone());
+            }
+        }
+        out
+    }
+
+    fn table(&self) -> String {
+        let mut s = format!(
+            "{} trials\n{:<16} {:>6} {:>9} {:>22} {:>22} {:>14}\n",
+            self.trials.len(),
+            "label",
+            "n",
+            "converged",
+            "final px (med / p90)",
+            "position mm (med / p90)",
+            "steps (med)"
+        );
+        for label in self.labels() {
+            let t = self.label(&label);
+            let v = |f: &str| t.values(f).unwrap_or_default();
+            let rate = v("converged").iter().sum::<f64>() / t.trials.len().max(1) as f64;
+            s += &format!(
+                "{label:<16} {:>6} {:>8.0}% {:>10.3} / {:<9.3} {:>10.2} / {:<9.2} {:>14.0}\n",
+                t.trials.len(),
+                rate * 100.0,
+                quantile(v("final_error_px"), 0.5),
+                quantile(v("final_error_px"), 0.9),
+                quantile(v("position_error_mm"), 0.5),
+                quantile(v("position_error_mm"), 0.9),
+                quantile(v("steps"), 0.5),
+            );
+        }
+        s
+    }
+}
+
+fn runs_of(value: Dynamic) -> Fallible<Vec<ServoRun>> {
+    let name = value.type_name();
+    if let Some(r) = value.clone().try_cast::<Run>() {
+        return Ok(vec![r.0]);
+    }
+    if let Some(a) = value.try_cast::<Array>() {
+        return a
+            .into_iter()
+            .map(|v| {
+                let name = v.type_name();
+                v.try_cast::<Run>()
+                    .map(|r| r.0)
+                    .ok_or_else(|| error(format!("trials: the array holds a {name}, not a run")))
+            })
+            .collect();
+    }
+    Err(error(format!("trials: the closure must return a run or an array of runs, got {name}")))
+}
+
+fn run_trials(session: &Session, ctx: &NativeCallContext, n: i64, f: &FnPtr) -> Fallible<Trials> {
+    if !(1..=MAX_TRIALS).contains(&n) {
+        return Err(error(format!("trials: n must be between 1 and {MAX_TRIALS}, got {n}")));
+    }
+    let (seed, saved_rng, recorded) = {
+        let s = session.borrow();
+        (s.seed, s.rng.clone(), s.runs.len())
+    };
+    let mut trials = Vec::with_capacity(n as usize);
+    for i in 0..n as u64 {
+        let trial = trial_seed(seed, i);
+        session.borrow_mut().rng = rand::rngs::StdRng::seed_from_u64(trial);
+        let result = f.call_within_context::<Dynamic>(ctx, (trial as i64,));
+        session.borrow_mut().runs.truncate(recorded);
+        trials.push(runs_of(result?)?);
+    }
+    session.borrow_mut().rng = saved_rng;
+    Ok(Trials { trials })
+}
+
+pub fn register(engine: &mut Engine, session: &Session) {
+    let s = session.clone();
+    engine
+        .register_type_with_name::<Trials>("Trials")
+        .register_fn("trials", move |ctx: NativeCallContext, n: i64, f: FnPtr| run_trials(&s, &ctx, n, &f))
+        .register_get("len", |t: &mut Trials| t.trials.len() as i64)
+        .register_fn("rate", |ctx: NativeCallContext, t: &mut Trials, f: FnPtr| -> Fallible<f64> {
+            let mut hits = 0usize;
+            for r in t.runs() {
+                if f.call_within_context::<bool>(&ctx, (Run(r.clone()),))? {
+                    hits += 1;
+                }
+            }
+            Ok(hits as f64 / t.trials.len().max(1) as f64)
+        })
+        .register_fn("median", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(t.values(name)?, 0.5)) })
+        .register_fn("quantile", |t: &mut Trials, name: &str, q: f64| -> Fallible<f64> {
+            if !(0.0..=1.0).contains(&q) {
+                return Err(error(format!("trials: quantile {q} is not in [0, 1]")));
+            }
+            Ok(quantile(t.values(name)?, q))
+        })
+        .register_fn("min", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(t.values(name)?, 0.0)) })
+        .register_fn("max", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(t.values(name)?, 1.0)) })
+        .register_fn("mean", |t: &mut Trials, name: &str| -> Fallible<f64> {
+            let v: Vec<f64> = t.values(name)?.into_iter().filter(|x| !x.is_nan()).collect();
+            Ok(v.iter().sum::<f64>() / v.len() as f64)
+        })
+        .register_fn("label", |t: &mut Trials, label: &str| -> Fallible<Trials> {
+            let sub = t.label(label);
+            if sub.trials.is_empty() {
+                return Err(error(format!("trials: no run labelled '{label}' (labels: {})", t.labels().join(", "))));
+            }
+            Ok(sub)
+        })
+        .register_fn("to_string", |t: &mut Trials| t.table())
+        .register_fn("to_debug", |t: &mut Trials| t.table());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_interpolate_and_seeds_differ() {
+        let xs = vec![4.0, 1.0, 3.0, 2.0, f64::NAN];
+        assert_eq!(quantile(xs.clone(), 0.0), 1.0);
+        assert_eq!(quantile(xs.clone(), 1.0), 4.0);
+        assert_eq!(quantile(xs.clone(), 0.5), 2.5);
+        assert!((quantile(xs, 0.9) - 3.7).abs() < 1e-12);
+        assert!(quantile(vec![], 0.5).is_nan());
+        let seeds: Vec<u64> = (0..100).map(|i| trial_seed(7, i)).collect();
+        let mut unique = seeds.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), 100);
+        assert_ne!(trial_seed(7, 0), trial_seed(8, 0));
+    }
+}
