@@ -5,6 +5,7 @@
 //! syntax).
 
 mod atomic;
+mod golden;
 mod plot;
 mod report;
 mod study;
@@ -77,6 +78,10 @@ enum Command {
         /// Run only shard i of n (1-based; a stable split by path).
         #[arg(long, value_name = "i/n", value_parser = testrun::parse_shard)]
         shard: Option<(usize, usize)>,
+        /// Write SCRIPT.golden.json beside each passing script (the figures
+        /// later runs are compared against).
+        #[arg(long)]
+        update_golden: bool,
     },
 }
 
@@ -99,15 +104,18 @@ fn main() -> ExitCode {
         }
         Command::Check { script } => check(&script),
         Command::Study { which } => study::run(which),
-        Command::Test { paths, junit, jobs, seed, json, timeout, shard } => testrun::test(&testrun::TestOptions {
-            paths: &paths,
-            junit: junit.as_deref(),
-            json,
-            jobs,
-            seed,
-            timeout_s: timeout,
-            shard,
-        }),
+        Command::Test { paths, junit, jobs, seed, json, timeout, shard, update_golden } => {
+            testrun::test(&testrun::TestOptions {
+                paths: &paths,
+                junit: junit.as_deref(),
+                json,
+                jobs,
+                seed,
+                timeout_s: timeout,
+                shard,
+                update_golden,
+            })
+        }
     };
     ExitCode::from(code)
 }

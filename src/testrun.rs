@@ -9,6 +9,8 @@
 //!   removing other scripts does not change.
 //! * `--timeout SECS` (default [`DEFAULT_TIMEOUT_S`]) bounds each script's
 //!   wall-clock time, native `servo` loops included.
+//! * Golden summaries ([`crate::golden`]): `--update-golden` writes them,
+//!   a plain run compares against them.
 
 use indicatif::{ProgressBar, ProgressStyle};
 use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
@@ -33,6 +35,9 @@ pub struct TestOptions<'a> {
     pub timeout_s: f64,
     /// `(i, n)`, 1-based `i`.
     pub shard: Option<(usize, usize)>,
+    /// Write `SCRIPT.golden.json` beside each passing script instead of
+    /// comparing against it.
+    pub update_golden: bool,
 }
 
 #[derive(Serialize)]
@@ -103,24 +108,44 @@ fn is_helper(path: &Path, imports: &[String]) -> bool {
     under_lib || imports.iter().any(|name| stem.ends_with(name))
 }
 
-fn run_one(path: &Path, seed: u64, timeout: Duration) -> Case {
+fn run_one(path: &Path, opts: &TestOptions<'_>, timeout: Duration) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
-    let (error, runs, output) = match std::fs::read_to_string(path) {
-        Err(e) => (Some(format!("{name}: cannot read: {e}")), 0, String::new()),
+    let (mut error, runs, output) = match std::fs::read_to_string(path) {
+        Err(e) => (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new()),
         Ok(source) => {
             let config = RunConfig {
-                seed,
+                seed: opts.seed,
                 search_dir: path.parent().map(|d| d.to_path_buf()),
                 quiet: true,
                 timeout: Some(timeout),
                 ..RunConfig::default()
             };
             let outcome = vgrasp_stdlib::run(&source, &config);
-            (outcome.error.map(|e| e.render(&name)), outcome.runs.len(), outcome.output)
+            (outcome.error.map(|e| e.render(&name)), outcome.runs, outcome.output)
         }
     };
-    Case { path: path.to_path_buf(), ok: error.is_none(), error, runs, seconds: start.elapsed().as_secs_f64(), output }
+    if error.is_none() {
+        error = golden_check(path, opts, &runs).err();
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    Case { path: path.to_path_buf(), ok: error.is_none(), error, runs: runs.len(), seconds, output }
+}
+
+/// Writes or checks the script's golden summary (module doc of
+/// [`crate::golden`]).
+fn golden_check(path: &Path, opts: &TestOptions<'_>, runs: &[vgrasp_engine::sim::ServoRun]) -> Result<(), String> {
+    let name = path.display().to_string();
+    if opts.update_golden {
+        return crate::golden::update(path, opts.seed, runs).map_err(|e| format!("{name}: {e}"));
+    }
+    match crate::golden::read(&crate::golden::path_for(path)).map_err(|e| format!("{name}: {e}"))? {
+        Some(g) if g.seed == opts.seed => match crate::golden::compare(&g, runs) {
+            None => Ok(()),
+            Some(table) => Err(format!("{name}: {table}")),
+        },
+        _ => Ok(()),
+    }
 }
 
 /// One testsuite, a testcase per script: classname the script's folder, the
@@ -195,7 +220,7 @@ pub fn test(opts: &TestOptions<'_>) -> u8 {
             scope.spawn(|| loop {
                 let i = next.fetch_add(1, Ordering::SeqCst);
                 let Some(path) = scripts.get(i) else { break };
-                let case = run_one(path, opts.seed, timeout);
+                let case = run_one(path, opts, timeout);
                 bar.set_message(path.display().to_string());
                 bar.inc(1);
                 results.lock().expect("no poisoned lock")[i] = Some(case);

@@ -430,3 +430,29 @@ fn junit_shards_helpers_and_json_summary() {
     assert_eq!(seen, every);
     assert_eq!(vgrasp(&["test", "scripts", "--shard", "4/3"]).status.code(), Some(2));
 }
+
+/// Issue 10: golden summaries. `--update-golden` writes one beside the
+/// script; the same script passes against it; a copy with its gain changed
+/// fails and names the figures that moved; another seed is not compared.
+#[test]
+fn golden_summaries_catch_moved_figures() {
+    let dir = scratch("golden");
+    let source = std::fs::read_to_string("scripts/paper/large_displacement.rhai").unwrap();
+    let s = script(&dir, "large.rhai", &source);
+    let o = vgrasp(&["test", &s, "--update-golden"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let golden: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("large.golden.json")).unwrap()).unwrap();
+    assert_eq!(golden["runs"][0]["steps"], 103);
+    assert_eq!(golden["tolerances"]["steps"], 0.0);
+    assert!(vgrasp(&["test", &s]).status.success());
+    // The gain changed: every figure moves; the asserts of the script are
+    // loosened so that only the golden comparison can fail.
+    let changed = source.replace("gain: 0.5", "gain: 0.6").replace("assert(", "// assert(");
+    std::fs::write(&s, changed).unwrap();
+    let o = vgrasp(&["test", &s]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    assert!(err.contains("figures moved") && err.contains("steps 103 ->"), "{err}");
+    assert!(vgrasp(&["test", &s, "--seed", "5"]).status.success(), "another seed is not compared");
+}
