@@ -9,6 +9,7 @@ mod golden;
 mod plot;
 mod report;
 mod study;
+mod sweep;
 mod testrun;
 
 use clap::{Parser, Subcommand};
@@ -58,6 +59,32 @@ enum Command {
         #[command(subcommand)]
         which: study::Which,
     },
+    /// Run a script over many seeds and summarise its runs per label
+    /// (`vgrasp sweep SCRIPT --trials N`), or merge sweep shards
+    /// (`vgrasp sweep merge A.json B.json ...`).
+    Sweep {
+        /// The script, or `merge` followed by sweep JSON files.
+        #[arg(required = true)]
+        args: Vec<PathBuf>,
+        /// Runs of the script, over seeds S..S+N-1.
+        #[arg(long, default_value_t = 100)]
+        trials: usize,
+        /// Runs at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// First seed S.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Print the report as JSON (with every sample).
+        #[arg(long)]
+        json: bool,
+        /// Draw the grasp error's CDF per run label (SVG).
+        #[arg(long, value_name = "FILE.svg")]
+        plot: Option<PathBuf>,
+        /// Run only the trials k with k mod n == i - 1.
+        #[arg(long, value_name = "i/n", value_parser = testrun::parse_shard)]
+        shard: Option<(usize, usize)>,
+    },
     /// Run every .rhai script under the paths (default: scripts/).
     Test {
         paths: Vec<PathBuf>,
@@ -103,6 +130,24 @@ fn main() -> ExitCode {
             run(&script, json, &config, trace, plot)
         }
         Command::Check { script } => check(&script),
+        Command::Sweep { args, trials, jobs, seed, json, plot, shard } => {
+            if args[0].as_os_str() == "merge" {
+                sweep::merge(&args[1..], json, plot.as_deref())
+            } else if args.len() > 1 {
+                eprintln!("vgrasp sweep: one script at a time (or `merge` and sweep JSON files)");
+                2
+            } else {
+                sweep::sweep(&sweep::SweepOptions {
+                    script: &args[0],
+                    trials,
+                    jobs,
+                    seed,
+                    json,
+                    plot: plot.as_deref(),
+                    shard,
+                })
+            }
+        }
         Command::Study { which } => study::run(which),
         Command::Test { paths, junit, jobs, seed, json, timeout, shard, update_golden } => {
             testrun::test(&testrun::TestOptions {

@@ -59,3 +59,45 @@ pub fn error_norms(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), B
     root.present()?;
     Ok(())
 }
+
+/// `vgrasp sweep --plot`: the empirical CDF of the grasp error
+/// (`position_error_mm`) per run label, one curve each.
+pub fn cdf(
+    path: &Path,
+    script: &str,
+    samples: &std::collections::BTreeMap<String, crate::sweep::Samples>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let title = Path::new(script).file_name().map_or(script.into(), |f| f.to_string_lossy().into_owned());
+    let curves: Vec<(&String, Vec<f64>)> = samples
+        .iter()
+        .map(|(label, s)| {
+            let mut v: Vec<f64> = s.position_error_mm.iter().copied().filter(|x| x.is_finite()).collect();
+            v.sort_by(f64::total_cmp);
+            (label, v)
+        })
+        .filter(|(_, v)| !v.is_empty())
+        .collect();
+    let x_max = curves.iter().filter_map(|(_, v)| v.last().copied()).fold(0.0, f64::max).max(1e-3) * 1.05;
+    let root = SVGBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("{title}: grasp error CDF"), ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..x_max, 0.0..1.0)?;
+    chart.configure_mesh().x_desc("position error (mm)").y_desc("fraction of trials").draw()?;
+    for (i, (label, v)) in curves.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let style = ShapeStyle { color, filled: false, stroke_width: 2 };
+        let n = v.len() as f64;
+        let points: Vec<(f64, f64)> = v.iter().enumerate().map(|(k, x)| (*x, (k + 1) as f64 / n)).collect();
+        chart
+            .draw_series(LineSeries::new(points, style))?
+            .label(format!("{label} ({} trials)", v.len()))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw()?;
+    root.present()?;
+    Ok(())
+}

@@ -456,3 +456,41 @@ fn golden_summaries_catch_moved_figures() {
     assert!(err.contains("figures moved") && err.contains("steps 103 ->"), "{err}");
     assert!(vgrasp(&["test", &s, "--seed", "5"]).status.success(), "another seed is not compared");
 }
+
+/// Issue 10: a sweep summarises per label in the JSON contract, and merging
+/// its shards gives exactly the unsharded sweep.
+#[test]
+fn sweep_shards_merge_exactly() {
+    let dir = scratch("sweep");
+    let args = |extra: &[&str]| {
+        let mut a = vec!["sweep", "scripts/grasp_transfer.rhai", "--trials", "6", "--json"];
+        a.extend_from_slice(extra);
+        a.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    let run = |a: Vec<String>| {
+        let refs: Vec<&str> = a.iter().map(|s| s.as_str()).collect();
+        let o = vgrasp(&refs);
+        assert!(o.status.success(), "{}", stderr(&o));
+        o
+    };
+    let whole = json(&run(args(&[])));
+    let label = &whole["labels"]["transfer"];
+    assert_eq!((label["trials"].as_u64(), whole["trials"].as_u64()), (Some(6), Some(6)));
+    for key in ["final_error_px", "position_error_mm", "rotation_error_deg", "steps"] {
+        for q in ["median", "p90", "p99"] {
+            assert!(label[key][q].is_number(), "{key}.{q}: {label}");
+        }
+    }
+    let mut files = Vec::new();
+    for i in 1..=2 {
+        let o = run(args(&["--shard", &format!("{i}/2")]));
+        let f = dir.join(format!("shard{i}.json"));
+        std::fs::write(&f, &o.stdout).unwrap();
+        files.push(f.display().to_string());
+    }
+    let merged = json(&run(vec!["sweep".into(), "merge".into(), files[0].clone(), files[1].clone(), "--json".into()]));
+    assert_eq!(merged["trials"], whole["trials"]);
+    for key in ["final_error_px", "position_error_mm", "steps"] {
+        assert_eq!(merged["labels"]["transfer"][key], whole["labels"]["transfer"][key], "{key}");
+    }
+}
