@@ -126,10 +126,24 @@ pub struct SweepOptions<'a> {
     pub shard: Option<(usize, usize)>,
 }
 
-fn sample(source: &str, dir: Option<PathBuf>, seed: u64) -> (bool, Vec<vgrasp_engine::sim::ServoRun>) {
+/// One run's figures: label, converged, final px, mm, deg, steps.
+type Figures = (String, bool, f64, f64, f64, f64);
+
+/// One trial: whether the script passed, and its runs' figures (the runs
+/// themselves, traces and all, are dropped at once).
+fn sample(source: &str, dir: Option<PathBuf>, seed: u64) -> (bool, Vec<Figures>) {
     let config = RunConfig { seed, search_dir: dir, quiet: true, ..RunConfig::default() };
     let outcome = vgrasp_stdlib::run(source, &config);
-    (outcome.error.is_none(), outcome.runs)
+    let figures = outcome
+        .runs
+        .into_iter()
+        .map(|r| {
+            let mm = r.position_error_mm.unwrap_or(f64::NAN);
+            let deg = r.rotation_error_deg.unwrap_or(f64::NAN);
+            (r.label, r.converged, r.final_error_px, mm, deg, r.steps as f64)
+        })
+        .collect();
+    (outcome.error.is_none(), figures)
 }
 
 pub fn sweep(o: &SweepOptions<'_>) -> u8 {
@@ -152,8 +166,7 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     let bar = ProgressBar::new(seeds.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} trials ({eta} left)").expect("valid template"));
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<(bool, Vec<vgrasp_engine::sim::ServoRun>)>>> =
-        Mutex::new((0..seeds.len()).map(|_| None).collect());
+    let results: Mutex<Vec<Option<(bool, Vec<Figures>)>>> = Mutex::new((0..seeds.len()).map(|_| None).collect());
     let dir = o.script.parent().map(|d| d.to_path_buf());
     std::thread::scope(|scope| {
         for _ in 0..jobs.min(seeds.len().max(1)) {
@@ -177,14 +190,14 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     for (seed, r) in seeds.iter().zip(results.into_inner().expect("no poisoned lock")) {
         let Some((ok, runs)) = r else { continue };
         report.failed_scripts += usize::from(!ok);
-        for run in runs {
-            let s = report.samples.entry(run.label.clone()).or_default();
+        for (label, converged, px, mm, deg, steps) in runs {
+            let s = report.samples.entry(label).or_default();
             s.seeds.push(*seed);
-            s.converged.push(run.converged);
-            s.final_error_px.push(run.final_error_px);
-            s.position_error_mm.push(run.position_error_mm.unwrap_or(f64::NAN));
-            s.rotation_error_deg.push(run.rotation_error_deg.unwrap_or(f64::NAN));
-            s.steps.push(run.steps as f64);
+            s.converged.push(converged);
+            s.final_error_px.push(px);
+            s.position_error_mm.push(mm);
+            s.rotation_error_deg.push(deg);
+            s.steps.push(steps);
         }
     }
     finish(report, o.json, o.plot)
