@@ -50,6 +50,9 @@ struct Case {
     seconds: f64,
     #[serde(skip)]
     output: String,
+    /// Each `trials(...)` call's summary table.
+    #[serde(skip)]
+    trial_sets: Vec<String>,
 }
 
 /// `i/n` with `1 <= i <= n`.
@@ -111,8 +114,8 @@ fn is_helper(path: &Path, imports: &[String]) -> bool {
 fn run_one(path: &Path, opts: &TestOptions<'_>, timeout: Duration) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
-    let (mut error, runs, output) = match std::fs::read_to_string(path) {
-        Err(e) => (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new()),
+    let (mut error, runs, output, trial_sets) = match std::fs::read_to_string(path) {
+        Err(e) => (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new()),
         Ok(source) => {
             let config = RunConfig {
                 seed: opts.seed,
@@ -122,14 +125,14 @@ fn run_one(path: &Path, opts: &TestOptions<'_>, timeout: Duration) -> Case {
                 ..RunConfig::default()
             };
             let outcome = vgrasp_stdlib::run(&source, &config);
-            (outcome.error.map(|e| e.render(&name)), outcome.runs, outcome.output)
+            (outcome.error.map(|e| e.render(&name)), outcome.runs, outcome.output, outcome.trial_sets)
         }
     };
     if error.is_none() {
         error = golden_check(path, opts, &runs).err();
     }
     let seconds = start.elapsed().as_secs_f64();
-    Case { path: path.to_path_buf(), ok: error.is_none(), error, runs: runs.len(), seconds, output }
+    Case { path: path.to_path_buf(), ok: error.is_none(), error, runs: runs.len(), seconds, output, trial_sets }
 }
 
 /// Writes or checks the script's golden summary (module doc of
@@ -149,11 +152,13 @@ fn golden_check(path: &Path, opts: &TestOptions<'_>, runs: &[vgrasp_engine::sim:
 }
 
 /// One testsuite, a testcase per script: classname the script's folder, the
-/// script's prints in `<system-out>`, a failure's message with its position.
+/// script's prints in `<system-out>`, a failure's message with its position;
+/// then one testcase per `trials(...)` set of the script (its table in
+/// `<system-out>`, the script's status: its assertions are the set's).
 fn junit(cases: &[Case]) -> String {
     let mut suite = TestSuite::new("vgrasp scripts");
     for c in cases {
-        let status = match &c.error {
+        let status = || match &c.error {
             None => TestCaseStatus::success(),
             Some(e) => {
                 let mut s = TestCaseStatus::non_success(NonSuccessKind::Failure);
@@ -162,13 +167,18 @@ fn junit(cases: &[Case]) -> String {
             }
         };
         let name = c.path.file_name().map_or_else(|| c.path.display().to_string(), |f| f.to_string_lossy().into());
-        let mut case = TestCase::new(name, status);
         let folder = c.path.parent().map_or(String::new(), |p| p.display().to_string().replace(['/', '\\'], "."));
-        case.set_classname(folder).set_time(Duration::from_secs_f64(c.seconds));
+        let mut case = TestCase::new(name.clone(), status());
+        case.set_classname(folder.clone()).set_time(Duration::from_secs_f64(c.seconds));
         if !c.output.is_empty() {
             case.set_system_out(c.output.as_str());
         }
         suite.add_test_case(case);
+        for (k, table) in c.trial_sets.iter().enumerate() {
+            let mut set = TestCase::new(format!("{name}: trials {}", k + 1), status());
+            set.set_classname(folder.clone()).set_system_out(table.as_str());
+            suite.add_test_case(set);
+        }
     }
     let mut report = Report::new("vgrasp test");
     report.add_test_suite(suite);

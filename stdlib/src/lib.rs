@@ -38,6 +38,8 @@ pub struct SessionState {
     /// When the script must stop (see [`RunConfig::timeout`]); native loops
     /// (`servo`) check it too.
     pub deadline: Option<std::time::Instant>,
+    /// Every `trials(...)` call's summary table, in call order.
+    pub trial_sets: Vec<String>,
 }
 
 impl SessionState {
@@ -72,6 +74,7 @@ pub fn new_session(seed: u64) -> Session {
         robot_override: None,
         search_dir: None,
         deadline: None,
+        trial_sets: Vec::new(),
     }))
 }
 
@@ -249,6 +252,8 @@ pub struct Outcome {
     pub error: Option<ScriptError>,
     /// The script's `print` and `debug` lines, when [`RunConfig::quiet`].
     pub output: String,
+    /// The summary table of each `trials(...)` call, in call order.
+    pub trial_sets: Vec<String>,
 }
 
 /// Runs a script. Deterministic: the same source and configuration give
@@ -268,7 +273,8 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
     };
     let runs = std::mem::take(&mut session.borrow_mut().runs);
     let output = output.map(|o| o.borrow().clone()).unwrap_or_default();
-    Outcome { runs, error, output }
+    let trial_sets = std::mem::take(&mut session.borrow_mut().trial_sets);
+    Outcome { runs, error, output, trial_sets }
 }
 
 #[cfg(test)]

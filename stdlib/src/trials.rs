@@ -182,7 +182,9 @@ fn run_trials(session: &Session, ctx: &NativeCallContext, n: i64, f: &FnPtr) -> 
         trials.push(runs_of(result?)?);
     }
     session.borrow_mut().rng = saved_rng;
-    Ok(Trials { trials })
+    let t = Trials { trials };
+    session.borrow_mut().trial_sets.push(t.table());
+    Ok(t)
 }
 
 pub fn register(engine: &mut Engine, session: &Session) {
