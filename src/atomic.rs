@@ -17,11 +17,15 @@ pub fn write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 }
 
 /// Lets `produce` write the file at a temporary path, then renames it over
-/// `path`; on error the temporary is removed and `path` left as it was.
+/// `path` (creating its folder if needed); on error the temporary is
+/// removed and `path` left as it was.
 pub fn with_temporary<E: From<std::io::Error>>(
     path: &Path,
     produce: impl FnOnce(&Path) -> Result<(), E>,
 ) -> Result<(), E> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(E::from)?;
+    }
     let tmp = temporary(path);
     match produce(&tmp) {
         Ok(()) => std::fs::rename(&tmp, path).map_err(|e| {
