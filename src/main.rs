@@ -47,6 +47,13 @@ enum Command {
         /// Load this URDF wherever the script calls robot(...): swap the arm.
         #[arg(long, value_name = "URDF")]
         robot: Option<PathBuf>,
+        /// With --robot: the chain's tip link (default: the URDF's sidecar).
+        #[arg(long, value_name = "LINK", requires = "robot")]
+        tip: Option<String>,
+        /// With --robot: the home joints, comma-separated (default: the
+        /// sidecar's, else mid-limits moved off singularities).
+        #[arg(long, value_name = "q1,q2,...", requires = "robot", value_delimiter = ',', allow_hyphen_values = true)]
+        home: Option<Vec<f64>>,
         /// Stop the script after this many seconds of wall-clock time,
         /// native servo loops included (default: no limit).
         #[arg(long, value_name = "SECS")]
@@ -115,7 +122,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Run { script, json, seed, trace, plot, max_operations, robot, timeout } => {
+        Command::Run { script, json, seed, trace, plot, max_operations, robot, tip, home, timeout } => {
             let search_dir = script.parent().map(|d| d.to_path_buf());
             let timeout = match timeout.map(|t| std::time::Duration::try_from_secs_f64(t)) {
                 None => None,
@@ -125,6 +132,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
+            let robot = robot.map(|path| vgrasp_stdlib::RobotOverride { path, tip, home });
             let config =
                 RunConfig { seed, limits: Limits { max_operations }, robot, search_dir, quiet: false, timeout };
             run(&script, json, &config, trace, plot)
@@ -190,8 +198,8 @@ fn run(script: &std::path::Path, json: bool, config: &RunConfig, trace: Option<P
     let Ok(source) = read(script) else { return 2 };
     let name = script.display().to_string();
     if let Some(robot) = &config.robot {
-        if !robot.is_file() {
-            eprintln!("vgrasp: --robot {}: no such file", robot.display());
+        if !robot.path.is_file() {
+            eprintln!("vgrasp: --robot {}: no such file", robot.path.display());
             return 2;
         }
     }

@@ -494,3 +494,29 @@ fn sweep_shards_merge_exactly() {
         assert_eq!(merged["labels"]["transfer"][key], whole["labels"]["transfer"][key], "{key}");
     }
 }
+
+/// Issue 11 (part): `--robot URDF --tip LINK --home q,...` needs no sidecar;
+/// without a home the default is off singularities; a xacro file is refused
+/// with the command that expands it.
+#[test]
+fn robot_flags_and_xacro() {
+    let dir = scratch("robot_flags");
+    let urdf = dir.join("arm.urdf");
+    std::fs::copy("robots/ur5e.urdf", &urdf).unwrap();
+    let u = urdf.display().to_string();
+    let home = "0,-1.5708,1.5708,-1.5708,-1.5708,0";
+    let o = vgrasp(&["run", "scripts/grasp_arm.rhai", "--json", "--robot", &u, "--tip", "tool0", "--home", home]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(json(&o)["runs"][0]["converged"], true);
+    let o = vgrasp(&["run", "scripts/grasp_arm.rhai", "--robot", &u]);
+    assert!(stderr(&o).contains("--tip LINK"), "{}", stderr(&o));
+    let xacro = script(&dir, "arm.urdf.xacro", "<robot xmlns:xacro=\"http://www.ros.org/wiki/xacro\" name=\"r\"/>");
+    let s = script(&dir, "load.rhai", &format!("robot(\"{xacro}\", #{{ tip: \"tool0\" }});"));
+    let o = vgrasp(&["run", &s]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("xacro file") && stderr(&o).contains("xacro ") && stderr(&o).contains("load.rhai:1:"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -55,6 +55,8 @@ const MIN_AXIS_NORM: f64 = 1e-9;
 pub enum RobotError {
     #[error("cannot read URDF file '{}': {why}", path.display())]
     Io { path: PathBuf, why: String },
+    #[error("'{}' is a xacro file, not a URDF: expand it first, e.g. `xacro {} > robot.urdf` (ROS 2: `ros2 run xacro xacro {} > robot.urdf`)", path.display(), path.display(), path.display())]
+    Xacro { path: PathBuf },
     #[error("malformed URDF ({origin}): {why}")]
     Malformed { origin: String, why: String },
     #[error("unknown link '{name}'; the URDF's links are: {}", known.join(", "))]
@@ -215,6 +217,11 @@ impl RobotModel {
         let path = path.as_ref();
         let xml = std::fs::read_to_string(path)
             .map_err(|e| RobotError::Io { path: path.to_path_buf(), why: e.to_string() })?;
+        let xacro_name =
+            path.extension().is_some_and(|e| e == "xacro") || path.to_string_lossy().ends_with(".urdf.xacro");
+        if xacro_name || xml.contains("xmlns:xacro") || xml.contains("<xacro:") {
+            return Err(RobotError::Xacro { path: path.to_path_buf() });
+        }
         let dir = path.parent().unwrap_or(Path::new(""));
         Self::build(&xml, tip, dir, &path.display().to_string())
     }
@@ -484,6 +491,68 @@ impl RobotModel {
         Ok(out)
     }
 
+    /// The tip Jacobian's smallest singular value at `q` (from the
+    /// eigenvalues of `J J^T`, 6x6): 0 at a singularity.
+    pub fn manipulability(&self, q: &[f64]) -> Result<f64, RobotError> {
+        let j = self.jacobian(q)?;
+        let jjt = nalgebra::Matrix6::from_iterator((&j * j.transpose()).iter().copied());
+        let n = self.dof().min(6);
+        let mut ev: Vec<f64> = jjt.symmetric_eigenvalues().iter().copied().collect();
+        ev.sort_by(|a, b| b.total_cmp(a));
+        Ok(ev.get(n.saturating_sub(1)).copied().unwrap_or(0.0).max(0.0).sqrt())
+    }
+
+    /// A home for an arm whose description gives none: the middle of each
+    /// joint's limits (0 where a joint is unbounded), moved off
+    /// singularities. While the Jacobian's smallest singular value
+    /// ([`Self::manipulability`]) is below [`HOME_MIN_SINGULAR_VALUE`], the
+    /// joints climb its gradient (central differences) by steps of 0.05 rad,
+    /// kept 0.1 rad inside the limits, for at most 200 steps. Not a task
+    /// planner: a home chosen for the scene (sidecar, `--home`) is better.
+    pub fn default_home(&self) -> Result<Vec<f64>, RobotError> {
+        let n = self.dof();
+        let (lo, hi) = (&self.lower, &self.upper);
+        let inside = |i: usize, x: f64| {
+            let (a, b) = (lo[i] + 0.1, hi[i] - 0.1);
+            if a <= b {
+                x.clamp(a, b)
+            } else {
+                0.5 * (lo[i] + hi[i])
+            }
+        };
+        let mut q: Vec<f64> =
+            (0..n).map(|i| if lo[i].is_finite() && hi[i].is_finite() { 0.5 * (lo[i] + hi[i]) } else { 0.0 }).collect();
+        // Leave exact symmetry: at a perfectly aligned pose the gradient of
+        // the smallest singular value can vanish.
+        for (i, x) in q.iter_mut().enumerate() {
+            *x = inside(i, *x + 1e-3 * (i as f64 + 1.0));
+        }
+        let mut sigma = self.manipulability(&q)?;
+        for _ in 0..200 {
+            if sigma >= HOME_MIN_SINGULAR_VALUE {
+                break;
+            }
+            let h = 1e-4;
+            let mut grad = vec![0.0; n];
+            for i in 0..n {
+                let mut p = q.clone();
+                p[i] += h;
+                let mut m = q.clone();
+                m[i] -= h;
+                grad[i] = (self.manipulability(&p)? - self.manipulability(&m)?) / (2.0 * h);
+            }
+            let norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
+            if !(norm > 0.0) {
+                break;
+            }
+            for i in 0..n {
+                q[i] = inside(i, q[i] + 0.05 * grad[i] / norm);
+            }
+            sigma = self.manipulability(&q)?;
+        }
+        Ok(q)
+    }
+
     /// `base_T_tip(q)`. Allocates a workspace: for scripts and tests; the
     /// control loop uses [`forward_kinematics`].
     pub fn fk(&self, q: &[f64]) -> Result<Isometry3<f64>, RobotError> {
@@ -500,6 +569,10 @@ impl RobotModel {
         Ok(data.jacobian)
     }
 }
+
+/// The smallest singular value of the tip Jacobian a default home must
+/// reach (m/rad for the linear rows).
+pub const HOME_MIN_SINGULAR_VALUE: f64 = 0.15;
 
 /// A robot's kinematic error in a simulated world (see
 /// [`RobotModel::with_kinematic_error`]); all zero by default.
@@ -800,6 +873,22 @@ fn resolve_mesh(filename: &str, dir: &Path) -> (PathBuf, bool) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The UR5e's limits are +-2 pi: mid-limits is all zeros, the arm
+    /// stretched out with its wrist axes aligned, a singularity. The default
+    /// home moves off it, inside the limits; so does the Panda's.
+    #[test]
+    fn the_default_home_is_not_singular() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots");
+        let ur = RobotModel::from_urdf_file(dir.join("ur5e.urdf"), "tool0").unwrap();
+        assert!(ur.manipulability(&[0.0; 6]).unwrap() < 1e-6);
+        let home = ur.default_home().unwrap();
+        assert!(ur.within_limits(&home));
+        assert!(ur.manipulability(&home).unwrap() >= HOME_MIN_SINGULAR_VALUE, "{home:?}");
+        let panda = RobotModel::from_urdf_file(dir.join("panda.urdf"), "panda_hand_tcp").unwrap();
+        let home = panda.default_home().unwrap();
+        assert!(panda.manipulability(&home).unwrap() >= HOME_MIN_SINGULAR_VALUE);
+    }
     use nalgebra::{Matrix4, Vector3};
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};

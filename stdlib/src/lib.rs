@@ -31,8 +31,9 @@ pub struct SessionState {
     pub seed: u64,
     pub rng: rand::rngs::StdRng,
     pub runs: Vec<ServoRun>,
-    /// `vgrasp run --robot PATH`: every `robot(...)` loads this URDF instead.
-    pub robot_override: Option<std::path::PathBuf>,
+    /// `vgrasp run --robot PATH [--tip LINK] [--home q,...]`: every
+    /// `robot(...)` loads this URDF instead.
+    pub robot_override: Option<RobotOverride>,
     /// See [`RunConfig::search_dir`].
     pub search_dir: Option<std::path::PathBuf>,
     /// When the script must stop (see [`RunConfig::timeout`]); native loops
@@ -63,6 +64,16 @@ impl SessionState {
     }
 }
 
+/// `--robot URDF [--tip LINK] [--home q1,q2,...]`: the arm every
+/// `robot(...)` loads instead of the script's, with its tip and home (each
+/// falling back to the URDF's sidecar, then to the defaults).
+#[derive(Debug, Clone, Default)]
+pub struct RobotOverride {
+    pub path: std::path::PathBuf,
+    pub tip: Option<String>,
+    pub home: Option<Vec<f64>>,
+}
+
 /// Shared handle to the session (scripts are single-threaded).
 pub type Session = Rc<RefCell<SessionState>>;
 
@@ -84,8 +95,8 @@ pub struct RunConfig {
     /// Seed of every random draw.
     pub seed: u64,
     pub limits: Limits,
-    /// Load this URDF wherever the script calls `robot(...)`.
-    pub robot: Option<std::path::PathBuf>,
+    /// Load this URDF (tip, home) wherever the script calls `robot(...)`.
+    pub robot: Option<RobotOverride>,
     /// Where relative file paths in the script are looked up when they are
     /// not found from the working directory: this folder and its ancestors
     /// (the CLI passes the script's folder).

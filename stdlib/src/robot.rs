@@ -114,11 +114,11 @@ fn check_joints(model: &RobotModel, q: &[f64], what: &str) -> Fallible<()> {
 
 fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> {
     let (path, o) = match &session.borrow().robot_override {
-        Some(p) => {
+        Some(r) => {
             if o.tip.is_some() || o.home.is_some() {
-                eprintln!("vgrasp: --robot {}: the script's tip/home options are ignored", p.display());
+                eprintln!("vgrasp: --robot {}: the script's tip/home options are ignored", r.path.display());
             }
-            (p.clone(), RobotOptions::default())
+            (r.path.clone(), RobotOptions { tip: r.tip.clone(), home: r.home.clone() })
         }
         None => (session.borrow().resolve_path(path), RobotOptions { tip: o.tip.clone(), home: o.home.clone() }),
     };
@@ -126,7 +126,9 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
     let tip = o.tip.or(car.tip).unwrap_or_default();
     let model = RobotModel::from_urdf_file(&path, &tip).map_err(|e| {
         if tip.is_empty() && matches!(e, vgrasp_engine::robot::RobotError::UnknownLink { .. }) {
-            error(format!("robot: no tip link given (pass #{{ tip: \"...\" }} or a .vgrasp.json sidecar): {e}"))
+            error(format!(
+                "robot: no tip link given (pass #{{ tip: \"...\" }}, --tip LINK or a .vgrasp.json sidecar): {e}"
+            ))
         } else {
             error(format!("robot: {e}"))
         }
@@ -136,17 +138,8 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
     }
     let home = match o.home.or(car.home) {
         Some(h) => h,
-        // The middle of each bounded range, 0 for unbounded joints.
-        None => (0..model.dof())
-            .map(|i| {
-                let (lo, hi) = (model.lower_limits()[i], model.upper_limits()[i]);
-                if lo.is_finite() && hi.is_finite() {
-                    0.5 * (lo + hi)
-                } else {
-                    0.0
-                }
-            })
-            .collect(),
+        // Mid-limits moved off singularities (RobotModel::default_home).
+        None => model.default_home().map_err(engine_error("robot"))?,
     };
     check_joints(&model, &home, "robot home")?;
     let model = Arc::new(model);
