@@ -54,6 +54,9 @@ enum Command {
         /// sidecar's, else mid-limits moved off singularities).
         #[arg(long, value_name = "q1,q2,...", requires = "robot", value_delimiter = ',', allow_hyphen_values = true)]
         home: Option<Vec<f64>>,
+        /// Loading warnings (missing meshes, missing limits) are errors.
+        #[arg(long)]
+        strict: bool,
         /// Stop the script after this many seconds of wall-clock time,
         /// native servo loops included (default: no limit).
         #[arg(long, value_name = "SECS")]
@@ -122,7 +125,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Run { script, json, seed, trace, plot, max_operations, robot, tip, home, timeout } => {
+        Command::Run { script, json, seed, trace, plot, max_operations, robot, tip, home, strict, timeout } => {
             let search_dir = script.parent().map(|d| d.to_path_buf());
             let timeout = match timeout.map(|t| std::time::Duration::try_from_secs_f64(t)) {
                 None => None,
@@ -134,7 +137,7 @@ fn main() -> ExitCode {
             };
             let robot = robot.map(|path| vgrasp_stdlib::RobotOverride { path, tip, home });
             let config =
-                RunConfig { seed, limits: Limits { max_operations }, robot, search_dir, quiet: false, timeout };
+                RunConfig { seed, limits: Limits { max_operations }, robot, search_dir, quiet: false, timeout, strict };
             run(&script, json, &config, trace, plot)
         }
         Command::Check { script } => check(&script),

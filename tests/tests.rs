@@ -357,6 +357,12 @@ fn urdf_meshes_resolve_through_the_package_path() {
     assert_eq!(missing.status.code(), Some(1));
     let err = stderr(&missing);
     assert!(err.contains("tet.stl") && err.contains("meshes.rhai:5:"), "{err}");
+    // One warning for the package, naming the file and where it looked.
+    assert_eq!(err.matches("package 'toy_arm' not found").count(), 1, "{err}");
+    // --strict: the warning is an error at the robot(...) call.
+    let strict = vgrasp(&["run", &s, "--strict"]);
+    assert_eq!(strict.status.code(), Some(1));
+    assert!(stderr(&strict).contains("--strict") && stderr(&strict).contains("meshes.rhai:1:"), "{}", stderr(&strict));
 }
 
 /// Issue 10: a script that never ends fails by its timeout, also when the

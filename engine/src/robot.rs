@@ -767,6 +767,9 @@ fn link_geometry(
     warnings: &mut Vec<String>,
 ) -> Vec<LinkGeometry> {
     let mut geometry = Vec::new();
+    // Missing meshes, one warning per package (or folder): which files, and
+    // where the first was looked for.
+    let mut missing: std::collections::BTreeMap<String, (Vec<String>, Vec<PathBuf>)> = Default::default();
     for l in &robot.links {
         let chain_link = chain.iter().position(|c| c == &l.name);
         let items = l
@@ -785,14 +788,14 @@ fn link_geometry(
                 urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule { radius: *radius, length: *length },
                 urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
                 urdf_rs::Geometry::Mesh { filename, scale } => {
-                    let (path, found) = resolve_mesh(filename, dir);
+                    let (path, found, tried) = resolve_mesh(filename, dir);
                     if !found {
-                        warnings.push(format!(
-                            "link '{}': mesh '{}' not found (looked for '{}'); kinematics unaffected",
-                            l.name,
-                            filename,
-                            path.display()
-                        ));
+                        let source = filename.strip_prefix("package://").map_or_else(
+                            || "the URDF's folder".to_string(),
+                            |r| format!("package '{}'", r.split('/').next().unwrap_or(r)),
+                        );
+                        let entry = missing.entry(source).or_insert_with(|| (Vec::new(), tried.clone()));
+                        entry.0.push(filename.clone());
                     }
                     Shape::Mesh {
                         filename: filename.clone(),
@@ -804,6 +807,18 @@ fn link_geometry(
             };
             geometry.push(LinkGeometry { link: l.name.clone(), chain_link, role, link_T_geom, shape });
         }
+    }
+    for (source, (mut files, tried)) in missing {
+        files.sort();
+        files.dedup();
+        let tried: Vec<String> = tried.iter().map(|p| p.display().to_string()).collect();
+        warnings.push(format!(
+            "{} mesh file(s) of {source} not found ({}{}); looked in: {}; kinematics unaffected",
+            files.len(),
+            files.iter().take(3).cloned().collect::<Vec<_>>().join(", "),
+            if files.len() > 3 { ", ..." } else { "" },
+            if tried.is_empty() { "nowhere (no search path)".to_string() } else { tried.join(", ") }
+        ));
     }
     geometry
 }
@@ -843,30 +858,63 @@ fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), Robo
 
 /// Resolves a mesh filename against the URDF's folder (rules in
 /// [`RobotModel::from_urdf_file`]). Returns the path and whether it exists.
-fn resolve_mesh(filename: &str, dir: &Path) -> (PathBuf, bool) {
+/// The folders a ROS package `pkg` may live in, as ROS resolves
+/// `package://pkg/...`, in order: each `ROS_PACKAGE_PATH` root holding
+/// `pkg/` (or being it), each `AMENT_PREFIX_PATH` prefix's `share/pkg`,
+/// then walking up from the URDF's folder `dir`: an ancestor named `pkg`,
+/// an ancestor whose `package.xml` is named `pkg`, or an ancestor's `pkg/`.
+pub fn package_roots(pkg: &str, dir: &Path) -> Vec<PathBuf> {
+    let mut roots = Vec::new();
+    if let Some(paths) = std::env::var_os("ROS_PACKAGE_PATH") {
+        for root in std::env::split_paths(&paths) {
+            roots.push(root.join(pkg));
+            if package_name(&root).as_deref() == Some(pkg) {
+                roots.push(root);
+            }
+        }
+    }
+    if let Some(paths) = std::env::var_os("AMENT_PREFIX_PATH") {
+        roots.extend(std::env::split_paths(&paths).map(|prefix| prefix.join("share").join(pkg)));
+    }
+    let start = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let start = start.canonicalize().unwrap_or_else(|_| start.to_path_buf());
+    for a in start.ancestors() {
+        if a.file_name().is_some_and(|n| n == pkg) || package_name(a).as_deref() == Some(pkg) {
+            roots.push(a.to_path_buf());
+        }
+        roots.push(a.join(pkg));
+    }
+    roots
+}
+
+/// The `<name>` of the `package.xml` in `dir`, if there is one.
+fn package_name(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("package.xml")).ok()?;
+    let start = text.find("<name>")? + "<name>".len();
+    let end = text[start..].find("</name>")? + start;
+    Some(text[start..end].trim().to_string())
+}
+
+/// Where a URDF mesh `filename` is: `package://PKG/rest` through
+/// [`package_roots`], `file:///abs` as `/abs`, a relative name against the
+/// URDF's folder `dir`. Returns the path (the first tried if none exists),
+/// whether it exists, and every path tried.
+fn resolve_mesh(filename: &str, dir: &Path) -> (PathBuf, bool, Vec<PathBuf>) {
     let candidates: Vec<PathBuf> = if let Some(rest) = filename.strip_prefix("package://") {
         match rest.split_once('/') {
-            Some((pkg, rel)) => {
-                let mut c = vec![dir.join(rel), dir.join("..").join(rel), dir.join(pkg).join(rel)];
-                // Then the package search path, as ROS does: each folder of
-                // ROS_PACKAGE_PATH holding PKG/.
-                if let Some(paths) = std::env::var_os("ROS_PACKAGE_PATH") {
-                    c.extend(std::env::split_paths(&paths).map(|root| root.join(pkg).join(rel)));
-                }
-                c
-            }
+            Some((pkg, rel)) => package_roots(pkg, dir).into_iter().map(|root| root.join(rel)).collect(),
             None => vec![dir.join(rest)],
         }
     } else if let Some(abs) = filename.strip_prefix("file://") {
         vec![PathBuf::from(abs)]
     } else if filename.starts_with("http://") || filename.starts_with("https://") {
-        return (PathBuf::from(filename), false);
+        return (PathBuf::from(filename), false, vec![PathBuf::from(filename)]);
     } else {
         vec![dir.join(filename)]
     };
     match candidates.iter().find(|c| c.is_file()) {
-        Some(c) => (c.clone(), true),
-        None => (candidates[0].clone(), false),
+        Some(c) => (c.clone(), true, candidates.clone()),
+        None => (candidates.first().cloned().unwrap_or_else(|| dir.join(filename)), false, candidates),
     }
 }
 
@@ -1205,11 +1253,17 @@ mod tests {
     }
 
     /// A URDF whose meshes are missing still loads for kinematics, with one
-    /// warning per missing mesh; `package://` resolves against the URDF folder.
+    /// warning per package; `package://` resolves as ROS does, here by
+    /// walking up from the URDF to the folder whose package.xml names the
+    /// package (the ROS layout `PKG/urdf/x.urdf`, `PKG/meshes/...`, with the
+    /// folder itself named otherwise).
     #[test]
     fn missing_mesh_warns_but_loads() {
-        let dir = std::env::temp_dir().join(format!("vgrasp-robot-mesh-{}", std::process::id()));
+        let root = std::env::temp_dir().join(format!("vgrasp-robot-mesh-{}", std::process::id()));
+        let dir = root.join("src_checkout");
         std::fs::create_dir_all(dir.join("meshes")).unwrap();
+        std::fs::create_dir_all(dir.join("urdf")).unwrap();
+        std::fs::write(dir.join("package.xml"), "<package><name>toy_description</name></package>").unwrap();
         std::fs::write(dir.join("meshes/present.stl"), "solid x\nendsolid x\n").unwrap();
         let extra = r#"<link name="deco">
               <visual><geometry><mesh filename="package://toy_description/meshes/present.stl"/></geometry></visual>
@@ -1217,13 +1271,14 @@ mod tests {
                 <geometry><mesh filename="package://toy_description/meshes/absent.stl" scale="2 2 2"/></geometry></collision>
             </link>
             <joint name="jd" type="fixed"><parent link="tip"/><child link="deco"/></joint>"#;
-        let path = dir.join("toy.urdf");
+        let path = dir.join("urdf/toy.urdf");
         std::fs::write(&path, two_link(extra)).unwrap();
         let m = RobotModel::from_urdf_file(&path, "deco").unwrap();
-        std::fs::remove_dir_all(&dir).ok();
+        std::fs::remove_dir_all(&root).ok();
         assert_eq!(m.dof(), 2);
         assert_eq!(m.warnings().len(), 1, "{:?}", m.warnings());
-        assert!(m.warnings()[0].contains("absent.stl"));
+        let w = &m.warnings()[0];
+        assert!(w.contains("absent.stl") && w.contains("package 'toy_description'") && w.contains("looked in"), "{w}");
         let meshes: Vec<_> = m
             .geometry()
             .iter()
@@ -1240,6 +1295,25 @@ mod tests {
         let deco = m.geometry().iter().find(|g| g.role == GeometryRole::Collision).unwrap();
         assert_eq!(deco.chain_link, Some(3));
         assert!((deco.link_T_geom.translation.z - 0.1).abs() < 1e-15);
+    }
+
+    /// Walking up from `PKG/urdf/` finds the ancestor named PKG; the search
+    /// lists every folder it would try.
+    #[test]
+    fn package_roots_walk_up_to_the_package_folder() {
+        let root = std::env::temp_dir().join(format!("vgrasp-pkg-{}", std::process::id()));
+        let urdf_dir = root.join("toy_arm").join("urdf");
+        std::fs::create_dir_all(&urdf_dir).unwrap();
+        let roots = package_roots("toy_arm", &urdf_dir);
+        let pkg = root.join("toy_arm").canonicalize().unwrap();
+        assert!(roots.contains(&pkg), "{roots:?}");
+        let (path, found, tried) = resolve_mesh("package://toy_arm/meshes/none.stl", &urdf_dir);
+        assert!(!found && !tried.is_empty() && path.ends_with("meshes/none.stl"));
+        assert!(
+            resolve_mesh("file:///definitely/not/here.stl", &urdf_dir).2
+                == vec![PathBuf::from("/definitely/not/here.stl")]
+        );
+        std::fs::remove_dir_all(&root).ok();
     }
 
     #[test]

@@ -41,6 +41,8 @@ pub struct SessionState {
     pub deadline: Option<std::time::Instant>,
     /// Every `trials(...)` call's summary table, in call order.
     pub trial_sets: Vec<String>,
+    /// See [`RunConfig::strict`].
+    pub strict: bool,
 }
 
 impl SessionState {
@@ -86,6 +88,7 @@ pub fn new_session(seed: u64) -> Session {
         search_dir: None,
         deadline: None,
         trial_sets: Vec::new(),
+        strict: false,
     }))
 }
 
@@ -107,6 +110,8 @@ pub struct RunConfig {
     /// Wall-clock budget of the whole script, native loops included: past
     /// it the script stops with an error naming the timeout. `None`: none.
     pub timeout: Option<std::time::Duration>,
+    /// Loading warnings (missing meshes, missing limits) are errors.
+    pub strict: bool,
 }
 
 /// Limits that keep a runaway script from hanging the runner.
@@ -274,6 +279,7 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
     session.borrow_mut().robot_override = config.robot.clone();
     session.borrow_mut().search_dir = config.search_dir.clone();
     session.borrow_mut().deadline = config.timeout.map(|t| std::time::Instant::now() + t);
+    session.borrow_mut().strict = config.strict;
     let output: Output = config.quiet.then(|| Rc::new(RefCell::new(String::new())));
     let error = {
         let engine = engine_with_output(&session, config.limits, output.clone());

@@ -133,6 +133,9 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
             error(format!("robot: {e}"))
         }
     })?;
+    if session.borrow().strict && !model.warnings().is_empty() {
+        return Err(error(format!("robot: {} (--strict): {}", path.display(), model.warnings().join("; "))));
+    }
     for w in model.warnings() {
         eprintln!("vgrasp: {}: {w}", path.display());
     }
