@@ -131,6 +131,23 @@ pub struct TraceRow {
     pub screw: [f64; 6],
 }
 
+impl TraceRow {
+    /// The row of cycle `step` (screw still zero).
+    fn at(world: &World, step: usize, dt: f64, error_px: f64, visible: usize) -> Self {
+        let world_T_grip = world.world_T_grip();
+        let (t, q) = (world_T_grip.translation.vector, world_T_grip.rotation.coords);
+        TraceRow {
+            step,
+            t_s: step as f64 * dt,
+            error_px,
+            world_p_grip: [t.x, t.y, t.z],
+            world_q_grip: [q.x, q.y, q.z, q.w],
+            visible,
+            screw: [0.0; 6],
+        }
+    }
+}
+
 /// The outcome of one servo run, with its metrics.
 #[derive(Debug, Clone, Serialize)]
 pub struct ServoRun {
@@ -272,17 +289,7 @@ pub fn servo_until<R: Rng + ?Sized>(
         let visible = images.iter().map(|o| o.visible_count()).min().unwrap_or(0);
         min_visible = min_visible.min(visible);
         occluded_cycles += usize::from(visible < nominal.markers.len());
-        let world_T_grip = world.world_T_grip();
-        let (t, q) = (world_T_grip.translation.vector, world_T_grip.rotation.coords);
-        let mut row = TraceRow {
-            step: steps,
-            t_s: steps as f64 * dt,
-            error_px: err,
-            world_p_grip: [t.x, t.y, t.z],
-            world_q_grip: [q.x, q.y, q.z, q.w],
-            visible,
-            screw: [0.0; 6],
-        };
+        let mut row = TraceRow::at(world, steps, dt, err, visible);
         error_norm_px.push(err);
         if let Some(stop) = features_lost(world, images, steps).or(assessed) {
             trace.push(row);
