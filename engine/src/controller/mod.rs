@@ -537,9 +537,12 @@ fn start_camera(
         }
         (PoseSource::Oracle, false) => None,
     };
-    let residual_px = match estimator.as_mut() {
-        Some(est) => est.estimate(&cam.intrinsics, &cam.setpoint, None).map_or(0.0, |e| e.rms_px * (n as f64).sqrt()),
-        None => 0.0,
+    // The best pose fitted to s* (cold, once): its residual is the set-point
+    // residual, and it is the goal pose of the modes that use one.
+    let setpoint_fit = estimator.as_mut().map(|est| est.estimate(&cam.intrinsics, &cam.setpoint, None));
+    let residual_px = match &setpoint_fit {
+        Some(Ok(e)) => e.rms_px * (n as f64).sqrt(),
+        _ => 0.0,
     };
     if settings.pose == PoseSource::Oracle {
         estimator = None;
@@ -552,14 +555,13 @@ fn start_camera(
         (None, None) => return Err(ControllerError::NoGoalPose { what: "pose: oracle" }),
     };
     let cam_T_goal = if settings.jacobian.needs_goal() {
-        Some(match (&mut estimator, cam.oracle_cam_T_goal) {
-            (Some(est), _) => est
-                .estimate(&cam.intrinsics, &cam.setpoint, None)
+        Some(match (&estimator, setpoint_fit, cam.oracle_cam_T_goal) {
+            (Some(_), Some(fit), _) => fit
                 .and_then(|e| e.require_converged())
                 .map(|e| e.cam_T_grip)
                 .map_err(|source| ControllerError::GoalPose { camera: c, source })?,
-            (None, Some(goal)) => goal,
-            (None, None) => return Err(ControllerError::NoGoalPose { what: "the constant/mean Jacobian" }),
+            (None, _, Some(goal)) => goal,
+            _ => return Err(ControllerError::NoGoalPose { what: "the constant/mean Jacobian" }),
         })
     } else {
         None

@@ -31,7 +31,7 @@ mod arm;
 
 pub use arm::WorldArm;
 
-use crate::camera::{Camera, CameraError, Distortion, PixelNoise, MIN_DEPTH};
+use crate::camera::{Camera, CameraError, Distortion, PixelNoise};
 use crate::collision::{line_of_sight_blocker, Obstacle};
 use crate::markers::Markers;
 use crate::se3;
@@ -258,30 +258,28 @@ impl World {
         let sensor = &self.sensors[c];
         let cam_T_world = sensor.camera.world_T_cam.inverse();
         let centre = Point3::from(sensor.camera.world_T_cam.translation.vector);
-        let arm = match &self.body {
-            Body::Arm(a) => a.sight_model(),
-            Body::Free(_) => None,
+        // The arm's link shapes (those from `skip_from` on carry the markers).
+        let (shapes, skip_from) = match &self.body {
+            Body::Arm(a) => match a.sight_model() {
+                Some((model, kin, base, hand)) => (Some((model, kin, base)), hand),
+                None => (None, usize::MAX),
+            },
+            Body::Free(_) => (None, usize::MAX),
         };
         image.t_s = t_s;
         image.oracle_cam_T_grip = self.oracle.then(|| cam_T_world * world_T_grip);
         for (j, m) in self.markers.points().iter().enumerate() {
             let p_world = world_T_grip * m;
-            let p_cam = cam_T_world * p_world;
-            if !(p_cam.z > MIN_DEPTH) {
+            let Ok(mut px) = sensor.project_cam(&(cam_T_world * p_world)) else {
                 image.pixels[j] = Vector2::new(f64::NAN, f64::NAN);
                 image.visibility[j] = Visibility::BehindCamera;
                 continue;
-            }
-            let mut px = sensor.project_cam(&p_cam).expect("depth checked");
+            };
             sensor.noise.apply(rng, &mut px);
             image.pixels[j] = px;
             image.visibility[j] = if !sensor.camera.intrinsics.contains(&px) {
                 Visibility::OutsideImage
             } else {
-                let (shapes, skip_from) = match &arm {
-                    Some((model, kin, base, hand)) => (Some((*model, *kin, *base)), *hand),
-                    None => (None, usize::MAX),
-                };
                 match line_of_sight_blocker(shapes, &self.obstacles, &centre, &p_world, SIGHT_CLEARANCE, |link| {
                     link >= skip_from
                 }) {
