@@ -25,6 +25,8 @@ let cam = camera(#{ fx: 1000.0, fy: 1000.0, cx: 320.0, cy: 240.0, width: 640, he
     .look_at([at[0] + 0.9, at[1] + 0.6, at[2] + 0.5], at);
 let target = setpoint(cam, grip, goal);
 
+// A servo leaves the arm where it ends: keep the start for the next runs.
+let start_arm = arm;
 let run = servo(arm, cam, target, #{ label: arm.name, gain: 0.5, rate_hz: 10.0, until_px: 0.5, max_steps: 600 });
 print(run);
 print(`  limit violations ${run.limit_violations}, QP cycles ${run.bound_cycles}, position error ${run.position_error_mm} mm`);
@@ -33,16 +35,19 @@ assert(run.limit_violations == 0, "joint limits violated");
 
 // The same grasp with velocity limits cut to 5 % of the arm's: the QP binds,
 // the run still converges, slower.
-let slow_arm = arm;
+let slow_arm = start_arm;
 let v = slow_arm.limits().velocity;
 slow_arm.set_velocity_limits(v.map(|x| x * 0.05));
-let slow = servo(slow_arm, cam, target, #{ label: arm.name + " slow", max_steps: 3000 });
+let slow = servo(copy(slow_arm), cam, target, #{ label: arm.name + " slow", max_steps: 3000 });
 print(slow);
 assert(slow.converged, "slow: " + slow.stop_reason + " " + slow.stop_detail);
 assert(slow.bound_cycles > 0 && slow.steps > run.steps, "velocity limits did not bind");
 assert(slow.limit_violations == 0, "joint limits violated (slow)");
 
 // Direction-preserving resolution under the same limits.
-let straight = servo(slow_arm, cam, target, #{ label: arm.name + " direction", resolve: "direction", max_steps: 3000 });
+let straight = servo(copy(slow_arm), cam, target, #{ label: arm.name + " direction", resolve: "direction", max_steps: 3000 });
 print(straight);
 assert(straight.converged && straight.limit_violations == 0, "direction: " + straight.stop_reason);
+
+// A copy of a value (script functions take their arguments by value).
+fn copy(x) { x }

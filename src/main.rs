@@ -61,6 +61,10 @@ enum Command {
         /// native servo loops included (default: no limit).
         #[arg(long, value_name = "SECS")]
         timeout: Option<f64>,
+        /// A script parameter, read as `params.NAME` (a number, true/false,
+        /// or a string); repeat for several.
+        #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_param)]
+        params: Vec<(String, String)>,
     },
     /// Parse a task script without running it.
     Check { script: PathBuf },
@@ -125,7 +129,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Run { script, json, seed, trace, plot, max_operations, robot, tip, home, strict, timeout } => {
+        Command::Run { script, json, seed, trace, plot, max_operations, robot, tip, home, strict, timeout, params } => {
             let search_dir = script.parent().map(|d| d.to_path_buf());
             let timeout = match timeout.map(|t| std::time::Duration::try_from_secs_f64(t)) {
                 None => None,
@@ -136,8 +140,16 @@ fn main() -> ExitCode {
                 }
             };
             let robot = robot.map(|path| vgrasp_stdlib::RobotOverride { path, tip, home });
-            let config =
-                RunConfig { seed, limits: Limits { max_operations }, robot, search_dir, quiet: false, timeout, strict };
+            let config = RunConfig {
+                seed,
+                limits: Limits { max_operations },
+                robot,
+                search_dir,
+                quiet: false,
+                timeout,
+                strict,
+                params,
+            };
             run(&script, json, &config, trace, plot)
         }
         Command::Check { script } => check(&script),
@@ -174,6 +186,17 @@ fn main() -> ExitCode {
         }
     };
     ExitCode::from(code)
+}
+
+/// `NAME=VALUE`, NAME a script identifier.
+fn parse_param(s: &str) -> Result<(String, String), String> {
+    let (name, value) = s.split_once('=').ok_or_else(|| format!("expected NAME=VALUE, got `{s}`"))?;
+    let ok = name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if !ok {
+        return Err(format!("`{name}` is not a parameter name (letters, digits and _, not starting with a digit)"));
+    }
+    Ok((name.to_string(), value.to_string()))
 }
 
 fn read(script: &std::path::Path) -> Result<String, u8> {

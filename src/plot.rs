@@ -26,7 +26,8 @@ pub fn error_norms(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), B
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..t_max, 0.0..e_max)?;
     chart.configure_mesh().x_desc("time (s)").y_desc("||s* - s|| (px)").draw()?;
-    for (i, r) in runs.iter().enumerate() {
+    // Moves read no image: they have no error curve.
+    for (i, (r, jacobian)) in runs.iter().filter_map(|r| r.jacobian.map(|j| (r, j))).enumerate() {
         let color = Palette99::pick(i).to_rgba();
         let points: Vec<(f64, f64)> = r
             .error_norm_px
@@ -36,20 +37,17 @@ pub fn error_norms(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), B
             .map(|(k, e)| (k as f64 * r.dt_s, *e))
             .collect();
         let style = ShapeStyle { color, filled: false, stroke_width: 2 };
-        let label = if r.label == r.jacobian.as_str() {
-            r.label.clone()
-        } else {
-            format!("{} ({})", r.label, r.jacobian.as_str())
-        };
+        let label =
+            if r.label == jacobian.as_str() { r.label.clone() } else { format!("{} ({})", r.label, jacobian.as_str()) };
         // Dash and gap (px): solid for exact, dashed for the constants (long
         // for the classic one, dash-dot-like for the paper's), dotted for mean.
-        let (dash, gap) = match r.jacobian {
+        let (dash, gap) = match jacobian {
             JacobianMode::Exact => (20, 1),
             JacobianMode::Constant => (10, 6),
             JacobianMode::PaperConstant => (6, 3),
             JacobianMode::Mean => (3, 4),
         };
-        let series = match r.jacobian {
+        let series = match jacobian {
             JacobianMode::Exact => chart.draw_series(LineSeries::new(points, style))?,
             _ => chart.draw_series(DashedLineSeries::new(points, dash, gap, style))?,
         };

@@ -22,7 +22,8 @@
 //! [`projective`] (F, triangulation, 4x4 homographies, calibration-free
 //! point transfer), [`grasp`] (lab observation, projective plan, set-point
 //! transfer), [`pose`] (2D-3D pose estimation per control cycle),
-//! [`servo`] (the image Jacobian and control law), [`robot`] (URDF chains,
+//! [`servo`] (the image Jacobian and control law), [`gripper`] (a
+//! parallel-jaw gripper and whether it catches an object), [`robot`] (URDF chains,
 //! forward kinematics, Jacobian, limits), [`resolve`] (screw to joint rates
 //! under limits, a QP), [`collision`] (link shapes vs obstacles, closest
 //! pair, velocity dampers; parry), [`lm`] (the one Levenberg-Marquardt
@@ -39,6 +40,7 @@ pub mod camera;
 pub mod collision;
 pub mod controller;
 pub mod grasp;
+pub mod gripper;
 pub mod lm;
 pub mod markers;
 pub mod pose;

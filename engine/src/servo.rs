@@ -284,12 +284,29 @@ pub fn control_screw_with(
     gain: f64,
     stacking: Stacking,
 ) -> Result<Vector6<f64>, ServoError> {
+    control_law(tasks, cycles, mode, gain, stacking).map(|(screw, _)| screw)
+}
+
+/// [`control_screw_with`], and the part of the error a gripper motion can
+/// explain, `||J J^+ e||_W = sqrt(x . J^T W e)` with `x = (J^T W J)^{-1} J^T W e`
+/// (pixels; per camera and summed in quadrature for [`Stacking::Sum`]).
+/// What is left, `e - J J^+ e`, no motion of the gripper can cancel: the
+/// least-squares fixed point of a set-point no rigid pose reproduces
+/// exactly (a noisy transfer, two cameras that disagree).
+pub fn control_law(
+    tasks: &[CameraTask],
+    cycles: &[CameraCycle<'_>],
+    mode: JacobianMode,
+    gain: f64,
+    stacking: Stacking,
+) -> Result<(Vector6<f64>, f64), ServoError> {
     if cycles.len() != tasks.len() {
         return Err(ServoError::SizeMismatch { what: "camera cycles", got: cycles.len(), expected: tasks.len() });
     }
     let mut jtwj = Matrix6::<f64>::zeros();
     let mut jtwe = Vector6::<f64>::zeros();
     let mut sum = Vector6::<f64>::zeros();
+    let mut explained2 = 0.0;
     for (task, cycle) in tasks.iter().zip(cycles) {
         let (a, b) = camera_normal_equations(task, cycle, mode)?;
         match stacking {
@@ -297,12 +314,19 @@ pub fn control_screw_with(
                 jtwj += a;
                 jtwe += b;
             }
-            Stacking::Sum => sum += solve_normal_equations(a, b)?,
+            Stacking::Sum => {
+                let x = solve_normal_equations(a, b)?;
+                explained2 += x.dot(&b);
+                sum += x;
+            }
         }
     }
     match stacking {
-        Stacking::LeastSquares => Ok(solve_normal_equations(jtwj, jtwe)? * gain),
-        Stacking::Sum => Ok(sum * gain),
+        Stacking::LeastSquares => {
+            let x = solve_normal_equations(jtwj, jtwe)?;
+            Ok((x * gain, x.dot(&jtwe).max(0.0).sqrt()))
+        }
+        Stacking::Sum => Ok((sum * gain, explained2.max(0.0).sqrt())),
     }
 }
 

@@ -13,7 +13,7 @@ let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h],
 let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
 let start = goal.rotated([1, 1, 1], deg(30)).translated([0.0, 0.0, 0.7]);
 let target = setpoint(cam, grip, goal);
-let hand = free_gripper(grip, start);
+// Each case servos a fresh gripper from the same start (a servo moves it).
 
 let cases = [
     #{ label: "true", k: #{} },
@@ -28,7 +28,7 @@ let steps = [];
 for c in cases {
     // The world renders through the true camera; the controller is given
     // the nominal intrinsics.
-    let run = servo(hand, cam.with_nominal(c.k), target, #{ jacobian: "exact", label: c.label, max_steps: 400 });
+    let run = servo(free_gripper(grip, start), cam.with_nominal(c.k), target, #{ jacobian: "exact", label: c.label, max_steps: 400 });
     print(run);
     assert(run.converged && run.final_error_px < 0.5, c.label + ": " + run.stop_reason);
     steps.push(run.steps);

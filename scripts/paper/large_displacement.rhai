@@ -17,18 +17,18 @@ let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
 let start = goal.rotated([1, 1, 1], deg(30)).translated([0.0, 0.0, 0.7]);
 
 let target = setpoint(cam, grip, goal);
-let hand = free_gripper(grip, start);
 
 // pose: "estimated" (the default): the controller computes the markers' pose
 // from their image points every cycle, as the paper does; nothing is read
 // from the simulator's truth.
+// A servo leaves the gripper where it ends: each run starts a fresh one.
 let opts = #{ gain: 0.5, rate_hz: 10.0, until_px: 0.5, max_steps: 400, pose: "estimated" };
-let exact = servo(hand, cam, target, opts + #{ jacobian: "exact", label: "exact" });
-let constant = servo(hand, cam, target, opts + #{ jacobian: "constant", label: "constant" });
-let mean = servo(hand, cam, target, opts + #{ jacobian: "mean", label: "mean" });
+let exact = servo(free_gripper(grip, start), cam, target, opts + #{ jacobian: "exact", label: "exact" });
+let constant = servo(free_gripper(grip, start), cam, target, opts + #{ jacobian: "constant", label: "constant" });
+let mean = servo(free_gripper(grip, start), cam, target, opts + #{ jacobian: "mean", label: "mean" });
 // The paper's own constant Jacobian: L at the set-point, Theta at the start,
 // the screw in the initial gripper frame.
-let paper = servo(hand, cam, target, opts + #{ jacobian: "paper_constant", label: "paper_constant" });
+let paper = servo(free_gripper(grip, start), cam, target, opts + #{ jacobian: "paper_constant", label: "paper_constant" });
 
 print(exact);
 print(constant);

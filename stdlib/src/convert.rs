@@ -79,10 +79,69 @@ pub fn float_array(xs: impl IntoIterator<Item = f64>) -> Array {
 /// number as a float (integer-valued fields use [`de_count`]).
 pub fn options<T: DeserializeOwned>(map: &Map, what: &str) -> Fallible<T> {
     let value = ints_to_floats(Dynamic::from_map(map.clone()));
-    rhai::serde::from_dynamic::<T>(&value).map_err(|e| {
-        let msg = e.to_string();
-        error(format!("{what} options: {}", msg.split(" (line ").next().unwrap_or(&msg)))
+    serde_path_to_error::deserialize(rhai::serde::DynamicDeserializer::new(&value)).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let msg = match &*inner {
+            EvalAltResult::ErrorMismatchOutputType(wanted, got, _) => {
+                format!("expected {}, got {}", type_words(wanted), type_words(got))
+            }
+            other => {
+                let m = other.to_string();
+                let m = m.split(" (line ").next().unwrap_or(&m).to_string();
+                with_suggestion(&m)
+            }
+        };
+        if path.is_empty() || path == "." || msg.starts_with("unknown field") {
+            error(format!("{what} options: {msg}"))
+        } else {
+            error(format!("{what} options: `{path}`: {msg}"))
+        }
     })
+}
+
+/// Rust and Rhai type names as people say them.
+fn type_words(t: &str) -> String {
+    match t {
+        "f64" | "f32" | "float" | "FLOAT" => "a number".into(),
+        "i64" | "u64" | "usize" | "int" | "INT" => "a whole number".into(),
+        "bool" => "true or false".into(),
+        "string" | "&str" | "str" | "String" | "alloc::string::String" | "char" => "a string".into(),
+        "array" | "seq" => "an array".into(),
+        "map" => "a map".into(),
+        "()" => "nothing (unit)".into(),
+        other => format!("a {other}"),
+    }
+}
+
+/// The nearest of `candidates` to `name`, if it is close enough to be a
+/// typo (Jaro-Winkler similarity 0.8 or more, or one is a prefix of the other).
+pub fn nearest<'a>(name: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    candidates
+        .into_iter()
+        .map(|c| (strsim::jaro_winkler(name, c), c))
+        .filter(|(score, c)| *score >= 0.8 || (name.len() >= 3 && (c.starts_with(name) || name.starts_with(c))))
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, c)| c)
+}
+
+/// serde's "unknown field `x`, expected one of `a`, `b`" gains "did you
+/// mean `a`?".
+fn with_suggestion(msg: &str) -> String {
+    let Some(rest) = msg.strip_prefix("unknown field `") else { return msg.to_string() };
+    let Some((name, tail)) = rest.split_once('`') else { return msg.to_string() };
+    let valid: Vec<&str> = tail.split('`').skip(1).step_by(2).collect();
+    match nearest(name, valid.iter().copied()) {
+        Some(best) => format!("{msg}; did you mean `{best}`?"),
+        None => msg.to_string(),
+    }
+}
+
+/// An unknown option key, with the valid ones and the nearest.
+pub fn unknown_key(what: &str, key: &str, valid: &[&str]) -> Box<EvalAltResult> {
+    let list = valid.iter().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", ");
+    let hint = nearest(key, valid.iter().copied()).map(|b| format!("; did you mean `{b}`?")).unwrap_or_default();
+    error(format!("{what} options: unknown field `{key}`, expected one of {list}{hint}"))
 }
 
 fn ints_to_floats(v: Dynamic) -> Dynamic {

@@ -77,6 +77,10 @@ pub fn register(engine: &mut Engine) {
             float_array([t.x, t.y, t.z])
         })
         .register_get("rotation", |p: &mut Pose| Rotation(p.0.rotation))
+        // Distance between the origins (m) and angle between the
+        // orientations (rad) of two poses.
+        .register_fn("distance_to", |p: &mut Pose, q: Pose| (p.0.translation.vector - q.0.translation.vector).norm())
+        .register_fn("angle_to", |p: &mut Pose, q: Pose| p.0.rotation.angle_to(&q.0.rotation))
         .register_get("rpy", |r: &mut Rotation| {
             let (a, b, c) = r.0.euler_angles();
             float_array([a, b, c])

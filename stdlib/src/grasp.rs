@@ -41,24 +41,101 @@ impl Rig {
     }
 }
 
-/// An object: points in its own frame, and where it is (script type `Object`).
+/// An object (script type `Object`): feature points in its own frame, where
+/// it is, and how a parallel-jaw gripper holds it: the handle frame (where
+/// the jaw frame should meet it, `y` across the jaws) and its width there.
 #[derive(Debug, Clone)]
 pub struct Object {
+    pub name: String,
     pub points: Vec<Point3<f64>>,
     pub world_T_obj: Isometry3<f64>,
+    pub obj_T_handle: Isometry3<f64>,
+    /// Width across the jaws at the handle, m (0: thin).
+    pub width: f64,
 }
 
 impl Object {
-    fn world_points(&self) -> Vec<Point3<f64>> {
+    pub fn world_points(&self) -> Vec<Point3<f64>> {
         self.points.iter().map(|p| self.world_T_obj * p).collect()
     }
+
+    pub fn world_T_handle(&self) -> Isometry3<f64> {
+        self.world_T_obj * self.obj_T_handle
+    }
+
+    /// Its shape for lines of sight: the box around its points.
+    pub fn obstacle(&self) -> Fallible<Obstacle> {
+        Obstacle::bounding_box(self.name.clone(), &self.world_T_obj, &self.points, 0.0).map_err(engine_error("object"))
+    }
+}
+
+/// `object(points, #{ name, width, handle })`.
+fn object_with(points: &Array, m: &Map) -> Fallible<Object> {
+    let points = points3(points, "object")?;
+    if points.is_empty() {
+        return Err(error("object: no points"));
+    }
+    let mut o = Object {
+        name: "object".into(),
+        points,
+        world_T_obj: Isometry3::identity(),
+        obj_T_handle: Isometry3::identity(),
+        width: 0.0,
+    };
+    for (key, value) in m {
+        match key.as_str() {
+            "name" => {
+                o.name = value
+                    .clone()
+                    .into_string()
+                    .map_err(|t| error(format!("object: `name`: expected a string, got {t}")))?
+            }
+            "width" => {
+                o.width = crate::convert::finite(value, "object: `width`")?;
+                if o.width < 0.0 {
+                    return Err(error(format!("object: `width` must be >= 0, got {}", o.width)));
+                }
+            }
+            "handle" => {
+                o.obj_T_handle = value
+                    .clone()
+                    .try_cast::<Pose>()
+                    .ok_or_else(|| error(format!("object: `handle`: expected a pose, got {}", value.type_name())))?
+                    .0
+            }
+            other => return Err(crate::convert::unknown_key("object", other, &["name", "width", "handle"])),
+        }
+    }
+    Ok(o)
+}
+
+fn object_string(o: &Object) -> String {
+    let t = o.world_T_obj.translation.vector;
+    format!(
+        "object '{}' ({} points, {:.1} mm wide at the handle) at ({:.4}, {:.4}, {:.4}) m",
+        o.name,
+        o.points.len(),
+        o.width * 1e3,
+        t.x,
+        t.y,
+        t.z
+    )
 }
 
 /// A planned grasp (script type `Grasp`): the lab rig's images only, plus
 /// the truth kept aside for evaluation (the `position_error_mm` of a run).
+///
+/// With an approach, the lab also saw the gripper at the pre-grasp pose
+/// (backed off along its approach axis): the plan's gripper points are the
+/// markers at the grasp, then the markers at the pre-grasp, and one transfer
+/// carries both into the runtime images.
 #[derive(Debug, Clone)]
 pub struct Grasp {
     pub plan: GraspPlan,
+    /// Markers per phase.
+    markers: usize,
+    /// `grip_T_pregrasp`, when an approach was planned.
+    approach: Option<Isometry3<f64>>,
     truth_world_T_obj_lab: Isometry3<f64>,
     truth_world_T_grip_lab: Isometry3<f64>,
 }
@@ -76,6 +153,10 @@ struct PlanOptions {
     /// Learning frames (lab images averaged), default 1.
     #[serde(default, deserialize_with = "de_opt_count")]
     frames: Option<usize>,
+    /// Also plan a pre-grasp this far back (m) along the approach axis.
+    approach: Option<f64>,
+    /// The approach axis in the gripper (marker) frame; default `[0, 0, 1]`.
+    approach_axis: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -101,7 +182,20 @@ fn plan_grasp(
     o: &PlanOptions,
 ) -> Fallible<Grasp> {
     let sensors = lab.sensors();
-    let gripper_world: Vec<Point3<f64>> = grip.truth.points().iter().map(|p| grasp_pose.0 * p).collect();
+    let mut gripper_world: Vec<Point3<f64>> = grip.truth.points().iter().map(|p| grasp_pose.0 * p).collect();
+    let approach = match o.approach {
+        None => None,
+        Some(d) if d.is_finite() && d > 0.0 => {
+            let axis = nalgebra::Vector3::from(o.approach_axis.unwrap_or([0.0, 0.0, 1.0]));
+            let axis = nalgebra::Unit::try_new(axis, 1e-9)
+                .ok_or_else(|| error("plan_grasp: approach_axis must not be zero"))?;
+            let grip_T_pre = Isometry3::translation(-d * axis.x, -d * axis.y, -d * axis.z);
+            let world_T_pre = grasp_pose.0 * grip_T_pre;
+            gripper_world.extend(grip.truth.points().iter().map(|p| world_T_pre * p));
+            Some(grip_T_pre)
+        }
+        Some(d) => return Err(error(format!("plan_grasp: approach must be a distance > 0 (m), got {d}"))),
+    };
     let plan = {
         let mut state = session.borrow_mut();
         grasp::plan(
@@ -113,7 +207,13 @@ fn plan_grasp(
         )
         .map_err(engine_error("plan_grasp"))?
     };
-    Ok(Grasp { plan, truth_world_T_obj_lab: part.world_T_obj, truth_world_T_grip_lab: grasp_pose.0 })
+    Ok(Grasp {
+        plan,
+        markers: grip.truth.len(),
+        approach,
+        truth_world_T_obj_lab: part.world_T_obj,
+        truth_world_T_grip_lab: grasp_pose.0,
+    })
 }
 
 fn estimator(o: &SetpointOptions) -> Fallible<Estimator> {
@@ -124,13 +224,39 @@ fn goal(g: &Grasp, part: &Object) -> Isometry3<f64> {
     grasp::true_goal(&g.truth_world_T_obj_lab, &g.truth_world_T_grip_lab, &part.world_T_obj)
 }
 
+/// The phases a plan's transferred gripper points hold: the grasp, then the
+/// pre-grasp if planned, each with its true goal (for metrics).
+fn phases(g: &Grasp, part: &Object) -> Vec<(&'static str, Isometry3<f64>)> {
+    let at = goal(g, part);
+    let mut out = vec![("grasp", at)];
+    if let Some(grip_T_pre) = g.approach {
+        out.push(("approach", at * grip_T_pre));
+    }
+    out
+}
+
+/// Splits one camera's transferred pixels into the phases' set-points.
+fn split(
+    g: &Grasp,
+    cam: &ScriptCamera,
+    part: &Object,
+    pixels: Vec<nalgebra::Vector2<f64>>,
+    name: &str,
+) -> Fallible<Vec<(&'static str, Setpoint)>> {
+    phases(g, part)
+        .into_iter()
+        .zip(pixels.chunks(g.markers))
+        .map(|((phase, goal), px)| Ok((phase, checked(cam, px.to_vec(), goal, &format!("{name} ({phase})"))?)))
+        .collect()
+}
+
 fn setpoint_single(
     session: &Session,
     g: &Grasp,
     cam: &ScriptCamera,
     part: &Object,
     o: &SetpointOptions,
-) -> Fallible<Setpoint> {
+) -> Fallible<Vec<(&'static str, Setpoint)>> {
     let lab = o.lab_camera.unwrap_or(LabCamera::Left);
     let sensor = cam.sensor();
     let pixels = {
@@ -141,7 +267,7 @@ fn setpoint_single(
     let sp =
         grasp::transfer(&g.plan, &RuntimeView::Single { pixels, lab, frames: o.frames.unwrap_or(1) }, estimator(o)?)
             .map_err(engine_error("setpoint"))?;
-    checked(cam, sp.into_iter().next().unwrap_or_default(), goal(g, part), "runtime")
+    split(g, cam, part, sp.into_iter().next().unwrap_or_default(), "runtime")
 }
 
 fn setpoint_rig(
@@ -150,7 +276,7 @@ fn setpoint_rig(
     rig: &Rig,
     part: &Object,
     o: &SetpointOptions,
-) -> Fallible<StereoSetpoint> {
+) -> Fallible<Vec<(&'static str, StereoSetpoint)>> {
     if o.lab_camera.is_some() {
         return Err(error("setpoint: lab_camera applies to one runtime camera, not to a rig"));
     }
@@ -168,13 +294,19 @@ fn setpoint_rig(
     };
     let mut sp = grasp::transfer(&g.plan, &RuntimeView::Stereo { pixels: view, frames }, estimator(o)?)
         .map_err(engine_error("setpoint"))?;
-    let right = sp.pop().unwrap_or_default();
-    let left = sp.pop().unwrap_or_default();
-    let goal = goal(g, part);
-    Ok(StereoSetpoint {
-        left: checked(&rig.left, left, goal, "runtime left")?,
-        right: checked(&rig.right, right, goal, "runtime right")?,
-    })
+    let right = split(g, &rig.right, part, sp.pop().unwrap_or_default(), "runtime right")?;
+    let left = split(g, &rig.left, part, sp.pop().unwrap_or_default(), "runtime left")?;
+    Ok(left.into_iter().zip(right).map(|((phase, left), (_, right))| (phase, StereoSetpoint { left, right })).collect())
+}
+
+/// The grasp phase alone (`grasp.setpoint(...)`).
+fn first<T>(phases: Vec<(&'static str, T)>) -> Fallible<T> {
+    phases.into_iter().next().map(|(_, s)| s).ok_or_else(|| error("setpoint: the plan has no gripper points"))
+}
+
+/// Every phase, by name (`grasp.setpoints(...)`): `#{ grasp, approach }`.
+fn by_phase<T: Clone + Send + Sync + 'static>(phases: Vec<(&'static str, T)>) -> Map {
+    phases.into_iter().map(|(phase, s)| (phase.into(), Dynamic::from(s))).collect()
 }
 
 /// A transferred set-point must lie in the image to be reachable.
@@ -203,15 +335,15 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_fn("stereo_rig", |l: ScriptCamera, r: ScriptCamera| Rig { left: l, right: r })
         .register_get("left", |r: &mut Rig| r.left)
         .register_get("right", |r: &mut Rig| r.right)
-        .register_fn("object", |a: Array| -> Fallible<Object> {
-            let points = points3(&a, "object")?;
-            if points.is_empty() {
-                return Err(error("object: no points"));
-            }
-            Ok(Object { points, world_T_obj: Isometry3::identity() })
-        })
-        .register_fn("placed", |o: &mut Object, p: Pose| Object { points: o.points.clone(), world_T_obj: p.0 })
+        .register_fn("object", |a: Array| object_with(&a, &Map::new()))
+        .register_fn("object", |a: Array, m: Map| object_with(&a, &m))
+        .register_fn("placed", |o: &mut Object, p: Pose| Object { world_T_obj: p.0, ..o.clone() })
         .register_get("pose", |o: &mut Object| Pose(o.world_T_obj))
+        .register_get("name", |o: &mut Object| o.name.clone())
+        .register_get("width", |o: &mut Object| o.width)
+        .register_get("handle", |o: &mut Object| Pose(o.world_T_handle()))
+        .register_fn("to_string", |o: &mut Object| object_string(o))
+        .register_fn("to_debug", |o: &mut Object| object_string(o))
         .register_get("points", |o: &mut Object| {
             o.world_points().iter().map(|p| Dynamic::from_array(float_array([p.x, p.y, p.z]))).collect::<Array>()
         })
@@ -220,6 +352,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
             let pad = crate::convert::finite(&padding, "as_obstacle")?;
             Obstacle::bounding_box(name, &o.world_T_obj, &o.points, pad).map_err(engine_error("as_obstacle"))
         })
+        .register_fn("stereo_setpoint", |left: Setpoint, right: Setpoint| StereoSetpoint { left, right })
         .register_get("left", |s: &mut StereoSetpoint| s.left.clone())
         .register_get("right", |s: &mut StereoSetpoint| s.right.clone());
 
@@ -251,18 +384,34 @@ pub fn register(engine: &mut Engine, session: &Session) {
     );
     let s = session.clone();
     engine.register_fn("setpoint", move |g: &mut Grasp, c: ScriptCamera, part: Object| {
-        setpoint_single(&s, g, &c, &part, &SetpointOptions::default())
+        first(setpoint_single(&s, g, &c, &part, &SetpointOptions::default())?)
     });
     let s = session.clone();
     engine.register_fn("setpoint", move |g: &mut Grasp, c: ScriptCamera, part: Object, m: Map| -> Fallible<Setpoint> {
-        setpoint_single(&s, g, &c, &part, &options(&m, "setpoint")?)
+        first(setpoint_single(&s, g, &c, &part, &options(&m, "setpoint")?)?)
     });
     let s = session.clone();
     engine.register_fn("setpoint", move |g: &mut Grasp, r: Rig, part: Object| {
-        setpoint_rig(&s, g, &r, &part, &SetpointOptions::default())
+        first(setpoint_rig(&s, g, &r, &part, &SetpointOptions::default())?)
     });
     let s = session.clone();
     engine.register_fn("setpoint", move |g: &mut Grasp, r: Rig, part: Object, m: Map| -> Fallible<StereoSetpoint> {
-        setpoint_rig(&s, g, &r, &part, &options(&m, "setpoint")?)
+        first(setpoint_rig(&s, g, &r, &part, &options(&m, "setpoint")?)?)
+    });
+    let s = session.clone();
+    engine.register_fn("setpoints", move |g: &mut Grasp, c: ScriptCamera, part: Object| -> Fallible<Map> {
+        Ok(by_phase(setpoint_single(&s, g, &c, &part, &SetpointOptions::default())?))
+    });
+    let s = session.clone();
+    engine.register_fn("setpoints", move |g: &mut Grasp, c: ScriptCamera, part: Object, m: Map| -> Fallible<Map> {
+        Ok(by_phase(setpoint_single(&s, g, &c, &part, &options(&m, "setpoints")?)?))
+    });
+    let s = session.clone();
+    engine.register_fn("setpoints", move |g: &mut Grasp, r: Rig, part: Object| -> Fallible<Map> {
+        Ok(by_phase(setpoint_rig(&s, g, &r, &part, &SetpointOptions::default())?))
+    });
+    let s = session.clone();
+    engine.register_fn("setpoints", move |g: &mut Grasp, r: Rig, part: Object, m: Map| -> Fallible<Map> {
+        Ok(by_phase(setpoint_rig(&s, g, &r, &part, &options(&m, "setpoints")?)?))
     });
 }

@@ -25,12 +25,29 @@ use std::cell::RefCell;
 use std::rc::Rc;
 use vgrasp_engine::sim::ServoRun;
 
+/// A gripper event of a task: a grasp attempt or a release, with its
+/// outcome, at the task's simulated time.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Event {
+    /// `"grasp"` or `"release"`.
+    pub kind: &'static str,
+    pub object: String,
+    pub ok: bool,
+    pub detail: String,
+    /// Simulated seconds since the script started (the runs' times summed).
+    pub t_s: f64,
+}
+
 /// Script-wide state: the seeded random stream every noisy primitive draws
 /// from, and the servo runs recorded in call order.
 pub struct SessionState {
     pub seed: u64,
     pub rng: rand::rngs::StdRng,
     pub runs: Vec<ServoRun>,
+    /// Gripper events, in order.
+    pub events: Vec<Event>,
+    /// Simulated time so far, s.
+    pub clock_s: f64,
     /// `vgrasp run --robot PATH [--tip LINK] [--home q,...]`: every
     /// `robot(...)` loads this URDF instead.
     pub robot_override: Option<RobotOverride>,
@@ -46,23 +63,37 @@ pub struct SessionState {
 }
 
 impl SessionState {
-    /// Resolves a script's relative path: as given if it exists, else
-    /// against the search folder and its ancestors, else as given (so the
+    /// Resolves a script's relative path: against the script's folder and
+    /// its ancestors, then in a `robots/` folder of any of them, then as
+    /// given from the working directory; if none exists, as given (so the
     /// error names the path the script wrote).
     pub fn resolve_path(&self, path: &str) -> std::path::PathBuf {
         let p = std::path::PathBuf::from(path);
-        if p.is_absolute() || p.exists() {
+        if p.is_absolute() {
             return p;
         }
         if let Some(dir) = &self.search_dir {
-            for base in dir.ancestors() {
-                let candidate = base.join(&p);
-                if candidate.exists() {
-                    return candidate;
-                }
+            let found = dir
+                .ancestors()
+                .map(|base| base.join(&p))
+                .chain(dir.ancestors().map(|base| base.join("robots").join(&p)))
+                .find(|c| c.exists());
+            if let Some(c) = found {
+                return c;
             }
         }
         p
+    }
+
+    /// Records a run and advances the task's clock by its duration.
+    pub fn record_run(&mut self, run: ServoRun) {
+        self.clock_s += run.sim_time_s;
+        self.runs.push(run);
+    }
+
+    /// Records a gripper event at the current task time.
+    pub fn event(&mut self, kind: &'static str, object: &str, ok: bool, detail: &str) {
+        self.events.push(Event { kind, object: object.into(), ok, detail: detail.into(), t_s: self.clock_s });
     }
 }
 
@@ -84,6 +115,8 @@ pub fn new_session(seed: u64) -> Session {
         seed,
         rng: rand::rngs::StdRng::seed_from_u64(seed),
         runs: Vec::new(),
+        events: Vec::new(),
+        clock_s: 0.0,
         robot_override: None,
         search_dir: None,
         deadline: None,
@@ -112,6 +145,22 @@ pub struct RunConfig {
     pub timeout: Option<std::time::Duration>,
     /// Loading warnings (missing meshes, missing limits) are errors.
     pub strict: bool,
+    /// `--set name=value`: the script reads them as `params.name` (a
+    /// number, `true`/`false`, or else a string).
+    pub params: Vec<(String, String)>,
+}
+
+/// A `--set` value as a script value: integer, float, bool, else string.
+pub fn param_value(text: &str) -> rhai::Dynamic {
+    if let Ok(i) = text.parse::<i64>() {
+        rhai::Dynamic::from_int(i)
+    } else if let Ok(x) = text.parse::<f64>() {
+        rhai::Dynamic::from_float(x)
+    } else if let Ok(b) = text.parse::<bool>() {
+        rhai::Dynamic::from_bool(b)
+    } else {
+        rhai::Dynamic::from(text.to_string())
+    }
 }
 
 /// Limits that keep a runaway script from hanging the runner.
@@ -186,6 +235,12 @@ fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engi
                 Err(convert::error(format!("assertion failed: {msg}")))
             }
         })
+        .register_fn("assert_near", |a: rhai::Dynamic, b: rhai::Dynamic, tol: rhai::Dynamic, msg: &str| {
+            assert_near(&a, &b, &tol, msg)
+        })
+        .register_fn("assert_near", |a: rhai::Dynamic, b: rhai::Dynamic, tol: rhai::Dynamic| {
+            assert_near(&a, &b, &tol, "")
+        })
         .register_fn("PI", || std::f64::consts::PI);
     geometry::register(&mut engine);
     camera::register(&mut engine);
@@ -194,6 +249,36 @@ fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engi
     servo::register(&mut engine, session);
     trials::register(&mut engine, session);
     engine
+}
+
+/// `assert_near(a, b, tol[, msg])`: numbers, or arrays of numbers
+/// elementwise, within `tol` (absolute).
+fn assert_near(a: &rhai::Dynamic, b: &rhai::Dynamic, tol: &rhai::Dynamic, msg: &str) -> convert::Fallible<()> {
+    let tol = convert::finite(tol, "assert_near tolerance")?;
+    if tol < 0.0 {
+        return Err(convert::error(format!("assert_near: the tolerance {tol} must be >= 0")));
+    }
+    let flat = |v: &rhai::Dynamic, what: &str| -> convert::Fallible<Vec<f64>> {
+        match v.clone().try_cast::<rhai::Array>() {
+            Some(a) => convert::numbers(&a, what),
+            None => Ok(vec![convert::number(v, what)?]),
+        }
+    };
+    let (x, y) = (flat(a, "assert_near a")?, flat(b, "assert_near b")?);
+    if x.len() != y.len() {
+        return Err(convert::error(format!("assert_near: {} values against {}", x.len(), y.len())));
+    }
+    let worst = x.iter().zip(&y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+    if x.iter().chain(&y).all(|v| v.is_finite()) && worst <= tol {
+        return Ok(());
+    }
+    let show = |v: &[f64]| if v.len() == 1 { format!("{}", v[0]) } else { format!("{v:?}") };
+    let sep = if msg.is_empty() { "" } else { ": " };
+    Err(convert::error(format!(
+        "assertion failed{sep}{msg}: {} is not within {tol} of {} (off by {worst})",
+        show(&x),
+        show(&y)
+    )))
 }
 
 /// Which stage a script failed in.
@@ -265,6 +350,8 @@ pub fn check(source: &str) -> Result<AST, ScriptError> {
 /// part-way) and the error, if any.
 pub struct Outcome {
     pub runs: Vec<ServoRun>,
+    /// Gripper events, in order.
+    pub events: Vec<Event>,
     pub error: Option<ScriptError>,
     /// The script's `print` and `debug` lines, when [`RunConfig::quiet`].
     pub output: String,
@@ -282,16 +369,24 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
     session.borrow_mut().strict = config.strict;
     let output: Output = config.quiet.then(|| Rc::new(RefCell::new(String::new())));
     let error = {
-        let engine = engine_with_output(&session, config.limits, output.clone());
-        match engine.compile(source) {
+        let mut engine = engine_with_output(&session, config.limits, output.clone());
+        if let Some(dir) = &config.search_dir {
+            // `import "lib/x"` from the script's folder, whatever the working directory.
+            engine.set_module_resolver(rhai::module_resolvers::FileModuleResolver::new_with_path(dir));
+        }
+        let mut scope = rhai::Scope::new();
+        let params: rhai::Map = config.params.iter().map(|(k, v)| (k.as_str().into(), param_value(v))).collect();
+        scope.push_constant("params", params);
+        match engine.compile_with_scope(&scope, source) {
             Err(e) => Some(ScriptError::from_parse(&e)),
-            Ok(ast) => engine.run_ast(&ast).err().map(|e| ScriptError::from_eval(&e)),
+            Ok(ast) => engine.run_ast_with_scope(&mut scope, &ast).err().map(|e| ScriptError::from_eval(&e)),
         }
     };
     let runs = std::mem::take(&mut session.borrow_mut().runs);
+    let events = std::mem::take(&mut session.borrow_mut().events);
     let output = output.map(|o| o.borrow().clone()).unwrap_or_default();
     let trial_sets = std::mem::take(&mut session.borrow_mut().trial_sets);
-    Outcome { runs, error, output, trial_sets }
+    Outcome { runs, events, error, output, trial_sets }
 }
 
 #[cfg(test)]

@@ -19,7 +19,8 @@
 
 use crate::convert::{engine_error, error, float_array, numbers, options, Fallible};
 use crate::geometry::Pose;
-use crate::servo::ScriptMarkers;
+use crate::grasp::Object;
+use crate::servo::{Run, ScriptMarkers};
 use crate::Session;
 use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
@@ -27,8 +28,10 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use vgrasp_engine::collision::{Obstacle, ObstacleShape};
+use vgrasp_engine::gripper::ParallelJaw;
 use vgrasp_engine::robot::KinematicError;
 use vgrasp_engine::robot::RobotModel;
+use vgrasp_engine::sim::{self, ArmSetup, Body, MoveSettings, MoveTarget, World, WorldArm};
 
 /// An arm in a script (type `Robot`): the controller's model (the URDF),
 /// the world's true arm (the URDF with any kinematic error, and the joint
@@ -48,12 +51,68 @@ pub struct ScriptArm {
     pub world_T_base: Isometry3<f64>,
     pub markers: Option<ScriptMarkers>,
     pub tip_T_grip: Isometry3<f64>,
+    /// The parallel-jaw gripper on the tip (the sidecar's, else the default).
+    pub gripper: ParallelJaw,
+    /// The object between the closed jaws, if any.
+    pub held: Option<Held>,
+}
+
+/// An object the gripper holds, rigidly, at `grip_T_obj`.
+#[derive(Debug, Clone)]
+pub struct Held {
+    pub object: Object,
+    pub grip_T_obj: Isometry3<f64>,
 }
 
 impl ScriptArm {
     /// The gripper's true pose in the world.
     pub fn world_T_grip(&self) -> Fallible<Isometry3<f64>> {
-        Ok(self.world_T_base * self.truth.fk(&self.q).map_err(engine_error("robot"))? * self.tip_T_grip)
+        Ok(self.world_T_tip()? * self.tip_T_grip)
+    }
+
+    fn world_T_tip(&self) -> Fallible<Isometry3<f64>> {
+        Ok(self.world_T_base * self.truth.fk(&self.q).map_err(engine_error("robot"))?)
+    }
+
+    /// The held object where it is now (it moves with the gripper).
+    pub fn held_object(&self) -> Fallible<Option<Object>> {
+        match &self.held {
+            None => Ok(None),
+            Some(h) => Ok(Some(Object { world_T_obj: self.world_T_grip()? * h.grip_T_obj, ..h.object.clone() })),
+        }
+    }
+
+    /// The world of this arm (true kinematics, lag, joints, base) carrying
+    /// its held object, among `obstacles`.
+    pub fn world(&self, sensors: Vec<vgrasp_engine::sim::Sensor>, obstacles: Vec<Obstacle>) -> Fallible<World> {
+        let markers =
+            self.markers.clone().ok_or_else(|| error("the arm has no markers: call arm.attach(markers) first"))?;
+        let true_arm = WorldArm::new(self.truth.clone(), &self.q, self.world_T_base, self.tip_T_grip, self.lag_s)
+            .map_err(engine_error("servo"))?;
+        let mut world = World::new(sensors, Body::Arm(Box::new(true_arm)), markers.truth, obstacles)
+            .map_err(engine_error("servo"))?;
+        if let Some(obj) = self.held_object()? {
+            let shape = obj.obstacle()?;
+            let grip_T_shape = self.world_T_grip()?.inverse() * shape.world_T_obstacle;
+            world.carry(shape, grip_T_shape);
+        }
+        Ok(world)
+    }
+
+    /// What the controller is given: the URDF, the markers' frame, and the
+    /// cell layout (the obstacles in the base frame).
+    pub fn setup(&self, obstacles: &[Obstacle]) -> ArmSetup {
+        let base_T_world = self.world_T_base.inverse();
+        let base_obstacles = obstacles
+            .iter()
+            .map(|o| Obstacle { world_T_obstacle: base_T_world * o.world_T_obstacle, ..o.clone() })
+            .collect();
+        ArmSetup { model: self.model.clone(), tip_T_grip: self.tip_T_grip, base_obstacles }
+    }
+
+    /// The jaw frame on the tip.
+    pub fn tip_T_jaw(&self) -> Isometry3<f64> {
+        self.gripper.tip_T_jaw()
     }
 }
 
@@ -85,6 +144,8 @@ struct RobotOptions {
 struct Sidecar {
     tip: Option<String>,
     home: Option<Vec<f64>>,
+    /// The parallel-jaw gripper on the tip ([`ParallelJaw`]).
+    gripper: Option<ParallelJaw>,
 }
 
 fn sidecar(urdf: &Path) -> Fallible<Sidecar> {
@@ -145,8 +206,12 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
         None => model.default_home().map_err(engine_error("robot"))?,
     };
     check_joints(&model, &home, "robot home")?;
+    let gripper = car.gripper.unwrap_or_default();
+    gripper.validate().map_err(|e| error(format!("robot: {}: {e}", path.with_extension("vgrasp.json").display())))?;
     let model = Arc::new(model);
     Ok(ScriptArm {
+        gripper,
+        held: None,
         q: home.clone(),
         home,
         truth: model.clone(),
@@ -187,6 +252,124 @@ fn positive(x: &Dynamic, what: &str) -> Fallible<f64> {
     }
 }
 
+/// What `move_by` / `move_joints` asks for.
+enum MoveRequest {
+    By(Isometry3<f64>),
+    Joints(Vec<f64>),
+}
+
+/// An open-loop move (engine `sim::move_arm`), recorded as a run; the arm
+/// (and what it holds) is left where the move ended.
+fn move_arm(session: &Session, arm: &mut ScriptArm, request: MoveRequest, m: &Map, what: &str) -> Fallible<Run> {
+    let (rest, obstacles) = crate::servo::split_obstacles(m, what)?;
+    let settings: MoveSettings = options(&rest, what)?;
+    let setup = arm.setup(&obstacles);
+    let q = arm.q.clone();
+    let nominal_T_grip = arm.model.fk(&q).map_err(engine_error(what))? * arm.tip_T_grip;
+    let true_T_grip = arm.truth.fk(&q).map_err(engine_error(what))? * arm.tip_T_grip;
+    let (target, goal) = match request {
+        MoveRequest::By(delta) => (
+            MoveTarget::Pose(settings.frame.apply(&nominal_T_grip, &delta)),
+            arm.world_T_base * settings.frame.apply(&true_T_grip, &delta),
+        ),
+        MoveRequest::Joints(q_goal) => {
+            let goal = arm.world_T_base * arm.truth.fk(&q_goal).map_err(engine_error(what))? * arm.tip_T_grip;
+            (MoveTarget::Joints(q_goal), goal)
+        }
+    };
+    // A move reads no image: without markers the world gets a stand-in set
+    // it never renders (it has no camera).
+    let mut arm_for_world = arm.clone();
+    if arm_for_world.markers.is_none() {
+        let tetra = vec![
+            nalgebra::Point3::new(0.01, 0.0, 0.0),
+            nalgebra::Point3::new(0.0, 0.01, 0.0),
+            nalgebra::Point3::new(0.0, 0.0, 0.01),
+            nalgebra::Point3::origin(),
+        ];
+        let m = vgrasp_engine::markers::Markers::new(tetra).map_err(engine_error(what))?;
+        arm_for_world.markers = Some(ScriptMarkers { nominal: m.clone(), truth: m });
+    }
+    let mut world = arm_for_world.world(Vec::new(), obstacles)?;
+    let deadline = session.borrow().deadline;
+    let run = sim::move_arm(&mut world, &setup, target, &settings, Some(goal), deadline).map_err(|e| match e {
+        sim::SimError::Timeout => {
+            error(format!("the script ran past its timeout inside {what} (an endless loop?); raise it with --timeout"))
+        }
+        other => error(format!("{what}: {other}")),
+    })?;
+    if let Some(q) = &run.joints {
+        arm.q = q.clone();
+    }
+    session.borrow_mut().record_run(run.clone());
+    Ok(Run(run))
+}
+
+/// `arm.close_gripper(objects)`: catches the object between the jaws, if
+/// one lies there within the gripper's tolerances.
+fn close_gripper(session: &Session, arm: &mut ScriptArm, objects: Vec<Object>) -> Fallible<Map> {
+    if let Some(h) = &arm.held {
+        return Err(error(format!(
+            "close_gripper: the gripper already holds '{}'; call open_gripper() first",
+            h.object.name
+        )));
+    }
+    if objects.is_empty() {
+        return Err(error("close_gripper: no object given"));
+    }
+    let world_T_jaw = arm.world_T_tip()? * arm.tip_T_jaw();
+    let catches: Vec<_> =
+        objects.iter().map(|o| arm.gripper.catch(&world_T_jaw, &o.world_T_handle(), o.width)).collect();
+    let distance = |i: usize| (objects[i].world_T_handle().translation.vector - world_T_jaw.translation.vector).norm();
+    let best = (0..objects.len())
+        .min_by(|&a, &b| (!catches[a].grasped).cmp(&!catches[b].grasped).then(distance(a).total_cmp(&distance(b))))
+        .unwrap_or(0);
+    let (object, catch) = (&objects[best], &catches[best]);
+    if catch.grasped {
+        let world_T_obj = world_T_jaw * catch.jaw_T_handle * object.obj_T_handle.inverse();
+        arm.held = Some(Held { object: object.clone(), grip_T_obj: arm.world_T_grip()?.inverse() * world_T_obj });
+    }
+    session.borrow_mut().event("grasp", &object.name, catch.grasped, &catch.detail);
+    let mut out = Map::new();
+    out.insert("grasped".into(), Dynamic::from_bool(catch.grasped));
+    out.insert("object".into(), Dynamic::from(object.name.clone()));
+    out.insert("closing_mm".into(), Dynamic::from_float(catch.closing_mm));
+    out.insert("lateral_mm".into(), Dynamic::from_float(catch.lateral_mm));
+    out.insert("depth_mm".into(), Dynamic::from_float(catch.depth_mm));
+    out.insert("angle_deg".into(), Dynamic::from_float(catch.angle_deg));
+    out.insert("detail".into(), Dynamic::from(catch.detail.clone()));
+    Ok(out)
+}
+
+/// `arm.open_gripper()`: releases the held object where it is (returned),
+/// or `()` when the jaws were empty.
+fn open_gripper(session: &Session, arm: &mut ScriptArm) -> Fallible<Dynamic> {
+    let Some(object) = arm.held_object()? else { return Ok(Dynamic::UNIT) };
+    arm.held = None;
+    let t = object.world_T_obj.translation.vector;
+    let detail = format!("released at ({:.4}, {:.4}, {:.4}) m", t.x, t.y, t.z);
+    session.borrow_mut().event("release", &object.name, true, &detail);
+    Ok(Dynamic::from(object))
+}
+
+fn objects_arg(v: Dynamic) -> Fallible<Vec<Object>> {
+    if let Some(o) = v.clone().try_cast::<Object>() {
+        return Ok(vec![o]);
+    }
+    let name = v.type_name();
+    let list = v
+        .try_cast::<Array>()
+        .ok_or_else(|| error(format!("close_gripper: expected an object or an array of objects, got {name}")))?;
+    list.into_iter()
+        .enumerate()
+        .map(|(i, o)| {
+            let name = o.type_name();
+            o.try_cast::<Object>()
+                .ok_or_else(|| error(format!("close_gripper: objects[{i}] is a {name}, not an object")))
+        })
+        .collect()
+}
+
 pub fn register(engine: &mut Engine, session: &Session) {
     engine
         .register_type_with_name::<Obstacle>("Obstacle")
@@ -213,6 +396,30 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("name", |o: &mut Obstacle| o.name.clone())
         .register_get("pose", |o: &mut Obstacle| Pose(o.world_T_obstacle));
 
+    let s = session.clone();
+    engine.register_fn("move_by", move |a: &mut ScriptArm, delta: Pose, m: Map| -> Fallible<Run> {
+        move_arm(&s, a, MoveRequest::By(delta.0), &m, "move_by")
+    });
+    let s = session.clone();
+    engine.register_fn("move_by", move |a: &mut ScriptArm, delta: Pose| -> Fallible<Run> {
+        move_arm(&s, a, MoveRequest::By(delta.0), &Map::new(), "move_by")
+    });
+    let s = session.clone();
+    engine.register_fn("move_joints", move |a: &mut ScriptArm, q: Array, m: Map| -> Fallible<Run> {
+        let q = joints_arg(a, &q, "move_joints")?;
+        move_arm(&s, a, MoveRequest::Joints(q), &m, "move_joints")
+    });
+    let s = session.clone();
+    engine.register_fn("move_joints", move |a: &mut ScriptArm, q: Array| -> Fallible<Run> {
+        let q = joints_arg(a, &q, "move_joints")?;
+        move_arm(&s, a, MoveRequest::Joints(q), &Map::new(), "move_joints")
+    });
+    let s = session.clone();
+    engine.register_fn("close_gripper", move |a: &mut ScriptArm, objects: Dynamic| -> Fallible<Map> {
+        close_gripper(&s, a, objects_arg(objects)?)
+    });
+    let s = session.clone();
+    engine.register_fn("open_gripper", move |a: &mut ScriptArm| open_gripper(&s, a));
     let s = session.clone();
     engine.register_fn("with_errors", move |a: &mut ScriptArm, m: Map| -> Fallible<ScriptArm> {
         let e: ArmErrors = options(&m, "with_errors")?;
@@ -288,6 +495,21 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("gripper_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.world_T_grip()?)) })
         .register_get("markers", |a: &mut ScriptArm| -> Fallible<ScriptMarkers> {
             a.markers.clone().ok_or_else(|| error("the arm has no markers: call arm.attach(markers) first"))
+        })
+        .register_get("tip_T_jaw", |a: &mut ScriptArm| Pose(a.tip_T_jaw()))
+        .register_get("jaw_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.world_T_tip()? * a.tip_T_jaw())) })
+        .register_fn("gripper_at", |a: &mut ScriptArm, o: Object| {
+            // The marker frame's pose that puts the jaw frame on the handle.
+            Pose(o.world_T_handle() * a.tip_T_jaw().inverse() * a.tip_T_grip)
+        })
+        .register_fn("set_gripper", |a: &mut ScriptArm, m: Map| -> Fallible<()> {
+            let g: ParallelJaw = options(&m, "set_gripper")?;
+            g.validate().map_err(engine_error("set_gripper"))?;
+            a.gripper = g;
+            Ok(())
+        })
+        .register_get("held", |a: &mut ScriptArm| -> Fallible<Dynamic> {
+            Ok(a.held_object()?.map_or(Dynamic::UNIT, Dynamic::from))
         })
         .register_fn("to_string", |a: &mut ScriptArm| {
             format!("robot({}, {} dof, tip {})", a.model.name, a.model.dof(), a.model.tip_link())

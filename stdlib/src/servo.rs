@@ -19,9 +19,7 @@ use crate::Session;
 use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
 use vgrasp_engine::collision::Obstacle;
-use vgrasp_engine::sim::{
-    self, ArmSetup, Body, FreeGripper, Markers, Nominal, Sensor, ServoRun, ServoSettings, Setpoint, World, WorldArm,
-};
+use vgrasp_engine::sim::{self, Body, FreeGripper, Markers, Nominal, Sensor, ServoRun, ServoSettings, Setpoint, World};
 
 /// Markers in a script (type `Markers`): the controller's nominal model
 /// and the world's true geometry (the same unless `with_error` displaced it).
@@ -56,7 +54,7 @@ fn opt(x: Option<f64>) -> Dynamic {
 /// records the run.
 fn record(
     session: &Session,
-    mut world: World,
+    world: &mut World,
     nominal: &Nominal,
     setpoints: &[Setpoint],
     settings: &ServoSettings,
@@ -64,14 +62,14 @@ fn record(
     let run = {
         let mut state = session.borrow_mut();
         let deadline = state.deadline;
-        sim::servo_until(&mut world, nominal, setpoints, settings, &mut state.rng, deadline).map_err(|e| match e {
+        sim::servo_until(world, nominal, setpoints, settings, &mut state.rng, deadline).map_err(|e| match e {
             sim::SimError::Timeout => {
                 error("the script ran past its timeout inside servo (an endless loop?); raise it with --timeout")
             }
             other => error(format!("servo: {other}")),
         })?
     };
-    session.borrow_mut().runs.push(run.clone());
+    session.borrow_mut().record_run(run.clone());
     Ok(Run(run))
 }
 
@@ -81,30 +79,37 @@ fn cameras(cams: &[&ScriptCamera]) -> (Vec<Sensor>, Vec<vgrasp_engine::camera::I
 }
 
 /// Splits `obstacles: [...]` (script objects, not serde data) off an option
-/// map and reads the rest into the engine's settings.
-fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Vec<Obstacle>)> {
+/// map: the rest, and the obstacles.
+pub(crate) fn split_obstacles(m: &Map, what: &str) -> Fallible<(Map, Vec<Obstacle>)> {
     let mut rest = m.clone();
     let obstacles = match rest.remove("obstacles") {
         None => Vec::new(),
         Some(list) => {
-            let list =
-                list.try_cast::<Array>().ok_or_else(|| error("servo: obstacles must be an array of obstacles"))?;
+            let list = list
+                .try_cast::<Array>()
+                .ok_or_else(|| error(format!("{what}: obstacles must be an array of obstacles")))?;
             list.into_iter()
                 .enumerate()
                 .map(|(i, o)| {
                     let name = o.type_name();
                     o.try_cast::<Obstacle>()
-                        .ok_or_else(|| error(format!("servo: obstacles[{i}] is a {name}, not an obstacle")))
+                        .ok_or_else(|| error(format!("{what}: obstacles[{i}] is a {name}, not an obstacle")))
                 })
                 .collect::<Fallible<Vec<_>>>()?
         }
     };
+    Ok((rest, obstacles))
+}
+
+/// The servo's settings and obstacles from its option map.
+fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Vec<Obstacle>)> {
+    let (rest, obstacles) = split_obstacles(m, "servo")?;
     Ok((options(&rest, "servo")?, obstacles))
 }
 
 fn servo_free(
     session: &Session,
-    g: &ScriptGripper,
+    g: &mut ScriptGripper,
     cams: &[&ScriptCamera],
     sps: &[Setpoint],
     m: &Map,
@@ -115,32 +120,35 @@ fn servo_free(
     }
     let (sensors, intrinsics) = cameras(cams);
     let body = Body::Free(FreeGripper::new(g.world_T_grip));
-    let world = World::new(sensors, body, g.markers.truth.clone(), obstacles).map_err(engine_error("servo"))?;
+    let mut world = World::new(sensors, body, g.markers.truth.clone(), obstacles).map_err(engine_error("servo"))?;
     let nominal = Nominal { markers: g.markers.nominal.clone(), intrinsics, arm: None };
-    record(session, world, &nominal, sps, &settings)
+    let run = record(session, &mut world, &nominal, sps, &settings)?;
+    // State carries: the gripper stays where the run ended.
+    g.world_T_grip = world.world_T_grip();
+    Ok(run)
 }
 
-fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[&ScriptCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
+fn servo_arm(
+    session: &Session,
+    arm: &mut ScriptArm,
+    cams: &[&ScriptCamera],
+    sps: &[Setpoint],
+    m: &Map,
+) -> Fallible<Run> {
     let (settings, obstacles) = settings_and_obstacles(m)?;
     let markers =
         arm.markers.clone().ok_or_else(|| error("servo: the arm has no markers: call arm.attach(markers) first"))?;
     let (sensors, intrinsics) = cameras(cams);
-    let true_arm = WorldArm::new(arm.truth.clone(), &arm.q, arm.world_T_base, arm.tip_T_grip, arm.lag_s)
-        .map_err(engine_error("servo"))?;
     // The cell layout the controller is given: the obstacles in its base frame.
-    let base_T_world = arm.world_T_base.inverse();
-    let base_obstacles = obstacles
-        .iter()
-        .map(|o| Obstacle { world_T_obstacle: base_T_world * o.world_T_obstacle, ..o.clone() })
-        .collect();
-    let world = World::new(sensors, Body::Arm(Box::new(true_arm)), markers.truth.clone(), obstacles)
-        .map_err(|e| error(format!("servo: {e}")))?;
-    let nominal = Nominal {
-        markers: markers.nominal,
-        intrinsics,
-        arm: Some(ArmSetup { model: arm.model.clone(), tip_T_grip: arm.tip_T_grip, base_obstacles }),
-    };
-    record(session, world, &nominal, sps, &settings)
+    let setup = arm.setup(&obstacles);
+    let mut world = arm.world(sensors, obstacles)?;
+    let nominal = Nominal { markers: markers.nominal, intrinsics, arm: Some(setup) };
+    let run = record(session, &mut world, &nominal, sps, &settings)?;
+    // State carries: the arm (and what it holds) stays where the run ended.
+    if let Some(q) = &run.0.joints {
+        arm.q = q.clone();
+    }
+    Ok(run)
 }
 
 fn stereo(sp: &StereoSetpoint) -> [Setpoint; 2] {
@@ -172,17 +180,34 @@ pub fn register(engine: &mut Engine, session: &Session) {
         })
         .register_fn("to_string", |s: &mut Setpoint| setpoint_string(s))
         .register_fn("to_debug", |s: &mut Setpoint| setpoint_string(s))
+        .register_fn("shifted", |s: &mut Setpoint, d: Array| -> Fallible<Setpoint> {
+            // Every pixel moved by [du, dv]: a deliberately biased set-point.
+            let d = crate::convert::numbers(&d, "shifted")?;
+            if d.len() != 2 {
+                return Err(error(format!("shifted: expected [du, dv] in pixels, got {} values", d.len())));
+            }
+            let pixels = s.pixels.iter().map(|p| p + nalgebra::Vector2::new(d[0], d[1])).collect();
+            Ok(Setpoint { pixels, world_T_goal: s.world_T_goal })
+        })
         .register_get("pixels", |s: &mut Setpoint| {
             s.pixels.iter().map(|p| Dynamic::from_array(float_array([p.x, p.y]))).collect::<Array>()
         })
         .register_get("label", |r: &mut Run| r.0.label.clone())
-        .register_get("jacobian", |r: &mut Run| r.0.jacobian.as_str().to_string())
+        .register_get("jacobian", |r: &mut Run| r.0.jacobian.map_or(String::new(), |j| j.as_str().to_string()))
+        .register_get("kind", |r: &mut Run| {
+            match r.0.kind {
+                sim::RunKind::Servo => "servo",
+                sim::RunKind::Move => "move",
+            }
+            .to_string()
+        })
+        .register_get("trace", |r: &mut Run| trace_array(&r.0))
         .register_get("converged", |r: &mut Run| r.0.converged)
         .register_get("steps", |r: &mut Run| r.0.steps as i64)
         .register_get("sim_time_s", |r: &mut Run| r.0.sim_time_s)
         .register_get("final_error_px", |r: &mut Run| r.0.final_error_px)
-        .register_get("initial_error_px", |r: &mut Run| r.0.error_norm_px[0])
-        .register_get("peak_error_px", |r: &mut Run| r.0.error_norm_px.iter().cloned().fold(0.0, f64::max))
+        .register_get("initial_error_px", |r: &mut Run| r.0.initial_error_px)
+        .register_get("peak_error_px", |r: &mut Run| r.0.peak_error_px)
         .register_get("position_error_mm", |r: &mut Run| opt(r.0.position_error_mm))
         .register_get("rotation_error_deg", |r: &mut Run| opt(r.0.rotation_error_deg))
         .register_get("stop_reason", |r: &mut Run| r.0.stop_reason.as_str().to_string())
@@ -220,37 +245,60 @@ pub fn register(engine: &mut Engine, session: &Session) {
         Ok(ScriptMarkers { nominal: m.nominal.clone(), truth })
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: ScriptGripper, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_free(&s, &g, &[&c], &[sp], &m)
+    engine.register_fn("servo", move |g: &mut ScriptGripper, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
+        servo_free(&s, g, &[&c], &[sp], &m)
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: ScriptGripper, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_free(&s, &g, &[&c], &[sp], &Map::new())
+    engine.register_fn("servo", move |g: &mut ScriptGripper, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
+        servo_free(&s, g, &[&c], &[sp], &Map::new())
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: ScriptGripper, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        servo_free(&s, &g, &[&r.left, &r.right], &stereo(&sp), &m)
+    engine.register_fn("servo", move |g: &mut ScriptGripper, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
+        servo_free(&s, g, &[&r.left, &r.right], &stereo(&sp), &m)
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: ScriptGripper, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
-        servo_free(&s, &g, &[&r.left, &r.right], &stereo(&sp), &Map::new())
+    engine.register_fn("servo", move |g: &mut ScriptGripper, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
+        servo_free(&s, g, &[&r.left, &r.right], &stereo(&sp), &Map::new())
     });
     let s = session.clone();
-    engine.register_fn("servo", move |a: ScriptArm, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        servo_arm(&s, &a, &[&r.left, &r.right], &stereo(&sp), &m)
+    engine.register_fn("servo", move |a: &mut ScriptArm, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
+        servo_arm(&s, a, &[&r.left, &r.right], &stereo(&sp), &m)
     });
     let s = session.clone();
-    engine.register_fn("servo", move |a: ScriptArm, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
-        servo_arm(&s, &a, &[&r.left, &r.right], &stereo(&sp), &Map::new())
+    engine.register_fn("servo", move |a: &mut ScriptArm, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
+        servo_arm(&s, a, &[&r.left, &r.right], &stereo(&sp), &Map::new())
     });
     let s = session.clone();
-    engine.register_fn("servo", move |a: ScriptArm, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_arm(&s, &a, &[&c], &[sp], &m)
+    engine.register_fn("servo", move |a: &mut ScriptArm, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
+        servo_arm(&s, a, &[&c], &[sp], &m)
     });
     let s = session.clone();
-    engine.register_fn("servo", move |a: ScriptArm, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_arm(&s, &a, &[&c], &[sp], &Map::new())
+    engine.register_fn("servo", move |a: &mut ScriptArm, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
+        servo_arm(&s, a, &[&c], &[sp], &Map::new())
     });
+}
+
+/// `run.trace`: one map per cycle, `#{ step, t_s, error_px, visible,
+/// position, quaternion, screw, joints }` (world frame; `joints` for arms).
+fn trace_array(r: &ServoRun) -> Array {
+    r.trace
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let mut m = Map::new();
+            m.insert("step".into(), Dynamic::from_int(row.step as i64));
+            m.insert("t_s".into(), Dynamic::from_float(row.t_s));
+            m.insert("error_px".into(), Dynamic::from_float(row.error_px));
+            m.insert("visible".into(), Dynamic::from_int(row.visible as i64));
+            m.insert("position".into(), Dynamic::from_array(float_array(row.world_p_grip)));
+            m.insert("quaternion".into(), Dynamic::from_array(float_array(row.world_q_grip)));
+            m.insert("screw".into(), Dynamic::from_array(float_array(row.screw)));
+            if let Some(q) = r.trace_joints(i) {
+                m.insert("joints".into(), Dynamic::from_array(float_array(q.iter().copied())));
+            }
+            Dynamic::from_map(m)
+        })
+        .collect()
 }
 
 fn points_array(m: &Markers) -> Array {
@@ -270,6 +318,16 @@ fn setpoint_string(s: &Setpoint) -> String {
 }
 
 fn run_string(r: &ServoRun) -> String {
+    if r.jacobian.is_none() {
+        let off = r.position_error_mm.map_or(String::new(), |mm| format!(", {mm:.2} mm from its goal"));
+        return format!(
+            "{}: move {} after {} steps ({:.1} s){off}",
+            r.label,
+            r.stop_reason.as_str(),
+            r.steps,
+            r.sim_time_s
+        );
+    }
     format!(
         "{}: {} after {} steps ({:.1} s), final error {:.3} px",
         r.label,

@@ -25,9 +25,11 @@
 //!
 //! ```text
 //! e_c  = ||s*_c - s_c||  over the visible markers            (per camera c)
-//! stop: converged  every marker visible and, for all c, e_c < until_px, or
-//!                  e_c <= until_px + r_c with the error settled (no new
-//!                  minimum, by 0.1%, for settle_cycles cycles)
+//! stop: converged  every marker visible and, for all c, e_c < until_px, or,
+//!                  with the error settled (no new minimum, by 0.1%, for
+//!                  settle_cycles cycles), e_c <= until_px + r_c for all c
+//!                  or ||J J^+ e|| < until_px (no motion explains more of
+//!                  what is left: the least-squares fixed point)
 //!       diverged   ||e|| > diverge_ratio max(||e_0||, until_px)
 //!       stalled    no new minimum (by 0.1%) for stall_cycles cycles
 //!       max_steps
@@ -46,14 +48,16 @@
 //! only counts once the error has stopped falling.
 
 mod arm;
+mod moves;
 
 pub use arm::ArmSetup;
+pub use moves::{MoveController, MoveFrame, MoveSettings, MoveTarget};
 
 use crate::camera::Intrinsics;
 use crate::markers::Markers;
 use crate::pose::{PoseError, PoseEstimator, PoseSettings, MIN_POINTS};
 use crate::resolve::ResolveMode;
-use crate::servo::{control_screw_with, CameraCycle, CameraTask, JacobianMode, ServoError, Stacking};
+use crate::servo::{control_law, CameraCycle, CameraTask, JacobianMode, ServoError, Stacking};
 use crate::signals::{Command, Observation, Stop, StopReason};
 use arm::ArmResolver;
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};
@@ -280,6 +284,8 @@ pub struct Controller {
     e0: f64,
     best: (f64, usize),
     screw: Vector6<f64>,
+    /// `||J J^+ e||` of the last command: the error a motion could cancel.
+    explained_px: f64,
 }
 
 impl Controller {
@@ -328,6 +334,7 @@ impl Controller {
             e0: f64::NAN,
             best: (f64::INFINITY, 0),
             screw: Vector6::zeros(),
+            explained_px: f64::INFINITY,
         })
     }
 
@@ -390,7 +397,11 @@ impl Controller {
         }
         let s = &self.settings;
         let settled = step - self.best.1 >= s.settle_cycles;
-        let stop = if all_visible && (below || (within && settled)) {
+        // Settled where no gripper motion explains more than until_px of
+        // what is left: the least-squares fixed point (stacked cameras that
+        // disagree leave more than each camera's own residual).
+        let fixed_point = settled && self.explained_px < s.until_px;
+        let stop = if all_visible && (below || (settled && (within || fixed_point))) {
             Some(Stop::new(StopReason::Converged, ""))
         } else if !err.is_finite() || err > s.diverge_ratio * self.e0.max(s.until_px) {
             Some(Stop::new(StopReason::Diverged, format!("error {err:.1} px from {:.1} px at the start", self.e0)))
@@ -476,21 +487,24 @@ impl Controller {
             None => CameraCycle::all(&[], None),
         });
         let cams = observations.len();
-        let screw = control_screw_with(&self.tasks, &cycles[..cams], mode, self.settings.gain, self.settings.stacking)
-            .map_err(|e| match e {
-                ServoError::BehindCamera { index, z } => Stop::new(
-                    StopReason::BehindCamera,
-                    format!("the pose estimate puts marker {index} at depth {z:.3} m"),
-                ),
-                ServoError::RankDeficient { sigma_min, .. } => {
-                    Stop::new(StopReason::SingularJacobian, format!("smallest singular value of J {sigma_min:.3e}"))
-                }
-                other => Stop::new(StopReason::Diverged, other.to_string()),
-            })?;
+        let (screw, explained) =
+            control_law(&self.tasks, &cycles[..cams], mode, self.settings.gain, self.settings.stacking).map_err(
+                |e| match e {
+                    ServoError::BehindCamera { index, z } => Stop::new(
+                        StopReason::BehindCamera,
+                        format!("the pose estimate puts marker {index} at depth {z:.3} m"),
+                    ),
+                    ServoError::RankDeficient { sigma_min, .. } => {
+                        Stop::new(StopReason::SingularJacobian, format!("smallest singular value of J {sigma_min:.3e}"))
+                    }
+                    other => Stop::new(StopReason::Diverged, other.to_string()),
+                },
+            )?;
         if !screw.iter().all(|x| x.is_finite()) {
             return Err(Stop::new(StopReason::Diverged, "the screw is not finite"));
         }
         self.screw = screw;
+        self.explained_px = explained;
         let frame = mode.screw_frame();
         match (&mut self.arm, joints) {
             (Some(arm), Some(q)) => Ok(Command::JointRates(arm.rates(&screw, frame, q, dt)?)),

@@ -21,13 +21,15 @@
 //! behind the camera or occluded) is treated as any other cycle: the run
 //! stops at step 0 as `features_lost`, a result rather than an error.
 
-pub use crate::controller::{ArmSetup, PoseSource, ServoSettings, MAX_CAMERAS, MAX_STEPS, MIN_VISIBLE};
+pub use crate::controller::{
+    ArmSetup, MoveFrame, MoveSettings, MoveTarget, PoseSource, ServoSettings, MAX_CAMERAS, MAX_STEPS, MIN_VISIBLE,
+};
 pub use crate::markers::{MarkerError, Markers};
 pub use crate::signals::{ScrewFrame, StopReason};
 pub use crate::world::{Body, FreeGripper, Sensor, World, WorldArm};
 
 use crate::camera::{CameraError, Intrinsics};
-use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup};
+use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup, MoveController};
 use crate::se3;
 use crate::servo::JacobianMode;
 use crate::signals::{Observation, Stop};
@@ -148,23 +150,56 @@ impl TraceRow {
     }
 }
 
-/// The outcome of one servo run, with its metrics.
+/// What a run was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunKind {
+    /// An image-based servo leg ([`servo`]).
+    Servo,
+    /// An open-loop move on the nominal kinematics ([`move_arm`]).
+    Move,
+}
+
+/// A pose for reports: origin (m) and unit quaternion `[x, y, z, w]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PoseRecord {
+    pub position: [f64; 3],
+    pub quaternion: [f64; 4],
+}
+
+impl From<&Isometry3<f64>> for PoseRecord {
+    fn from(p: &Isometry3<f64>) -> Self {
+        let (t, q) = (p.translation.vector, p.rotation.coords);
+        PoseRecord { position: [t.x, t.y, t.z], quaternion: [q.x, q.y, q.z, q.w] }
+    }
+}
+
+/// The outcome of one servo run or move, with its metrics.
 #[derive(Debug, Clone, Serialize)]
 pub struct ServoRun {
     pub label: String,
-    pub jacobian: JacobianMode,
+    pub kind: RunKind,
+    /// The servo's Jacobian model (`null` for a move).
+    pub jacobian: Option<JacobianMode>,
     pub converged: bool,
     /// Control cycles commanded.
     pub steps: usize,
     pub sim_time_s: f64,
     pub final_error_px: f64,
+    /// `||s* - s||` at the start, and its largest value over the run
+    /// (`null` for a move: no image is read).
+    pub initial_error_px: f64,
+    pub peak_error_px: f64,
+    /// The gripper's true final pose in the world.
+    pub final_pose: PoseRecord,
     /// With several cameras: each camera's final `||s* - s||`, in order.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera_final_error_px: Option<Vec<f64>>,
     /// The set-point's own residual over the cameras (the best marker pose
     /// fitted to `s*`): the floor of `final_error_px`.
     pub setpoint_residual_px: f64,
-    /// Distance between the final gripper origin and the goal's, if known.
+    /// Distance between the final gripper origin and the goal's, if known
+    /// (a move's goal: its delta applied to the true start).
     pub position_error_mm: Option<f64>,
     /// Rotation angle between final and goal gripper orientations, if known.
     pub rotation_error_deg: Option<f64>,
@@ -194,8 +229,20 @@ pub struct ServoRun {
     pub error_norm_px: Vec<f64>,
     #[serde(skip)]
     pub trace: Vec<TraceRow>,
+    /// Arms: the joint positions of every trace row, row after row
+    /// ([`ServoRun::trace_joints`]).
+    #[serde(skip)]
+    pub trace_q: Vec<f64>,
     #[serde(skip)]
     pub world_T_grip_final: Isometry3<f64>,
+}
+
+impl ServoRun {
+    /// The joint positions at trace row `i` (arms only).
+    pub fn trace_joints(&self, i: usize) -> Option<&[f64]> {
+        let n = self.joints.as_ref()?.len();
+        self.trace_q.get(i * n..(i + 1) * n)
+    }
 }
 
 /// The images each camera delivers this cycle (unused slots repeat the
@@ -260,6 +307,9 @@ pub fn servo_until<R: Rng + ?Sized>(
         return Err(SimError::Timeout);
     }
     let cams = world.sensors().len();
+    if cams == 0 {
+        return Err(SimError::World(WorldError::NoCamera));
+    }
     if setpoints.len() != cams || nominal.intrinsics.len() != cams || cams > MAX_CAMERAS {
         return Err(SimError::Cameras { cameras: cams, setpoints: setpoints.len(), nominal: nominal.intrinsics.len() });
     }
@@ -274,6 +324,7 @@ pub fn servo_until<R: Rng + ?Sized>(
     let capacity = settings.max_steps.min(100_000) + 1;
     let mut error_norm_px = Vec::with_capacity(capacity);
     let mut trace = Vec::with_capacity(capacity);
+    let mut trace_q = Vec::with_capacity(capacity * world.joints().map_or(0, |q| q.len()));
     let (mut min_visible, mut occluded_cycles) = (usize::MAX, 0usize);
     let mut steps = 0usize;
     let stop = loop {
@@ -290,6 +341,7 @@ pub fn servo_until<R: Rng + ?Sized>(
         min_visible = min_visible.min(visible);
         occluded_cycles += usize::from(visible < nominal.markers.len());
         let mut row = TraceRow::at(world, steps, dt, err, visible);
+        trace_q.extend_from_slice(world.joints().unwrap_or(&[]));
         error_norm_px.push(err);
         if let Some(stop) = features_lost(world, images, steps).or(assessed) {
             trace.push(row);
@@ -317,8 +369,7 @@ pub fn servo_until<R: Rng + ?Sized>(
         settings,
         stop,
         steps,
-        error_norm_px,
-        trace,
+        (error_norm_px, trace, trace_q),
         (min_visible, occluded_cycles),
     ))
 }
@@ -353,18 +404,11 @@ fn report(
     settings: &ServoSettings,
     stop: Stop,
     steps: usize,
-    error_norm_px: Vec<f64>,
-    trace: Vec<TraceRow>,
+    (error_norm_px, trace, trace_q): (Vec<f64>, Vec<TraceRow>, Vec<f64>),
     (min_visible, occluded_cycles): (usize, usize),
 ) -> ServoRun {
     let world_T_final = world.world_T_grip();
-    let (position_error_mm, rotation_error_deg) = match setpoints[0].world_T_goal {
-        Some(goal) => (
-            Some((world_T_final.translation.vector - goal.translation.vector).norm() * 1e3),
-            Some(se3::rotation_angle(&world_T_final.rotation, &goal.rotation).to_degrees()),
-        ),
-        None => (None, None),
-    };
+    let (position_error_mm, rotation_error_deg) = goal_errors(&world_T_final, setpoints[0].world_T_goal);
     let camera_errors: Vec<f64> = controller.camera_errors().collect();
     let residual = controller.setpoint_residuals().map(|r| r * r).sum::<f64>().sqrt();
     let arm = match world.body() {
@@ -373,11 +417,15 @@ fn report(
     };
     ServoRun {
         label: settings.label(),
-        jacobian: settings.jacobian,
+        kind: RunKind::Servo,
+        jacobian: Some(settings.jacobian),
         converged: stop.reason == StopReason::Converged,
         steps,
         sim_time_s: steps as f64 * settings.dt(),
         final_error_px: *error_norm_px.last().unwrap_or(&f64::NAN),
+        initial_error_px: *error_norm_px.first().unwrap_or(&f64::NAN),
+        peak_error_px: error_norm_px.iter().copied().fold(f64::NAN, f64::max),
+        final_pose: (&world_T_final).into(),
         camera_final_error_px: (camera_errors.len() > 1).then_some(camera_errors),
         setpoint_residual_px: residual,
         position_error_mm,
@@ -395,8 +443,108 @@ fn report(
         joints: arm.map(|a| a.q().to_vec()),
         error_norm_px,
         trace,
+        trace_q,
         world_T_grip_final: world_T_final,
     }
+}
+
+/// Distance (mm) and angle (degrees) from the final pose to the goal.
+fn goal_errors(world_T_final: &Isometry3<f64>, goal: Option<Isometry3<f64>>) -> (Option<f64>, Option<f64>) {
+    match goal {
+        Some(goal) => (
+            Some((world_T_final.translation.vector - goal.translation.vector).norm() * 1e3),
+            Some(se3::rotation_angle(&world_T_final.rotation, &goal.rotation).to_degrees()),
+        ),
+        None => (None, None),
+    }
+}
+
+/// Runs an open-loop move of the arm in `world` ([`crate::controller::MoveController`]):
+/// the controller is given the arm's nominal `setup` and the encoders, and
+/// no image. `world_T_goal` (truth, for the metrics only) is where the
+/// move was meant to take the gripper.
+pub fn move_arm(
+    world: &mut World,
+    setup: &ArmSetup,
+    target: MoveTarget,
+    settings: &MoveSettings,
+    world_T_goal: Option<Isometry3<f64>>,
+    deadline: Option<std::time::Instant>,
+) -> Result<ServoRun, SimError> {
+    let Some(q0) = world.joints() else {
+        return Err(SimError::Controller(ControllerError::Arm("a move needs an arm".into())));
+    };
+    let mut controller = MoveController::new(setup, target, settings, q0)?;
+    let dof = q0.len();
+    let dt = settings.dt();
+    world.begin(dt);
+    let capacity = settings.max_steps.min(100_000) + 1;
+    let (mut trace, mut trace_q) = (Vec::with_capacity(capacity), Vec::with_capacity(capacity * dof));
+    let mut steps = 0usize;
+    let stop = loop {
+        if steps > 0 && steps % 64 == 0 && deadline.is_some_and(|d| std::time::Instant::now() > d) {
+            return Err(SimError::Timeout);
+        }
+        let q = world.joints().unwrap_or(&[]);
+        let mut row = TraceRow::at(world, steps, dt, f64::NAN, 0);
+        trace_q.extend_from_slice(q);
+        let assessed = controller.assess(steps, q).and_then(|(_, stop)| stop.map_or(Ok(()), Err));
+        if let Err(stop) = assessed {
+            trace.push(row);
+            break stop;
+        }
+        let command = match controller.command(world.joints().unwrap_or(&[]), dt) {
+            Ok(c) => c,
+            Err(stop) => {
+                trace.push(row);
+                break stop;
+            }
+        };
+        let applied = world.apply(command, dt)?;
+        row.screw.copy_from_slice(controller.last_screw().as_slice());
+        trace.push(row);
+        if let Err(stop) = applied {
+            break stop;
+        }
+        steps += 1;
+    };
+    let world_T_final = world.world_T_grip();
+    let (position_error_mm, rotation_error_deg) = goal_errors(&world_T_final, world_T_goal);
+    let (limit_violations, joints) = match world.body() {
+        Body::Arm(a) => (a.limit_violations(), a.q().to_vec()),
+        Body::Free(_) => (0, Vec::new()),
+    };
+    Ok(ServoRun {
+        label: settings.label(),
+        kind: RunKind::Move,
+        jacobian: None,
+        converged: stop.reason == StopReason::Converged,
+        steps,
+        sim_time_s: steps as f64 * dt,
+        final_error_px: f64::NAN,
+        initial_error_px: f64::NAN,
+        peak_error_px: f64::NAN,
+        final_pose: (&world_T_final).into(),
+        camera_final_error_px: None,
+        setpoint_residual_px: f64::NAN,
+        position_error_mm,
+        rotation_error_deg,
+        stop_reason: stop.reason,
+        stop_detail: (!stop.detail.is_empty()).then_some(stop.detail),
+        gain: settings.gain,
+        dt_s: dt,
+        pose: PoseSource::Estimated,
+        pose_failures: 0,
+        min_visible: 0,
+        occluded_cycles: 0,
+        limit_violations: Some(limit_violations),
+        bound_cycles: Some(controller.bound_cycles()),
+        joints: Some(joints),
+        error_norm_px: Vec::new(),
+        trace,
+        trace_q,
+        world_T_grip_final: world_T_final,
+    })
 }
 
 #[cfg(test)]

@@ -139,7 +139,12 @@ pub struct World {
     sensors: Vec<Sensor>,
     body: Body,
     markers: Markers,
+    /// The fixed obstacles, then those carried by the gripper (which hide
+    /// markers but are not contacts).
     obstacles: Vec<Obstacle>,
+    fixed_obstacles: usize,
+    /// `grip_T_obstacle` of each carried obstacle, in order after the fixed.
+    carried: Vec<Isometry3<f64>>,
     oracle: bool,
     /// `history[slot][camera]`: the images of the last `max latency + 1`
     /// cycles, cycle `k` in slot `k % history.len()`.
@@ -151,6 +156,7 @@ pub struct World {
 impl World {
     /// A world of `sensors` watching the true `markers` on `body`, among
     /// `obstacles` (which hide markers and, for an arm, stop it on contact).
+    /// A world without a camera serves open-loop moves (a servo refuses it).
     /// Errors for an arm that touches an obstacle at the start (naming the
     /// link and the obstacle) or whose link shapes cannot be built.
     pub fn new(
@@ -163,16 +169,41 @@ impl World {
             Body::Arm(a) => Body::Arm(Box::new(a.with_obstacles(&obstacles).map_err(WorldError::Start)?)),
             free => free,
         };
-        if sensors.is_empty() {
-            return Err(WorldError::NoCamera);
-        }
         let max_latency = sensors.iter().map(|s| s.latency_cycles).max().unwrap_or(0);
         if max_latency > MAX_LATENCY {
             return Err(WorldError::Latency { cycles: max_latency, max: MAX_LATENCY });
         }
         let n = markers.len();
         let history = vec![vec![Observation::new(n); sensors.len()]; max_latency + 1];
-        Ok(World { sensors, body, markers, obstacles, oracle: false, history, step: 0, dt: 0.1 })
+        let fixed_obstacles = obstacles.len();
+        Ok(World {
+            sensors,
+            body,
+            markers,
+            obstacles,
+            fixed_obstacles,
+            carried: Vec::new(),
+            oracle: false,
+            history,
+            step: 0,
+            dt: 0.1,
+        })
+    }
+
+    /// The gripper carries `obstacle` (a held object) at `grip_T_obstacle`:
+    /// from now on it moves with the gripper and can hide markers; it is
+    /// not checked for contacts with the arm holding it.
+    pub fn carry(&mut self, obstacle: Obstacle, grip_T_obstacle: Isometry3<f64>) {
+        self.obstacles.push(obstacle);
+        self.carried.push(grip_T_obstacle);
+        self.place_carried();
+    }
+
+    fn place_carried(&mut self) {
+        let world_T_grip = self.world_T_grip();
+        for (o, grip_T_o) in self.obstacles[self.fixed_obstacles..].iter_mut().zip(&self.carried) {
+            o.world_T_obstacle = world_T_grip * grip_T_o;
+        }
     }
 
     /// Fills [`Observation::oracle_cam_T_grip`] with the truth (comparison
@@ -226,6 +257,7 @@ impl World {
     /// Takes this cycle's image in every camera (read them with
     /// [`World::delivered`]). Draws the noise from `rng`.
     pub fn observe<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), WorldError> {
+        self.place_carried();
         let now = self.step % self.history.len();
         let world_T_grip = self.world_T_grip();
         let t_s = self.step as f64 * self.dt;
@@ -300,7 +332,9 @@ impl World {
                 g.apply(&screw, frame, dt);
                 Ok(Ok(()))
             }
-            (Body::Arm(a), Command::JointRates(qd)) => Ok(a.apply_rates(qd, dt, &self.obstacles)),
+            (Body::Arm(a), Command::JointRates(qd)) => {
+                Ok(a.apply_rates(qd, dt, &self.obstacles[..self.fixed_obstacles]))
+            }
             (Body::Free(_), Command::JointRates(_)) => Err(WorldError::Command("a free gripper takes a screw")),
             (Body::Arm(_), Command::Screw { .. }) => Err(WorldError::Command("an arm takes joint rates")),
         }
