@@ -208,16 +208,15 @@ fn read(script: &std::path::Path) -> Result<String, u8> {
 
 fn check(script: &std::path::Path) -> u8 {
     let Ok(source) = read(script) else { return 2 };
-    match vgrasp_stdlib::check(&source) {
-        Ok(_) => {
-            println!("{}: ok", script.display());
-            0
-        }
-        Err(e) => {
-            eprintln!("{}", e.render(&script.display().to_string()));
-            2
-        }
+    let problems = vgrasp_stdlib::check_all(&source);
+    if problems.is_empty() {
+        println!("{}: ok", script.display());
+        return 0;
     }
+    for e in &problems {
+        eprintln!("{}", e.render(&script.display().to_string()));
+    }
+    2
 }
 
 fn run(script: &std::path::Path, json: bool, config: &RunConfig, trace: Option<PathBuf>, plot: Option<PathBuf>) -> u8 {

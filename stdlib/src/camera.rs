@@ -123,7 +123,64 @@ fn look_at(c: &ScriptCamera, eye: &Array, target: &Array, up: Vector3<f64>) -> F
     Ok(ScriptCamera { camera: cam, ..*c })
 }
 
-pub fn register(engine: &mut Engine) {
+/// A camera from a ROS `camera_info` YAML file (`image_width`,
+/// `image_height`, `camera_matrix.data` = `[fx, 0, cx, 0, fy, cy, 0, 0, 1]`,
+/// and for `plumb_bob` / `rational_polynomial` distortion
+/// `distortion_coefficients.data` = `[k1, k2, p1, p2, k3, ...]`). vgrasp's
+/// lens model is radial `k1, k2`: the other coefficients are ignored with a
+/// warning when they are not zero.
+pub fn from_camera_info(text: &str, path: &str) -> Fallible<ScriptCamera> {
+    let bad = |why: String| crate::convert::error(format!("camera_info: {path}: {why}"));
+    let docs = yaml_rust2::YamlLoader::load_from_str(text).map_err(|e| bad(format!("not YAML: {e}")))?;
+    let doc = docs.first().ok_or_else(|| bad("the file is empty".into()))?;
+    let number = |y: &yaml_rust2::Yaml, what: &str| -> Fallible<f64> {
+        y.as_f64().or_else(|| y.as_i64().map(|i| i as f64)).ok_or_else(|| bad(format!("`{what}` must be a number")))
+    };
+    let width = number(&doc["image_width"], "image_width")?;
+    let height = number(&doc["image_height"], "image_height")?;
+    let k = doc["camera_matrix"]["data"]
+        .as_vec()
+        .ok_or_else(|| bad("`camera_matrix.data` (9 numbers) is missing".into()))?;
+    if k.len() != 9 {
+        return Err(bad(format!("`camera_matrix.data` has {} numbers, expected 9", k.len())));
+    }
+    let k: Vec<f64> = k.iter().map(|y| number(y, "camera_matrix.data")).collect::<Fallible<_>>()?;
+    if k[1].abs() > 1e-9 * k[0].abs() || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+        return Err(bad("`camera_matrix` must be [fx, 0, cx, 0, fy, cy, 0, 0, 1] (no skew)".into()));
+    }
+    let d: Vec<f64> = match doc["distortion_coefficients"]["data"].as_vec() {
+        None => Vec::new(),
+        Some(v) => v.iter().map(|y| number(y, "distortion_coefficients.data")).collect::<Fallible<_>>()?,
+    };
+    let model = doc["distortion_model"].as_str().unwrap_or("plumb_bob");
+    if !d.is_empty() && !matches!(model, "plumb_bob" | "rational_polynomial") {
+        return Err(bad(format!("distortion model `{model}`: vgrasp reads plumb_bob and rational_polynomial")));
+    }
+    if d.iter().skip(2).any(|x| *x != 0.0) {
+        eprintln!("vgrasp: camera_info {path}: only the radial k1, k2 of the lens are modelled; the other distortion coefficients are ignored");
+    }
+    make_camera(&CameraOptions {
+        fx: k[0],
+        fy: k[4],
+        cx: Some(k[2]),
+        cy: Some(k[5]),
+        width: Some(width),
+        height: Some(height),
+        noise_px: None,
+        k1: d.first().copied(),
+        k2: d.get(1).copied(),
+        latency_cycles: None,
+    })
+}
+
+pub fn register(engine: &mut Engine, session: &crate::Session) {
+    let s = session.clone();
+    engine.register_fn("camera_info", move |path: &str| -> Fallible<ScriptCamera> {
+        let file = s.borrow().resolve_path(path);
+        let text = std::fs::read_to_string(&file)
+            .map_err(|e| crate::convert::error(format!("camera_info: cannot read {}: {e}", file.display())))?;
+        from_camera_info(&text, &file.display().to_string())
+    });
     engine
         .register_type_with_name::<ScriptCamera>("Camera")
         .register_fn("camera", |m: Map| -> Fallible<ScriptCamera> { make_camera(&options(&m, "camera")?) })

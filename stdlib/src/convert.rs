@@ -92,7 +92,7 @@ pub fn options<T: DeserializeOwned>(map: &Map, what: &str) -> Fallible<T> {
                 with_suggestion(&m)
             }
         };
-        if path.is_empty() || path == "." || msg.starts_with("unknown field") {
+        if path.is_empty() || path == "." || msg.starts_with("unknown field") || path.ends_with('?') {
             error(format!("{what} options: {msg}"))
         } else {
             error(format!("{what} options: `{path}`: {msg}"))
@@ -128,6 +128,8 @@ pub fn nearest<'a>(name: &str, candidates: impl IntoIterator<Item = &'a str>) ->
 /// serde's "unknown field `x`, expected one of `a`, `b`" gains "did you
 /// mean `a`?".
 fn with_suggestion(msg: &str) -> String {
+    // Rhai's serde bridge files custom messages as syntax errors; they are not.
+    let msg = msg.strip_prefix("Syntax error: ").unwrap_or(msg);
     let Some(rest) = msg.strip_prefix("unknown field `") else { return msg.to_string() };
     let Some((name, tail)) = rest.split_once('`') else { return msg.to_string() };
     let valid: Vec<&str> = tail.split('`').skip(1).step_by(2).collect();

@@ -69,6 +69,145 @@ impl Object {
     }
 }
 
+/// A grasp plan on disk (`grasp.save(path)`, `load_grasp(path)`): what the
+/// runtime needs, the lab rig's images, and, for simulated scenes only, the
+/// truth behind them (used for the runs' error metrics, never by the
+/// controller).
+#[derive(Debug, serde::Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanFile {
+    format: String,
+    version: u32,
+    frames: usize,
+    /// Markers per phase.
+    markers: usize,
+    /// The pre-grasp's offset in the gripper frame (m), when planned.
+    approach: Option<[f64; 3]>,
+    lab: LabImages,
+    evaluation: Option<Evaluation>,
+}
+
+const PLAN_FORMAT: &str = "vgrasp grasp plan";
+
+#[derive(Debug, serde::Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LabImages {
+    object: StereoPixels,
+    gripper: StereoPixels,
+}
+
+#[derive(Debug, serde::Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StereoPixels {
+    left: Vec<[f64; 2]>,
+    right: Vec<[f64; 2]>,
+}
+
+#[derive(Debug, serde::Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Evaluation {
+    world_T_obj_lab: PoseJson,
+    world_T_grip_lab: PoseJson,
+}
+
+#[derive(Debug, serde::Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PoseJson {
+    position: [f64; 3],
+    quaternion: [f64; 4],
+}
+
+impl From<&Isometry3<f64>> for PoseJson {
+    fn from(p: &Isometry3<f64>) -> Self {
+        let (t, q) = (p.translation.vector, p.rotation.coords);
+        PoseJson { position: [t.x, t.y, t.z], quaternion: [q.x, q.y, q.z, q.w] }
+    }
+}
+
+impl PoseJson {
+    fn pose(&self) -> Option<Isometry3<f64>> {
+        let [x, y, z, w] = self.quaternion;
+        let q = nalgebra::Quaternion::new(w, x, y, z);
+        let n = q.norm();
+        if !(n.is_finite() && (n - 1.0).abs() < 1e-6 && self.position.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        Some(Isometry3::from_parts(self.position.into(), nalgebra::UnitQuaternion::from_quaternion(q)))
+    }
+}
+
+fn to_pixels(p: &StereoPoints) -> StereoPixels {
+    let px = |v: &[nalgebra::Vector2<f64>]| v.iter().map(|p| [p.x, p.y]).collect();
+    StereoPixels { left: px(&p.left), right: px(&p.right) }
+}
+
+fn from_pixels(p: &StereoPixels, what: &str) -> Result<StereoPoints, String> {
+    if p.left.len() != p.right.len() {
+        return Err(format!("{what}: {} left and {} right points", p.left.len(), p.right.len()));
+    }
+    if p.left.iter().chain(&p.right).flatten().any(|v| !v.is_finite()) {
+        return Err(format!("{what}: a pixel is not finite"));
+    }
+    let px = |v: &[[f64; 2]]| v.iter().map(|[u, w]| nalgebra::Vector2::new(*u, *w)).collect();
+    Ok(StereoPoints { left: px(&p.left), right: px(&p.right) })
+}
+
+fn save_plan(g: &Grasp) -> String {
+    let file = PlanFile {
+        format: PLAN_FORMAT.into(),
+        version: 1,
+        frames: g.plan.frames,
+        markers: g.markers,
+        approach: g.approach.map(|p| p.translation.vector.into()),
+        lab: LabImages { object: to_pixels(&g.plan.object), gripper: to_pixels(&g.plan.gripper) },
+        evaluation: Some(Evaluation {
+            world_T_obj_lab: (&g.truth_world_T_obj_lab).into(),
+            world_T_grip_lab: (&g.truth_world_T_grip_lab).into(),
+        }),
+    };
+    serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
+}
+
+fn load_plan(text: &str) -> Result<Grasp, String> {
+    let f: PlanFile = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    if f.format != PLAN_FORMAT || f.version != 1 {
+        return Err(format!("not a version-1 \"{PLAN_FORMAT}\" file (format \"{}\", version {})", f.format, f.version));
+    }
+    let object = from_pixels(&f.lab.object, "lab.object")?;
+    let gripper = from_pixels(&f.lab.gripper, "lab.gripper")?;
+    let phases = 1 + usize::from(f.approach.is_some());
+    if f.markers < 3 || gripper.len() != f.markers * phases {
+        return Err(format!(
+            "lab.gripper has {} points; {} markers over {phases} phase(s) need {}",
+            gripper.len(),
+            f.markers,
+            f.markers * phases
+        ));
+    }
+    if f.frames == 0 || f.frames > grasp::MAX_FRAMES {
+        return Err(format!("frames {} must be 1 to {}", f.frames, grasp::MAX_FRAMES));
+    }
+    let approach = match f.approach {
+        Some(t) if t.iter().all(|v| v.is_finite()) => Some(Isometry3::translation(t[0], t[1], t[2])),
+        Some(_) => return Err("approach is not finite".into()),
+        None => None,
+    };
+    let (obj, grip) = match &f.evaluation {
+        Some(e) => (
+            e.world_T_obj_lab.pose().ok_or("evaluation.world_T_obj_lab is not a pose")?,
+            e.world_T_grip_lab.pose().ok_or("evaluation.world_T_grip_lab is not a pose")?,
+        ),
+        None => (Isometry3::identity(), Isometry3::identity()),
+    };
+    Ok(Grasp {
+        plan: GraspPlan { object, gripper, frames: f.frames },
+        markers: f.markers,
+        approach,
+        truth_world_T_obj_lab: obj,
+        truth_world_T_grip_lab: grip,
+    })
+}
+
 /// `object(points, #{ name, width, handle })`.
 fn object_with(points: &Array, m: &Map) -> Fallible<Object> {
     let points = points3(points, "object")?;
@@ -356,6 +495,19 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("left", |s: &mut StereoSetpoint| s.left.clone())
         .register_get("right", |s: &mut StereoSetpoint| s.right.clone());
 
+    let s = session.clone();
+    engine.register_fn("save", move |g: &mut Grasp, path: &str| -> Fallible<()> {
+        let file = s.borrow().output_path(path);
+        crate::write_file(&file, save_plan(g).as_bytes())
+            .map_err(|e| error(format!("save: cannot write {}: {e}", file.display())))
+    });
+    let s = session.clone();
+    engine.register_fn("load_grasp", move |path: &str| -> Fallible<Grasp> {
+        let file = s.borrow().resolve_path(path);
+        let text = std::fs::read_to_string(&file)
+            .map_err(|e| error(format!("load_grasp: cannot read {}: {e}", file.display())))?;
+        load_plan(&text).map_err(|e| error(format!("load_grasp: {}: {e}", file.display())))
+    });
     let s = session.clone();
     engine.register_fn("cube_points", move |n: i64, size: Dynamic| -> Fallible<Array> {
         let size = crate::convert::finite(&size, "cube_points")?;

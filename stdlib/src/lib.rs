@@ -12,6 +12,7 @@
 #![allow(non_snake_case)]
 
 pub mod camera;
+pub mod catalog;
 pub mod convert;
 pub mod geometry;
 pub mod grasp;
@@ -85,6 +86,16 @@ impl SessionState {
         p
     }
 
+    /// Where a script's output file goes: an absolute path as given, a
+    /// relative one in the script's folder.
+    pub fn output_path(&self, path: &str) -> std::path::PathBuf {
+        let p = std::path::PathBuf::from(path);
+        match &self.search_dir {
+            Some(dir) if p.is_relative() => dir.join(p),
+            _ => p,
+        }
+    }
+
     /// Records a run and advances the task's clock by its duration.
     pub fn record_run(&mut self, run: ServoRun) {
         self.clock_s += run.sim_time_s;
@@ -95,6 +106,19 @@ impl SessionState {
     pub fn event(&mut self, kind: &'static str, object: &str, ok: bool, detail: &str) {
         self.events.push(Event { kind, object: object.into(), ok, detail: detail.into(), t_s: self.clock_s });
     }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder
+/// and a rename, so a reader never sees half a file.
+pub fn write_file(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path).inspect_err(|_| {
+        let _ = std::fs::remove_file(&tmp);
+    })
 }
 
 /// `--robot URDF [--tip LINK] [--home q1,q2,...]`: the arm every
@@ -243,7 +267,7 @@ fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engi
         })
         .register_fn("PI", || std::f64::consts::PI);
     geometry::register(&mut engine);
-    camera::register(&mut engine);
+    camera::register(&mut engine, session);
     grasp::register(&mut engine, session);
     robot::register(&mut engine, session);
     servo::register(&mut engine, session);
@@ -318,13 +342,21 @@ impl ScriptError {
         ScriptError::at(ErrorStage::Parse, e.1, format!("syntax error: {}", e.0))
     }
 
-    fn from_eval(e: &EvalAltResult) -> Self {
+    fn from_eval(e: &EvalAltResult, catalog: &catalog::Catalog, script_fns: &[String]) -> Self {
         // Report the innermost error (inside called script functions) at its
         // own position.
         let inner = e.unwrap_inner();
         let pos = if inner.position().is_none() { e.position() } else { inner.position() };
         let message = match inner {
             EvalAltResult::ErrorRuntime(v, _) => v.to_string(),
+            EvalAltResult::ErrorFunctionNotFound(call, _) => catalog.function_not_found(call, script_fns),
+            EvalAltResult::ErrorDotExpr(msg, _) if msg.starts_with("Unknown property '") => {
+                // "Unknown property 'x' - a getter is not registered for type 'T'"
+                let mut parts = msg.split('\'');
+                let prop = parts.nth(1).unwrap_or_default();
+                let owner = parts.nth(1).unwrap_or_default();
+                catalog.unknown_property(prop, owner)
+            }
             EvalAltResult::ErrorTooManyOperations(_) => {
                 "the script exceeded its operation limit (an endless loop?); raise it with --max-operations".into()
             }
@@ -343,7 +375,30 @@ impl ScriptError {
 /// Compiles a script without running it.
 pub fn check(source: &str) -> Result<AST, ScriptError> {
     let session = new_session(0);
-    engine(&session, Limits::default()).compile(source).map_err(|e| ScriptError::from_parse(&e))
+    let mut scope = rhai::Scope::new();
+    scope.push_constant("params", rhai::Map::new());
+    engine(&session, Limits::default()).compile_with_scope(&scope, source).map_err(|e| ScriptError::from_parse(&e))
+}
+
+/// Everything `vgrasp check` reports: the syntax error, or every call to a
+/// function that exists nowhere (with the nearest names).
+pub fn check_all(source: &str) -> Vec<ScriptError> {
+    let ast = match check(source) {
+        Ok(ast) => ast,
+        Err(e) => return vec![e],
+    };
+    let session = new_session(0);
+    let catalog = catalog::Catalog::new(&engine(&session, Limits::default()));
+    let script_fns: Vec<String> = ast.iter_functions().map(|f| f.name.to_string()).collect();
+    catalog::unknown_calls(source, &catalog, &script_fns)
+        .into_iter()
+        .map(|(line, column, message)| ScriptError {
+            stage: ErrorStage::Parse,
+            line: Some(line),
+            column: Some(column),
+            message,
+        })
+        .collect()
 }
 
 /// What running a script produced: the runs recorded (even when it failed
@@ -379,7 +434,10 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
         scope.push_constant("params", params);
         match engine.compile_with_scope(&scope, source) {
             Err(e) => Some(ScriptError::from_parse(&e)),
-            Ok(ast) => engine.run_ast_with_scope(&mut scope, &ast).err().map(|e| ScriptError::from_eval(&e)),
+            Ok(ast) => engine.run_ast_with_scope(&mut scope, &ast).err().map(|e| {
+                let script_fns: Vec<String> = ast.iter_functions().map(|f| f.name.to_string()).collect();
+                ScriptError::from_eval(&e, &catalog::Catalog::new(&engine), &script_fns)
+            }),
         }
     };
     let runs = std::mem::take(&mut session.borrow_mut().runs);
