@@ -1,6 +1,7 @@
 //! End-to-end tests: the CLI contract of ARCHITECTURE.md and the task
 //! scripts under `scripts/`.
 
+mod tasks;
 mod util;
 
 use util::*;
@@ -205,7 +206,7 @@ fn plot_and_trace_are_written() {
     assert!(text.contains("\nexact\n") && text.contains("\nconstant\n"), "legend missing");
     assert!(text.matches("<polyline").count() + text.matches("<path").count() >= 3, "no curves");
     let trace = std::fs::read_to_string(&csv).unwrap();
-    assert!(trace.starts_with("run,label,step,t_s,error_px"));
+    assert!(trace.starts_with("run,label,kind,step,t_s,error_px,visible,world_x_m"), "{}", &trace[..80]);
     // One row per cycle, per run (cycles + 1 each).
     let v = json(&vgrasp(&["run", "scripts/paper/large_displacement.rhai", "--json"]));
     let rows: usize = v["runs"].as_array().unwrap().iter().map(|r| r["error_norm_px"].as_array().unwrap().len()).sum();

@@ -263,6 +263,35 @@ fn inconsistent_setpoints_settle_at_their_residual() {
     assert!(r.final_error_px > r.setpoint_residual_px - 1e-6, "{} < {}", r.final_error_px, r.setpoint_residual_px);
 }
 
+/// Two cameras whose set-points disagree (one pushed 3 px along u): each
+/// alone is a rigid image (residual 0), together no pose fits both. The
+/// stacked law settles at the least-squares compromise, and the run ends
+/// there as converged (no motion explains more than until_px of what is
+/// left) rather than running to max_steps.
+#[test]
+fn disagreeing_cameras_converge_at_the_least_squares_fixed_point() {
+    let (start, s1, sp1) = scenario(30.0, 0.7);
+    let m = tetrahedron();
+    let s2 = side_camera();
+    let mut sp2 = Setpoint::from_goal(&s2, &m, sp1.world_T_goal.unwrap()).unwrap();
+    // A shifted image of a rigid pose is (nearly) another rigid image: the
+    // cameras now disagree about the pose.
+    sp2.pixels.iter_mut().for_each(|p| p.x += 3.0);
+    let st = ServoSettings { max_steps: 600, ..Default::default() };
+    let r = free_run(start, &m, &[s1, s2], &[sp1, sp2], vec![], &st, 0);
+    assert_eq!(r.stop_reason, StopReason::Converged, "{:?}", r.stop_detail);
+    assert!(r.steps < 600);
+    let per = r.camera_final_error_px.clone().unwrap();
+    // A camera is further than until_px past its own residual: only the
+    // fixed-point rule ends this run...
+    assert!(per.iter().any(|e| *e > 0.5 + r.setpoint_residual_px), "{per:?} (residual {})", r.setpoint_residual_px);
+    // ... and the error had stopped falling: the last cycles are flat.
+    let tail = &r.error_norm_px[r.error_norm_px.len() - 10..];
+    let spread =
+        tail.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - tail.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert!(spread < 0.01 * tail[0], "{tail:?}");
+}
+
 #[test]
 fn misuse_is_an_error_and_outcomes_are_reasons() {
     let (start, sensor, sp) = scenario(30.0, 0.7);
@@ -549,6 +578,99 @@ mod arm {
         for arm_plant in [false, true] {
             assert_eq!(count(20, arm_plant), count(200, arm_plant), "arm: {arm_plant}");
         }
+    }
+
+    fn ur5e_setup() -> ArmSetup {
+        ArmSetup { model: load("ur5e.urdf", "tool0"), tip_T_grip: mount(), base_obstacles: vec![] }
+    }
+
+    /// An open-loop lift of 10 cm: the nominal kinematics reach their goal
+    /// (0.1 mm), the true arm moves as far as the model says when it is the
+    /// model, and inherits the kinematic error when it is not (which a servo
+    /// leg, closing the loop on the image, absorbs). Nothing renders: the
+    /// world has no camera.
+    #[test]
+    fn moves_track_the_nominal_kinematics_and_inherit_their_error() {
+        let setup = ur5e_setup();
+        let lift = Isometry3::translation(0.0, 0.0, 0.10);
+        let go = |truth: Arc<RobotModel>| {
+            let arm = WorldArm::new(truth, &UR5E_HOME, Isometry3::identity(), mount(), 0.0).unwrap();
+            let mut world = World::new(vec![], Body::Arm(Box::new(arm)), cube(), vec![]).unwrap();
+            let start = world.world_T_grip();
+            let goal = MoveFrame::Base.apply(&start, &lift);
+            let base_T_grip = setup.model.fk(&UR5E_HOME).unwrap() * mount();
+            let target = MoveTarget::Pose(MoveFrame::Base.apply(&base_T_grip, &lift));
+            let run = move_arm(&mut world, &setup, target, &MoveSettings::default(), Some(goal), None).unwrap();
+            (run, start, world.world_T_grip())
+        };
+        let (exact, start, end) = go(setup.model.clone());
+        assert!(exact.converged, "{:?}", exact.stop_detail);
+        assert_eq!((exact.kind, exact.jacobian), (RunKind::Move, None));
+        let moved = end.translation.vector - start.translation.vector;
+        assert!((moved - Vector3::new(0.0, 0.0, 0.10)).norm() < 1e-4, "{moved}");
+        assert!(se3::rotation_angle(&start.rotation, &end.rotation) < 1e-3);
+        assert!(exact.position_error_mm.unwrap() < 0.1);
+        // Speed: 0.25 m/s at most, so 10 cm take at least 4 cycles of 0.1 s.
+        assert!(exact.steps >= 4 && exact.limit_violations == Some(0));
+        let error = KinematicError { joint_offset_deg: 1.0, link_mm: 2.0, link_deg: 0.5 };
+        let truth = Arc::new(setup.model.with_kinematic_error(&error, &mut rng(4)).unwrap());
+        let (off, ..) = go(truth);
+        assert!(off.converged);
+        assert!(off.position_error_mm.unwrap() > 0.3, "{:?}", off.position_error_mm);
+        assert_eq!(off.trace_joints(0).unwrap(), &UR5E_HOME[..]);
+    }
+
+    /// A joint-space move reaches its goal along a straight line in joint
+    /// space, within the velocity limits; goals outside the limits are refused.
+    #[test]
+    fn joint_moves_respect_the_velocity_limits() {
+        let setup = ur5e_setup();
+        let goal = [0.4, -1.2, 1.2, -1.9, -1.4, 0.5];
+        let arm = WorldArm::new(setup.model.clone(), &UR5E_HOME, Isometry3::identity(), mount(), 0.0).unwrap();
+        let mut world = World::new(vec![], Body::Arm(Box::new(arm)), cube(), vec![]).unwrap();
+        let st = MoveSettings::default();
+        let run = move_arm(&mut world, &setup, MoveTarget::Joints(goal.to_vec()), &st, None, None).unwrap();
+        assert!(run.converged && run.limit_violations == Some(0), "{:?}", run.stop_detail);
+        let q = run.joints.clone().unwrap();
+        assert!(q.iter().zip(&goal).all(|(a, b)| (a - b).abs() < 1e-4), "{q:?}");
+        // A straight line: every row's displacement is parallel to the goal's.
+        let d0: Vec<f64> = goal.iter().zip(&UR5E_HOME).map(|(g, h)| g - h).collect();
+        let row = run.trace_joints(3).unwrap();
+        let d: Vec<f64> = row.iter().zip(&UR5E_HOME).map(|(x, h)| x - h).collect();
+        let ratio = d[0] / d0[0];
+        assert!(d.iter().zip(&d0).all(|(a, b)| (a - ratio * b).abs() < 1e-9), "{d:?}");
+        let mut bad = goal;
+        bad[1] = 10.0;
+        let e = move_arm(&mut world, &setup, MoveTarget::Joints(bad.to_vec()), &st, None, None).unwrap_err();
+        assert!(e.to_string().contains("outside its limits"), "{e}");
+    }
+
+    /// A carried object moves with the gripper and hides the markers behind
+    /// it; it is not a contact of the arm holding it.
+    #[test]
+    fn a_carried_object_moves_with_the_gripper_and_hides_markers() {
+        let model = load("ur5e.urdf", "tool0");
+        let (mut world, _) = setup(&model, &UR5E_HOME, Isometry3::identity());
+        let world_T_grip = world.world_T_grip();
+        let centre = world.sensors()[0].camera.world_T_cam.translation.vector;
+        // A plate halfway between the camera and the markers, carried.
+        let mid = (centre + world_T_grip.translation.vector) * 0.5;
+        let plate =
+            Obstacle::new("plate", Isometry3::translation(mid.x, mid.y, mid.z), ObstacleShape::Sphere { radius: 0.2 });
+        let grip_T_plate = world_T_grip.inverse() * plate.world_T_obstacle;
+        world.carry(plate, grip_T_plate);
+        world.begin(0.1);
+        world.observe(&mut rng(0)).unwrap();
+        let seen = world.delivered(0).visibility.clone();
+        assert!(
+            seen.iter().all(|v| *v == crate::signals::Visibility::Occluded(crate::signals::Occluder::Obstacle(0))),
+            "{seen:?}"
+        );
+        // The arm moves: no contact is reported with what it holds.
+        let qd = [0.1; 6];
+        assert_eq!(world.apply(Command::JointRates(&qd), 0.1).unwrap(), Ok(()));
+        world.observe(&mut rng(0)).unwrap();
+        assert!(world.delivered(0).visibility.iter().all(|v| !v.is_visible()));
     }
 
     /// Tight velocity limits bind the QP: still converges, slower.
