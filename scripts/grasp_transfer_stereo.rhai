@@ -33,12 +33,13 @@ let quiet = stereo_rig(runtime.left.with_noise(0.0), runtime.right.with_noise(0.
 let start = (moved.pose * pose([0.0, 0.0, 0.16])).rotated([0, 1, 1], deg(25)).translated([0.12, -0.1, 0.12]);
 // until_px 0.8: one gripper pose must satisfy both noisy set-points at once,
 // and what it leaves in each image (0.2-0.7 px over seeds 0-29) is more than
-// each set-point's own residual says; 0.5 px ends some runs at max_steps.
+// each set-point's own residual says. The run then ends at the
+// least-squares fixed point: settled, with no motion explaining more than
+// until_px of what is left.
 let run = servo(free_gripper(grip, start), quiet, targets, #{ label: "stereo transfer", max_steps: 500, until_px: 0.8 });
 print(run);
 print(`  per camera ${run.camera_final_error_px} px, position error ${run.position_error_mm} mm`);
-// One seed proves little (a few runs in a hundred end at max_steps, the
-// two set-points pulling apart): what holds is stated over trials below.
+// One seed proves little: what holds is stated over trials below.
 // Two runtime cameras pin the depth down (one camera: a grasp error of
 // 2-5 mm median, see grasp_transfer.rhai).
 
@@ -51,9 +52,9 @@ fn stereo_trial(lab, part, grip, moved, runtime, quiet, start) {
 let t = trials(30, |seed| stereo_trial(lab, part, grip, moved, runtime, quiet, start));
 print(t);
 print(`  grasp error over 30 trials: median ${t.median("position_error_mm")} mm, p90 ${t.quantile("position_error_mm", 0.9)} mm`);
-// Over CLI seeds 0-11: 90-100% of the 30 trials converged, the median grasp
+// Over CLI seeds 0-11: all 30 trials converged each time, the median grasp
 // error was 0.30-0.41 mm and the 90th percentile 0.47-0.62 mm. Asserted
 // with margin, for any seed:
-assert(t.rate(|r| r.converged) >= 0.75, "fewer than 75% of the trials converged");
+assert(t.rate(|r| r.converged) >= 0.9, "fewer than 90% of the trials converged");
 assert(t.median("position_error_mm") < 0.8, "median grasp error " + t.median("position_error_mm") + " mm");
 assert(t.quantile("position_error_mm", 0.9) < 1.5, "90th percentile " + t.quantile("position_error_mm", 0.9) + " mm");
