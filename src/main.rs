@@ -66,8 +66,16 @@ enum Command {
         #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_param)]
         params: Vec<(String, String)>,
     },
-    /// Parse a task script without running it.
+    /// Parse a task script without running it; report calls to functions
+    /// that do not exist.
     Check { script: PathBuf },
+    /// Print Rhai definitions of every primitive for editors
+    /// (`vgrasp defs > vgrasp.d.rhai`), or with --markdown the primitives'
+    /// reference (docs/scripting.md).
+    Defs {
+        #[arg(long)]
+        markdown: bool,
+    },
     /// Seeded accuracy studies; JSON on stdout.
     Study {
         #[command(subcommand)]
@@ -153,6 +161,12 @@ fn main() -> ExitCode {
             run(&script, json, &config, trace, plot)
         }
         Command::Check { script } => check(&script),
+        Command::Defs { markdown } => {
+            let text = if markdown { vgrasp_stdlib::primitives_markdown() } else { vgrasp_stdlib::definitions() };
+            // A closed pipe (`vgrasp defs | head`) is not an error.
+            let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
+            0
+        }
         Command::Sweep { args, trials, jobs, seed, json, plot, shard } => {
             if args[0].as_os_str() == "merge" {
                 sweep::merge(&args[1..], json, plot.as_deref())

@@ -14,6 +14,7 @@
 pub mod camera;
 pub mod catalog;
 pub mod convert;
+pub mod docs;
 pub mod geometry;
 pub mod grasp;
 pub mod robot;
@@ -370,6 +371,18 @@ impl ScriptError {
         };
         ScriptError::at(ErrorStage::Runtime, pos, message)
     }
+}
+
+/// Rhai definitions of every primitive, for editors (`vgrasp defs`).
+pub fn definitions() -> String {
+    let session = new_session(0);
+    catalog::Catalog::new(&engine(&session, Limits::default())).definitions()
+}
+
+/// The text of `docs/scripting.md` (`vgrasp defs --markdown`).
+pub fn primitives_markdown() -> String {
+    let session = new_session(0);
+    docs::markdown(&catalog::Catalog::new(&engine(&session, Limits::default())))
 }
 
 /// Compiles a script without running it.
