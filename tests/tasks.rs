@@ -158,6 +158,12 @@ for k in ["grasp", "approach"] {
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(dir.join("out/plan.json").is_file());
+    // An error inside an imported module names the module's file.
+    script(&dir.join("lib"), "fails.rhai", "fn go() {\n    throw \"on purpose\";\n}");
+    let s = script(&dir, "uses.rhai", "import \"lib/fails\" as f;\nf::go();");
+    let o = vgrasp(&["run", &s]);
+    let want = format!("{}:2:5: on purpose", dir.join("lib/fails.rhai").display());
+    assert!(stderr(&o).contains(&want), "{}", stderr(&o));
     // A damaged plan is refused with the reason.
     let text = std::fs::read_to_string(dir.join("out/plan.json")).unwrap().replace("\"version\": 1", "\"version\": 9");
     std::fs::write(dir.join("bad.json"), text).unwrap();

@@ -323,11 +323,22 @@ pub struct ScriptError {
     pub line: Option<usize>,
     pub column: Option<usize>,
     pub message: String,
+    /// The imported module the error is in (`lib/pick_and_place`), when it
+    /// is not the script itself.
+    pub module: Option<String>,
 }
 
 impl ScriptError {
-    /// `file:line:column: message`, the format every vgrasp error uses.
-    pub fn render(&self, file: &str) -> String {
+    /// `file:line:column: message`, the format every vgrasp error uses; an
+    /// error inside an imported module names the module's file (beside the
+    /// script).
+    pub fn render(&self, script: &str) -> String {
+        let module_file = self.module.as_ref().map(|m| {
+            let m = if m.ends_with(".rhai") { m.clone() } else { format!("{m}.rhai") };
+            let dir = std::path::Path::new(script).parent().unwrap_or(std::path::Path::new(""));
+            dir.join(m).display().to_string()
+        });
+        let file = module_file.as_deref().unwrap_or(script);
         match (self.line, self.column) {
             (Some(l), Some(c)) => format!("{file}:{l}:{c}: {}", self.message),
             (Some(l), None) => format!("{file}:{l}: {}", self.message),
@@ -336,7 +347,7 @@ impl ScriptError {
     }
 
     fn at(stage: ErrorStage, pos: Position, message: String) -> Self {
-        ScriptError { stage, line: pos.line(), column: pos.position(), message }
+        ScriptError { stage, line: pos.line(), column: pos.position(), message, module: None }
     }
 
     fn from_parse(e: &ParseError) -> Self {
@@ -369,7 +380,9 @@ impl ScriptError {
                 s.split(" (line ").next().unwrap_or(&s).to_string()
             }
         };
-        ScriptError::at(ErrorStage::Runtime, pos, message)
+        let mut out = ScriptError::at(ErrorStage::Runtime, pos, message);
+        out.module = module_of(e);
+        out
     }
 }
 
@@ -383,6 +396,20 @@ pub fn definitions() -> String {
 pub fn primitives_markdown() -> String {
     let session = new_session(0);
     docs::markdown(&catalog::Catalog::new(&engine(&session, Limits::default())))
+}
+
+/// The innermost module source an error passed through (an error raised
+/// in a function of an imported module).
+fn module_of(e: &EvalAltResult) -> Option<String> {
+    match e {
+        EvalAltResult::ErrorInFunctionCall(_, src, inner, _) => {
+            module_of(inner).or_else(|| (!src.is_empty()).then(|| src.clone()))
+        }
+        EvalAltResult::ErrorInModule(name, inner, _) => {
+            module_of(inner).or_else(|| (!name.is_empty()).then(|| name.clone()))
+        }
+        _ => None,
+    }
 }
 
 /// Compiles a script without running it.
@@ -410,6 +437,7 @@ pub fn check_all(source: &str) -> Vec<ScriptError> {
             line: Some(line),
             column: Some(column),
             message,
+            module: None,
         })
         .collect()
 }

@@ -410,6 +410,10 @@ fn report(
     let world_T_final = world.world_T_grip();
     let (position_error_mm, rotation_error_deg) = goal_errors(&world_T_final, setpoints[0].world_T_goal);
     let camera_errors: Vec<f64> = controller.camera_errors().collect();
+    let mut detail = stop.detail;
+    if !matches!(stop.reason, StopReason::Converged | StopReason::FeaturesLost) {
+        detail.push_str(&hidden_reasons(world));
+    }
     let residual = controller.setpoint_residuals().map(|r| r * r).sum::<f64>().sqrt();
     let arm = match world.body() {
         Body::Arm(a) => Some(a),
@@ -431,7 +435,7 @@ fn report(
         position_error_mm,
         rotation_error_deg,
         stop_reason: stop.reason,
-        stop_detail: (!stop.detail.is_empty()).then_some(stop.detail),
+        stop_detail: (!detail.is_empty()).then_some(detail),
         gain: settings.gain,
         dt_s: settings.dt(),
         pose: settings.pose,
@@ -446,6 +450,26 @@ fn report(
         trace_q,
         world_T_grip_final: world_T_final,
     }
+}
+
+/// "; camera 0: marker 2 hidden by link 'wrist_2_link'" for every marker the
+/// last images miss (the world's reasons, for people; empty if none).
+fn hidden_reasons(world: &World) -> String {
+    let mut out = String::new();
+    for c in 0..world.sensors().len() {
+        let hidden: Vec<String> = world
+            .delivered(c)
+            .visibility
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| !v.is_visible())
+            .map(|(j, v)| format!("marker {j} {}", world.visibility_name(*v)))
+            .collect();
+        if !hidden.is_empty() {
+            out.push_str(&format!("; camera {c}: {}", hidden.join(", ")));
+        }
+    }
+    out
 }
 
 /// Distance (mm) and angle (degrees) from the final pose to the goal.
