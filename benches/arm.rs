@@ -11,7 +11,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector6;
 use std::hint::black_box;
-use vgrasp_engine::resolve::{ResolveSettings, Resolver};
+use vgrasp_engine::resolve::{LinearRows, ResolveSettings, Resolver};
 use vgrasp_engine::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
 
 fn arms() -> Vec<(&'static str, RobotModel, Vec<f64>)> {
@@ -69,6 +69,18 @@ fn resolution(c: &mut Criterion) {
             b.iter(|| {
                 let (lo, hi, v) = (arm.lower_limits(), arm.upper_limits(), arm.velocity_limits());
                 r.solve(&j, black_box(&twist), &q, lo, hi, v, 0.1, &mut qd).unwrap()
+            })
+        });
+        // The same problem through clarabel (one extra, slack row forces the
+        // general path): the anchor of the active-set speed-up.
+        let mut rows = LinearRows::new(1, n);
+        rows.b[0] = 1.0;
+        rows.active = 1;
+        let mut r = Resolver::new(n, ResolveSettings::default()).unwrap();
+        g.bench_function(format!("{name}_bound_active_clarabel"), |b| {
+            b.iter(|| {
+                let (lo, hi, v) = (arm.lower_limits(), arm.upper_limits(), arm.velocity_limits());
+                r.solve_with_rows(&j, black_box(&twist), &q, lo, hi, v, 0.1, &rows, &mut qd).unwrap()
             })
         });
     }

@@ -28,9 +28,22 @@
 //! The damping `lambda` keeps near-singular configurations from amplifying
 //! joint rates. When the damped least-squares solution of the unconstrained
 //! problem already satisfies every bound it *is* the QP optimum, and it is
-//! returned from a Cholesky solve without calling the solver. Otherwise the QP
-//! goes to clarabel, whose workspace is built once per mode and updated in
-//! place on later cycles.
+//! returned from a Cholesky solve without calling the solver. A least-squares
+//! problem with only its box (no extra rows) goes to an exact primal
+//! active-set method ([`Resolver::solve_box`]): with `H = J^T J + lambda I`
+//! and `g = J^T V`, from the feasible `qd = 0`,
+//!
+//! ```text
+//! repeat:  solve H_FF x_F = g_F - H_FW x_W   (W: joints held at a bound, F: free)
+//!          step towards x, stopping at the first bound it meets (W gains it)
+//!          at x: if every held joint's gradient H x - g pushes outwards
+//!          (>= 0 at a lower bound, <= 0 at an upper one): optimal; else
+//!          free the joint that pulls inwards most
+//! ```
+//!
+//! which ends in at most a few passes per joint (n <= 10 or so). Every other
+//! problem (extra rows, the direction-preserving mode) goes to clarabel, whose
+//! workspace is built once per mode and updated in place on later cycles.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -163,6 +176,14 @@ pub struct Resolver {
     /// Extra-row capacity the solvers were built with.
     built_rows: usize,
     no_rows: LinearRows,
+    /// The box active-set method's workspace: `H`, `g`, the iterate, the
+    /// subproblem's solution, and each joint's state (-1 at its lower bound,
+    /// 1 at its upper one, 0 free).
+    h: DMatrix<f64>,
+    g: DVector<f64>,
+    x: DVector<f64>,
+    sub: DVector<f64>,
+    held: Vec<i8>,
 }
 
 impl std::fmt::Debug for Resolver {
@@ -259,6 +280,11 @@ impl Resolver {
             b_values: Vec::with_capacity(2 * n + 8),
             built_rows: 0,
             no_rows: LinearRows::new(0, n),
+            h: DMatrix::zeros(n, n),
+            g: DVector::zeros(n),
+            x: DVector::zeros(n),
+            sub: DVector::zeros(n),
+            held: vec![0; n],
         })
     }
 
@@ -363,7 +389,9 @@ impl Resolver {
         for i in 0..n {
             self.normal[(i, i)] += self.settings.damping;
         }
+        self.h.copy_from(&self.normal);
         jacobian.tr_mul_to(twist, &mut self.rhs);
+        self.g.copy_from(&self.rhs);
         let normal = std::mem::take(&mut self.normal);
         let Some(chol) = Cholesky::new(normal) else {
             return Err(ResolveError::NotFinite { what: "normal equations" });
@@ -379,9 +407,97 @@ impl Resolver {
         }
         self.rhs = x;
         match self.settings.mode {
+            ResolveMode::LeastSquares if rows.active == 0 => self.solve_box(qd),
             ResolveMode::LeastSquares => self.solve_least_squares(jacobian, twist, rows, qd),
             ResolveMode::PreserveDirection => self.solve_direction(jacobian, twist, rows, qd),
         }
+    }
+
+    /// `min ||J qd - V||^2 + lambda ||qd||^2` over the box `lo <= qd <= hi`
+    /// by the primal active-set method of the module docs, from `H` and `g`
+    /// left by [`Resolver::solve_with_rows`]. Exact (to rounding), no
+    /// allocation; the status counts its passes.
+    fn solve_box(&mut self, qd: &mut [f64]) -> Result<ResolveStatus, ResolveError> {
+        let n = self.n;
+        // Zero is feasible (the bounds contain it): start there, nothing held.
+        self.x.fill(0.0);
+        self.held.iter_mut().for_each(|h| *h = 0);
+        let tol = 1e-12 * (1.0 + self.g.amax());
+        let max_passes = 8 * n + 8;
+        for pass in 1..=max_passes as u32 {
+            self.solve_free_subproblem()?;
+            // Step from x towards the subproblem's solution, up to the first
+            // bound a free joint meets.
+            let (mut alpha, mut blocking) = (1.0f64, None);
+            for i in (0..n).filter(|&i| self.held[i] == 0) {
+                let d = self.sub[i] - self.x[i];
+                let (limit, side) = if d > 0.0 { (self.hi[i], 1) } else { (self.lo[i], -1) };
+                if d.abs() > 0.0 {
+                    let t = ((limit - self.x[i]) / d).max(0.0);
+                    if t < alpha {
+                        alpha = t;
+                        blocking = Some((i, side));
+                    }
+                }
+            }
+            for i in (0..n).filter(|&i| self.held[i] == 0) {
+                self.x[i] += alpha * (self.sub[i] - self.x[i]);
+            }
+            if let Some((i, side)) = blocking {
+                self.held[i] = side;
+                self.x[i] = if side > 0 { self.hi[i] } else { self.lo[i] };
+                continue;
+            }
+            // At the subproblem's optimum: check the held joints' multipliers,
+            // grad_i = (H x - g)_i (>= 0 at a lower bound, <= 0 at an upper).
+            let mut worst = (tol, None);
+            for i in (0..n).filter(|&i| self.held[i] != 0) {
+                let grad = self.h.column(i).dot(&self.x) - self.g[i]; // H is symmetric
+                let pull = -f64::from(self.held[i]) * -grad; // > 0: wants to move inwards
+                if pull > worst.0 {
+                    worst = (pull, Some(i));
+                }
+            }
+            match worst.1 {
+                Some(i) => self.held[i] = 0,
+                None => {
+                    for i in 0..n {
+                        qd[i] = self.x[i].clamp(self.lo[i], self.hi[i]);
+                    }
+                    return Ok(ResolveStatus::Constrained { iterations: pass });
+                }
+            }
+        }
+        Err(ResolveError::SolverFailed { status: "active set did not settle" })
+    }
+
+    /// `sub_F = H_FF^{-1} (g_F - H_FW x_W)`, `sub_W = x_W`, as one n x n SPD
+    /// solve (held joints' rows and columns replaced by the identity) in the
+    /// reused `normal` buffer.
+    fn solve_free_subproblem(&mut self) -> Result<(), ResolveError> {
+        let n = self.n;
+        let mut m = std::mem::take(&mut self.normal);
+        for r in 0..n {
+            let free_r = self.held[r] == 0;
+            self.sub[r] = if free_r { self.g[r] } else { self.x[r] };
+            for c in 0..n {
+                let free_c = self.held[c] == 0;
+                m[(r, c)] = match (free_r, free_c) {
+                    (true, true) => self.h[(r, c)],
+                    (false, false) if r == c => 1.0,
+                    _ => 0.0,
+                };
+                if free_r && !free_c {
+                    self.sub[r] -= self.h[(r, c)] * self.x[c];
+                }
+            }
+        }
+        let Some(chol) = Cholesky::new(m) else {
+            return Err(ResolveError::NotFinite { what: "active-set subproblem" });
+        };
+        chol.solve_mut(&mut self.sub);
+        self.normal = chol.unpack();
+        Ok(())
     }
 
     fn solve_least_squares(
@@ -652,6 +768,70 @@ mod tests {
         let before = crate::testing::allocations();
         for _ in 0..10 {
             r.solve(&j, &twist, &HOME, lo, hi, v, 0.1, &mut qd).unwrap();
+        }
+        assert_eq!(crate::testing::allocations(), before);
+    }
+
+    /// The exact active-set path and clarabel's interior point agree on
+    /// box-constrained problems: tight velocity limits, states near the
+    /// position limits, 6 and 7 joints.
+    #[test]
+    fn active_set_matches_clarabel() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let ur5e =
+            RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/ur5e.urdf"), "tool0")
+                .unwrap();
+        let mut bound_cases = 0;
+        for case in 0..300 {
+            let mut arm = if case % 2 == 0 { panda() } else { ur5e.clone() };
+            let n = arm.dof();
+            let v: Vec<f64> = (0..n).map(|_| rng.random_range(0.02..0.5)).collect();
+            arm.set_velocity_limits(&v).unwrap();
+            let (lo, hi) = (arm.lower_limits().to_vec(), arm.upper_limits().to_vec());
+            let q: Vec<f64> = (0..n).map(|i| lo[i] + rng.random_range(0.0..1.0f64).powi(3) * (hi[i] - lo[i])).collect();
+            let twist = Vector6::from_fn(|_, _| rng.random_range(-0.5..0.5));
+            let j = arm.jacobian(&q).unwrap();
+            let mut r = Resolver::new(n, ResolveSettings::default()).unwrap();
+            let mut fast = vec![0.0; n];
+            let st = r.solve(&j, &twist, &q, &lo, &hi, &v, 0.1, &mut fast).unwrap();
+            if st == ResolveStatus::Unconstrained {
+                continue;
+            }
+            bound_cases += 1;
+            let mut reference = vec![0.0; n];
+            let rows = LinearRows::new(0, n);
+            r.solve_least_squares(&j, &twist, &rows, &mut reference).unwrap();
+            let cost = |x: &[f64]| {
+                let x = DVector::from_column_slice(x);
+                (&j * &x - DVector::from_column_slice(twist.as_slice())).norm_squared() + 1e-4 * x.norm_squared()
+            };
+            // The exact optimum is never worse than the interior point's, and
+            // the two coincide to the interior point's tolerance.
+            assert!(cost(&fast) <= cost(&reference) + 1e-9, "case {case}: {} > {}", cost(&fast), cost(&reference));
+            assert!(cost(&reference) - cost(&fast) < 1e-7 * (1.0 + cost(&fast)), "case {case}");
+            // (Where the cost is flat, clarabel's tolerance shows in the rates.)
+            for i in 0..n {
+                assert!((fast[i] - reference[i]).abs() < 1e-4, "case {case} joint {i}: {fast:?} vs {reference:?}");
+            }
+        }
+        assert!(bound_cases > 100, "only {bound_cases} cases bound a limit");
+    }
+
+    #[test]
+    fn active_set_path_does_not_allocate() {
+        let mut arm = panda();
+        arm.set_velocity_limits(&[0.05; 7]).unwrap();
+        let mut r = Resolver::new(7, ResolveSettings::default()).unwrap();
+        let j = arm.jacobian(&HOME).unwrap();
+        let mut qd = vec![0.0; 7];
+        let twist = Vector6::new(0.2, -0.1, 0.1, 0.3, -0.2, 0.1);
+        let (lo, hi, v) = (arm.lower_limits(), arm.upper_limits(), arm.velocity_limits());
+        r.solve(&j, &twist, &HOME, lo, hi, v, 0.1, &mut qd).unwrap();
+        let before = crate::testing::allocations();
+        for _ in 0..10 {
+            let st = r.solve(&j, &twist, &HOME, lo, hi, v, 0.1, &mut qd).unwrap();
+            assert!(matches!(st, ResolveStatus::Constrained { .. }));
         }
         assert_eq!(crate::testing::allocations(), before);
     }
