@@ -5,6 +5,7 @@
 //! syntax).
 
 mod atomic;
+mod bench;
 mod golden;
 mod plot;
 mod report;
@@ -69,6 +70,12 @@ enum Command {
     /// Parse a task script without running it; report calls to functions
     /// that do not exist.
     Check { script: PathBuf },
+    /// Time each stage of the loop in-process (medians, microseconds).
+    Bench {
+        /// Print {"stages": {NAME: us}, "script_overhead_ratio": x}.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print Rhai definitions of every primitive for editors
     /// (`vgrasp defs > vgrasp.d.rhai`), or with --markdown the primitives'
     /// reference (docs/scripting.md).
@@ -161,6 +168,7 @@ fn main() -> ExitCode {
             run(&script, json, &config, trace, plot)
         }
         Command::Check { script } => check(&script),
+        Command::Bench { json } => bench::run(json),
         Command::Defs { markdown } => {
             let text = if markdown { vgrasp_stdlib::primitives_markdown() } else { vgrasp_stdlib::definitions() };
             // A closed pipe (`vgrasp defs | head`) is not an error.

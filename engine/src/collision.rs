@@ -134,6 +134,18 @@ impl ConvexShape {
         }
     }
 
+    /// The radius of a ball about the shape's origin that holds it: a cheap
+    /// first test for rays and distances.
+    fn bounding_radius(&self) -> f64 {
+        match self {
+            ConvexShape::Ball(b) => b.radius,
+            ConvexShape::Cuboid(c) => c.half_extents.norm(),
+            ConvexShape::Cylinder(c) => c.half_height.hypot(c.radius),
+            ConvexShape::Capsule(c) => c.half_height() + c.radius,
+            ConvexShape::Hull(h) => h.points().iter().map(|p| p.coords.norm()).fold(0.0, f64::max),
+        }
+    }
+
     fn ball_radius(&self) -> Option<f64> {
         match self {
             ConvexShape::Ball(b) => Some(b.radius),
@@ -155,6 +167,8 @@ pub struct LinkShape {
     /// `Rx(pi/2)` for cylinders).
     pub link_T_shape: Isometry3<f64>,
     pub shape: ConvexShape,
+    /// A ball about the shape frame's origin of this radius holds the shape.
+    pub bounding_radius: f64,
 }
 
 /// The convex collision shapes of a robot's chain links (see the module doc).
@@ -246,6 +260,7 @@ impl CollisionModel {
                 chain_link,
                 link_T_geom: g.link_T_geom,
                 link_T_shape,
+                bounding_radius: shape.bounding_radius(),
                 shape,
             });
         }
@@ -455,6 +470,12 @@ pub fn line_of_sight_blocker(
         }
         for ls in model.shapes.iter().filter(|ls| !skip(ls.chain_link)) {
             let world_T_shape = world_T_base * kin.base_T_link[ls.chain_link] * ls.link_T_shape;
+            // The segment misses the shape's bounding ball: no cast needed.
+            let c = world_T_shape.translation.vector - from.coords;
+            let along = c.dot(&ray.dir).clamp(0.0, reach);
+            if (c - ray.dir * along).norm() > ls.bounding_radius {
+                continue;
+            }
             if ls.shape.ray_cast().cast_ray(&world_T_shape, &ray, reach, true).is_some() {
                 return Ok(Some(Occluder::Link(ls.chain_link)));
             }

@@ -210,8 +210,19 @@ pub fn engine(session: &Session, limits: Limits) -> Engine {
 /// Where a script's `print` and `debug` lines go: stderr, or kept.
 type Output = Option<Rc<RefCell<String>>>;
 
+thread_local! {
+    /// Rhai's standard library, built once per thread and shared by every
+    /// engine (building it is most of an engine's set-up cost).
+    static STANDARD: rhai::Shared<rhai::Module> = {
+        use rhai::packages::Package;
+        rhai::packages::StandardPackage::new().as_shared_module()
+    };
+}
+
 fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engine {
-    let mut engine = Engine::new();
+    let mut engine = Engine::new_raw();
+    engine.register_global_module(STANDARD.with(|m| m.clone()));
+    engine.set_module_resolver(rhai::module_resolvers::FileModuleResolver::new());
     let (print_to, debug_to) = (output.clone(), output);
     engine
         .set_max_operations(limits.max_operations)

@@ -1,0 +1,330 @@
+//! `vgrasp bench [--json]`: a quick in-process measurement of each stage of
+//! the loop, as medians (microseconds) over batches of at least 2 ms. The
+//! criterion benches (`cargo bench`) are the careful measurement; this one
+//! takes about a minute and needs no build of the benches.
+//!
+//! Stages: pose (warm, n = 4, 8, 20), the law (exact, 8 points), FK +
+//! Jacobian (UR5e, Panda), joint rates (Panda, unbound and with bounds
+//! active), the ML set-point (one runtime camera), the full cycle (observe,
+//! assess, pose, law, joint rates, world step; 8 markers, UR5e and Panda,
+//! unbound and bound) and a script-driven 500-cycle run against the same run
+//! native (`script_overhead_ratio`).
+
+#![allow(non_snake_case)] // frame names: cam_T_grip
+
+use rand::SeedableRng;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::hint::black_box;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use vgrasp_engine::camera::{Camera, Intrinsics, PixelNoise};
+use vgrasp_engine::markers::Markers;
+use vgrasp_engine::nalgebra::{Isometry3, Point3, UnitQuaternion, Vector2, Vector3, Vector6};
+use vgrasp_engine::pose::{PoseEstimator, PoseSettings};
+use vgrasp_engine::resolve::{ResolveSettings, Resolver};
+use vgrasp_engine::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
+use vgrasp_engine::servo::{control_screw, CameraCycle, CameraTask, JacobianMode};
+use vgrasp_engine::sim::{self, ArmSetup, Body, Nominal, Sensor, ServoSettings, Setpoint, World, WorldArm};
+
+#[derive(Serialize)]
+struct Report {
+    stages: BTreeMap<String, f64>,
+    script_overhead_ratio: f64,
+}
+
+/// The median time of one call of `f`, microseconds.
+fn time<F: FnMut()>(mut f: F) -> f64 {
+    for _ in 0..5 {
+        f();
+    }
+    let mut batch = 1usize;
+    loop {
+        let t = Instant::now();
+        for _ in 0..batch {
+            f();
+        }
+        if t.elapsed() >= Duration::from_millis(2) || batch >= 1 << 24 {
+            break;
+        }
+        batch *= 2;
+    }
+    let mut samples: Vec<f64> = (0..15)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..batch {
+                f();
+            }
+            t.elapsed().as_secs_f64() * 1e6 / batch as f64
+        })
+        .collect();
+    samples.sort_by(f64::total_cmp);
+    samples[samples.len() / 2]
+}
+
+fn robots() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("robots")
+}
+
+fn cube(n: usize, h: f64) -> Vec<Point3<f64>> {
+    // Deterministic, well spread: a lattice on a cube's surface and inside.
+    (0..n)
+        .map(|i| {
+            let t = i as f64 * 0.618_033_988_7;
+            Point3::new(h * (2.0 * (t.fract()) - 1.0), h * ((i as f64 * 1.3).sin()), h * ((i as f64 * 0.7).cos()))
+        })
+        .collect()
+}
+
+fn pose_stage(n: usize) -> Result<f64, String> {
+    let k = Intrinsics::PAPER;
+    let markers = cube(n, 0.05);
+    let cam_T_grip = Isometry3::new(Vector3::new(0.02, -0.01, 1.0), Vector3::new(0.3, 0.2, -0.1));
+    let s: Vec<Vector2<f64>> =
+        markers.iter().map(|m| k.project(&(cam_T_grip * m))).collect::<Result<_, _>>().map_err(|e| e.to_string())?;
+    let warm = Isometry3::new(Vector3::new(0.021, -0.012, 0.99), Vector3::new(0.301, 0.199, -0.1));
+    let mut est = PoseEstimator::new(&markers, PoseSettings::default()).map_err(|e| e.to_string())?;
+    Ok(time(|| {
+        let _ = black_box(est.estimate(&k, black_box(&s), Some(&warm)));
+    }))
+}
+
+fn law_stage() -> Result<f64, String> {
+    let k = Intrinsics::PAPER;
+    let markers = cube(8, 0.05);
+    let cam_T_grip0 = Isometry3::new(Vector3::new(0.02, -0.01, 1.7), Vector3::new(0.3, 0.2, -0.1));
+    let cam_T_goal = Isometry3::new(Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.1, -0.2, 0.2));
+    let p_cam: Vec<Point3<f64>> = markers.iter().map(|m| cam_T_grip0 * m).collect();
+    let project = |ps: &[Point3<f64>]| ps.iter().map(|p| k.project(p)).collect::<Result<Vec<_>, _>>();
+    let s = project(&p_cam).map_err(|e| e.to_string())?;
+    let s_star = project(&markers.iter().map(|m| cam_T_goal * m).collect::<Vec<_>>()).map_err(|e| e.to_string())?;
+    let task = CameraTask::new(k, s_star, None, &cam_T_grip0, None).map_err(|e| e.to_string())?;
+    let tasks = [task];
+    Ok(time(|| {
+        let _ = black_box(control_screw(
+            &tasks,
+            &[CameraCycle::all(black_box(&s), Some(&p_cam))],
+            JacobianMode::Exact,
+            0.5,
+        ));
+    }))
+}
+
+fn load(file: &str, tip: &str) -> Result<RobotModel, String> {
+    RobotModel::from_urdf_file(robots().join(file), tip).map_err(|e| e.to_string())
+}
+
+fn home(file: &str) -> Result<Vec<f64>, String> {
+    let text = std::fs::read_to_string(robots().join(file).with_extension("vgrasp.json")).map_err(|e| e.to_string())?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+    v["home"].as_array().ok_or("no home")?.iter().map(|x| x.as_f64().ok_or_else(|| "bad home".to_string())).collect()
+}
+
+fn kinematics_stage(file: &str, tip: &str) -> Result<f64, String> {
+    let arm = load(file, tip)?;
+    let q = home(file)?;
+    let mut data = KinematicsData::new(&arm);
+    Ok(time(|| {
+        let _ = forward_kinematics(&arm, &mut data, black_box(&q));
+        let _ = tip_jacobian(&arm, &mut data);
+    }))
+}
+
+fn rates_stage(bound: bool) -> Result<f64, String> {
+    let mut arm = load("panda.urdf", "panda_hand_tcp")?;
+    let q = home("panda.urdf")?;
+    if bound {
+        arm.set_velocity_limits(&[0.01; 7]).map_err(|e| e.to_string())?;
+    }
+    let j = arm.jacobian(&q).map_err(|e| e.to_string())?;
+    let mut r = Resolver::new(7, ResolveSettings::default()).map_err(|e| e.to_string())?;
+    let twist = Vector6::new(0.02, -0.01, 0.015, 0.03, -0.02, 0.01);
+    let mut qd = vec![0.0; 7];
+    let (lo, hi, v) = (arm.lower_limits().to_vec(), arm.upper_limits().to_vec(), arm.velocity_limits().to_vec());
+    Ok(time(|| {
+        let _ = black_box(r.solve(&j, black_box(&twist), &q, &lo, &hi, &v, 0.1, &mut qd));
+    }))
+}
+
+fn ml_stage() -> Result<f64, String> {
+    use vgrasp_engine::grasp::{self, Estimator, LabCamera, RuntimeView};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    let sensor = |fx: f64, eye: [f64; 3], sigma: f64| -> Result<Sensor, String> {
+        let k = Intrinsics::new(fx, fx, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+        let cam =
+            Camera::look_at(k, &eye.into(), &Point3::new(0.6, 0.0, 0.1), &Vector3::z()).map_err(|e| e.to_string())?;
+        Ok(Sensor::new(cam, PixelNoise::new(sigma).map_err(|e| e.to_string())?))
+    };
+    let lab = [sensor(1200.0, [1.4, 0.3, 0.9], 0.5)?, sensor(950.0, [1.3, -0.3, 1.0], 0.5)?];
+    let world_T_obj = Isometry3::translation(0.6, 0.0, 0.1);
+    let object: Vec<Point3<f64>> = cube(20, 0.1).iter().map(|p| world_T_obj * p).collect();
+    let gripper: Vec<Point3<f64>> =
+        cube(6, 0.04).iter().map(|p| world_T_obj * Isometry3::translation(0.0, 0.0, 0.16) * p).collect();
+    let plan = grasp::plan([&lab[0], &lab[1]], &object, &gripper, 10, &mut rng).map_err(|e| e.to_string())?;
+    let rt = sensor(1000.0, [0.2, 1.1, 0.8], 0.5)?;
+    let moved: Vec<Point3<f64>> = cube(20, 0.1)
+        .iter()
+        .map(|p| {
+            Isometry3::from_parts(
+                Vector3::new(0.55, 0.08, 0.1).into(),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, 0.5),
+            ) * p
+        })
+        .collect();
+    let pixels = grasp::observe(&rt, "runtime", "object", &moved, 10, &mut rng).map_err(|e| e.to_string())?;
+    let view = RuntimeView::Single { pixels, lab: LabCamera::Left, frames: 10 };
+    Ok(time(|| {
+        let _ = black_box(grasp::transfer(&plan, &view, Estimator::Ml));
+    }))
+}
+
+/// A world of `file`'s arm at home, eight markers 10 cm beyond the tip, a
+/// camera 1.1 m from a goal 8 cm and 14 deg away, the controller told the
+/// truth; velocity limits cut to 0.01 rad/s when `bound`.
+fn arm_scene(file: &str, tip: &str, bound: bool) -> Result<(World, Nominal, Setpoint), String> {
+    let mut model = load(file, tip)?;
+    if bound {
+        model.set_velocity_limits(&vec![0.01; model.dof()]).map_err(|e| e.to_string())?;
+    }
+    let model = Arc::new(model);
+    let q = home(file)?;
+    let mount = Isometry3::translation(0.0, 0.0, 0.1);
+    let h = 0.04;
+    let markers = Markers::new(
+        [(1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1), (1, 1, -1), (-1, -1, -1), (1, -1, 1), (-1, 1, 1)]
+            .iter()
+            .map(|&(a, b, c)| Point3::new(h * a as f64, h * b as f64, h * c as f64))
+            .collect(),
+    )
+    .map_err(|e| e.to_string())?;
+    let arm = WorldArm::new(model.clone(), &q, Isometry3::identity(), mount, 0.0).map_err(|e| e.to_string())?;
+    let start = arm.world_T_grip();
+    let goal = Isometry3::from_parts(
+        (start.translation.vector + Vector3::new(0.08, -0.06, 0.05)).into(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.25) * start.rotation,
+    );
+    let at = goal.translation.vector;
+    let k = Intrinsics::new(1000.0, 1000.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+    let cam = Camera::look_at(k, &(at + Vector3::new(0.9, 0.5, 0.4)).into(), &at.into(), &Vector3::z())
+        .map_err(|e| e.to_string())?;
+    let sensor = Sensor::new(cam, PixelNoise::none());
+    let sp = Setpoint::from_goal(&sensor, &markers, goal).map_err(|e| e.to_string())?;
+    let world =
+        World::new(vec![sensor], Body::Arm(Box::new(arm)), markers.clone(), vec![]).map_err(|e| e.to_string())?;
+    let nominal = Nominal {
+        markers,
+        intrinsics: vec![k],
+        arm: Some(ArmSetup { model, tip_T_grip: mount, base_obstacles: vec![] }),
+    };
+    Ok((world, nominal, sp))
+}
+
+/// Per-cycle time of a 500-cycle servo run in the simulator.
+fn cycle_stage(file: &str, tip: &str, bound: bool) -> Result<f64, String> {
+    let settings = ServoSettings { until_px: 1e-9, max_steps: 500, settle_cycles: 100_000, ..ServoSettings::default() };
+    let mut per_cycle = Vec::new();
+    for _ in 0..7 {
+        let (mut world, nominal, sp) = arm_scene(file, tip, bound)?;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+        let t = Instant::now();
+        let run = sim::servo(&mut world, &nominal, std::slice::from_ref(&sp), &settings, &mut rng)
+            .map_err(|e| e.to_string())?;
+        per_cycle.push(t.elapsed().as_secs_f64() * 1e6 / (run.steps + 1) as f64);
+    }
+    per_cycle.sort_by(f64::total_cmp);
+    Ok(per_cycle[per_cycle.len() / 2])
+}
+
+/// The same 500-cycle UR5e run from a script and natively (URDF load and
+/// scene set-up included on both sides): the script's time over the native.
+fn script_overhead() -> Result<f64, String> {
+    let urdf = robots().join("ur5e.urdf");
+    let source = format!(
+        r#"
+let arm = robot("{}");
+let h = 0.04;
+let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h], [h, h, -h], [-h, -h, -h], [h, -h, h], [-h, h, h]]);
+arm.attach(grip, pose([0.0, 0.0, 0.1]));
+let start = arm.gripper_pose;
+let goal = start.rotated([0, 0, 1], 0.25).translated([0.08, -0.06, 0.05]);
+let at = goal.translation;
+let cam = camera(#{{ fx: 1000.0, fy: 1000.0, cx: 320.0, cy: 240.0, width: 640, height: 480 }})
+    .look_at([at[0] + 0.9, at[1] + 0.5, at[2] + 0.4], at);
+let run = servo(arm, cam, setpoint(cam, grip, goal), #{{ until_px: 1e-9, max_steps: 500, settle_cycles: 100000 }});
+"#,
+        urdf.display()
+    );
+    let config = vgrasp_stdlib::RunConfig { quiet: true, ..Default::default() };
+    let settings = ServoSettings { until_px: 1e-9, max_steps: 500, settle_cycles: 100_000, ..ServoSettings::default() };
+    let (mut script, mut native) = (Vec::new(), Vec::new());
+    for _ in 0..7 {
+        let t = Instant::now();
+        let outcome = vgrasp_stdlib::run(&source, &config);
+        if let Some(e) = outcome.error {
+            return Err(e.message);
+        }
+        script.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let (mut world, nominal, sp) = arm_scene("ur5e.urdf", "tool0", false)?;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+        black_box(sim::servo(&mut world, &nominal, &[sp], &settings, &mut rng).map_err(|e| e.to_string())?);
+        native.push(t.elapsed().as_secs_f64());
+    }
+    script.sort_by(f64::total_cmp);
+    native.sort_by(f64::total_cmp);
+    Ok(script[3] / native[3])
+}
+
+pub fn run(json: bool) -> u8 {
+    type Stage = (&'static str, Box<dyn Fn() -> Result<f64, String>>);
+    let stages: Vec<Stage> = vec![
+        ("pose_n4", Box::new(|| pose_stage(4))),
+        ("pose_n8", Box::new(|| pose_stage(8))),
+        ("pose_n20", Box::new(|| pose_stage(20))),
+        ("law_exact_n8", Box::new(law_stage)),
+        ("fk_jacobian_ur5e_6dof", Box::new(|| kinematics_stage("ur5e.urdf", "tool0"))),
+        ("fk_jacobian_panda_7dof", Box::new(|| kinematics_stage("panda.urdf", "panda_hand_tcp"))),
+        ("joint_rates_panda_unbound", Box::new(|| rates_stage(false))),
+        ("joint_rates_panda_bound", Box::new(|| rates_stage(true))),
+        ("ml_setpoint_one_camera", Box::new(ml_stage)),
+        ("full_cycle_ur5e_unbound", Box::new(|| cycle_stage("ur5e.urdf", "tool0", false))),
+        ("full_cycle_ur5e_bound", Box::new(|| cycle_stage("ur5e.urdf", "tool0", true))),
+        ("full_cycle_panda_unbound", Box::new(|| cycle_stage("panda.urdf", "panda_hand_tcp", false))),
+        ("full_cycle_panda_bound", Box::new(|| cycle_stage("panda.urdf", "panda_hand_tcp", true))),
+    ];
+    let bar = indicatif::ProgressBar::new(stages.len() as u64 + 1);
+    let mut report = Report { stages: BTreeMap::new(), script_overhead_ratio: f64::NAN };
+    for (name, f) in &stages {
+        bar.set_message(*name);
+        match f() {
+            Ok(us) => {
+                report.stages.insert(name.to_string(), us);
+            }
+            Err(e) => {
+                bar.finish_and_clear();
+                eprintln!("vgrasp bench: {name}: {e}");
+                return 1;
+            }
+        }
+        bar.inc(1);
+    }
+    match script_overhead() {
+        Ok(r) => report.script_overhead_ratio = r,
+        Err(e) => {
+            bar.finish_and_clear();
+            eprintln!("vgrasp bench: script overhead: {e}");
+            return 1;
+        }
+    }
+    bar.finish_and_clear();
+    if json {
+        println!("{}", serde_json::to_string(&report).unwrap_or_default());
+    } else {
+        for (name, us) in &report.stages {
+            println!("{name:<28} {us:>10.2} us");
+        }
+        println!("{:<28} {:>10.3}", "script_overhead_ratio", report.script_overhead_ratio);
+    }
+    0
+}
