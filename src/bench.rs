@@ -276,8 +276,17 @@ let run = servo(arm, cam, setpoint(cam, grip, goal), #{{ until_px: 1e-9, max_ste
     Ok(script[3] / native[3])
 }
 
-pub fn run(json: bool) -> u8 {
-    type Stage = (&'static str, Box<dyn Fn() -> Result<f64, String>>);
+type Stage = (&'static str, Box<dyn Fn() -> Result<f64, String>>);
+
+/// Every stage's median, microseconds.
+pub fn stages() -> Result<BTreeMap<String, f64>, String> {
+    stage_list()
+        .into_iter()
+        .map(|(name, f)| f().map(|us| (name.to_string(), us)).map_err(|e| format!("{name}: {e}")))
+        .collect()
+}
+
+fn stage_list() -> Vec<Stage> {
     let stages: Vec<Stage> = vec![
         ("pose_n4", Box::new(|| pose_stage(4))),
         ("pose_n8", Box::new(|| pose_stage(8))),
@@ -293,6 +302,11 @@ pub fn run(json: bool) -> u8 {
         ("full_cycle_panda_unbound", Box::new(|| cycle_stage("panda.urdf", "panda_hand_tcp", false))),
         ("full_cycle_panda_bound", Box::new(|| cycle_stage("panda.urdf", "panda_hand_tcp", true))),
     ];
+    stages
+}
+
+pub fn run(json: bool) -> u8 {
+    let stages = stage_list();
     let bar = indicatif::ProgressBar::new(stages.len() as u64 + 1);
     let mut report = Report { stages: BTreeMap::new(), script_overhead_ratio: f64::NAN };
     for (name, f) in &stages {

@@ -9,6 +9,7 @@ mod bench;
 mod golden;
 mod plot;
 mod report;
+mod reproduce;
 mod study;
 mod sweep;
 mod testrun;
@@ -70,6 +71,26 @@ enum Command {
     /// Parse a task script without running it; report calls to functions
     /// that do not exist.
     Check { script: PathBuf },
+    /// Regenerate REPRODUCTION.md and its figures: the paper's servo figure,
+    /// cycle times, the precision analysis and closed loop against
+    /// look-then-move.
+    Reproduce {
+        /// Fewer seeds per cell (a check, under 5 minutes).
+        #[arg(long)]
+        quick: bool,
+        /// Where the document and figures go.
+        #[arg(long, default_value = "docs")]
+        out: PathBuf,
+        /// Seeds per cell (default 1000 for precision and 200 for
+        /// robustness; 100 and 20 with --quick).
+        #[arg(long)]
+        trials: Option<usize>,
+        /// Trials at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Time each stage of the loop in-process (medians, microseconds).
     Bench {
         /// Print {"stages": {NAME: us}, "script_overhead_ratio": x}.
@@ -169,6 +190,10 @@ fn main() -> ExitCode {
         }
         Command::Check { script } => check(&script),
         Command::Bench { json } => bench::run(json),
+        Command::Reproduce { quick, out, trials, jobs, seed } => {
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            reproduce::run(&reproduce::Options { quick, trials, out, jobs, seed })
+        }
         Command::Defs { markdown } => {
             let text = if markdown { vgrasp_stdlib::primitives_markdown() } else { vgrasp_stdlib::definitions() };
             // A closed pipe (`vgrasp defs | head`) is not an error.

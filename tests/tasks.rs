@@ -171,3 +171,40 @@ for k in ["grasp", "approach"] {
     let o = vgrasp(&["run", &bad]);
     assert!(stderr(&o).contains("not a version-1"), "{}", stderr(&o));
 }
+
+/// `vgrasp bench --json` prints every stage; `vgrasp reproduce` writes the
+/// document with its four sections and figures (two seeds per cell here).
+#[test]
+fn bench_and_reproduce_write_their_reports() {
+    let o = vgrasp(&["bench", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    for stage in [
+        "pose_n4",
+        "pose_n8",
+        "pose_n20",
+        "law_exact_n8",
+        "fk_jacobian_ur5e_6dof",
+        "fk_jacobian_panda_7dof",
+        "joint_rates_panda_unbound",
+        "joint_rates_panda_bound",
+        "ml_setpoint_one_camera",
+        "full_cycle_ur5e_unbound",
+        "full_cycle_panda_bound",
+    ] {
+        assert!(v["stages"][stage].as_f64().is_some_and(|us| us > 0.0), "{stage}: {v}");
+    }
+    assert!(v["script_overhead_ratio"].as_f64().is_some_and(|r| r > 0.5));
+    let dir = scratch("reproduce");
+    let o = vgrasp(&["reproduce", "--trials", "2", "--out", dir.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc = std::fs::read_to_string(dir.join("REPRODUCTION.md")).unwrap();
+    for section in ["## 1. The servo figure", "## 2. The cycle time", "## 3. Precision", "## 4. Closing the loop"] {
+        assert!(doc.contains(section), "{section} missing");
+    }
+    assert!(doc.contains("| large | exact | 103 | 103 |"), "the paper's counts moved");
+    assert!(doc.contains("look-then-move: success"));
+    for svg in ["reproduction_small.svg", "reproduction_large.svg", "reproduction_precision.svg"] {
+        assert!(dir.join(svg).is_file(), "{svg}");
+    }
+}

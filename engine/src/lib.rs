@@ -31,11 +31,13 @@
 //! cameras, lens, kinematics, markers, obstacles, latency; renders
 //! observations), [`controller`] (what a real controller is given, and the
 //! law on it; cannot name a world type), [`signals`] (what passes between
-//! them), [`sim`] (the loop, stop rules, metrics).
+//! them), [`sim`] (the loop, stop rules, metrics), [`baseline`] (the
+//! calibrated look-then-move comparison).
 
 // Frame names keep their capital T (`cam_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
 
+pub mod baseline;
 pub mod camera;
 pub mod collision;
 pub mod controller;
