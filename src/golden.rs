@@ -34,6 +34,8 @@ pub struct RunFigures {
     pub label: String,
     pub converged: bool,
     pub steps: usize,
+    /// `null` (NaN) for a move, which reads no image.
+    #[serde(deserialize_with = "nan_if_null")]
     pub final_error_px: f64,
     pub position_error_mm: Option<f64>,
     pub rotation_error_deg: Option<f64>,
@@ -45,6 +47,11 @@ pub struct Golden {
     #[serde(default)]
     pub tolerances: Tolerances,
     pub runs: Vec<RunFigures>,
+}
+
+/// JSON writes NaN as `null`; read it back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 pub fn path_for(script: &Path) -> PathBuf {

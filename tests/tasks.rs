@@ -159,8 +159,8 @@ for k in ["grasp", "approach"] {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(dir.join("out/plan.json").is_file());
     // An error inside an imported module names the module's file.
-    script(&dir.join("lib"), "fails.rhai", "fn go() {\n    throw \"on purpose\";\n}");
-    let s = script(&dir, "uses.rhai", "import \"lib/fails\" as f;\nf::go();");
+    script(&dir.join("lib"), "fails.rhai", "fn explode() {\n    throw \"on purpose\";\n}");
+    let s = script(&dir, "uses.rhai", "import \"lib/fails\" as f;\nf::explode();");
     let o = vgrasp(&["run", &s]);
     let want = format!("{}:2:5: on purpose", dir.join("lib/fails.rhai").display());
     assert!(stderr(&o).contains(&want), "{}", stderr(&o));

@@ -62,6 +62,9 @@ pub struct SessionState {
     pub trial_sets: Vec<String>,
     /// See [`RunConfig::strict`].
     pub strict: bool,
+    /// The script's `print` and `debug` lines when kept ([`RunConfig::quiet`]);
+    /// `None`: they go to stderr.
+    pub output: Option<String>,
 }
 
 impl SessionState {
@@ -136,7 +139,11 @@ pub struct RobotOverride {
 pub type Session = Rc<RefCell<SessionState>>;
 
 pub fn new_session(seed: u64) -> Session {
-    Rc::new(RefCell::new(SessionState {
+    Rc::new(RefCell::new(fresh_state(seed)))
+}
+
+fn fresh_state(seed: u64) -> SessionState {
+    SessionState {
         seed,
         rng: rand::rngs::StdRng::seed_from_u64(seed),
         runs: Vec::new(),
@@ -147,7 +154,8 @@ pub fn new_session(seed: u64) -> Session {
         deadline: None,
         trial_sets: Vec::new(),
         strict: false,
-    }))
+        output: None,
+    }
 }
 
 /// How to run a script.
@@ -204,11 +212,8 @@ impl Default for Limits {
 /// A sandboxed Rhai engine with every vgrasp primitive registered.
 /// `print` goes to stderr so that `--json` output on stdout stays clean.
 pub fn engine(session: &Session, limits: Limits) -> Engine {
-    engine_with_output(session, limits, None)
+    engine_with_output(session, limits)
 }
-
-/// Where a script's `print` and `debug` lines go: stderr, or kept.
-type Output = Option<Rc<RefCell<String>>>;
 
 thread_local! {
     /// Rhai's standard library, built once per thread and shared by every
@@ -219,11 +224,25 @@ thread_local! {
     };
 }
 
-fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engine {
+/// Where a `print` or `debug` line goes: the session's kept output, or stderr.
+fn emit(session: &Session, line: &str) {
+    match session.try_borrow_mut() {
+        Ok(mut s) if s.output.is_some() => {
+            let out = s.output.get_or_insert_with(String::new);
+            out.push_str(line);
+            out.push('\n');
+        }
+        _ => eprintln!("{line}"),
+    }
+}
+
+/// The engine; `print` and `debug` lines go where the session's `output`
+/// says (kept, or stderr).
+fn engine_with_output(session: &Session, limits: Limits) -> Engine {
     let mut engine = Engine::new_raw();
     engine.register_global_module(STANDARD.with(|m| m.clone()));
     engine.set_module_resolver(rhai::module_resolvers::FileModuleResolver::new());
-    let (print_to, debug_to) = (output.clone(), output);
+    let (print_to, debug_to) = (session.clone(), session.clone());
     engine
         .set_max_operations(limits.max_operations)
         .set_max_call_levels(64)
@@ -231,31 +250,20 @@ fn engine_with_output(session: &Session, limits: Limits, output: Output) -> Engi
         .set_max_string_size(1 << 20)
         .set_max_array_size(1 << 20)
         .set_max_map_size(1 << 16)
-        .on_print(move |s| match &print_to {
-            Some(out) => {
-                let mut out = out.borrow_mut();
-                out.push_str(s);
-                out.push('\n');
-            }
-            None => eprintln!("{s}"),
-        })
-        .on_debug(move |s, _, pos| match &debug_to {
-            Some(out) => out.borrow_mut().push_str(&format!("[debug {pos}] {s}\n")),
-            None => eprintln!("[debug {pos}] {s}"),
-        });
-    // The timeout, checked every 4096 operations (a clock read is not free).
-    let deadline = session.borrow().deadline;
-    if let Some(deadline) = deadline {
-        let ticks = std::cell::Cell::new(0u32);
-        engine.on_progress(move |_| {
-            ticks.set(ticks.get().wrapping_add(1));
-            if ticks.get() % 4096 == 0 && std::time::Instant::now() > deadline {
-                Some(rhai::Dynamic::from("timeout"))
-            } else {
-                None
-            }
-        });
-    }
+        .on_print(move |s| emit(&print_to, s))
+        .on_debug(move |s, _, pos| emit(&debug_to, &format!("[debug {pos}] {s}")));
+    // The session's timeout, checked every 4096 operations (a clock read is
+    // not free).
+    let ticks = std::cell::Cell::new(0u32);
+    let progress = session.clone();
+    engine.on_progress(move |_| {
+        ticks.set(ticks.get().wrapping_add(1));
+        if ticks.get() % 4096 != 0 {
+            return None;
+        }
+        let deadline = progress.try_borrow().ok().and_then(|s| s.deadline);
+        deadline.filter(|d| std::time::Instant::now() > *d).map(|_| rhai::Dynamic::from("timeout"))
+    });
     engine
         .register_fn("assert", |ok: bool| -> convert::Fallible<()> {
             if ok {
@@ -466,21 +474,36 @@ pub struct Outcome {
     pub trial_sets: Vec<String>,
 }
 
+thread_local! {
+    /// One engine per thread, reused by every [`run`] on it with its session
+    /// reset: registering the primitives is most of a short script's cost.
+    static CACHED: RefCell<Option<(Engine, Session)>> = const { RefCell::new(None) };
+}
+
 /// Runs a script. Deterministic: the same source and configuration give
 /// bit-identical runs.
 pub fn run(source: &str, config: &RunConfig) -> Outcome {
-    let session = new_session(config.seed);
-    session.borrow_mut().robot_override = config.robot.clone();
-    session.borrow_mut().search_dir = config.search_dir.clone();
-    session.borrow_mut().deadline = config.timeout.map(|t| std::time::Instant::now() + t);
-    session.borrow_mut().strict = config.strict;
-    let output: Output = config.quiet.then(|| Rc::new(RefCell::new(String::new())));
+    let (mut engine, session) = CACHED.with(|c| c.borrow_mut().take()).unwrap_or_else(|| {
+        let session = new_session(0);
+        (engine(&session, Limits::default()), session)
+    });
+    // A fresh session: nothing of an earlier run survives.
+    *session.borrow_mut() = SessionState {
+        robot_override: config.robot.clone(),
+        search_dir: config.search_dir.clone(),
+        deadline: config.timeout.map(|t| std::time::Instant::now() + t),
+        strict: config.strict,
+        output: config.quiet.then(String::new),
+        ..fresh_state(config.seed)
+    };
+    engine.set_max_operations(config.limits.max_operations);
+    // `import "lib/x"` from the script's folder, whatever the working
+    // directory; a fresh resolver, so no module is cached across runs.
+    match &config.search_dir {
+        Some(dir) => engine.set_module_resolver(rhai::module_resolvers::FileModuleResolver::new_with_path(dir)),
+        None => engine.set_module_resolver(rhai::module_resolvers::FileModuleResolver::new()),
+    };
     let error = {
-        let mut engine = engine_with_output(&session, config.limits, output.clone());
-        if let Some(dir) = &config.search_dir {
-            // `import "lib/x"` from the script's folder, whatever the working directory.
-            engine.set_module_resolver(rhai::module_resolvers::FileModuleResolver::new_with_path(dir));
-        }
         let mut scope = rhai::Scope::new();
         let params: rhai::Map = config.params.iter().map(|(k, v)| (k.as_str().into(), param_value(v))).collect();
         scope.push_constant("params", params);
@@ -494,8 +517,9 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
     };
     let runs = std::mem::take(&mut session.borrow_mut().runs);
     let events = std::mem::take(&mut session.borrow_mut().events);
-    let output = output.map(|o| o.borrow().clone()).unwrap_or_default();
+    let output = session.borrow_mut().output.take().unwrap_or_default();
     let trial_sets = std::mem::take(&mut session.borrow_mut().trial_sets);
+    CACHED.with(|c| *c.borrow_mut() = Some((engine, session)));
     Outcome { runs, events, error, output, trial_sets }
 }
 
