@@ -243,6 +243,16 @@ fn status_name(s: SolverStatus) -> &'static str {
     }
 }
 
+/// An unbounded side of the box (a continuous joint, a URDF without a
+/// velocity limit) as a bound no rate reaches: the interior-point solver
+/// takes no infinities.
+fn finite_bound(b: f64) -> f64 {
+    b.min(UNBOUNDED)
+}
+
+/// A joint rate no arm reaches (rad/s or m/s).
+const UNBOUNDED: f64 = 1e6;
+
 /// Runs clarabel and copies the first `qd.len()` unknowns into `qd`,
 /// clamped onto the box (interior-point solutions sit a hair inside it).
 fn solve_into(s: &mut DefaultSolver<f64>, lo: &[f64], hi: &[f64], qd: &mut [f64]) -> Result<u32, ResolveError> {
@@ -522,8 +532,8 @@ impl Resolver {
         self.q_values.clear();
         self.q_values.extend((0..n).map(|i| -2.0 * jacobian.column(i).dot(twist)));
         self.b_values.clear();
-        self.b_values.extend_from_slice(&self.hi);
-        self.b_values.extend(self.lo.iter().map(|l| -l));
+        self.b_values.extend(self.hi.iter().map(|h| finite_bound(*h)));
+        self.b_values.extend(self.lo.iter().map(|l| finite_bound(-l)));
         self.b_values.extend((0..k).map(|r| rows.bound(r)));
         // A = [I; -I; rows] ((2n + k) x n).
         let a_entry = |r: usize, c: usize| {
@@ -610,8 +620,8 @@ impl Resolver {
         }
         self.b_values.clear();
         self.b_values.extend_from_slice(&[0.0; 6]);
-        self.b_values.extend_from_slice(&self.hi);
-        self.b_values.extend(self.lo.iter().map(|l| -l));
+        self.b_values.extend(self.hi.iter().map(|h| finite_bound(*h)));
+        self.b_values.extend(self.lo.iter().map(|l| finite_bound(-l)));
         self.b_values.extend_from_slice(&[1.0, 0.0]);
         self.b_values.extend((0..k).map(|r| rows.bound(r)));
         if self.direction.is_none() {
@@ -816,6 +826,37 @@ mod tests {
             }
         }
         assert!(bound_cases > 100, "only {bound_cases} cases bound a limit");
+    }
+
+    /// Joints without limits (continuous, no velocity limit) give infinite
+    /// box sides: both paths solve, and the extra-row path reports an
+    /// infeasible problem (a damper row no rate within the limits meets)
+    /// as its status, not a panic nor a clamp that breaks the row.
+    #[test]
+    fn infinite_bounds_solve_and_infeasible_rows_report_their_status() {
+        let arm = panda();
+        let n = 7;
+        let j = arm.jacobian(&HOME).unwrap();
+        let twist = Vector6::new(0.2, -0.1, 0.1, 0.3, -0.2, 0.1);
+        let inf = vec![f64::INFINITY; n];
+        let neg = vec![f64::NEG_INFINITY; n];
+        let mut qd = vec![0.0; n];
+        let mut r = Resolver::new(n, ResolveSettings::default()).unwrap();
+        assert_eq!(r.solve(&j, &twist, &HOME, &neg, &inf, &inf, 0.1, &mut qd).unwrap(), ResolveStatus::Unconstrained);
+        // A row (sum of rates <= -10) with finite limits elsewhere: feasible
+        // only through the unbounded joints, and solved.
+        let mut rows = LinearRows::new(1, n);
+        rows.a.row_mut(0).fill(1.0);
+        rows.b[0] = -10.0;
+        rows.active = 1;
+        let st = r.solve_with_rows(&j, &twist, &HOME, &neg, &inf, &inf, 0.1, &rows, &mut qd).unwrap();
+        assert!(matches!(st, ResolveStatus::Constrained { .. }), "{st:?}");
+        assert!(qd.iter().sum::<f64>() <= -10.0 + 1e-6, "{qd:?}");
+        // The same row under 0.5 rad/s limits: infeasible, with its status.
+        let v = vec![0.5; n];
+        let e = r.solve_with_rows(&j, &twist, &HOME, arm.lower_limits(), arm.upper_limits(), &v, 0.1, &rows, &mut qd);
+        assert!(matches!(e, Err(ResolveError::Infeasible { .. })), "{e:?}");
+        assert!(e.unwrap_err().to_string().contains("infeasible"));
     }
 
     #[test]

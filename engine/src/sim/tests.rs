@@ -673,6 +673,51 @@ mod arm {
         assert!(world.delivered(0).visibility.iter().all(|v| !v.is_visible()));
     }
 
+    /// A continuous joint servoes through more than a full turn: the UR5e's
+    /// wrist 3 starts at 6.0 rad and the grasp needs it at 6.8. As a
+    /// revolute joint (limits +-2 pi) it cannot get there; as a continuous
+    /// one (infinite position bounds in the QP) the run converges past 2 pi.
+    #[test]
+    fn a_continuous_joint_turns_past_a_full_turn() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots");
+        let text = std::fs::read_to_string(dir.join("ur5e.urdf")).unwrap();
+        let continuous = text.replace(
+            r#"<joint name="wrist_3_joint" type="revolute">"#,
+            r#"<joint name="wrist_3_joint" type="continuous">"#,
+        );
+        assert_ne!(text, continuous);
+        let mut q0 = UR5E_HOME;
+        q0[5] = 6.0;
+        let go = |model: Arc<RobotModel>| {
+            let arm = WorldArm::new(model.clone(), &q0, Isometry3::identity(), mount(), 0.0).unwrap();
+            let start = arm.world_T_grip();
+            let goal = start * Isometry3::rotation(Vector3::z() * 0.8);
+            let at = goal.translation.vector;
+            let camera = Camera::look_at(
+                Intrinsics::new(1000.0, 1000.0, 320.0, 240.0, 640.0, 480.0).unwrap(),
+                &(at + Vector3::new(0.9, 0.5, 0.4)).into(),
+                &at.into(),
+                &Vector3::z(),
+            )
+            .unwrap();
+            let sensor = Sensor::new(camera, PixelNoise::none());
+            let sp = Setpoint::from_goal(&sensor, &cube(), goal).unwrap();
+            let mut world = World::new(vec![sensor], Body::Arm(Box::new(arm)), cube(), vec![]).unwrap();
+            let st = ServoSettings { stall_cycles: 60, ..Default::default() };
+            go(&mut world, &model, &sp, &st)
+        };
+        let revolute = Arc::new(RobotModel::from_urdf_str(&text, "tool0").unwrap());
+        let blocked = go(revolute);
+        assert!(!blocked.converged, "a revolute wrist passed its limit");
+        assert_eq!(blocked.limit_violations, Some(0));
+        let model = Arc::new(RobotModel::from_urdf_str(&continuous, "tool0").unwrap());
+        assert_eq!(model.upper_limits()[5], f64::INFINITY);
+        let turned = go(model);
+        assert!(turned.converged, "{:?} {:?}", turned.stop_reason, turned.stop_detail);
+        let q5 = turned.joints.as_ref().unwrap()[5];
+        assert!(q5 > std::f64::consts::TAU && (q5 - 6.8).abs() < 0.01, "wrist 3 at {q5}");
+    }
+
     /// Tight velocity limits bind the QP: still converges, slower.
     #[test]
     fn binding_velocity_limits_converge_slower() {
