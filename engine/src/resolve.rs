@@ -409,11 +409,23 @@ impl Resolver {
         let mut x = std::mem::take(&mut self.rhs);
         chol.solve_mut(&mut x);
         self.normal = chol.unpack();
-        let inside = (0..n).all(|i| x[i] >= self.lo[i] && x[i] <= self.hi[i]) && rows.satisfied(&x);
-        if inside {
-            qd.copy_from_slice(x.as_slice());
-            self.rhs = x;
-            return Ok(ResolveStatus::Unconstrained);
+        if self.settings.mode == ResolveMode::PreserveDirection && self.min_norm(jacobian, twist, &mut x) {
+            // The direction mode's own optimum with nothing binding: the
+            // whole screw (a = 1) by the least-norm rates, not the damped
+            // least-squares ones.
+            let inside = (0..n).all(|i| x[i] >= self.lo[i] && x[i] <= self.hi[i]) && rows.satisfied(&x);
+            if inside {
+                qd.copy_from_slice(x.as_slice());
+                self.rhs = x;
+                return Ok(ResolveStatus::Scaled { alpha: 1.0, iterations: 0 });
+            }
+        } else {
+            let inside = (0..n).all(|i| x[i] >= self.lo[i] && x[i] <= self.hi[i]) && rows.satisfied(&x);
+            if inside && self.settings.mode == ResolveMode::LeastSquares {
+                qd.copy_from_slice(x.as_slice());
+                self.rhs = x;
+                return Ok(ResolveStatus::Unconstrained);
+            }
         }
         self.rhs = x;
         match self.settings.mode {
@@ -421,6 +433,33 @@ impl Resolver {
             ResolveMode::LeastSquares => self.solve_least_squares(jacobian, twist, rows, qd),
             ResolveMode::PreserveDirection => self.solve_direction(jacobian, twist, rows, qd),
         }
+    }
+
+    /// The direction mode's unconstrained optimum into `x`: with `J` of full
+    /// row rank, `qd = J^T (J J^T)^{-1} V` (the least-norm rates that give
+    /// the whole screw), optimal for `-a + lambda ||qd||^2` at `a = 1` when
+    /// `2 lambda ||qd||^2 <= 1`. False (x untouched) otherwise: the QP decides.
+    fn min_norm(&self, jacobian: &DMatrix<f64>, twist: &Vector6<f64>, x: &mut DVector<f64>) -> bool {
+        let n = self.n;
+        if n < 6 {
+            return false;
+        }
+        let mut jjt = nalgebra::Matrix6::<f64>::zeros();
+        for r in 0..6 {
+            for c in 0..6 {
+                jjt[(r, c)] = (0..n).map(|k| jacobian[(r, k)] * jacobian[(c, k)]).sum();
+            }
+        }
+        let Some(chol) = Cholesky::new(jjt) else { return false };
+        let y = chol.solve(twist);
+        let norm2: f64 = (0..n).map(|k| (0..6).map(|r| jacobian[(r, k)] * y[r]).sum::<f64>().powi(2)).sum();
+        if !(norm2.is_finite() && 2.0 * self.settings.damping * norm2 <= 1.0) {
+            return false;
+        }
+        for k in 0..n {
+            x[k] = (0..6).map(|r| jacobian[(r, k)] * y[r]).sum();
+        }
+        true
     }
 
     /// `min ||J qd - V||^2 + lambda ||qd||^2` over the box `lo <= qd <= hi`
@@ -730,6 +769,37 @@ mod tests {
         // The solver workspace is reused on the next cycle.
         let (qd2, _) = solve(&mut r, &arm, &HOME, &(twist * 0.9), 0.1);
         assert!(qd2.iter().zip(&qd).any(|(a, b)| (a - b).abs() > 1e-6));
+    }
+
+    /// Direction-preserving with nothing binding: the whole screw by the
+    /// least-norm rates (J qd = V exactly), which is the direction QP's own
+    /// optimum: clarabel, given the same problem, agrees.
+    #[test]
+    fn direction_mode_returns_its_own_optimum_when_nothing_binds() {
+        let arm = panda();
+        let settings = ResolveSettings { mode: ResolveMode::PreserveDirection, ..Default::default() };
+        let mut r = Resolver::new(7, settings).unwrap();
+        let twist = Vector6::new(0.02, -0.01, 0.03, 0.05, -0.02, 0.04);
+        let (qd, st) = solve(&mut r, &arm, &HOME, &twist, 0.1);
+        assert_eq!(st, ResolveStatus::Scaled { alpha: 1.0, iterations: 0 });
+        let j = arm.jacobian(&HOME).unwrap();
+        let achieved = &j * DVector::from_column_slice(&qd);
+        assert!(
+            (achieved - DVector::from_column_slice(twist.as_slice())).norm() < 1e-12,
+            "the screw is not met exactly"
+        );
+        // clarabel on the same problem (a slack row forces the QP path).
+        let mut rows = LinearRows::new(1, 7);
+        rows.b[0] = 1.0;
+        rows.active = 1;
+        let (lo, hi, v) = (arm.lower_limits(), arm.upper_limits(), arm.velocity_limits());
+        let mut reference = vec![0.0; 7];
+        let st = r.solve_with_rows(&j, &twist, &HOME, lo, hi, v, 0.1, &rows, &mut reference).unwrap();
+        let ResolveStatus::Scaled { alpha, .. } = st else { panic!("{st:?}") };
+        assert!((alpha - 1.0).abs() < 1e-6, "alpha {alpha}");
+        for i in 0..7 {
+            assert!((qd[i] - reference[i]).abs() < 1e-5, "joint {i}: {} vs {}", qd[i], reference[i]);
+        }
     }
 
     /// Direction-preserving: J qd = a V with a < 1 when a bound binds.

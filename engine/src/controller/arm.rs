@@ -156,7 +156,9 @@ impl ArmResolver {
             None => self.resolver.solve(&self.data.jacobian, &twist, q, lo, hi, v, dt, &mut self.qd),
         }
         .map_err(|e| fail(format!("{e}{}", self.limits_detail(q))))?;
-        if !matches!(status, ResolveStatus::Unconstrained) {
+        // A direction-mode cycle resolved without the QP (the whole screw,
+        // nothing binding) is not a bound cycle.
+        if !matches!(status, ResolveStatus::Unconstrained | ResolveStatus::Scaled { iterations: 0, .. }) {
             self.bound_cycles += 1;
         }
         match status {
