@@ -327,8 +327,35 @@ fn load_mesh_hull(link: &str, path: &Path, scale: &Vector3<f64>) -> Result<Conve
     for p in &mut points {
         p.coords.component_mul_assign(scale);
     }
+    if let Some(why) = flat(&points) {
+        return Err(degenerate(why));
+    }
     ConvexPolyhedron::from_convex_hull(&points)
         .ok_or_else(|| degenerate(format!("the convex hull of its {} vertices has no volume", points.len())))
+}
+
+/// Why `points` span no volume (coincident, collinear or coplanar, to 1e-9
+/// of their size), if they do not: parry's hull is not asked to find out.
+fn flat(points: &[Point3<f64>]) -> Option<String> {
+    let p0 = points[0];
+    let far = |f: &dyn Fn(&Point3<f64>) -> f64| points.iter().copied().max_by(|a, b| f(a).total_cmp(&f(b)));
+    let p1 = far(&|p| (p - p0).norm())?;
+    let size = (p1 - p0).norm();
+    if !(size > 0.0) {
+        return Some("all vertices coincide".into());
+    }
+    let axis = (p1 - p0) / size;
+    let off_line = |p: &Point3<f64>| (p - p0).cross(&axis).norm();
+    let p2 = far(&off_line)?;
+    if !(off_line(&p2) > 1e-9 * size) {
+        return Some("the vertices are collinear: no volume".into());
+    }
+    let normal = (p1 - p0).cross(&(p2 - p0)).normalize();
+    let off_plane = points.iter().map(|p| (p - p0).dot(&normal).abs()).fold(0.0, f64::max);
+    if !(off_plane > 1e-9 * size) {
+        return Some("the vertices are coplanar: no volume".into());
+    }
+    None
 }
 
 /// A scene obstacle's geometry, centred on its frame's origin.
