@@ -808,7 +808,7 @@ pub fn point_jacobian(
     }
     jac.fill(0.0);
     for (i, joint) in robot.joints().iter().enumerate().take(chain_link) {
-        let ChainJoint { kind, axis, q_index: Some(k), .. } = joint else { continue };
+        let ChainJoint { kind, axis, q_index: Some(k), scale, .. } = joint else { continue };
         let base_T_child = &kin.base_T_link[i + 1];
         let z = base_T_child.rotation * axis.into_inner();
         let col = match kind {
@@ -816,7 +816,8 @@ pub fn point_jacobian(
             JointKind::Prismatic => z,
             JointKind::Fixed => continue,
         };
-        jac.column_mut(*k).copy_from(&col);
+        let mut column = jac.column_mut(*k);
+        column += col * *scale;
     }
     Ok(())
 }

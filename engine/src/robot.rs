@@ -63,7 +63,7 @@ pub enum RobotError {
     UnknownLink { name: String, known: Vec<String> },
     #[error("joint '{joint}' on the chain to '{tip}' is {kind}, which is not supported (only revolute, continuous, prismatic and fixed)")]
     UnsupportedJoint { joint: String, kind: &'static str, tip: String },
-    #[error("joint '{joint}' on the chain to '{tip}' mimics joint '{mimics}'; mimic joints on the kinematic chain are not supported")]
+    #[error("joint '{joint}' on the chain to '{tip}' mimics joint '{mimics}', which is not an actuated, non-mimic joint of that chain")]
     MimicOnChain { joint: String, mimics: String, tip: String },
     #[error("joint '{joint}': {why}")]
     InvalidJoint { joint: String, why: String },
@@ -110,8 +110,13 @@ pub struct ChainJoint {
     pub parent_T_joint: Isometry3<f64>,
     /// The unit `<axis>`, in the joint frame (meaningless for fixed joints).
     pub axis: Unit<Vector3<f64>>,
-    /// Index of this joint's variable in `q`, `None` for fixed joints.
+    /// Index of this joint's variable in `q`, `None` for fixed joints. A
+    /// mimic joint reads its leader's.
     pub q_index: Option<usize>,
+    /// The joint's value is `scale q[q_index] + offset`: 1 and 0 but for a
+    /// URDF `<mimic multiplier offset>` follower.
+    pub scale: f64,
+    pub offset: f64,
 }
 
 impl ChainJoint {
@@ -279,8 +284,34 @@ impl RobotModel {
         for &ji in &chain {
             model.push_joint(&robot.joints[ji], tip)?;
         }
+        model.resolve_mimics(&robot, &chain, tip)?;
         model.geometry = link_geometry(&robot, &model.links, dir, &mut model.warnings);
         Ok(model)
+    }
+
+    /// Points every mimic follower on the chain at its leader's variable: the
+    /// leader must be an actuated, non-mimic joint of the same chain.
+    fn resolve_mimics(&mut self, robot: &urdf_rs::Robot, chain: &[usize], tip: &str) -> Result<(), RobotError> {
+        for (i, &ji) in chain.iter().enumerate() {
+            let j = &robot.joints[ji];
+            let Some(m) = j.mimic.as_ref().filter(|_| self.joints[i].kind.is_actuated()) else { continue };
+            let leader = self
+                .joints
+                .iter()
+                .zip(chain)
+                .find(|(c, &lj)| c.name == m.joint && c.q_index.is_some() && robot.joints[lj].mimic.is_none());
+            match leader {
+                Some((c, _)) => self.joints[i].q_index = c.q_index,
+                None => {
+                    return Err(RobotError::MimicOnChain {
+                        joint: j.name.clone(),
+                        mimics: m.joint.clone(),
+                        tip: tip.to_string(),
+                    })
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Appends URDF joint `j` (and its child link) to the chain: its kind
@@ -297,13 +328,6 @@ impl RobotModel {
             urdf_rs::JointType::Planar => return Err(unsupported("planar")),
             urdf_rs::JointType::Spherical => return Err(unsupported("spherical")),
         };
-        if let (Some(m), true) = (&j.mimic, kind.is_actuated()) {
-            return Err(RobotError::MimicOnChain {
-                joint: j.name.clone(),
-                mimics: m.joint.clone(),
-                tip: tip.to_string(),
-            });
-        }
         let invalid = |why: String| RobotError::InvalidJoint { joint: j.name.clone(), why };
         let parent_T_joint =
             pose_from_urdf(&j.origin).ok_or_else(|| invalid("non-finite <origin> xyz or rpy".to_string()))?;
@@ -316,8 +340,20 @@ impl RobotModel {
         } else {
             Vector3::x_axis()
         };
-        let q_index = if kind.is_actuated() { Some(self.push_limits(j, kind)?) } else { None };
-        self.joints.push(ChainJoint { name: j.name.clone(), kind, parent_T_joint, axis, q_index });
+        let mimic = j.mimic.as_ref().filter(|_| kind.is_actuated());
+        let (q_index, scale, offset) = match mimic {
+            // A follower: its leader's variable, resolved once the chain is whole.
+            Some(m) => {
+                let (scale, offset) = (m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0));
+                if !(scale.is_finite() && offset.is_finite()) {
+                    return Err(invalid(format!("mimic multiplier {scale} or offset {offset} is not finite")));
+                }
+                (None, scale, offset)
+            }
+            None if kind.is_actuated() => (Some(self.push_limits(j, kind)?), 1.0, 0.0),
+            None => (None, 1.0, 0.0),
+        };
+        self.joints.push(ChainJoint { name: j.name.clone(), kind, parent_T_joint, axis, q_index, scale, offset });
         self.links.push(j.child.link.clone());
         Ok(())
     }
@@ -658,7 +694,7 @@ pub fn forward_kinematics(model: &RobotModel, data: &mut KinematicsData, q: &[f6
     data.q.copy_from_slice(q);
     data.base_T_link[0] = Isometry3::identity();
     for (i, joint) in model.joints.iter().enumerate() {
-        let qi = joint.q_index.map_or(0.0, |k| q[k]);
+        let qi = joint.q_index.map_or(0.0, |k| joint.scale * q[k] + joint.offset);
         data.base_T_link[i + 1] = data.base_T_link[i] * joint.parent_T_child(qi);
     }
     data.base_T_tip = data.base_T_link[model.joints.len()];
@@ -677,6 +713,9 @@ pub fn tip_jacobian(model: &RobotModel, data: &mut KinematicsData) -> Result<(),
         return Err(RobotError::NotComputed { what: "tip_jacobian", prerequisite: "forward_kinematics" });
     }
     let p_tip = data.base_T_tip.translation.vector;
+    // Columns accumulate: a mimic follower adds its scaled column to its
+    // leader's (d q_follower / d q_leader = scale).
+    data.jacobian.fill(0.0);
     for (i, joint) in model.joints.iter().enumerate() {
         let Some(k) = joint.q_index else { continue };
         // The child frame's origin and the axis are invariant under the
@@ -689,9 +728,10 @@ pub fn tip_jacobian(model: &RobotModel, data: &mut KinematicsData) -> Result<(),
                 Vector6::new(v.x, v.y, v.z, z.x, z.y, z.z)
             }
             JointKind::Prismatic => Vector6::new(z.x, z.y, z.z, 0.0, 0.0, 0.0),
-            JointKind::Fixed => unreachable!("fixed joints have no q index"),
+            JointKind::Fixed => continue,
         };
-        data.jacobian.column_mut(k).copy_from(&col);
+        let mut column = data.jacobian.column_mut(k);
+        column += col * joint.scale;
     }
     Ok(())
 }
@@ -1194,6 +1234,54 @@ mod tests {
         assert!(msg.contains("flange") && msg.contains("base, l1, tip"), "{msg}");
     }
 
+    /// A mimic follower (`q_m = -0.5 q_1 + 0.1`, revolute about a tilted
+    /// axis) moves with its leader: FK matches the chain written out, and
+    /// the Jacobian (the follower's column folded into its leader's, times
+    /// the multiplier) matches central differences of FK.
+    #[test]
+    fn mimic_joints_follow_their_leader_and_their_jacobian_is_exact() {
+        let xml = two_link(
+            r#"<link name="t2"/>
+            <joint name="jm" type="revolute"><parent link="tip"/><child link="t2"/>
+              <origin xyz="0.1 0.05 0" rpy="0.2 0 0"/><axis xyz="0 1 1"/>
+              <limit lower="-1" upper="1" velocity="1" effort="1"/>
+              <mimic joint="j1" multiplier="-0.5" offset="0.1"/></joint>"#,
+        );
+        let arm = RobotModel::from_urdf_str(&xml, "t2").unwrap();
+        assert_eq!(arm.dof(), 2);
+        let q = [0.7, 0.2];
+        // Written out: j1 (q1), j2 (q2), jm (-0.5 q1 + 0.1).
+        let plain = two_link(
+            r#"<link name="t2"/>
+            <joint name="jm" type="revolute"><parent link="tip"/><child link="t2"/>
+              <origin xyz="0.1 0.05 0" rpy="0.2 0 0"/><axis xyz="0 1 1"/>
+              <limit lower="-1" upper="1" velocity="1" effort="1"/></joint>"#,
+        );
+        let free = RobotModel::from_urdf_str(&plain, "t2").unwrap();
+        let expected = free.fk(&[q[0], q[1], -0.5 * q[0] + 0.1]).unwrap();
+        let got = arm.fk(&q).unwrap();
+        assert!((got.to_homogeneous() - expected.to_homogeneous()).amax() < 1e-12);
+        let j = arm.jacobian(&q).unwrap();
+        let h = 1e-6;
+        for k in 0..2 {
+            let (mut qp, mut qm) = (q, q);
+            qp[k] += h;
+            qm[k] -= h;
+            let (tp, tm) = (arm.fk(&qp).unwrap(), arm.fk(&qm).unwrap());
+            let v = (tp.translation.vector - tm.translation.vector) / (2.0 * h);
+            let w = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
+            for r in 0..3 {
+                assert!((j[(r, k)] - v[r]).abs() < 1e-7, "linear row {r}, column {k}: {} vs {}", j[(r, k)], v[r]);
+                assert!(
+                    (j[(r + 3, k)] - w[r]).abs() < 1e-7,
+                    "angular row {r}, column {k}: {} vs {}",
+                    j[(r + 3, k)],
+                    w[r]
+                );
+            }
+        }
+    }
+
     #[test]
     fn unsupported_chain_joints_error_and_off_chain_ones_are_ignored() {
         let mimic = r#"<link name="t2"/>
@@ -1201,7 +1289,11 @@ mod tests {
               <axis xyz="0 0 1"/><limit lower="-1" upper="1" velocity="1" effort="1"/>
               <mimic joint="j1" multiplier="2"/></joint>"#;
         let xml = two_link(mimic);
-        assert!(matches!(RobotModel::from_urdf_str(&xml, "t2"), Err(RobotError::MimicOnChain { .. })));
+        // A follower of a chain joint is no new variable.
+        assert_eq!(RobotModel::from_urdf_str(&xml, "t2").unwrap().dof(), 2);
+        // A follower of a joint off the chain (or of nothing) is refused.
+        let orphan = two_link(&mimic.replace("joint=\"j1\"", "joint=\"elsewhere\""));
+        assert!(matches!(RobotModel::from_urdf_str(&orphan, "t2"), Err(RobotError::MimicOnChain { .. })));
         // The mimic joint is past the tip: ignored.
         assert_eq!(RobotModel::from_urdf_str(&xml, "tip").unwrap().dof(), 2);
         for (kind, name) in [("floating", "floating"), ("planar", "planar")] {
