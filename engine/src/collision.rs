@@ -859,6 +859,23 @@ impl DamperSettings {
         }
         Ok(())
     }
+
+    /// [`DamperSettings::validate`], and the discrete step: over a cycle of
+    /// `dt` the distance to the security zone shrinks at most by the factor
+    /// `1 - xi dt / (d_i - d_s)`, which must stay positive, or one cycle
+    /// could carry a link from outside the band into the security distance.
+    pub fn validate_for(&self, dt: f64) -> Result<(), CollisionError> {
+        self.validate()?;
+        let band = self.influence - self.security;
+        if !(dt.is_finite() && dt > 0.0) || self.gain * dt >= band {
+            return Err(CollisionError::InvalidSetting {
+                what: "gain",
+                value: self.gain,
+                why: "times the control period must stay below influence - security (the band a link may cross in one cycle); lower the gain or raise the rate",
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Velocity-damper rows `a qd <= b` (module doc) for every pair of the last
@@ -1130,6 +1147,19 @@ mod tests {
     /// The gripper against the object to grasp, the object as the bounding
     /// box of its model points: Panda hand box (z in [0, 0.07] of the hand
     /// frame) and a 4 cm cube sitting on the TCP (0.1034 below the hand).
+    /// The damper band must hold a whole cycle's approach.
+    #[test]
+    fn damper_settings_check_the_discrete_step() {
+        let d = DamperSettings::default(); // band 8 cm, 5 cm/s
+        assert!(d.validate_for(0.1).is_ok());
+        assert!(d.validate_for(1.0).is_ok());
+        let e = d.validate_for(2.0).unwrap_err().to_string();
+        assert!(e.contains("control period") && e.contains("raise the rate"), "{e}");
+        let fast = DamperSettings { gain: 1.0, ..d };
+        assert!(fast.validate_for(0.1).is_err() && fast.validate_for(0.01).is_ok());
+        assert!(d.validate_for(0.0).is_err());
+    }
+
     #[test]
     fn gripper_vs_object_bounding_box() {
         let robot = arm("panda.urdf", "panda_hand_tcp");

@@ -86,7 +86,7 @@ impl ArmResolver {
         forward_kinematics(&model, &mut data, q0).map_err(|e| e.to_string())?;
         let dampers = match settings.dampers {
             Some(s) if !setup.base_obstacles.is_empty() => {
-                s.validate().map_err(|e| e.to_string())?;
+                s.validate_for(settings.dt()).map_err(|e| format!("dampers: {e}"))?;
                 let cm = CollisionModel::new(&model).map_err(|e| e.to_string())?;
                 let data = CollisionData::new(&cm, setup.base_obstacles.len());
                 let capacity = cm.shapes().len() * setup.base_obstacles.len();
