@@ -39,7 +39,7 @@
 //!
 //! ## Meshes: convex hulls
 //!
-//! A URDF collision mesh (STL binary or ASCII, OBJ) is loaded, scaled by the
+//! A URDF collision mesh (STL binary or ASCII, OBJ, COLLADA `.dae` with its `<unit>`; read by mesh-loader) is loaded, scaled by the
 //! URDF `scale` (per axis, in the geometry frame) and replaced by its **convex
 //! hull** (parry `ConvexPolyhedron`). Hulls make every shape a support map, so
 //! one GJK/EPA path serves every pair: distances are well defined inside as
@@ -82,7 +82,7 @@ pub enum CollisionError {
     MissingMesh { link: String, path: PathBuf },
     #[error("link '{link}': cannot read collision mesh '{}': {why}", path.display())]
     MeshIo { link: String, path: PathBuf, why: String },
-    #[error("link '{link}': collision mesh '{}' has format '{format}'; only STL and OBJ are supported", path.display())]
+    #[error("link '{link}': collision mesh '{}' has format '{format}'; STL, OBJ and COLLADA (.dae) are supported", path.display())]
     UnsupportedMesh { link: String, path: PathBuf, format: String },
     #[error("link '{link}': collision mesh '{}' is degenerate: {why}", path.display())]
     DegenerateMesh { link: String, path: PathBuf, why: String },
@@ -193,7 +193,7 @@ impl CollisionModel {
     /// # Errors
     /// [`CollisionError::MissingMesh`] (naming the file) for a collision mesh
     /// that was not found when the URDF was loaded, the other mesh errors for
-    /// a file that cannot be read, is not STL/OBJ or has no volume, and
+    /// a file that cannot be read, is not STL, OBJ or COLLADA or has no volume, and
     /// [`CollisionError::InvalidShape`] for a negative or non-finite dimension.
     ///
     /// # Example
@@ -295,28 +295,14 @@ fn load_mesh_hull(link: &str, path: &Path, scale: &Vector3<f64>) -> Result<Conve
     }
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let mut points: Vec<Point3<f64>> = Vec::new();
-    match ext.as_str() {
-        "stl" => {
-            let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
-            let mesh = stl_io::read_stl(&mut std::io::BufReader::new(file)).map_err(|e| io(e.to_string()))?;
-            points.extend(mesh.vertices.iter().map(|v| Point3::new(v.0[0] as f64, v.0[1] as f64, v.0[2] as f64)));
-        }
-        "obj" => {
-            let (models, _materials) =
-                tobj::load_obj(path, &tobj::LoadOptions::default()).map_err(|e| io(e.to_string()))?;
-            for m in &models {
-                points.extend(
-                    m.mesh.positions.chunks_exact(3).map(|p| Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)),
-                );
-            }
-        }
-        _ => {
-            return Err(CollisionError::UnsupportedMesh {
-                link: link.to_string(),
-                path: path.to_path_buf(),
-                format: ext,
-            })
-        }
+    if !matches!(ext.as_str(), "stl" | "obj" | "dae") {
+        return Err(CollisionError::UnsupportedMesh { link: link.to_string(), path: path.to_path_buf(), format: ext });
+    }
+    // STL (binary or ASCII), Wavefront OBJ and COLLADA (its <unit> applied)
+    // through mesh-loader.
+    let scene = mesh_loader::Loader::default().load(path).map_err(|e| io(e.to_string()))?;
+    for mesh in &scene.meshes {
+        points.extend(mesh.vertices.iter().map(|v| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64)));
     }
     if let Some(p) = points.iter().find(|p| !p.coords.iter().all(|c| c.is_finite())) {
         return Err(degenerate(format!("non-finite vertex {p}")));
@@ -1258,7 +1244,23 @@ mod tests {
         let obj = "v 0 0 0\nv 0.01 0 0\nv 0 0.01 0\nv 0 0 0.01\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
         std::fs::write(dir.join("tet.obj"), obj).unwrap();
         std::fs::write(dir.join("flat.stl"), binary_stl(&[verts[0], verts[1], verts[2], verts[2]], &faces)).unwrap();
-        std::fs::write(dir.join("tet.dae"), "<COLLADA/>").unwrap();
+        // COLLADA in centimetres: its <unit> scales the vertices to metres.
+        let dae = r##"<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit meter="0.01" name="centimeter"/><up_axis>Z_UP</up_axis></asset>
+  <library_geometries><geometry id="tet" name="tet"><mesh>
+    <source id="tet-pos"><float_array id="tet-pos-array" count="12">0 0 0 1 0 0 0 1 0 0 0 1</float_array>
+      <technique_common><accessor source="#tet-pos-array" count="4" stride="3">
+        <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/></accessor></technique_common></source>
+    <vertices id="tet-vtx"><input semantic="POSITION" source="#tet-pos"/></vertices>
+    <triangles count="4"><input semantic="VERTEX" source="#tet-vtx" offset="0"/><p>0 2 1 0 1 3 0 3 2 1 2 3</p></triangles>
+  </mesh></geometry></library_geometries>
+  <library_visual_scenes><visual_scene id="s"><node id="n"><instance_geometry url="#tet"/></node></visual_scene></library_visual_scenes>
+  <scene><instance_visual_scene url="#s"/></scene>
+</COLLADA>"##;
+        std::fs::write(dir.join("tet.dae"), dae).unwrap();
+        std::fs::write(dir.join("empty.dae"), "<COLLADA/>").unwrap();
+        std::fs::write(dir.join("tet.ply"), "ply\n").unwrap();
         let load = |file: &str| {
             let l1 = collision(&format!(r#"<mesh filename="{file}" scale="2 3 4"/>"#), r#"xyz="0 0 0""#);
             let path = dir.join("toy.urdf");
@@ -1267,10 +1269,12 @@ mod tests {
             CollisionModel::new(&robot).map(|m| (robot, m))
         };
         let results: Vec<_> =
-            ["tet.stl", "tet_ascii.STL", "tet.obj", "flat.stl", "tet.dae", "gone.stl"].map(load).into();
+            ["tet.stl", "tet_ascii.STL", "tet.obj", "tet.dae", "flat.stl", "tet.ply", "gone.stl", "empty.dae"]
+                .map(load)
+                .into();
         std::fs::remove_dir_all(&dir).ok();
         let expected = [[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.03, 0.0], [0.0, 0.0, 0.04]];
-        for r in &results[..3] {
+        for r in &results[..4] {
             let (robot, model) = r.as_ref().unwrap();
             let ConvexShape::Hull(hull) = &model.shapes()[0].shape else { panic!("not a hull") };
             let mut got: Vec<[f64; 3]> = hull.points().iter().map(|p| [p.x, p.y, p.z]).collect();
@@ -1286,9 +1290,11 @@ mod tests {
                 query(robot, model, &[0.0], &Isometry3::identity(), &[sphere("b", at(0.0, 0.0, 0.1), 0.01)]);
             assert!((pairs[0].distance - 0.05).abs() < 1e-6, "{}", pairs[0].distance);
         }
-        assert!(matches!(&results[3], Err(CollisionError::DegenerateMesh { path, .. }) if path.ends_with("flat.stl")));
-        assert!(matches!(&results[4], Err(CollisionError::UnsupportedMesh { format, .. }) if format == "dae"));
-        assert!(matches!(&results[5], Err(CollisionError::MissingMesh { path, .. }) if path.ends_with("gone.stl")));
+        assert!(matches!(&results[4], Err(CollisionError::DegenerateMesh { path, .. }) if path.ends_with("flat.stl")));
+        assert!(matches!(&results[5], Err(CollisionError::UnsupportedMesh { format, .. }) if format == "ply"));
+        assert!(matches!(&results[6], Err(CollisionError::MissingMesh { path, .. }) if path.ends_with("gone.stl")));
+        let empty = results[7].as_ref().map(|_| ()).unwrap_err().to_string();
+        assert!(empty.contains("empty.dae"), "{empty}");
     }
 
     #[test]

@@ -117,11 +117,15 @@ fn fuzz_meshes(cases: u32) {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mesh_fuzz_{cases}"));
     std::fs::create_dir_all(&dir).unwrap();
     let config = ProptestConfig { cases, failure_persistence: None, ..ProptestConfig::default() };
-    proptest!(config, |(bytes in proptest::collection::vec(any::<u8>(), 0..600), ext in 0usize..2, ascii in any::<bool>())| {
-        let name = format!("m.{}", ["stl", "obj"][ext]);
+    proptest!(config, |(bytes in proptest::collection::vec(any::<u8>(), 0..600), ext in 0usize..3, ascii in any::<bool>())| {
+        let name = format!("m.{}", ["stl", "obj", "dae"][ext]);
         let data = if ascii {
             // Mostly printable: a near-miss of a text format.
-            let mut s = if ext == 0 { b"solid x\nfacet normal 0 0 1\nouter loop\n".to_vec() } else { b"v 0 0 0\nv 1 0 0\n".to_vec() };
+            let mut s = match ext {
+                0 => b"solid x\nfacet normal 0 0 1\nouter loop\n".to_vec(),
+                1 => b"v 0 0 0\nv 1 0 0\n".to_vec(),
+                _ => b"<COLLADA><library_geometries><geometry><mesh><source><float_array count=\"9\">".to_vec(),
+            };
             s.extend(bytes.iter().map(|b| b"0123456789 .-eE\nvfacetloopvertex"[*b as usize % 32]));
             s
         } else {
