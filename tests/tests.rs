@@ -233,7 +233,9 @@ fn every_script_passes_vgrasp_test() {
 /// Issue 5: the same task script on three arms, by swapping the URDF.
 #[test]
 fn grasp_arm_runs_on_every_arm() {
-    for (urdf, dof) in [("robots/ur5e.urdf", 6), ("robots/panda.urdf", 7), ("robots/iiwa14.urdf", 7)] {
+    for (urdf, dof) in
+        [("robots/ur5e.urdf", 6), ("robots/panda.urdf", 7), ("robots/iiwa14.urdf", 7), ("robots/ur10e.urdf", 6)]
+    {
         let o = vgrasp(&["run", "scripts/grasp_arm.rhai", "--json", "--robot", urdf]);
         assert!(o.status.success(), "{urdf}: {}", stderr(&o));
         let v = json(&o);

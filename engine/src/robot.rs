@@ -986,12 +986,13 @@ mod tests {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots")
     }
 
-    /// The three arms of `robots/`: file, tip, DOF and the home configuration
+    /// The arms of `robots/`: file, tip, DOF and the home configuration
     /// documented in `robots/README.md`.
-    const ARMS: [(&str, &str, usize, &[f64]); 3] = [
+    const ARMS: [(&str, &str, usize, &[f64]); 4] = [
         ("ur5e.urdf", "tool0", 6, &[0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0]),
         ("panda.urdf", "panda_hand_tcp", 7, &[0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4]),
         ("iiwa14.urdf", "tool0", 7, &[0.0, PI / 6.0, 0.0, -FRAC_PI_2, 0.0, PI / 3.0, 0.0]),
+        ("ur10e.urdf", "tool0", 6, &[0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0]),
     ];
 
     fn load(file: &str, tip: &str) -> RobotModel {
@@ -1059,10 +1060,26 @@ mod tests {
     /// (base_link_inertia).
     #[test]
     fn ur5e_fk_matches_universal_robots_dh() {
-        let arm = load("ur5e.urdf", "tool0");
+        ur_fk_matches_dh(
+            "ur5e.urdf",
+            [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996],
+            [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0],
+        );
+    }
+
+    /// The UR10e from its own published table, the same way.
+    #[test]
+    fn ur10e_fk_matches_universal_robots_dh() {
+        ur_fk_matches_dh(
+            "ur10e.urdf",
+            [0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655],
+            [0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0],
+        );
+    }
+
+    fn ur_fk_matches_dh(file: &str, d: [f64; 6], a: [f64; 6]) {
+        let arm = load(file, "tool0");
         assert_eq!(arm.root_link(), "base_link");
-        let d = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996];
-        let a = [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0];
         let alpha = [FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, -FRAC_PI_2, 0.0];
         let base_link_T_dh_base =
             Matrix4::new(-1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
@@ -1078,10 +1095,11 @@ mod tests {
             let diff = (data.base_T_tip.to_homogeneous() - t).norm();
             assert!(diff < 1e-12, "q = {q:?}: |FK - DH| = {diff}");
         }
-        // The published zero pose: arm stretched along the DH base's -x.
+        // The published zero pose: arm stretched along the DH base's -x
+        // (base_link is turned a half turn about z from it).
         let t0 = arm.fk(&[0.0; 6]).unwrap();
-        let expected = Vector3::new(0.425 + 0.3922, 0.1333 + 0.0996, 0.1625 - 0.0997);
-        assert!((t0.translation.vector - expected).norm() < 1e-12);
+        let expected = Vector3::new(-a[1] - a[2], d[3] + d[5], d[0] - d[4]);
+        assert!((t0.translation.vector - expected).norm() < 1e-12, "{file}: {}", t0.translation.vector);
     }
 
     #[test]
