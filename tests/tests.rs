@@ -528,4 +528,14 @@ fn robot_flags_and_xacro() {
         "{}",
         stderr(&o)
     );
+    // A file xacro already expanded keeps its xmlns:xacro declaration: a URDF.
+    let text = std::fs::read_to_string("robots/ur5e.urdf").unwrap();
+    let expanded =
+        text.replace("<robot name=\"ur5e\">", "<robot name=\"ur5e\" xmlns:xacro=\"http://wiki.ros.org/xacro\">");
+    assert_ne!(text, expanded);
+    let e = script(&dir, "expanded.urdf", &expanded);
+    let s =
+        script(&dir, "expanded.rhai", &format!("let a = robot(\"{e}\", #{{ tip: \"tool0\" }}); assert(a.dof == 6);"));
+    let o = vgrasp(&["run", &s]);
+    assert!(o.status.success(), "{}", stderr(&o));
 }

@@ -224,7 +224,9 @@ impl RobotModel {
             .map_err(|e| RobotError::Io { path: path.to_path_buf(), why: e.to_string() })?;
         let xacro_name =
             path.extension().is_some_and(|e| e == "xacro") || path.to_string_lossy().ends_with(".urdf.xacro");
-        if xacro_name || xml.contains("xmlns:xacro") || xml.contains("<xacro:") {
+        // A file xacro already expanded keeps the `xmlns:xacro` declaration:
+        // only xacro elements (or the name) make it one to expand.
+        if xacro_name || xml.contains("<xacro:") {
             return Err(RobotError::Xacro { path: path.to_path_buf() });
         }
         let dir = path.parent().unwrap_or(Path::new(""));
