@@ -176,6 +176,24 @@ fn count<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
     }
 }
 
+/// Settings that must be finite and positive, and a cycle budget within
+/// [`MAX_STEPS`] (shared by the servo's and the moves' settings).
+fn check_settings(positive: &[(&'static str, f64)], max_steps: usize) -> Result<(), ControllerError> {
+    for &(name, value) in positive {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(ControllerError::InvalidSetting { name, value, why: "must be finite and > 0" });
+        }
+    }
+    if max_steps == 0 || max_steps > MAX_STEPS {
+        return Err(ControllerError::InvalidSetting {
+            name: "max_steps",
+            value: max_steps as f64,
+            why: "must be between 1 and 1000000 (a runaway guard)",
+        });
+    }
+    Ok(())
+}
+
 impl ServoSettings {
     /// Rejects non-positive or non-finite values.
     pub fn validate(&self) -> Result<(), ControllerError> {
@@ -185,19 +203,7 @@ impl ServoSettings {
             ("until_px", self.until_px),
             ("diverge_ratio", self.diverge_ratio),
         ];
-        for (name, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(ControllerError::InvalidSetting { name, value, why: "must be finite and > 0" });
-            }
-        }
-        if self.max_steps == 0 || self.max_steps > MAX_STEPS {
-            return Err(ControllerError::InvalidSetting {
-                name: "max_steps",
-                value: self.max_steps as f64,
-                why: "must be between 1 and 1000000 (a runaway guard)",
-            });
-        }
-        Ok(())
+        check_settings(&positive, self.max_steps)
     }
 
     pub fn dt(&self) -> f64 {

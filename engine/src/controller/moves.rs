@@ -15,7 +15,7 @@
 //! ```
 
 use super::arm::{ArmResolver, ArmSetup};
-use super::{ControllerError, ServoSettings, MAX_STEPS};
+use super::{ControllerError, ServoSettings};
 use crate::resolve::ResolveMode;
 use crate::robot::{forward_kinematics, KinematicsData, RobotModel};
 use crate::se3;
@@ -129,19 +129,7 @@ impl MoveSettings {
             ("until_deg", self.until_deg),
             ("until_rad", self.until_rad),
         ];
-        for (name, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(ControllerError::InvalidSetting { name, value, why: "must be finite and > 0" });
-            }
-        }
-        if self.max_steps == 0 || self.max_steps > MAX_STEPS {
-            return Err(ControllerError::InvalidSetting {
-                name: "max_steps",
-                value: self.max_steps as f64,
-                why: "must be between 1 and 1000000 (a runaway guard)",
-            });
-        }
-        Ok(())
+        super::check_settings(&positive, self.max_steps)
     }
 
     pub fn dt(&self) -> f64 {
