@@ -442,17 +442,39 @@ impl Obstacle {
     }
 }
 
+/// Every link shape's pose in the world, `world_T_base base_T_link
+/// link_T_shape`, into `out` (one per [`CollisionModel::shapes`]), from
+/// kinematics after [`forward_kinematics`](crate::robot::forward_kinematics):
+/// once per cycle, for every line of sight of that cycle. No allocation once
+/// `out` has the room.
+pub fn place_shapes(
+    model: &CollisionModel,
+    kin: &KinematicsData,
+    world_T_base: &Isometry3<f64>,
+    out: &mut Vec<Isometry3<f64>>,
+) -> Result<(), CollisionError> {
+    if kin.base_T_link.len() != model.n_links {
+        return Err(CollisionError::SizeMismatch {
+            what: "kinematics link poses",
+            got: kin.base_T_link.len(),
+            expected: model.n_links,
+        });
+    }
+    out.clear();
+    out.extend(model.shapes.iter().map(|ls| world_T_base * kin.base_T_link[ls.chain_link] * ls.link_T_shape));
+    Ok(())
+}
+
 /// What blocks the line of sight from `from` (a camera centre) to `to` (a
 /// marker), both in the world frame: the first obstacle, then the first link
-/// shape of `arm` (its collision model, kinematics after
-/// [`forward_kinematics`](crate::robot::forward_kinematics), and
-/// `world_T_base`), whose segment `from -> to`, stopped `clearance` metres
+/// shape of `arm` (its collision model and the shapes' world poses from
+/// [`place_shapes`]), whose segment `from -> to`, stopped `clearance` metres
 /// short of `to`, enters the shape (parry ray casts, solid shapes). Links
 /// with `skip(chain_link)` are ignored (the hand that carries the markers).
 ///
 /// No allocation.
 pub fn line_of_sight_blocker(
-    arm: Option<(&CollisionModel, &KinematicsData, &Isometry3<f64>)>,
+    arm: Option<(&CollisionModel, &[Isometry3<f64>])>,
     obstacles: &[Obstacle],
     from: &Point3<f64>,
     to: &Point3<f64>,
@@ -473,23 +495,22 @@ pub fn line_of_sight_blocker(
             return Ok(Some(Occluder::Obstacle(i)));
         }
     }
-    if let Some((model, kin, world_T_base)) = arm {
-        if kin.base_T_link.len() != model.n_links {
+    if let Some((model, world_T_shapes)) = arm {
+        if world_T_shapes.len() != model.shapes.len() {
             return Err(CollisionError::SizeMismatch {
-                what: "kinematics link poses",
-                got: kin.base_T_link.len(),
-                expected: model.n_links,
+                what: "link shape poses",
+                got: world_T_shapes.len(),
+                expected: model.shapes.len(),
             });
         }
-        for ls in model.shapes.iter().filter(|ls| !skip(ls.chain_link)) {
-            let world_T_shape = world_T_base * kin.base_T_link[ls.chain_link] * ls.link_T_shape;
+        for (ls, world_T_shape) in model.shapes.iter().zip(world_T_shapes).filter(|(ls, _)| !skip(ls.chain_link)) {
             // The segment misses the shape's bounding ball: no cast needed.
             let c = world_T_shape.translation.vector - from.coords;
             let along = c.dot(&ray.dir).clamp(0.0, reach);
             if (c - ray.dir * along).norm() > ls.bounding_radius {
                 continue;
             }
-            if ls.shape.ray_cast().cast_ray(&world_T_shape, &ray, reach, true).is_some() {
+            if ls.shape.ray_cast().cast_ray(world_T_shape, &ray, reach, true).is_some() {
                 return Ok(Some(Occluder::Link(ls.chain_link)));
             }
         }

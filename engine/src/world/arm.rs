@@ -8,7 +8,7 @@
 //! q      <- q + qd_act dt
 //! ```
 
-use crate::collision::{check_collisions, CollisionData, CollisionModel, Obstacle};
+use crate::collision::{check_collisions, place_shapes, CollisionData, CollisionModel, Obstacle};
 use crate::robot::{forward_kinematics, KinematicsData, RobotError, RobotModel};
 use crate::signals::{Stop, StopReason};
 use nalgebra::Isometry3;
@@ -33,6 +33,8 @@ pub struct WorldArm {
     /// collision geometry cannot be built (a missing mesh) and no obstacle
     /// needs it.
     shapes: Option<(CollisionModel, CollisionData)>,
+    /// The link shapes' world poses at the current joints (lines of sight).
+    world_T_shapes: Vec<Isometry3<f64>>,
     /// Chain links from this index on are rigidly attached to the tip.
     hand_link: usize,
     limit_violations: usize,
@@ -69,7 +71,7 @@ impl WorldArm {
             let d = CollisionData::new(&m, 0);
             (m, d)
         });
-        Ok(WorldArm {
+        let mut arm = WorldArm {
             q: q.to_vec(),
             qd: vec![0.0; model.dof()],
             lag_s,
@@ -77,10 +79,22 @@ impl WorldArm {
             world_T_base,
             tip_T_grip,
             shapes,
+            world_T_shapes: Vec::new(),
             hand_link: last_actuated + 1,
             limit_violations: 0,
             model,
-        })
+        };
+        arm.place_shapes();
+        Ok(arm)
+    }
+
+    /// The link shapes' world poses at the current kinematics.
+    fn place_shapes(&mut self) {
+        if let Some((model, _)) = &self.shapes {
+            if place_shapes(model, &self.data, &self.world_T_base, &mut self.world_T_shapes).is_err() {
+                self.world_T_shapes.clear();
+            }
+        }
     }
 
     /// Prepares contact checks against `obstacles`: errors if the link
@@ -93,6 +107,7 @@ impl WorldArm {
         let model = CollisionModel::new(&self.model).map_err(|e| e.to_string())?;
         let data = CollisionData::new(&model, obstacles.len());
         self.shapes = Some((model, data));
+        self.place_shapes();
         match self.first_contact(obstacles)? {
             Some(hit) => Err(format!("at the start, {hit}")),
             None => Ok(self),
@@ -126,10 +141,10 @@ impl WorldArm {
         self.qd.iter_mut().for_each(|x| *x = 0.0);
     }
 
-    /// The link shapes, kinematics, base pose and first hand link, for
+    /// The link shapes, their world poses and the first hand link, for
     /// lines of sight.
-    pub(super) fn sight_model(&self) -> Option<(&CollisionModel, &KinematicsData, &Isometry3<f64>, usize)> {
-        self.shapes.as_ref().map(|(m, _)| (m, &self.data, &self.world_T_base, self.hand_link))
+    pub(super) fn sight_model(&self) -> Option<(&CollisionModel, &[Isometry3<f64>], usize)> {
+        self.shapes.as_ref().map(|(m, _)| (m, self.world_T_shapes.as_slice(), self.hand_link))
     }
 
     fn violates(&self) -> bool {
@@ -175,6 +190,7 @@ impl WorldArm {
             self.limit_violations += 1;
         }
         forward_kinematics(&self.model, &mut self.data, &self.q).map_err(|e| fail(e.to_string()))?;
+        self.place_shapes();
         match self.first_contact(obstacles) {
             Ok(None) => Ok(()),
             Ok(Some(hit)) => Err(Stop::new(StopReason::Collision, hit)),

@@ -293,7 +293,7 @@ impl World {
         // The arm's link shapes (those from `skip_from` on carry the markers).
         let (shapes, skip_from) = match &self.body {
             Body::Arm(a) => match a.sight_model() {
-                Some((model, kin, base, hand)) => (Some((model, kin, base)), hand),
+                Some((model, poses, hand)) => (Some((model, poses)), hand),
                 None => (None, usize::MAX),
             },
             Body::Free(_) => (None, usize::MAX),
