@@ -67,6 +67,18 @@ pub fn numbers(a: &Array, what: &str) -> Fallible<Vec<f64>> {
     a.iter().enumerate().map(|(i, x)| finite(x, &format!("{what}[{i}]"))).collect()
 }
 
+/// Every element of `list` as a `T` (script type `type_name`), or an error
+/// naming the first that is not: "`what`: `key`[i] is a string, not an obstacle".
+pub fn typed_list<T: Clone + 'static>(list: Array, what: &str, key: &str, type_name: &str) -> Fallible<Vec<T>> {
+    list.into_iter()
+        .enumerate()
+        .map(|(i, o)| {
+            let name = o.type_name();
+            o.try_cast::<T>().ok_or_else(|| error(format!("{what}: {key}[{i}] is a {name}, not {type_name}")))
+        })
+        .collect()
+}
+
 /// An array of floats as a Rhai array.
 pub fn float_array(xs: impl IntoIterator<Item = f64>) -> Array {
     xs.into_iter().map(Dynamic::from_float).collect()

@@ -209,12 +209,6 @@ impl Default for Limits {
     }
 }
 
-/// A sandboxed Rhai engine with every vgrasp primitive registered.
-/// `print` goes to stderr so that `--json` output on stdout stays clean.
-pub fn engine(session: &Session, limits: Limits) -> Engine {
-    engine_with_output(session, limits)
-}
-
 thread_local! {
     /// Rhai's standard library, built once per thread and shared by every
     /// engine (building it is most of an engine's set-up cost).
@@ -236,9 +230,10 @@ fn emit(session: &Session, line: &str) {
     }
 }
 
-/// The engine; `print` and `debug` lines go where the session's `output`
-/// says (kept, or stderr).
-fn engine_with_output(session: &Session, limits: Limits) -> Engine {
+/// A sandboxed Rhai engine with every vgrasp primitive registered. `print`
+/// and `debug` lines go where the session's `output` says: kept, or stderr
+/// (so that `--json` output on stdout stays clean).
+pub fn engine(session: &Session, limits: Limits) -> Engine {
     let mut engine = Engine::new_raw();
     engine.register_global_module(STANDARD.with(|m| m.clone()));
     engine.set_module_resolver(rhai::module_resolvers::FileModuleResolver::new());

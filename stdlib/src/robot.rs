@@ -360,14 +360,7 @@ fn objects_arg(v: Dynamic) -> Fallible<Vec<Object>> {
     let list = v
         .try_cast::<Array>()
         .ok_or_else(|| error(format!("close_gripper: expected an object or an array of objects, got {name}")))?;
-    list.into_iter()
-        .enumerate()
-        .map(|(i, o)| {
-            let name = o.type_name();
-            o.try_cast::<Object>()
-                .ok_or_else(|| error(format!("close_gripper: objects[{i}] is a {name}, not an object")))
-        })
-        .collect()
+    crate::convert::typed_list(list, "close_gripper", "objects", "an object")
 }
 
 pub fn register(engine: &mut Engine, session: &Session) {

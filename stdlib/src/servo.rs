@@ -88,14 +88,7 @@ pub(crate) fn split_obstacles(m: &Map, what: &str) -> Fallible<(Map, Vec<Obstacl
             let list = list
                 .try_cast::<Array>()
                 .ok_or_else(|| error(format!("{what}: obstacles must be an array of obstacles")))?;
-            list.into_iter()
-                .enumerate()
-                .map(|(i, o)| {
-                    let name = o.type_name();
-                    o.try_cast::<Obstacle>()
-                        .ok_or_else(|| error(format!("{what}: obstacles[{i}] is a {name}, not an obstacle")))
-                })
-                .collect::<Fallible<Vec<_>>>()?
+            crate::convert::typed_list::<Obstacle>(list, what, "obstacles", "an obstacle")?
         }
     };
     Ok((rest, obstacles))
