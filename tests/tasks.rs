@@ -12,9 +12,14 @@ fn labels(v: &serde_json::Value) -> Vec<String> {
 /// tolerance (its assertion), joints and traces in the JSON.
 #[test]
 fn pick_and_place_runs_on_every_arm() {
-    for (robot, dof) in
-        [(None, 7), (Some("robots/ur5e.urdf"), 6), (Some("robots/iiwa14.urdf"), 7), (Some("robots/ur10e.urdf"), 6)]
-    {
+    for (robot, dof) in [
+        (None, 7),
+        (Some("robots/ur5e.urdf"), 6),
+        (Some("robots/iiwa14.urdf"), 7),
+        (Some("robots/ur10e.urdf"), 6),
+        (Some("robots/gen3.urdf"), 7),
+        (Some("robots/xarm7.urdf"), 7),
+    ] {
         let mut args = vec!["run", "scripts/pick_and_place.rhai", "--json", "--seed", "3"];
         if let Some(r) = robot {
             args.extend(["--robot", r]);

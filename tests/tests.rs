@@ -233,9 +233,15 @@ fn every_script_passes_vgrasp_test() {
 /// Issue 5: the same task script on three arms, by swapping the URDF.
 #[test]
 fn grasp_arm_runs_on_every_arm() {
-    for (urdf, dof) in
-        [("robots/ur5e.urdf", 6), ("robots/panda.urdf", 7), ("robots/iiwa14.urdf", 7), ("robots/ur10e.urdf", 6)]
-    {
+    let arms = [
+        ("robots/ur5e.urdf", 6),
+        ("robots/panda.urdf", 7),
+        ("robots/iiwa14.urdf", 7),
+        ("robots/ur10e.urdf", 6),
+        ("robots/gen3.urdf", 7),
+        ("robots/xarm7.urdf", 7),
+    ];
+    for (urdf, dof) in arms {
         let o = vgrasp(&["run", "scripts/grasp_arm.rhai", "--json", "--robot", urdf]);
         assert!(o.status.success(), "{urdf}: {}", stderr(&o));
         let v = json(&o);
@@ -244,6 +250,16 @@ fn grasp_arm_runs_on_every_arm() {
             assert!(run["final_error_px"].as_f64().unwrap() < 0.5);
             assert_eq!(run["limit_violations"], 0, "{urdf}");
             assert_eq!(run["joints"].as_array().unwrap().len(), dof, "{urdf}");
+        }
+    }
+    // Every arm in robots/ is in this list and in scripts/every_arm.rhai.
+    let every_arm = std::fs::read_to_string("scripts/every_arm.rhai").unwrap();
+    for entry in std::fs::read_dir("robots").unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "urdf") {
+            let name = path.file_stem().unwrap().to_str().unwrap().to_string();
+            assert!(arms.iter().any(|(u, _)| *u == format!("robots/{name}.urdf")), "{name} is not tested here");
+            assert!(every_arm.contains(&format!("\"{name}\"")), "{name} is missing from scripts/every_arm.rhai");
         }
     }
     let o = vgrasp(&["run", "scripts/grasp_arm.rhai", "--robot", "robots/nope.urdf"]);

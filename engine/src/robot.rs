@@ -540,23 +540,24 @@ impl RobotModel {
         Ok(ev.get(n.saturating_sub(1)).copied().unwrap_or(0.0).max(0.0).sqrt())
     }
 
-    /// A home for an arm whose description gives none: the middle of each
-    /// joint's limits (0 where a joint is unbounded), moved off
-    /// singularities. While the Jacobian's smallest singular value
-    /// ([`Self::manipulability`]) is below [`HOME_MIN_SINGULAR_VALUE`], the
-    /// joints climb its gradient (central differences) by steps of 0.05 rad,
-    /// kept 0.1 rad inside the limits, for at most 200 steps. Not a task
-    /// planner: a home chosen for the scene (sidecar, `--home`) is better.
+    /// A home for an arm whose description gives none: from the middle of
+    /// each joint's limits (0 where a joint is unbounded), the joints climb
+    /// the gradient (central differences) of the Jacobian's smallest
+    /// singular value ([`Self::manipulability`]) to a local maximum: steps
+    /// of 0.05 rad, halved whenever one does not raise it, until a step is
+    /// under 1e-3 rad (at most 400 steps), every joint kept 10 % of its
+    /// range inside its limits. Stopping at the first non-singular point
+    /// left a UR10 stretched at the edge of its workspace; the most
+    /// dexterous nearby point bends the elbow. Not a task planner: a home
+    /// chosen for the scene (sidecar, `--home`) is better.
     pub fn default_home(&self) -> Result<Vec<f64>, RobotError> {
         let n = self.dof();
         let (lo, hi) = (&self.lower, &self.upper);
+        // Keep 10 % of the range inside each limit (as the homes of
+        // robots/ do); unbounded sides stay unbounded.
         let inside = |i: usize, x: f64| {
-            let (a, b) = (lo[i] + 0.1, hi[i] - 0.1);
-            if a <= b {
-                x.clamp(a, b)
-            } else {
-                0.5 * (lo[i] + hi[i])
-            }
+            let margin = if (hi[i] - lo[i]).is_finite() { 0.1 * (hi[i] - lo[i]) } else { 0.0 };
+            x.clamp(lo[i] + margin, hi[i] - margin)
         };
         let mut q: Vec<f64> =
             (0..n).map(|i| if lo[i].is_finite() && hi[i].is_finite() { 0.5 * (lo[i] + hi[i]) } else { 0.0 }).collect();
@@ -566,8 +567,9 @@ impl RobotModel {
             *x = inside(i, *x + 1e-3 * (i as f64 + 1.0));
         }
         let mut sigma = self.manipulability(&q)?;
-        for _ in 0..200 {
-            if sigma >= HOME_MIN_SINGULAR_VALUE {
+        let mut step = HOME_STEP_RAD;
+        for _ in 0..HOME_MAX_STEPS {
+            if step < HOME_MIN_STEP_RAD {
                 break;
             }
             let h = 1e-4;
@@ -583,10 +585,13 @@ impl RobotModel {
             if !(norm > 0.0) {
                 break;
             }
-            for i in 0..n {
-                q[i] = inside(i, q[i] + 0.05 * grad[i] / norm);
+            let trial: Vec<f64> = (0..n).map(|i| inside(i, q[i] + step * grad[i] / norm)).collect();
+            let s_trial = self.manipulability(&trial)?;
+            if s_trial > sigma {
+                (q, sigma) = (trial, s_trial);
+            } else {
+                step *= 0.5;
             }
-            sigma = self.manipulability(&q)?;
         }
         Ok(q)
     }
@@ -608,9 +613,12 @@ impl RobotModel {
     }
 }
 
-/// The smallest singular value of the tip Jacobian a default home must
-/// reach (m/rad for the linear rows).
-pub const HOME_MIN_SINGULAR_VALUE: f64 = 0.15;
+/// The default home's first step along the gradient (rad).
+const HOME_STEP_RAD: f64 = 0.05;
+/// The default home stops once its step has halved below this (rad).
+const HOME_MIN_STEP_RAD: f64 = 1e-3;
+/// At most this many gradient evaluations for a default home.
+const HOME_MAX_STEPS: usize = 400;
 
 /// A robot's kinematic error in a simulated world (see
 /// [`RobotModel::with_kinematic_error`]); all zero by default.
@@ -964,20 +972,48 @@ fn resolve_mesh(filename: &str, dir: &Path) -> (PathBuf, bool, Vec<PathBuf>) {
 mod tests {
     use super::*;
 
+    /// A floor on the smallest singular value of the tip Jacobian at the
+    /// default homes of the arms in robots/ (m/rad for the linear rows); the
+    /// local maxima they reach are 0.14 (iiwa) to 0.33 (UR10e).
+    const HOME_MIN_SINGULAR_VALUE: f64 = 0.1;
+
     /// The UR5e's limits are +-2 pi: mid-limits is all zeros, the arm
     /// stretched out with its wrist axes aligned, a singularity. The default
-    /// home moves off it, inside the limits; so does the Panda's.
+    /// home moves off it, inside the limits; so does every other arm's, to a
+    /// local maximum of the smallest singular value.
     #[test]
     fn the_default_home_is_not_singular() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots");
-        let ur = RobotModel::from_urdf_file(dir.join("ur5e.urdf"), "tool0").unwrap();
+        let ur = load("ur5e.urdf", "tool0");
         assert!(ur.manipulability(&[0.0; 6]).unwrap() < 1e-6);
-        let home = ur.default_home().unwrap();
-        assert!(ur.within_limits(&home));
-        assert!(ur.manipulability(&home).unwrap() >= HOME_MIN_SINGULAR_VALUE, "{home:?}");
-        let panda = RobotModel::from_urdf_file(dir.join("panda.urdf"), "panda_hand_tcp").unwrap();
-        let home = panda.default_home().unwrap();
-        assert!(panda.manipulability(&home).unwrap() >= HOME_MIN_SINGULAR_VALUE);
+        for (file, tip, _, _) in ARMS {
+            let arm = load(file, tip);
+            let home = arm.default_home().unwrap();
+            assert!(arm.within_limits(&home), "{file}: {home:?}");
+            let sigma = arm.manipulability(&home).unwrap();
+            assert!(sigma >= HOME_MIN_SINGULAR_VALUE, "{file}: {sigma} at {home:?}");
+            let (lo, hi) = (arm.lower_limits(), arm.upper_limits());
+            for i in 0..arm.dof() {
+                let margin = if (hi[i] - lo[i]).is_finite() { 0.1 * (hi[i] - lo[i]) } else { 0.0 };
+                assert!(home[i] >= lo[i] + margin - 1e-12 && home[i] <= hi[i] - margin + 1e-12, "{file} joint {i}");
+                // A local maximum: a step of 0.02 rad along any joint that
+                // stays inside the margins does not raise it.
+                for h in [-0.02, 0.02] {
+                    let mut q = home.clone();
+                    q[i] += h;
+                    if q[i] >= lo[i] + margin && q[i] <= hi[i] - margin {
+                        let s = arm.manipulability(&q).unwrap();
+                        assert!(s <= sigma + 1e-3, "{file}: joint {i} by {h} raises {sigma} to {s}");
+                    }
+                }
+            }
+        }
+        // The UR arms' mid-limits start is stretched out; the home bends the
+        // elbow (it used to stop at the first non-singular point, 0.76 rad
+        // for a UR10, with the tool at the edge of the workspace).
+        for file in ["ur5e.urdf", "ur10e.urdf"] {
+            let home = load(file, "tool0").default_home().unwrap();
+            assert!(home[2].abs() > 1.2, "{file}: elbow {}", home[2]);
+        }
     }
     use nalgebra::{Matrix4, Vector3};
     use rand::rngs::StdRng;
@@ -990,12 +1026,15 @@ mod tests {
 
     /// The arms of `robots/`: file, tip, DOF and the home configuration
     /// documented in `robots/README.md`.
-    const ARMS: [(&str, &str, usize, &[f64]); 4] = [
+    const ARMS: [(&str, &str, usize, &[f64]); 6] = [
         ("ur5e.urdf", "tool0", 6, &[0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0]),
         ("panda.urdf", "panda_hand_tcp", 7, &[0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4]),
         ("iiwa14.urdf", "tool0", 7, &[0.0, PI / 6.0, 0.0, -FRAC_PI_2, 0.0, PI / 3.0, 0.0]),
         ("ur10e.urdf", "tool0", 6, &[0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0]),
+        ("gen3.urdf", "end_effector_link", 7, &[0.0, 25.0 * DEG, PI, -95.0 * DEG, 0.0, -60.0 * DEG, -FRAC_PI_2]),
+        ("xarm7.urdf", "link_eef", 7, &[0.0, -10.0 * DEG, 0.0, 40.0 * DEG, 0.0, 50.0 * DEG, 0.0]),
     ];
+    const DEG: f64 = PI / 180.0;
 
     fn load(file: &str, tip: &str) -> RobotModel {
         RobotModel::from_urdf_file(robots_dir().join(file), tip).unwrap_or_else(|e| panic!("{file}: {e}"))
@@ -1104,6 +1143,77 @@ mod tests {
         assert!((t0.translation.vector - expected).norm() < 1e-12, "{file}: {}", t0.translation.vector);
     }
 
+    /// Kinova's classic DH table for the Gen3 7-DOF (user guide): the base
+    /// row `Rx(pi)`, then `Rz(q_i + offset_i) Tz(d_i) Rx(alpha_i)` with
+    /// a = 0, written here independently of the URDF's joint origins.
+    #[test]
+    fn gen3_fk_matches_kinova_dh() {
+        let arm = load("gen3.urdf", "end_effector_link");
+        let d = [
+            -(0.1564 + 0.1284),
+            -(0.0054 + 0.0064),
+            -(0.2104 + 0.2104),
+            -(0.0064 + 0.0064),
+            -(0.2084 + 0.1059),
+            0.0,
+            -(0.1059 + 0.0615),
+        ];
+        let alpha = [FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, PI];
+        let offset = [0.0, PI, PI, PI, PI, PI, PI];
+        let base_T_dh_base = dh_standard(0.0, 0.0, 0.0, PI);
+        let mut rng = StdRng::seed_from_u64(11);
+        for _ in 0..50 {
+            // Continuous joints too: beyond a full turn either way.
+            let q: Vec<f64> = (0..7)
+                .map(|i| if i % 2 == 0 { rng.random_range(-7.0..7.0) } else { random_q(&arm, &mut rng)[i] })
+                .collect();
+            let mut t = base_T_dh_base;
+            for i in 0..7 {
+                t *= dh_standard(q[i] + offset[i], d[i], 0.0, alpha[i]);
+            }
+            let diff = (arm.fk(&q).unwrap().to_homogeneous() - t).norm();
+            assert!(diff < 1e-12, "q = {q:?}: |FK - DH| = {diff}");
+        }
+        // At q = 0 the arm stands straight up: the interface frame is the
+        // base frame lifted by the link lengths and shifted sideways by the
+        // two 12 mm actuator offsets of joints 2 and 4.
+        let t0 = arm.fk(&[0.0; 7]).unwrap();
+        let up = -(d[0] + d[2] + d[4] + d[6]);
+        let side = d[1] + d[3];
+        assert!((t0.translation.vector - Vector3::new(0.0, side, up)).norm() < 1e-12, "{}", t0.translation.vector);
+        assert!(t0.rotation.angle() < 1e-12);
+        assert!((up - 1.1873).abs() < 1e-12 && (side + 0.0246).abs() < 1e-12);
+    }
+
+    /// UFACTORY's modified (Craig) DH table for the xArm 7:
+    /// `Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(q_i) Tz(d_i)`.
+    #[test]
+    fn xarm7_fk_matches_ufactory_modified_dh() {
+        let arm = load("xarm7.urdf", "link_eef");
+        let a = [0.0, 0.0, 0.0, 0.0525, 0.0775, 0.0, 0.076];
+        let d = [0.267, 0.0, 0.293, 0.0, 0.3425, 0.0, 0.097];
+        let alpha = [0.0, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2];
+        let modified = |i: usize, q: f64| {
+            let rx = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), alpha[i]).to_homogeneous();
+            let tx = Matrix4::new_translation(&Vector3::new(a[i], 0.0, 0.0));
+            let rz = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), q).to_homogeneous();
+            let tz = Matrix4::new_translation(&Vector3::new(0.0, 0.0, d[i]));
+            rx * tx * rz * tz
+        };
+        let mut rng = StdRng::seed_from_u64(13);
+        for _ in 0..50 {
+            let q = random_q(&arm, &mut rng);
+            let t = (0..7).fold(Matrix4::identity(), |t, i| t * modified(i, q[i]));
+            let diff = (arm.fk(&q).unwrap().to_homogeneous() - t).norm();
+            assert!(diff < 1e-12, "q = {q:?}: |FK - DH| = {diff}");
+        }
+        // The manual's initial position: flange at (206, 0, 120.5) mm,
+        // pointing straight down.
+        let t0 = arm.fk(&[0.0; 7]).unwrap();
+        assert!((t0.translation.vector - Vector3::new(0.206, 0.0, 0.1205)).norm() < 1e-12, "{}", t0.translation.vector);
+        assert!((t0.rotation * Vector3::z() + Vector3::z()).norm() < 1e-12);
+    }
+
     #[test]
     fn panda_and_iiwa_zero_poses_match_published_dimensions() {
         let panda = load("panda.urdf", "panda_link8");
@@ -1168,8 +1278,13 @@ mod tests {
             assert!(arm.warnings().is_empty(), "{file}: {:?}", arm.warnings());
             for i in 0..dof {
                 let (lo, hi, v) = (arm.lower_limits()[i], arm.upper_limits()[i], arm.velocity_limits()[i]);
-                assert!(lo.is_finite() && hi.is_finite() && lo < hi, "{file} joint {i}");
                 assert!(v.is_finite() && v > 0.0, "{file} joint {i}");
+                let joint = arm.joints().iter().find(|j| j.name == arm.joint_names()[i]).unwrap();
+                if joint.kind == JointKind::Continuous {
+                    assert!(lo == f64::NEG_INFINITY && hi == f64::INFINITY, "{file} joint {i}");
+                    continue;
+                }
+                assert!(lo.is_finite() && hi.is_finite() && lo < hi, "{file} joint {i}");
                 // Home stays at least 10 % of the range away from each limit.
                 let margin = 0.1 * (hi - lo);
                 assert!(
