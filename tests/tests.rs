@@ -267,6 +267,32 @@ fn grasp_arm_runs_on_every_arm() {
     assert!(stderr(&o).contains("nope.urdf"));
 }
 
+/// A UR10e without its sidecar, as a user's own URDF: `--tip` names the
+/// tip and the default home bends the elbow. (From the first non-singular
+/// point of the old rule, a UR10's stretched home left this grasp out of
+/// reach.) The obstacle scene runs on it too: clear, blocked, damped.
+#[test]
+fn an_arm_without_a_sidecar_gets_a_home_that_reaches_the_grasp() {
+    let dir = scratch("no_sidecar");
+    let urdf = dir.join("ur10e.urdf");
+    std::fs::copy("robots/ur10e.urdf", &urdf).unwrap();
+    let urdf = urdf.to_str().unwrap();
+    let o = vgrasp(&["run", "scripts/grasp_arm.rhai", "--json", "--robot", urdf, "--tip", "tool0", "--strict"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 3);
+    for run in runs {
+        assert_eq!(run["converged"], true);
+        assert_eq!(run["limit_violations"], 0);
+    }
+    // The start is the default home: the elbow well bent.
+    let elbow = runs[0]["trace"][0]["joints"][2].as_f64().unwrap();
+    assert!(elbow.abs() > 1.2, "elbow {elbow}");
+    let o = vgrasp(&["run", "scripts/arm_obstacle.rhai", "--json", "--robot", urdf, "--tip", "tool0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
 #[test]
 fn robot_errors_are_clear() {
     let dir = scratch("robot_errors");

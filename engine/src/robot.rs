@@ -540,36 +540,40 @@ impl RobotModel {
         Ok(ev.get(n.saturating_sub(1)).copied().unwrap_or(0.0).max(0.0).sqrt())
     }
 
-    /// A home for an arm whose description gives none: from the middle of
-    /// each joint's limits (0 where a joint is unbounded), the joints climb
-    /// the gradient (central differences) of the Jacobian's smallest
-    /// singular value ([`Self::manipulability`]) to a local maximum: steps
-    /// of 0.05 rad, halved whenever one does not raise it, until a step is
-    /// under 1e-3 rad (at most 400 steps), every joint kept 10 % of its
-    /// range inside its limits. Stopping at the first non-singular point
-    /// left a UR10 stretched at the edge of its workspace; the most
-    /// dexterous nearby point bends the elbow. Not a task planner: a home
-    /// chosen for the scene (sidecar, `--home`) is better.
+    /// A home for an arm whose description gives none, a *ready pose*: the
+    /// tool's z axis straight down, the tip in front of the base (along the
+    /// root's x axis) 0.5 L out from the base axis at height
+    /// `max(shoulder, 0.3 L)`, where the shoulder is the frame the second
+    /// joint moves and L the summed joint-origin offsets from there to the
+    /// tip (the arm's length); every frame past the shoulder at least half
+    /// the shoulder's height above the root's xy plane (the mounting
+    /// surface, z up).
+    /// Damped Gauss-Newton on those residuals, pulled gently towards the
+    /// middle of the limits (0 where a joint is unbounded), every joint kept
+    /// 10 % of its range inside its limits. If the arm cannot point its tool
+    /// down there (fewer than 3 joints, a wrist without the freedom), the
+    /// middle of the limits is the start instead. From the start the joints
+    /// climb the gradient of the Jacobian's smallest singular value
+    /// ([`Self::manipulability`]) by steps of 0.05 rad while it is below
+    /// [`HOME_MIN_SINGULAR_VALUE`] (at most 200 steps).
+    ///
+    /// Not a task planner: a home chosen for the scene (sidecar, `--home`)
+    /// is better. The middle of the limits alone left a UR arm stretched
+    /// out at the edge of its workspace.
     pub fn default_home(&self) -> Result<Vec<f64>, RobotError> {
         let n = self.dof();
-        let (lo, hi) = (&self.lower, &self.upper);
-        // Keep 10 % of the range inside each limit (as the homes of
-        // robots/ do); unbounded sides stay unbounded.
-        let inside = |i: usize, x: f64| {
-            let margin = if (hi[i] - lo[i]).is_finite() { 0.1 * (hi[i] - lo[i]) } else { 0.0 };
-            x.clamp(lo[i] + margin, hi[i] - margin)
-        };
-        let mut q: Vec<f64> =
-            (0..n).map(|i| if lo[i].is_finite() && hi[i].is_finite() { 0.5 * (lo[i] + hi[i]) } else { 0.0 }).collect();
+        let mut q: Vec<f64> = (0..n).map(|i| self.mid_limit(i)).collect();
         // Leave exact symmetry: at a perfectly aligned pose the gradient of
         // the smallest singular value can vanish.
         for (i, x) in q.iter_mut().enumerate() {
-            *x = inside(i, *x + 1e-3 * (i as f64 + 1.0));
+            *x = self.home_inside(i, *x + 1e-3 * (i as f64 + 1.0));
+        }
+        if let Some(ready) = self.ready_pose(&q)? {
+            q = ready;
         }
         let mut sigma = self.manipulability(&q)?;
-        let mut step = HOME_STEP_RAD;
-        for _ in 0..HOME_MAX_STEPS {
-            if step < HOME_MIN_STEP_RAD {
+        for _ in 0..200 {
+            if sigma >= HOME_MIN_SINGULAR_VALUE {
                 break;
             }
             let h = 1e-4;
@@ -585,15 +589,115 @@ impl RobotModel {
             if !(norm > 0.0) {
                 break;
             }
-            let trial: Vec<f64> = (0..n).map(|i| inside(i, q[i] + step * grad[i] / norm)).collect();
-            let s_trial = self.manipulability(&trial)?;
-            if s_trial > sigma {
-                (q, sigma) = (trial, s_trial);
-            } else {
-                step *= 0.5;
+            for i in 0..n {
+                q[i] = self.home_inside(i, q[i] + 0.05 * grad[i] / norm);
             }
+            sigma = self.manipulability(&q)?;
         }
         Ok(q)
+    }
+
+    /// The middle of joint `i`'s limits, 0 if a side is unbounded.
+    fn mid_limit(&self, i: usize) -> f64 {
+        let (lo, hi) = (self.lower[i], self.upper[i]);
+        if lo.is_finite() && hi.is_finite() {
+            0.5 * (lo + hi)
+        } else {
+            0.0
+        }
+    }
+
+    /// `x` clamped 10 % of joint `i`'s range inside its limits (as the
+    /// homes of robots/ are); an unbounded side stays unbounded.
+    fn home_inside(&self, i: usize, x: f64) -> f64 {
+        let (lo, hi) = (self.lower[i], self.upper[i]);
+        let margin = if (hi - lo).is_finite() { 0.1 * (hi - lo) } else { 0.0 };
+        x.clamp(lo + margin, hi - margin)
+    }
+
+    /// The ready pose of [`Self::default_home`] from `start`, or `None` if
+    /// the arm cannot reach it (tool more than 25 deg off vertical, or the
+    /// tip more than 0.1 L from its target).
+    fn ready_pose(&self, start: &[f64]) -> Result<Option<Vec<f64>>, RobotError> {
+        let n = self.dof();
+        let Some(k) = self.joints.iter().position(|j| j.q_index == Some(1)) else { return Ok(None) };
+        if n < 3 {
+            return Ok(None);
+        }
+        let mut data = KinematicsData::new(self);
+        forward_kinematics(self, &mut data, start)?;
+        // The second joint's child frame; its height does not depend on q
+        // when the first joint turns about the vertical.
+        let shoulder = k + 1;
+        let shoulder_z = data.base_T_link[shoulder].translation.z;
+        let length: f64 = self.joints[k + 1..].iter().map(|j| j.parent_T_joint.translation.vector.norm()).sum();
+        if !(length > 0.0) || !(shoulder_z > 0.0) {
+            return Ok(None);
+        }
+        let height = shoulder_z.max(0.3 * length);
+        let target = Vector3::new(0.5 * length, 0.0, height);
+        let floor = 0.5 * shoulder_z;
+        let scale: Vec<f64> = (0..n).map(|i| (self.upper[i] - self.lower[i]).min(2.0 * std::f64::consts::PI)).collect();
+        let residual = |data: &mut KinematicsData, q: &[f64], r: &mut Vec<f64>| -> Result<(), RobotError> {
+            forward_kinematics(self, data, q)?;
+            r.clear();
+            let tool_z = data.base_T_tip.rotation * Vector3::z();
+            r.extend((tool_z + Vector3::z()).iter());
+            r.extend(((data.base_T_tip.translation.vector - target) / length).iter());
+            for t in &data.base_T_link[shoulder + 1..] {
+                r.push(3.0 * (floor - t.translation.z).max(0.0) / length);
+            }
+            r.extend((0..n).map(|i| 0.05 * (q[i] - start[i]) / scale[i]));
+            Ok(())
+        };
+        let cost = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
+        let (mut q, mut r) = (start.to_vec(), Vec::new());
+        residual(&mut data, &q, &mut r)?;
+        let (mut c, mut mu) = (cost(&r), 1e-3);
+        let (mut trial, mut r_trial) = (vec![0.0; n], Vec::new());
+        for _ in 0..100 {
+            // Forward-difference Jacobian of the residuals.
+            let h = 1e-7;
+            let mut jac = DMatrix::zeros(r.len(), n);
+            for i in 0..n {
+                trial.copy_from_slice(&q);
+                trial[i] += h;
+                residual(&mut data, &trial, &mut r_trial)?;
+                for (row, (a, b)) in r_trial.iter().zip(&r).enumerate() {
+                    jac[(row, i)] = (a - b) / h;
+                }
+            }
+            let g = jac.transpose() * DVector::from_column_slice(&r);
+            let mut normal = jac.transpose() * &jac;
+            for i in 0..n {
+                normal[(i, i)] += mu;
+            }
+            let Some(step) = normal.cholesky().map(|ch| ch.solve(&(-g))) else { break };
+            for i in 0..n {
+                trial[i] = self.home_inside(i, q[i] + step[i]);
+            }
+            residual(&mut data, &trial, &mut r_trial)?;
+            let c_trial = cost(&r_trial);
+            if c_trial < c {
+                let gain = c - c_trial;
+                q.copy_from_slice(&trial);
+                std::mem::swap(&mut r, &mut r_trial);
+                c = c_trial;
+                mu = (mu / 3.0).max(1e-9);
+                if gain < 1e-12 {
+                    break;
+                }
+            } else {
+                mu *= 10.0;
+                if mu > 1e6 {
+                    break;
+                }
+            }
+        }
+        forward_kinematics(self, &mut data, &q)?;
+        let down = -(data.base_T_tip.rotation * Vector3::z()).z;
+        let off = (data.base_T_tip.translation.vector - target).norm();
+        Ok((down > 25f64.to_radians().cos() && off < 0.1 * length).then_some(q))
     }
 
     /// `base_T_tip(q)`. Allocates a workspace: for scripts and tests; the
@@ -613,12 +717,9 @@ impl RobotModel {
     }
 }
 
-/// The default home's first step along the gradient (rad).
-const HOME_STEP_RAD: f64 = 0.05;
-/// The default home stops once its step has halved below this (rad).
-const HOME_MIN_STEP_RAD: f64 = 1e-3;
-/// At most this many gradient evaluations for a default home.
-const HOME_MAX_STEPS: usize = 400;
+/// The smallest singular value of the tip Jacobian a default home must
+/// reach (m/rad for the linear rows).
+pub const HOME_MIN_SINGULAR_VALUE: f64 = 0.15;
 
 /// A robot's kinematic error in a simulated world (see
 /// [`RobotModel::with_kinematic_error`]); all zero by default.
@@ -972,17 +1073,12 @@ fn resolve_mesh(filename: &str, dir: &Path) -> (PathBuf, bool, Vec<PathBuf>) {
 mod tests {
     use super::*;
 
-    /// A floor on the smallest singular value of the tip Jacobian at the
-    /// default homes of the arms in robots/ (m/rad for the linear rows); the
-    /// local maxima they reach are 0.14 (iiwa) to 0.33 (UR10e).
-    const HOME_MIN_SINGULAR_VALUE: f64 = 0.1;
-
     /// The UR5e's limits are +-2 pi: mid-limits is all zeros, the arm
-    /// stretched out with its wrist axes aligned, a singularity. The default
-    /// home moves off it, inside the limits; so does every other arm's, to a
-    /// local maximum of the smallest singular value.
+    /// stretched out with its wrist axes aligned, a singularity. Every arm's
+    /// default home is a ready pose instead: inside its limits with margins,
+    /// non-singular, tool down in front of the base, nothing near the floor.
     #[test]
-    fn the_default_home_is_not_singular() {
+    fn the_default_home_is_a_ready_pose() {
         let ur = load("ur5e.urdf", "tool0");
         assert!(ur.manipulability(&[0.0; 6]).unwrap() < 1e-6);
         for (file, tip, _, _) in ARMS {
@@ -995,26 +1091,30 @@ mod tests {
             for i in 0..arm.dof() {
                 let margin = if (hi[i] - lo[i]).is_finite() { 0.1 * (hi[i] - lo[i]) } else { 0.0 };
                 assert!(home[i] >= lo[i] + margin - 1e-12 && home[i] <= hi[i] - margin + 1e-12, "{file} joint {i}");
-                // A local maximum: a step of 0.02 rad along any joint that
-                // stays inside the margins does not raise it.
-                for h in [-0.02, 0.02] {
-                    let mut q = home.clone();
-                    q[i] += h;
-                    if q[i] >= lo[i] + margin && q[i] <= hi[i] - margin {
-                        let s = arm.manipulability(&q).unwrap();
-                        assert!(s <= sigma + 1e-3, "{file}: joint {i} by {h} raises {sigma} to {s}");
-                    }
-                }
             }
+            let mut data = KinematicsData::new(&arm);
+            forward_kinematics(&arm, &mut data, &home).unwrap();
+            let tip = data.base_T_tip;
+            let down = -(tip.rotation * Vector3::z()).z;
+            assert!(down > 0.99, "{file}: tool z {:?}", tip.rotation * Vector3::z());
+            let p = tip.translation.vector;
+            assert!(p.x > 0.25 && p.y.abs() < 0.02 && p.z > 0.25, "{file}: tip at {p:?}");
+            // Nothing past the shoulder dips towards the mounting surface.
+            assert!(data.base_T_link[3..].iter().all(|t| t.translation.z > 0.1), "{file}");
         }
-        // The UR arms' mid-limits start is stretched out; the home bends the
-        // elbow (it used to stop at the first non-singular point, 0.76 rad
-        // for a UR10, with the tool at the edge of the workspace).
+        // The UR arms fold the elbow (the middle of the limits stretches
+        // them out; a UR10 stopped at the first non-singular point had the
+        // grasp of scripts/grasp_arm.rhai out of reach).
         for file in ["ur5e.urdf", "ur10e.urdf"] {
             let home = load(file, "tool0").default_home().unwrap();
             assert!(home[2].abs() > 1.2, "{file}: elbow {}", home[2]);
         }
+        // Too few joints for a ready pose: the middle of the limits, moved
+        // off singularities as far as two joints can.
+        let toy = RobotModel::from_urdf_str(&two_link(""), "tip").unwrap();
+        assert!(toy.within_limits(&toy.default_home().unwrap()));
     }
+
     use nalgebra::{Matrix4, Vector3};
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};
