@@ -101,6 +101,7 @@ fn diagnostics_suggest_and_name_keys() {
             "`look_at` does not take (Camera, int, int); it takes: look_at(Camera, array, array) -> Camera",
         ),
         ("assert_near(1.0, 1.5, 0.1, \"close\");", "assertion failed: close: 1 is not within 0.1 of 1.5"),
+        ("let xs = [1, 1];\nlet same = xs.all(|x| x == xs[0]);", "argument #1 of function 'all': a closure reads"),
     ];
     for (i, (src, want)) in cases.iter().enumerate() {
         let s = script(&dir, &format!("d{i}.rhai"), src);

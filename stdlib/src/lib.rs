@@ -389,6 +389,12 @@ impl ScriptError {
             EvalAltResult::ErrorTerminated(..) => {
                 "the script ran past its timeout (an endless loop?); raise it with --timeout".into()
             }
+            // `xs.all(|x| x == xs[0])`: the closure reads the array the
+            // method is borrowing.
+            EvalAltResult::ErrorDataRace(arg, _) => format!(
+                "{arg}: a closure reads the value its method is called on \
+                 (as in `xs.all(|x| x == xs[0])`); copy what it needs into a variable first"
+            ),
             other => {
                 let s = other.to_string();
                 s.split(" (line ").next().unwrap_or(&s).to_string()

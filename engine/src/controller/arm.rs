@@ -30,6 +30,10 @@ use super::ServoSettings;
 /// Direction-preserving scales below this count toward `stuck`.
 const STUCK_SCALE: f64 = 0.01;
 
+/// A run that stops with the tip Jacobian's smallest singular value below
+/// this (m/rad for the linear rows) says the arm is at a singularity.
+const SINGULAR_NOTE: f64 = 0.01;
+
 /// What the controller is given about an arm.
 #[derive(Debug, Clone)]
 pub struct ArmSetup {
@@ -179,7 +183,8 @@ impl ArmResolver {
     }
 
     /// "; joint 3 (wrist_1_joint) at its upper limit 3.1416" for each joint
-    /// within its margin (plus 1e-6) of a position limit; empty if none.
+    /// within its margin (plus 1e-6) of a position limit, and a note if the
+    /// arm is at a singularity; empty if neither.
     pub(super) fn limits_detail(&self, q: &[f64]) -> String {
         let m = &self.model;
         let margin = self.resolver.settings().margin + 1e-6;
@@ -197,6 +202,44 @@ impl ArmResolver {
                 out.push_str(&format!("; joint {i} ({}) at its {side} limit {limit:.4}", m.joint_names()[i]));
             }
         }
+        // Only when a run stops: the eigen-decomposition allocates.
+        if let Ok(sigma) = m.manipulability(q) {
+            if sigma < SINGULAR_NOTE {
+                out.push_str(&format!(
+                    "; the arm is at a singularity (smallest singular value of its Jacobian {sigma:.2e}): \
+                     no joint motion makes part of the screw; start elsewhere (home) or move the grasp"
+                ));
+            }
+        }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+    use std::path::Path;
+
+    fn resolver(q0: &[f64]) -> ArmResolver {
+        let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/ur5e.urdf");
+        let model = Arc::new(RobotModel::from_urdf_file(urdf, "tool0").unwrap());
+        let setup = ArmSetup { model, tip_T_grip: Isometry3::identity(), base_obstacles: Vec::new() };
+        ArmResolver::new(&setup, &ServoSettings::default(), q0).unwrap()
+    }
+
+    /// A stopped run names the joints at their limits and says when the arm
+    /// is singular (the UR5e stretched out at q = 0), and nothing otherwise.
+    #[test]
+    fn the_stop_detail_names_limits_and_singularities() {
+        let home = [0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0];
+        let arm = resolver(&home);
+        assert_eq!(arm.limits_detail(&home), "");
+        let stretched = [0.0; 6];
+        let detail = arm.limits_detail(&stretched);
+        assert!(detail.starts_with("; the arm is at a singularity (smallest singular value"), "{detail}");
+        let mut at_limit = home;
+        at_limit[5] = arm.model.upper_limits()[5];
+        assert_eq!(arm.limits_detail(&at_limit), "; joint 5 (wrist_3_joint) at its upper limit 6.2832");
     }
 }

@@ -425,10 +425,11 @@ impl Controller {
                 ),
             ))
         } else if step >= s.max_steps {
+            let limits = self.limits_detail(joints);
             Some(Stop::new(
                 StopReason::MaxSteps,
                 format!(
-                    "{step} cycles; error {err:.3} px, set-point residual {:.3} px{}",
+                    "{step} cycles; error {err:.3} px, set-point residual {:.3} px{limits}{}",
                     self.residual_norm(),
                     self.hidden_detail()
                 ),
