@@ -224,9 +224,10 @@ impl RobotModel {
             .map_err(|e| RobotError::Io { path: path.to_path_buf(), why: e.to_string() })?;
         let xacro_name =
             path.extension().is_some_and(|e| e == "xacro") || path.to_string_lossy().ends_with(".urdf.xacro");
-        // A file xacro already expanded keeps the `xmlns:xacro` declaration:
-        // only xacro elements (or the name) make it one to expand.
-        if xacro_name || xml.contains("<xacro:") {
+        // A file xacro already expanded keeps the `xmlns:xacro` declaration,
+        // and sometimes xacro elements commented out: only xacro elements
+        // outside comments (or the name) make it one to expand.
+        if xacro_name || has_xacro_element(&xml) {
             return Err(RobotError::Xacro { path: path.to_path_buf() });
         }
         let dir = path.parent().unwrap_or(Path::new(""));
@@ -541,16 +542,18 @@ impl RobotModel {
     }
 
     /// A home for an arm whose description gives none, a *ready pose*: the
-    /// tool's z axis straight down, the tip in front of the base (along the
-    /// root's x axis) 0.5 L out from the base axis at height
-    /// `max(shoulder, 0.3 L)`, where the shoulder is the frame the second
-    /// joint moves and L the summed joint-origin offsets from there to the
-    /// tip (the arm's length); every frame past the shoulder at least half
-    /// the shoulder's height above the root's xy plane (the mounting
-    /// surface, z up).
+    /// tool's z axis straight down, the tip in front of the shoulder (along
+    /// the root's x axis) 0.5 L out at height `max(shoulder, 0.3 L)`, where
+    /// the shoulder is the frame the second joint moves and L the summed
+    /// joint-origin offsets from there to the tip (the arm's length); every
+    /// frame past the shoulder at least half the shoulder's height above
+    /// the root's xy plane (the mounting surface, z up).
     /// Damped Gauss-Newton on those residuals, pulled gently towards the
     /// middle of the limits (0 where a joint is unbounded), every joint kept
-    /// 10 % of its range inside its limits. If the arm cannot point its tool
+    /// 10 % of its range inside its limits, from five starts (the middle,
+    /// and the second or third joint turned 0.7 rad either way); of the
+    /// poses that meet the target, the one whose lowest frame past the
+    /// shoulder is highest (elbow up). If the arm cannot point its tool
     /// down there (fewer than 3 joints, a wrist without the freedom), the
     /// middle of the limits is the start instead. From the start the joints
     /// climb the gradient of the Jacobian's smallest singular value
@@ -615,9 +618,9 @@ impl RobotModel {
         x.clamp(lo + margin, hi - margin)
     }
 
-    /// The ready pose of [`Self::default_home`] from `start`, or `None` if
-    /// the arm cannot reach it (tool more than 25 deg off vertical, or the
-    /// tip more than 0.1 L from its target).
+    /// The ready pose of [`Self::default_home`] near `start`, or `None` if
+    /// the arm cannot reach it (tool more than 25 deg off vertical, the tip
+    /// more than 0.1 L from its target, or a frame below the floor).
     fn ready_pose(&self, start: &[f64]) -> Result<Option<Vec<f64>>, RobotError> {
         let n = self.dof();
         let Some(k) = self.joints.iter().position(|j| j.q_index == Some(1)) else { return Ok(None) };
@@ -634,8 +637,9 @@ impl RobotModel {
         if !(length > 0.0) || !(shoulder_z > 0.0) {
             return Ok(None);
         }
+        let shoulder_p = data.base_T_link[shoulder].translation.vector;
         let height = shoulder_z.max(0.3 * length);
-        let target = Vector3::new(0.5 * length, 0.0, height);
+        let target = Vector3::new(shoulder_p.x + 0.5 * length, shoulder_p.y, height);
         let floor = 0.5 * shoulder_z;
         let scale: Vec<f64> = (0..n).map(|i| (self.upper[i] - self.lower[i]).min(2.0 * std::f64::consts::PI)).collect();
         let residual = |data: &mut KinematicsData, q: &[f64], r: &mut Vec<f64>| -> Result<(), RobotError> {
@@ -645,59 +649,83 @@ impl RobotModel {
             r.extend((tool_z + Vector3::z()).iter());
             r.extend(((data.base_T_tip.translation.vector - target) / length).iter());
             for t in &data.base_T_link[shoulder + 1..] {
-                r.push(3.0 * (floor - t.translation.z).max(0.0) / length);
+                r.push(10.0 * (floor - t.translation.z).max(0.0) / length);
             }
             r.extend((0..n).map(|i| 0.05 * (q[i] - start[i]) / scale[i]));
             Ok(())
         };
         let cost = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
-        let (mut q, mut r) = (start.to_vec(), Vec::new());
-        residual(&mut data, &q, &mut r)?;
-        let (mut c, mut mu) = (cost(&r), 1e-3);
-        let (mut trial, mut r_trial) = (vec![0.0; n], Vec::new());
-        for _ in 0..100 {
-            // Forward-difference Jacobian of the residuals.
-            let h = 1e-7;
-            let mut jac = DMatrix::zeros(r.len(), n);
-            for i in 0..n {
-                trial.copy_from_slice(&q);
-                trial[i] += h;
-                residual(&mut data, &trial, &mut r_trial)?;
-                for (row, (a, b)) in r_trial.iter().zip(&r).enumerate() {
-                    jac[(row, i)] = (a - b) / h;
+        // Damped Gauss-Newton from `q0` (forward-difference Jacobian of the
+        // residuals): the pose reached and its cost.
+        let solve = |data: &mut KinematicsData, q0: Vec<f64>| -> Result<(Vec<f64>, f64), RobotError> {
+            let (mut q, mut r) = (q0, Vec::new());
+            residual(data, &q, &mut r)?;
+            let (mut c, mut mu) = (cost(&r), 1e-3);
+            let (mut trial, mut r_trial) = (vec![0.0; n], Vec::new());
+            for _ in 0..100 {
+                let h = 1e-7;
+                let mut jac = DMatrix::zeros(r.len(), n);
+                for i in 0..n {
+                    trial.copy_from_slice(&q);
+                    trial[i] += h;
+                    residual(data, &trial, &mut r_trial)?;
+                    for (row, (a, b)) in r_trial.iter().zip(&r).enumerate() {
+                        jac[(row, i)] = (a - b) / h;
+                    }
+                }
+                let g = jac.transpose() * DVector::from_column_slice(&r);
+                let mut normal = jac.transpose() * &jac;
+                for i in 0..n {
+                    normal[(i, i)] += mu;
+                }
+                let Some(step) = normal.cholesky().map(|ch| ch.solve(&(-g))) else { break };
+                for i in 0..n {
+                    trial[i] = self.home_inside(i, q[i] + step[i]);
+                }
+                residual(data, &trial, &mut r_trial)?;
+                let c_trial = cost(&r_trial);
+                if c_trial < c {
+                    let gain = c - c_trial;
+                    q.copy_from_slice(&trial);
+                    std::mem::swap(&mut r, &mut r_trial);
+                    c = c_trial;
+                    mu = (mu / 3.0).max(1e-9);
+                    if gain < 1e-12 {
+                        break;
+                    }
+                } else {
+                    mu *= 10.0;
+                    if mu > 1e6 {
+                        break;
+                    }
                 }
             }
-            let g = jac.transpose() * DVector::from_column_slice(&r);
-            let mut normal = jac.transpose() * &jac;
-            for i in 0..n {
-                normal[(i, i)] += mu;
-            }
-            let Some(step) = normal.cholesky().map(|ch| ch.solve(&(-g))) else { break };
-            for i in 0..n {
-                trial[i] = self.home_inside(i, q[i] + step[i]);
-            }
-            residual(&mut data, &trial, &mut r_trial)?;
-            let c_trial = cost(&r_trial);
-            if c_trial < c {
-                let gain = c - c_trial;
-                q.copy_from_slice(&trial);
-                std::mem::swap(&mut r, &mut r_trial);
-                c = c_trial;
-                mu = (mu / 3.0).max(1e-9);
-                if gain < 1e-12 {
-                    break;
-                }
-            } else {
-                mu *= 10.0;
-                if mu > 1e6 {
-                    break;
-                }
+            Ok((q, c))
+        };
+        // Several starts (the shoulder and the elbow each turned 0.7 rad
+        // either way) find both elbow branches; the cheapest acceptable
+        // pose wins.
+        let mut starts = vec![start.to_vec()];
+        for (i, d) in [(1, 0.7), (1, -0.7), (2, 0.7), (2, -0.7)] {
+            let mut q = start.to_vec();
+            q[i] = self.home_inside(i, q[i] + d);
+            starts.push(q);
+        }
+        // Of the acceptable poses, the one holding its lowest frame past the
+        // shoulder highest: elbow up.
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        for q0 in starts {
+            let (q, _) = solve(&mut data, q0)?;
+            forward_kinematics(self, &mut data, &q)?;
+            let down = -(data.base_T_tip.rotation * Vector3::z()).z;
+            let off = (data.base_T_tip.translation.vector - target).norm();
+            let lowest = data.base_T_link[shoulder + 1..].iter().map(|t| t.translation.z).fold(f64::INFINITY, f64::min);
+            let acceptable = down > 25f64.to_radians().cos() && off < 0.1 * length && lowest > floor - 0.01;
+            if acceptable && best.as_ref().is_none_or(|(_, b)| lowest > *b + 1e-3) {
+                best = Some((q, lowest));
             }
         }
-        forward_kinematics(self, &mut data, &q)?;
-        let down = -(data.base_T_tip.rotation * Vector3::z()).z;
-        let off = (data.base_T_tip.translation.vector - target).norm();
-        Ok((down > 25f64.to_radians().cos() && off < 0.1 * length).then_some(q))
+        Ok(best.map(|(q, _)| q))
     }
 
     /// `base_T_tip(q)`. Allocates a workspace: for scripts and tests; the
@@ -1069,6 +1097,25 @@ fn resolve_mesh(filename: &str, dir: &Path) -> (PathBuf, bool, Vec<PathBuf>) {
     }
 }
 
+/// Whether `xml` holds a `<xacro:...>` element outside `<!-- -->` comments.
+fn has_xacro_element(xml: &str) -> bool {
+    let mut rest = xml;
+    loop {
+        let (text, after) = match rest.find("<!--") {
+            Some(i) => (&rest[..i], Some(&rest[i + 4..])),
+            None => (rest, None),
+        };
+        if text.contains("<xacro:") {
+            return true;
+        }
+        // An unterminated comment runs to the end of the file.
+        match after.and_then(|a| a.find("-->").map(|j| &a[j + 3..])) {
+            Some(next) => rest = next,
+            None => return false,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1077,6 +1124,16 @@ mod tests {
     /// stretched out with its wrist axes aligned, a singularity. Every arm's
     /// default home is a ready pose instead: inside its limits with margins,
     /// non-singular, tool down in front of the base, nothing near the floor.
+    #[test]
+    fn xacro_elements_count_outside_comments_only() {
+        assert!(has_xacro_element("<robot><xacro:include filename=\"a.xacro\"/></robot>"));
+        assert!(!has_xacro_element("<robot xmlns:xacro=\"http://ros.org/wiki/xacro\"><link name=\"a\"/></robot>"));
+        // example-robot-data's Talos arm keeps xacro lines commented out.
+        assert!(!has_xacro_element("<robot><!-- <xacro:gripper name=\"g\"/> --><link name=\"a\"/></robot>"));
+        assert!(has_xacro_element("<robot><!-- a --><xacro:macro name=\"m\"/><!-- b --></robot>"));
+        assert!(!has_xacro_element("<robot><!-- <xacro:never closed"));
+    }
+
     #[test]
     fn the_default_home_is_a_ready_pose() {
         let ur = load("ur5e.urdf", "tool0");

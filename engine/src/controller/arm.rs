@@ -202,6 +202,14 @@ impl ArmResolver {
                 out.push_str(&format!("; joint {i} ({}) at its {side} limit {limit:.4}", m.joint_names()[i]));
             }
         }
+        if m.dof() < 6 {
+            out.push_str(&format!(
+                "; the arm has {} joints: it cannot make every velocity screw (that takes 6), \
+                 so it reaches only the grasps its joints allow",
+                m.dof()
+            ));
+            return out;
+        }
         // Only when a run stops: the eigen-decomposition allocates.
         if let Ok(sigma) = m.manipulability(q) {
             if sigma < SINGULAR_NOTE {
