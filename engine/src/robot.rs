@@ -552,8 +552,9 @@ impl RobotModel {
     /// middle of the limits (0 where a joint is unbounded), every joint kept
     /// 10 % of its range inside its limits, from five starts (the middle,
     /// and the second or third joint turned 0.7 rad either way); of the
-    /// poses that meet the target, the one whose lowest frame past the
-    /// shoulder is highest (elbow up). If the arm cannot point its tool
+    /// poses with the tool down, within 0.3 L of the target and clear of the
+    /// floor, the one nearest the target with its lowest frame past the
+    /// shoulder highest (elbow up). If the arm cannot point its tool
     /// down there (fewer than 3 joints, a wrist without the freedom), the
     /// middle of the limits is the start instead. From the start the joints
     /// climb the gradient of the Jacobian's smallest singular value
@@ -620,7 +621,7 @@ impl RobotModel {
 
     /// The ready pose of [`Self::default_home`] near `start`, or `None` if
     /// the arm cannot reach it (tool more than 25 deg off vertical, the tip
-    /// more than 0.1 L from its target, or a frame below the floor).
+    /// more than 0.3 L from its target, or a frame below the floor).
     fn ready_pose(&self, start: &[f64]) -> Result<Option<Vec<f64>>, RobotError> {
         let n = self.dof();
         let Some(k) = self.joints.iter().position(|j| j.q_index == Some(1)) else { return Ok(None) };
@@ -711,8 +712,9 @@ impl RobotModel {
             q[i] = self.home_inside(i, q[i] + d);
             starts.push(q);
         }
-        // Of the acceptable poses, the one holding its lowest frame past the
-        // shoulder highest: elbow up.
+        // Of the acceptable poses, the one nearest the target holding its
+        // lowest frame past the shoulder highest (elbow up): the least
+        // `(off - lowest) / L`.
         let mut best: Option<(Vec<f64>, f64)> = None;
         for q0 in starts {
             let (q, _) = solve(&mut data, q0)?;
@@ -720,9 +722,10 @@ impl RobotModel {
             let down = -(data.base_T_tip.rotation * Vector3::z()).z;
             let off = (data.base_T_tip.translation.vector - target).norm();
             let lowest = data.base_T_link[shoulder + 1..].iter().map(|t| t.translation.z).fold(f64::INFINITY, f64::min);
-            let acceptable = down > 25f64.to_radians().cos() && off < 0.1 * length && lowest > floor - 0.01;
-            if acceptable && best.as_ref().is_none_or(|(_, b)| lowest > *b + 1e-3) {
-                best = Some((q, lowest));
+            let acceptable = down > 25f64.to_radians().cos() && off < 0.3 * length && lowest > floor - 0.01;
+            let score = (off - lowest) / length;
+            if acceptable && best.as_ref().is_none_or(|(_, b)| score < *b - 1e-3) {
+                best = Some((q, score));
             }
         }
         Ok(best.map(|(q, _)| q))
