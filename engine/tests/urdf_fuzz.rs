@@ -10,7 +10,13 @@ use std::path::Path;
 use vgrasp_engine::collision::CollisionModel;
 use vgrasp_engine::robot::RobotModel;
 
-const ARMS: [(&str, &str); 3] = [("ur5e.urdf", "tool0"), ("panda.urdf", "panda_hand_tcp"), ("iiwa14.urdf", "tool0")];
+const ARMS: [(&str, &str); 5] = [
+    ("ur5e.urdf", "tool0"),
+    ("panda.urdf", "panda_hand_tcp"),
+    ("iiwa14.urdf", "tool0"),
+    ("gen3.urdf", "end_effector_link"),
+    ("xarm7.urdf", "link_eef"),
+];
 
 fn urdf(file: &str) -> String {
     std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots").join(file)).unwrap()
@@ -89,6 +95,12 @@ fn check(xml: &str, tip: &str) -> Result<(), TestCaseError> {
             let q = vec![0.0; model.dof()];
             let _ = model.fk(&q);
             let _ = model.jacobian(&q);
+            // The default home of a damaged arm is still a finite
+            // configuration inside its limits, or a reason.
+            match model.default_home() {
+                Ok(home) => assert!(home.iter().all(|x| x.is_finite()) && model.within_limits(&home), "{home:?}"),
+                Err(e) => assert!(!e.to_string().is_empty()),
+            }
             if let Err(e) = CollisionModel::new(&model) {
                 assert!(!e.to_string().is_empty());
             }
@@ -102,7 +114,7 @@ fn check(xml: &str, tip: &str) -> Result<(), TestCaseError> {
 fn fuzz_urdfs(cases: u32) {
     let texts: Vec<(String, &str)> = ARMS.iter().map(|(f, tip)| (urdf(f), *tip)).collect();
     let config = ProptestConfig { cases, failure_persistence: None, ..ProptestConfig::default() };
-    proptest!(config, |(arm in 0usize..3, mutations in proptest::collection::vec((any::<u8>(), any::<usize>(), any::<u8>()), 1..4))| {
+    proptest!(config, |(arm in 0usize..ARMS.len(), mutations in proptest::collection::vec((any::<u8>(), any::<usize>(), any::<u8>()), 1..4))| {
         let (text, tip) = &texts[arm];
         let mut xml = text.clone();
         for (pick, at, value) in mutations {
