@@ -28,15 +28,18 @@ let mid = [s[0] + f * (e[0] - s[0]), s[1] + f * (e[1] - s[1]), s[2] + f * (e[2] 
 let ball = obstacle_sphere("ball", 0.03, pose(mid));
 let table = obstacle_box("table", [1.5, 1.5, 0.04], pose([0.0, 0.0, -0.05]));
 
-// A servo leaves the arm where it ends: each run starts from a copy.
-let blocked = servo(copy(arm), cam, target, #{ label: "blocked", obstacles: [ball, table] });
+// A servo leaves the arm where it ends: each run starts from the same
+// snapshot.
+let at_start = arm.snapshot();
+let blocked = servo(arm, cam, target, #{ label: "blocked", obstacles: [ball, table] });
 print(blocked);
 print("  " + blocked.stop_detail);
 assert(blocked.stop_reason == "collision", "expected a collision, got " + blocked.stop_reason);
 assert(blocked.stop_detail.contains("'ball'"), blocked.stop_detail);
 
 // Without the ball the same servo reaches the grasp, clear of the table.
-let clear = servo(copy(arm), cam, target, #{ label: "clear", obstacles: [table] });
+arm.restore(at_start);
+let clear = servo(arm, cam, target, #{ label: "clear", obstacles: [table] });
 print(clear);
 assert(clear.converged && clear.limit_violations == 0, clear.stop_reason + " " + clear.stop_detail);
 
@@ -45,12 +48,10 @@ assert(clear.converged && clear.limit_violations == 0, clear.stop_reason + " " +
 // 2 cm), the arm never touches the ball. But the ball sits on the straight
 // image-space path, and a damper is not a planner: the servo comes to rest
 // in front of the ball (reported as stalled), short of the grasp.
-let held = servo(copy(arm), cam, target, #{
+arm.restore(at_start);
+let held = servo(arm, cam, target, #{
     label: "dampers", obstacles: [ball, table], max_steps: 1500, stall_cycles: 50,
     dampers: #{ influence: 0.10, security: 0.02, gain: 0.05 } });
 print(held);
 assert(held.stop_reason == "stalled", "dampers: " + held.stop_reason + " " + held.stop_detail);
 assert(held.limit_violations == 0, "dampers: joint limits violated");
-
-// A copy of a value (script functions take their arguments by value).
-fn copy(x) { x }

@@ -35,8 +35,9 @@ print(grip);
 // Image noise of 0.3 px on 12 coordinates leaves ||s* - s|| at about
 // 0.3 sqrt(12) = 1.0 px on average however well the gripper sits, so the
 // run stops at 1.5 px.
-// A servo leaves the arm where it ends: the second run starts from a copy.
-let start = arm;
+// A servo leaves the arm where it ends: the second run starts again from
+// a snapshot of the start.
+let at_start = arm.snapshot();
 let run = servo(arm, told, target, #{ label: "robust", gain: 0.5, until_px: 1.5, max_steps: 800 });
 print(run);
 print(`  grasp error ${run.position_error_mm} mm, ${run.rotation_error_deg} deg; limit violations ${run.limit_violations}`);
@@ -58,6 +59,7 @@ assert(run.position_error_mm < 10.0, "grasp error " + run.position_error_mm + " 
 // image, and a larger start or a narrower image would lose them (with
 // --robot robots/panda.urdf the markers leave the image at cycle 9 and the
 // run stops as features_lost).
-let fast = servo(start, told.with_latency(3), target, #{ label: "latency 3, gain 2", gain: 2.0, until_px: 1.5, max_steps: 800 });
+arm.restore(at_start);
+let fast = servo(arm, told.with_latency(3), target, #{ label: "latency 3, gain 2", gain: 2.0, until_px: 1.5, max_steps: 800 });
 print(fast);
 print(`  peak/initial ${fast.peak_error_px / fast.initial_error_px}`);

@@ -78,7 +78,7 @@ pub fn update(script: &Path, seed: u64, runs: &[ServoRun]) -> Result<(), String>
     let tolerances = read(&path).ok().flatten().map(|g| g.tolerances).unwrap_or_default();
     let golden = Golden { seed, tolerances, runs: figures(runs) };
     let text = serde_json::to_string_pretty(&golden).map_err(|e| e.to_string())? + "\n";
-    crate::atomic::write(&path, text.as_bytes()).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    vgrasp_stdlib::atomic::write(&path, text.as_bytes()).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// The golden file at `path`, if there is one.

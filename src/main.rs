@@ -4,9 +4,9 @@
 //! assertion, a runtime error), 2 vgrasp could not run it (usage, I/O,
 //! syntax).
 
-mod atomic;
 mod bench;
 mod golden;
+mod paths;
 mod plot;
 mod report;
 mod reproduce;
@@ -17,7 +17,7 @@ mod testrun;
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
-use vgrasp_stdlib::{Limits, RunConfig};
+use vgrasp_stdlib::{atomic, Limits, RunConfig};
 
 #[derive(Parser)]
 #[command(name = "vgrasp", version, about = "Scripted, visually guided robot grasping")]
@@ -26,47 +26,95 @@ struct Cli {
     command: Command,
 }
 
+/// The flags of every command that runs task scripts (`run`, `test`,
+/// `sweep`): one set, one meaning.
+#[derive(clap::Args, Clone, Debug)]
+struct ScriptFlags {
+    /// Seed of every random draw (a sweep's first seed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// A script parameter, read as `params.NAME` (a number, true/false,
+    /// or a string); repeat for several.
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_param)]
+    params: Vec<(String, String)>,
+    /// Load this URDF wherever the script calls robot(...): swap the arm.
+    #[arg(long, value_name = "URDF")]
+    robot: Option<PathBuf>,
+    /// With --robot: the chain's tip link (default: the URDF's sidecar).
+    #[arg(long, value_name = "LINK", requires = "robot")]
+    tip: Option<String>,
+    /// With --robot: the home joints, comma-separated (default: the
+    /// sidecar's, else a ready pose off singularities).
+    #[arg(long, value_name = "q1,q2,...", requires = "robot", value_delimiter = ',', allow_hyphen_values = true)]
+    home: Option<Vec<f64>>,
+    /// Loading warnings (missing meshes, missing limits) are errors.
+    #[arg(long)]
+    strict: bool,
+    /// Rhai operations before a runaway script is stopped.
+    #[arg(long, default_value_t = Limits::default().max_operations)]
+    max_operations: u64,
+    /// Wall-clock seconds a script may run, native servo loops included
+    /// (default: no limit for run and sweep, 300 per script for test).
+    #[arg(long, value_name = "SECS", allow_hyphen_values = true)]
+    timeout: Option<f64>,
+    /// Run only trial K (0-based) of each `trials(n, f)`, with the random
+    /// streams it has in the whole set: the rerun a failing trial prints.
+    #[arg(long, value_name = "K")]
+    trial: Option<u64>,
+}
+
+impl ScriptFlags {
+    /// The run configuration these flags give (every script's folder is
+    /// set per script by [`paths::search_dir`]), or the usage error.
+    fn config(&self, command: &str, default_timeout_s: Option<f64>) -> Result<RunConfig, String> {
+        let timeout = match self.timeout.or(default_timeout_s) {
+            None => None,
+            Some(t) => match std::time::Duration::try_from_secs_f64(t) {
+                Ok(d) if !d.is_zero() => Some(d),
+                _ => return Err(format!("vgrasp {command}: --timeout {t} must be a positive number of seconds")),
+            },
+        };
+        let robot = match &self.robot {
+            None => None,
+            Some(path) => {
+                if !path.is_file() {
+                    return Err(format!("vgrasp {command}: --robot {}: no such file", path.display()));
+                }
+                // Absolute, so that every script finds it from its own folder.
+                let path = std::path::absolute(path).unwrap_or_else(|_| path.clone());
+                Some(vgrasp_stdlib::RobotOverride { path, tip: self.tip.clone(), home: self.home.clone() })
+            }
+        };
+        Ok(RunConfig {
+            seed: self.seed,
+            limits: Limits { max_operations: self.max_operations },
+            robot,
+            search_dir: None,
+            quiet: false,
+            timeout,
+            strict: self.strict,
+            params: self.params.clone(),
+            only_trial: self.trial,
+        })
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a task script.
     Run {
         script: PathBuf,
+        #[command(flatten)]
+        flags: ScriptFlags,
         /// Print one JSON object with every servo run on stdout.
         #[arg(long)]
         json: bool,
-        /// Seed of every random draw (noise).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
         /// Write every run's per-cycle trace as CSV.
         #[arg(long, value_name = "FILE")]
         trace: Option<PathBuf>,
         /// Plot ||s* - s|| (px) against time for every run as SVG.
         #[arg(long, value_name = "FILE.svg")]
         plot: Option<PathBuf>,
-        /// Rhai operations before a runaway script is stopped.
-        #[arg(long, default_value_t = Limits::default().max_operations)]
-        max_operations: u64,
-        /// Load this URDF wherever the script calls robot(...): swap the arm.
-        #[arg(long, value_name = "URDF")]
-        robot: Option<PathBuf>,
-        /// With --robot: the chain's tip link (default: the URDF's sidecar).
-        #[arg(long, value_name = "LINK", requires = "robot")]
-        tip: Option<String>,
-        /// With --robot: the home joints, comma-separated (default: the
-        /// sidecar's, else mid-limits moved off singularities).
-        #[arg(long, value_name = "q1,q2,...", requires = "robot", value_delimiter = ',', allow_hyphen_values = true)]
-        home: Option<Vec<f64>>,
-        /// Loading warnings (missing meshes, missing limits) are errors.
-        #[arg(long)]
-        strict: bool,
-        /// Stop the script after this many seconds of wall-clock time,
-        /// native servo loops included (default: no limit).
-        #[arg(long, value_name = "SECS")]
-        timeout: Option<f64>,
-        /// A script parameter, read as `params.NAME` (a number, true/false,
-        /// or a string); repeat for several.
-        #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_param)]
-        params: Vec<(String, String)>,
     },
     /// Parse a task script without running it; report calls to functions
     /// that do not exist.
@@ -116,15 +164,14 @@ enum Command {
         /// The script, or `merge` followed by sweep JSON files.
         #[arg(required = true)]
         args: Vec<PathBuf>,
-        /// Runs of the script, over seeds S..S+N-1.
+        #[command(flatten)]
+        flags: ScriptFlags,
+        /// Runs of the script, over seeds S..S+N-1 (S is --seed).
         #[arg(long, default_value_t = 100)]
         trials: usize,
         /// Runs at once (default: the number of cores).
         #[arg(long)]
         jobs: Option<usize>,
-        /// First seed S.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
         /// Print the report as JSON (with every sample).
         #[arg(long)]
         json: bool,
@@ -138,21 +185,19 @@ enum Command {
     /// Run every .rhai script under the paths (default: scripts/).
     Test {
         paths: Vec<PathBuf>,
+        #[command(flatten)]
+        flags: ScriptFlags,
         /// Write a JUnit XML report.
         #[arg(long, value_name = "FILE")]
         junit: Option<PathBuf>,
         /// Scripts run at once (default: the number of cores).
         #[arg(long)]
         jobs: Option<usize>,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
         /// Print a JSON summary on stdout (the per-script lines go to stderr).
         #[arg(long)]
         json: bool,
-        /// Wall-clock seconds each script may run, servo loops included.
-        #[arg(long, value_name = "SECS", default_value_t = testrun::DEFAULT_TIMEOUT_S)]
-        timeout: f64,
-        /// Run only shard i of n (1-based; a stable split by path).
+        /// Run only shard i of n (1-based; a stable split by the path
+        /// relative to the suite's folder).
         #[arg(long, value_name = "i/n", value_parser = testrun::parse_shard)]
         shard: Option<(usize, usize)>,
         /// Write SCRIPT.golden.json beside each passing script (the figures
@@ -162,32 +207,19 @@ enum Command {
     },
 }
 
+/// Prints a usage error and gives exit code 2.
+fn usage(message: String) -> u8 {
+    eprintln!("{message}");
+    2
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Run { script, json, seed, trace, plot, max_operations, robot, tip, home, strict, timeout, params } => {
-            let search_dir = script.parent().map(|d| d.to_path_buf());
-            let timeout = match timeout.map(|t| std::time::Duration::try_from_secs_f64(t)) {
-                None => None,
-                Some(Ok(t)) if !t.is_zero() => Some(t),
-                Some(_) => {
-                    eprintln!("vgrasp run: --timeout must be a positive number of seconds");
-                    return ExitCode::from(2);
-                }
-            };
-            let robot = robot.map(|path| vgrasp_stdlib::RobotOverride { path, tip, home });
-            let config = RunConfig {
-                seed,
-                limits: Limits { max_operations },
-                robot,
-                search_dir,
-                quiet: false,
-                timeout,
-                strict,
-                params,
-            };
-            run(&script, json, &config, trace, plot)
-        }
+        Command::Run { script, flags, json, trace, plot } => match flags.config("run", None) {
+            Err(e) => usage(e),
+            Ok(config) => run(&script, json, config, trace, plot),
+        },
         Command::Check { script } => check(&script),
         Command::Bench { json } => bench::run(json),
         Command::Reproduce { quick, out, trials, jobs, seed } => {
@@ -200,36 +232,40 @@ fn main() -> ExitCode {
             let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
             0
         }
-        Command::Sweep { args, trials, jobs, seed, json, plot, shard } => {
+        Command::Sweep { args, flags, trials, jobs, json, plot, shard } => {
             if args[0].as_os_str() == "merge" {
                 sweep::merge(&args[1..], json, plot.as_deref())
             } else if args.len() > 1 {
-                eprintln!("vgrasp sweep: one script at a time (or `merge` and sweep JSON files)");
-                2
+                usage("vgrasp sweep: one script at a time (or `merge` and sweep JSON files)".into())
             } else {
-                sweep::sweep(&sweep::SweepOptions {
-                    script: &args[0],
-                    trials,
-                    jobs,
-                    seed,
-                    json,
-                    plot: plot.as_deref(),
-                    shard,
-                })
+                match flags.config("sweep", None) {
+                    Err(e) => usage(e),
+                    Ok(config) => sweep::sweep(&sweep::SweepOptions {
+                        script: &args[0],
+                        config,
+                        trials,
+                        jobs,
+                        json,
+                        plot: plot.as_deref(),
+                        shard,
+                    }),
+                }
             }
         }
         Command::Study { which } => study::run(which),
-        Command::Test { paths, junit, jobs, seed, json, timeout, shard, update_golden } => {
-            testrun::test(&testrun::TestOptions {
-                paths: &paths,
-                junit: junit.as_deref(),
-                json,
-                jobs,
-                seed,
-                timeout_s: timeout,
-                shard,
-                update_golden,
-            })
+        Command::Test { paths, flags, junit, jobs, json, shard, update_golden } => {
+            match flags.config("test", Some(testrun::DEFAULT_TIMEOUT_S)) {
+                Err(e) => usage(e),
+                Ok(config) => testrun::test(&testrun::TestOptions {
+                    paths: &paths,
+                    config,
+                    junit: junit.as_deref(),
+                    json,
+                    jobs,
+                    shard,
+                    update_golden,
+                }),
+            }
         }
     };
     ExitCode::from(code)
@@ -266,16 +302,17 @@ fn check(script: &std::path::Path) -> u8 {
     2
 }
 
-fn run(script: &std::path::Path, json: bool, config: &RunConfig, trace: Option<PathBuf>, plot: Option<PathBuf>) -> u8 {
+fn run(
+    script: &std::path::Path,
+    json: bool,
+    mut config: RunConfig,
+    trace: Option<PathBuf>,
+    plot: Option<PathBuf>,
+) -> u8 {
     let Ok(source) = read(script) else { return 2 };
     let name = script.display().to_string();
-    if let Some(robot) = &config.robot {
-        if !robot.path.is_file() {
-            eprintln!("vgrasp: --robot {}: no such file", robot.path.display());
-            return 2;
-        }
-    }
-    let outcome = vgrasp_stdlib::run(&source, config);
+    config.search_dir = paths::search_dir(script);
+    let outcome = vgrasp_stdlib::run(&source, &config);
     let mut code = match &outcome.error {
         None => 0,
         Some(e) => {
@@ -294,7 +331,10 @@ fn run(script: &std::path::Path, json: bool, config: &RunConfig, trace: Option<P
         }
     }
     if let Some(path) = trace {
-        if let Err(e) = atomic::write(&path, report::trace_csv(&outcome.runs).as_bytes()) {
+        let written = report::trace_csv(&outcome.runs)
+            .map_err(|e| e.to_string())
+            .and_then(|bytes| atomic::write(&path, &bytes).map_err(|e| e.to_string()));
+        if let Err(e) = written {
             eprintln!("vgrasp: cannot write {}: {e}", path.display());
             code = code.max(2);
         }
@@ -306,4 +346,15 @@ fn run(script: &std::path::Path, json: bool, config: &RunConfig, trace: Option<P
         }
     }
     code
+}
+
+/// A work queue of `jobs` threads (default: the number of cores), never
+/// more than there is work.
+pub(crate) fn pool(jobs: Option<usize>, work: usize) -> Result<rayon::ThreadPool, String> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = jobs.unwrap_or(cores).clamp(1, work.max(1));
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| format!("cannot start {threads} threads: {e}"))
 }

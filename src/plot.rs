@@ -59,17 +59,13 @@ pub fn error_norms(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), B
 }
 
 /// `vgrasp sweep --plot`: the empirical CDF of the grasp error
-/// (`position_error_mm`) per run label, one curve each.
-pub fn cdf(
-    path: &Path,
-    script: &str,
-    samples: &std::collections::BTreeMap<String, crate::sweep::Samples>,
-) -> Result<(), Box<dyn std::error::Error>> {
+/// (`position_error_mm`) per run label, one curve each, in the order given.
+pub fn cdf(path: &Path, script: &str, samples: &[(&str, &[f64])]) -> Result<(), Box<dyn std::error::Error>> {
     let title = Path::new(script).file_name().map_or(script.into(), |f| f.to_string_lossy().into_owned());
-    let curves: Vec<(&String, Vec<f64>)> = samples
+    let curves: Vec<(&str, Vec<f64>)> = samples
         .iter()
-        .map(|(label, s)| {
-            let mut v: Vec<f64> = s.position_error_mm.iter().copied().filter(|x| x.is_finite()).collect();
+        .map(|&(label, errors_mm)| {
+            let mut v: Vec<f64> = errors_mm.iter().copied().filter(|x| x.is_finite()).collect();
             v.sort_by(f64::total_cmp);
             (label, v)
         })

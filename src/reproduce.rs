@@ -34,7 +34,8 @@ use vgrasp_engine::sim::{
     self, ArmSetup, Body, FreeGripper, MoveSettings, MoveTarget, Nominal, Sensor, ServoSettings, Setpoint, World,
     WorldArm,
 };
-use vgrasp_stdlib::trials::{quantile, trial_seed};
+use vgrasp_engine::stats::{median, quantile};
+use vgrasp_stdlib::trials::trial_seed;
 
 pub struct Options {
     pub quick: bool,
@@ -55,28 +56,22 @@ fn parallel<T: Send, F: Fn(u64) -> T + Sync>(
     bar: &indicatif::ProgressBar,
     f: F,
 ) -> Vec<T> {
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let mut out: Vec<(usize, T)> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..jobs.max(1))
-            .map(|_| {
-                s.spawn(|| {
-                    let mut mine = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        if i >= trials {
-                            break;
-                        }
-                        mine.push((i, f(trial_seed(seed, i as u64))));
-                        bar.inc(1);
-                    }
-                    mine
-                })
+    use rayon::prelude::*;
+    let work = || {
+        (0..trials)
+            .into_par_iter()
+            .map(|i| {
+                let t = f(trial_seed(seed, i as u64));
+                bar.inc(1);
+                t
             })
-            .collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap_or_default()).collect()
-    });
-    out.sort_by_key(|(i, _)| *i);
-    out.into_iter().map(|(_, t)| t).collect()
+            .collect()
+    };
+    match crate::pool(Some(jobs), trials) {
+        Ok(pool) => pool.install(work),
+        // No thread could start: run on this one.
+        Err(_) => work(),
+    }
 }
 
 fn sensor(fx: f64, fy: f64, eye: Vector3<f64>, at: Vector3<f64>, sigma: f64) -> Sensor {
@@ -106,10 +101,6 @@ fn marker_set(kind: &str) -> Markers {
         }
     };
     Markers::new(pts.into_iter().map(Point3::from).collect()).expect("valid markers")
-}
-
-fn median(v: &[f64]) -> f64 {
-    quantile(v.to_vec(), 0.5)
 }
 
 // ---------------------------------------------------------------- precision
@@ -517,7 +508,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
             let _ = writeln!(doc, "| {d} | {j} | {} | {} | {peak:.2} |", r.steps, visp(d, j));
         }
         let svg = o.out.join(format!("reproduction_{d}.svg"));
-        crate::atomic::with_temporary(&svg, |tmp| crate::plot::error_norms(tmp, script, &outcome.runs))
+        vgrasp_stdlib::atomic::with_temporary(&svg, |tmp| crate::plot::error_norms(tmp, script, &outcome.runs))
             .map_err(|e| format!("{}: {e}", svg.display()))?;
         bar.inc(1);
     }
@@ -559,7 +550,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         "## 3. Precision of the calibration-free grasp\n\nThe whole pipeline per seed: a lab rig (two uncalibrated cameras) sees the object (m points in a 20 cm cube) and the gripper's markers at the grasp, averaged over K frames with the given noise; the object moves and turns 25 deg; a runtime camera (or rig) sees it over K frames; the ML set-point; a free gripper servoed onto it from 20 cm and 25 deg away (markers tracked noise-free). Grasp error: distance of the final gripper origin from the true grasp, 1 m from the camera. One factor at a time around the baseline.\n\n| configuration | trials | converged | median mm | p95 mm | p95 <= 0.5 mm | set-point px (rms) | CRB depth p95 mm |\n|---|---|---|---|---|---|---|---|"
     );
     for (cell, r) in cells.iter().zip(&results) {
-        let p95 = quantile(r.errors.clone(), 0.95);
+        let p95 = quantile(&r.errors, 0.95);
         let crb = if cell.stereo { "-".to_string() } else { format!("{:.2}", 1.96 * r.crb_depth_mm) };
         let _ = writeln!(
             doc,
@@ -580,10 +571,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
     let mut samples = BTreeMap::new();
     for (cell, r) in cells.iter().zip(&results) {
         if cell.label.contains("baseline") {
-            samples.insert(
-                cell.label.clone(),
-                crate::sweep::Samples { position_error_mm: r.errors.clone(), ..Default::default() },
-            );
+            samples.insert(cell.label.clone(), r.errors.clone());
         }
     }
 
@@ -630,14 +618,8 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         doc,
         "\nWith an exact calibration (the latency rows: look-then-move reads no image after the first, so latency does not touch it) look-then-move is the more precise, its error being the triangulation's alone; the closed loop's is the set-point transfer's. Look-then-move carries every calibration error into the grasp: a millimetre of camera-to-robot or link error is a millimetre at the gripper, focal errors scale the triangulated depth. The closed loop needs none of them: kinematic and camera-to-robot errors do not reach it (the servo closes on the image), intrinsics errors only change the path, and latency only its damping, until the gain times the delay approaches one."
     );
-    samples.insert(
-        "closed loop, highest error levels".into(),
-        crate::sweep::Samples { position_error_mm: closed_samples, ..Default::default() },
-    );
-    samples.insert(
-        "look-then-move, highest error levels".into(),
-        crate::sweep::Samples { position_error_mm: ltm_samples, ..Default::default() },
-    );
+    samples.insert("closed loop, highest error levels".into(), closed_samples);
+    samples.insert("look-then-move, highest error levels".into(), ltm_samples);
     if !failures.is_empty() {
         let _ = writeln!(doc, "\nTrials that could not run (counted out of the cells above):\n");
         for f in &failures {
@@ -645,10 +627,12 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         }
     }
     let svg = o.out.join("reproduction_precision.svg");
-    crate::atomic::with_temporary(&svg, |tmp| crate::plot::cdf(tmp, "grasp error", &samples))
+    let curves: Vec<(&str, &[f64])> =
+        samples.iter().map(|(l, v): (&String, &Vec<f64>)| (l.as_str(), v.as_slice())).collect();
+    vgrasp_stdlib::atomic::with_temporary(&svg, |tmp| crate::plot::cdf(tmp, "grasp error", &curves))
         .map_err(|e| format!("{}: {e}", svg.display()))?;
     bar.finish_and_clear();
     let path = o.out.join("REPRODUCTION.md");
-    crate::atomic::write(&path, doc.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    vgrasp_stdlib::atomic::write(&path, doc.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(path)
 }

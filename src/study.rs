@@ -68,13 +68,13 @@ pub fn run(which: Which) -> u8 {
             println!("{}", serde_json::to_string(&report).expect("studies serialise"));
             let mut code = 0;
             if let Some(path) = table {
-                if let Err(e) = crate::atomic::write(&path, markdown(&report).as_bytes()) {
+                if let Err(e) = vgrasp_stdlib::atomic::write(&path, markdown(&report).as_bytes()) {
                     eprintln!("vgrasp study transfer: cannot write {}: {e}", path.display());
                     code = 2;
                 }
             }
             if let Some(path) = plot {
-                if let Err(e) = crate::atomic::with_temporary(&path, |tmp| plot_medians(tmp, &report)) {
+                if let Err(e) = vgrasp_stdlib::atomic::with_temporary(&path, |tmp| plot_medians(tmp, &report)) {
                     eprintln!("vgrasp study transfer: cannot plot to {}: {e}", path.display());
                     code = 2;
                 }

@@ -1,30 +1,42 @@
 //! `vgrasp sweep SCRIPT --trials N`: the whole script N times over seeds
-//! `S..S+N-1`, in parallel, with a progress bar; per run label the trials,
-//! how many converged, and median / p90 / p99 of the figures. The JSON keeps
-//! every sample, so `vgrasp sweep merge A.json B.json ...` combines shards
-//! exactly.
+//! `S..S+N-1`, in parallel, with a progress bar; per run label (in the
+//! order the script first ran them) the trials, how many converged, and
+//! median / p90 / p99 of the figures. The JSON keeps every sample, so
+//! `vgrasp sweep merge A.json B.json ...` combines shards exactly.
+//!
+//! A figure's samples hold the runs that measured it: a move reads no
+//! image, so a move label has no `final_error_px`; a run without a goal has
+//! no `position_error_mm`. No sample is ever NaN or `null`.
 
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
-use vgrasp_stdlib::trials::quantile;
+use vgrasp_engine::sim::ServoRun;
+use vgrasp_engine::stats::quantile;
 use vgrasp_stdlib::RunConfig;
 
-/// The figures summarised per label.
-const FIGURES: [&str; 4] = ["final_error_px", "position_error_mm", "rotation_error_deg", "steps"];
+/// Version of the sweep report (1: labels in run order, no null samples,
+/// failed seeds listed).
+pub const SCHEMA: u32 = 1;
 
-/// Every sample of one run label (NaN where a figure is unknown).
+/// The figures summarised per label, besides `steps`.
+const FIGURES: [&str; 3] = ["final_error_px", "position_error_mm", "rotation_error_deg"];
+
+/// Every sample of one run label, in trial order.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Samples {
+    /// The seed of each run of the label.
     pub seeds: Vec<u64>,
     pub converged: Vec<bool>,
-    pub final_error_px: Vec<f64>,
-    pub position_error_mm: Vec<f64>,
-    pub rotation_error_deg: Vec<f64>,
     pub steps: Vec<f64>,
+    /// The runs that measured each figure (module doc).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub final_error_px: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub position_error_mm: Vec<f64>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rotation_error_deg: Vec<f64>,
 }
 
 impl Samples {
@@ -37,57 +49,113 @@ impl Samples {
         }
     }
 
+    fn push(&mut self, seed: u64, run: &ServoRun) {
+        self.seeds.push(seed);
+        self.converged.push(run.converged);
+        self.steps.push(run.steps as f64);
+        if run.jacobian.is_some() {
+            self.final_error_px.push(run.final_error_px);
+        }
+        self.position_error_mm.extend(run.position_error_mm);
+        self.rotation_error_deg.extend(run.rotation_error_deg);
+    }
+
     fn extend(&mut self, other: &Samples) {
         self.seeds.extend(&other.seeds);
         self.converged.extend(&other.converged);
+        self.steps.extend(&other.steps);
         self.final_error_px.extend(&other.final_error_px);
         self.position_error_mm.extend(&other.position_error_mm);
         self.rotation_error_deg.extend(&other.rotation_error_deg);
-        self.steps.extend(&other.steps);
+    }
+
+    fn summary(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        m.insert("trials".into(), self.seeds.len().into());
+        m.insert("converged".into(), self.converged.iter().filter(|c| **c).count().into());
+        for f in FIGURES.iter().chain(&["steps"]) {
+            let v = self.figure(f);
+            if v.is_empty() {
+                continue;
+            }
+            let q = serde_json::json!({
+                "median": quantile(v, 0.5),
+                "p90": quantile(v, 0.9),
+                "p99": quantile(v, 0.99),
+            });
+            m.insert((*f).into(), q);
+        }
+        serde_json::Value::Object(m)
     }
 }
 
-#[derive(Debug, Serialize)]
-struct Quantiles {
-    median: f64,
-    p90: f64,
-    p99: f64,
+/// Values per run label, in the order the script first ran each label:
+/// a JSON object whose keys keep that order.
+#[derive(Debug, Clone, Default)]
+pub struct Labelled<T>(pub Vec<(String, T)>);
+
+impl<T: Default> Labelled<T> {
+    fn entry(&mut self, label: &str) -> &mut T {
+        let i = match self.0.iter().position(|(l, _)| l == label) {
+            Some(i) => i,
+            None => {
+                self.0.push((label.to_string(), T::default()));
+                self.0.len() - 1
+            }
+        };
+        &mut self.0[i].1
+    }
 }
 
-/// `{"script", "trials", "failed_scripts", "labels": {LABEL: {"trials",
-/// "converged", FIGURE: {"median", "p90", "p99"}, ...}}, "samples": {...}}`.
+impl<T: Serialize> Serialize for Labelled<T> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(self.0.iter().map(|(k, v)| (k, v)))
+    }
+}
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for Labelled<T> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct InOrder<T>(std::marker::PhantomData<T>);
+        impl<'de, T: Deserialize<'de>> serde::de::Visitor<'de> for InOrder<T> {
+            type Value = Labelled<T>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a map from run labels")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+                let mut out = Vec::new();
+                while let Some(entry) = map.next_entry()? {
+                    out.push(entry);
+                }
+                Ok(Labelled(out))
+            }
+        }
+        d.deserialize_map(InOrder(std::marker::PhantomData))
+    }
+}
+
+/// `{"schema", "script", "trials", "failed_scripts", "failed_seeds",
+/// "labels": {LABEL: {"trials", "converged", FIGURE: {"median", "p90",
+/// "p99"}, ...}}, "samples": {...}}`.
 #[derive(Debug, Serialize, Deserialize)]
 pub struct SweepReport {
+    pub schema: u32,
     pub script: String,
     pub trials: usize,
-    /// Trials whose script failed (an assertion, an error).
+    /// Trials whose script failed (an assertion, an error), and their seeds.
     pub failed_scripts: usize,
+    #[serde(default)]
+    pub failed_seeds: Vec<u64>,
+    /// How to rerun one seed alone: this with `--seed N` appended.
+    #[serde(default)]
+    pub rerun: String,
     #[serde(default, skip_deserializing)]
-    labels: BTreeMap<String, serde_json::Value>,
-    pub samples: BTreeMap<String, Samples>,
+    labels: Labelled<serde_json::Value>,
+    pub samples: Labelled<Samples>,
 }
 
 impl SweepReport {
     fn summarise(&mut self) {
-        self.labels = self
-            .samples
-            .iter()
-            .map(|(label, s)| {
-                let mut m = serde_json::Map::new();
-                m.insert("trials".into(), s.seeds.len().into());
-                m.insert("converged".into(), s.converged.iter().filter(|c| **c).count().into());
-                for f in FIGURES {
-                    let v = s.figure(f).to_vec();
-                    let q = Quantiles {
-                        median: quantile(v.clone(), 0.5),
-                        p90: quantile(v.clone(), 0.9),
-                        p99: quantile(v, 0.99),
-                    };
-                    m.insert(f.into(), serde_json::to_value(q).unwrap_or_default());
-                }
-                (label.clone(), serde_json::Value::Object(m))
-            })
-            .collect();
+        self.labels = Labelled(self.samples.0.iter().map(|(label, s)| (label.clone(), s.summary())).collect());
     }
 
     fn table(&self) -> String {
@@ -96,19 +164,32 @@ impl SweepReport {
             "{:<18} {:>7} {:>10} {:>26} {:>26} {:>12}\n",
             "label", "trials", "converged", "final px med/p90/p99", "position mm med/p90/p99", "steps med"
         );
-        for (label, v) in &self.samples {
-            let q = |f: &str, p: f64| quantile(v.figure(f).to_vec(), p);
+        let three = |v: &[f64], width: usize, digits: usize| {
+            if v.is_empty() {
+                return format!("{:>w$}", "-", w = 3 * width + 2);
+            }
+            let q = |p| format!("{:>width$.digits$}", quantile(v, p));
+            format!("{}/{}/{}", q(0.5), q(0.9), q(0.99))
+        };
+        for (label, v) in &self.samples.0 {
             s += &format!(
-                "{label:<18} {:>7} {:>10} {:>8.3}/{:>7.3}/{:>7.3} {:>8.2}/{:>7.2}/{:>7.2} {:>12.0}\n",
+                "{label:<18} {:>7} {:>10} {:>26} {:>26} {:>12.0}\n",
                 v.seeds.len(),
                 v.converged.iter().filter(|c| **c).count(),
-                q("final_error_px", 0.5),
-                q("final_error_px", 0.9),
-                q("final_error_px", 0.99),
-                q("position_error_mm", 0.5),
-                q("position_error_mm", 0.9),
-                q("position_error_mm", 0.99),
-                q("steps", 0.5),
+                three(&v.final_error_px, 8, 3),
+                three(&v.position_error_mm, 8, 2),
+                quantile(&v.steps, 0.5),
+            );
+        }
+        if !self.failed_seeds.is_empty() {
+            let shown: Vec<String> = self.failed_seeds.iter().take(10).map(|s| s.to_string()).collect();
+            let more = self.failed_seeds.len().saturating_sub(shown.len());
+            s += &format!(
+                "failed seeds: {}{}; rerun one: {} --seed {}\n",
+                shown.join(", "),
+                if more > 0 { format!(" and {more} more") } else { String::new() },
+                self.rerun,
+                self.failed_seeds[0]
             );
         }
         s
@@ -118,32 +199,43 @@ impl SweepReport {
 /// What `vgrasp sweep` was asked.
 pub struct SweepOptions<'a> {
     pub script: &'a Path,
+    /// The flags every trial shares; `seed` is the first seed.
+    pub config: RunConfig,
     pub trials: usize,
     pub jobs: Option<usize>,
-    pub seed: u64,
     pub json: bool,
     pub plot: Option<&'a Path>,
     pub shard: Option<(usize, usize)>,
 }
 
-/// One run's figures: label, converged, final px, mm, deg, steps.
-type Figures = (String, bool, f64, f64, f64, f64);
+/// The `vgrasp run` command that reruns one trial of this sweep, without
+/// its `--seed`.
+pub fn rerun_command(script: &Path, config: &RunConfig) -> String {
+    let mut cmd = format!("vgrasp run {}", script.display());
+    for (name, value) in &config.params {
+        cmd += &format!(" --set {name}={value}");
+    }
+    if let Some(r) = &config.robot {
+        cmd += &format!(" --robot {}", r.path.display());
+        if let Some(tip) = &r.tip {
+            cmd += &format!(" --tip {tip}");
+        }
+        if let Some(home) = &r.home {
+            let q: Vec<String> = home.iter().map(|x| x.to_string()).collect();
+            cmd += &format!(" --home {}", q.join(","));
+        }
+    }
+    if config.strict {
+        cmd += " --strict";
+    }
+    cmd
+}
 
-/// One trial: whether the script passed, and its runs' figures (the runs
-/// themselves, traces and all, are dropped at once).
-fn sample(source: &str, dir: Option<PathBuf>, seed: u64) -> (bool, Vec<Figures>) {
-    let config = RunConfig { seed, search_dir: dir, quiet: true, ..RunConfig::default() };
+/// One trial: whether the script passed, and its runs.
+fn sample(source: &str, base: &RunConfig, dir: Option<PathBuf>, seed: u64) -> (bool, Vec<ServoRun>) {
+    let config = RunConfig { seed, search_dir: dir, quiet: true, ..base.clone() };
     let outcome = vgrasp_stdlib::run(source, &config);
-    let figures = outcome
-        .runs
-        .into_iter()
-        .map(|r| {
-            let mm = r.position_error_mm.unwrap_or(f64::NAN);
-            let deg = r.rotation_error_deg.unwrap_or(f64::NAN);
-            (r.label, r.converged, r.final_error_px, mm, deg, r.steps as f64)
-        })
-        .collect();
-    (outcome.error.is_none(), figures)
+    (outcome.error.is_none(), outcome.runs)
 }
 
 pub fn sweep(o: &SweepOptions<'_>) -> u8 {
@@ -160,44 +252,47 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     }
     let seeds: Vec<u64> = (0..o.trials as u64)
         .filter(|k| o.shard.is_none_or(|(i, n)| k % n as u64 == (i - 1) as u64))
-        .map(|k| o.seed.wrapping_add(k))
+        .map(|k| o.config.seed.wrapping_add(k))
         .collect();
-    let jobs = o.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let bar = ProgressBar::new(seeds.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} trials ({eta} left)").expect("valid template"));
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<(bool, Vec<Figures>)>>> = Mutex::new((0..seeds.len()).map(|_| None).collect());
-    let dir = o.script.parent().map(|d| d.to_path_buf());
-    std::thread::scope(|scope| {
-        for _ in 0..jobs.min(seeds.len().max(1)) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some(&seed) = seeds.get(i) else { break };
-                let r = sample(&source, dir.clone(), seed);
-                bar.inc(1);
-                results.lock().expect("no poisoned lock")[i] = Some(r);
-            });
-        }
-    });
-    bar.finish_and_clear();
+    let dir = crate::paths::search_dir(o.script);
     let mut report = SweepReport {
+        schema: SCHEMA,
         script: o.script.display().to_string(),
         trials: seeds.len(),
         failed_scripts: 0,
-        labels: BTreeMap::new(),
-        samples: BTreeMap::new(),
+        failed_seeds: Vec::new(),
+        rerun: rerun_command(o.script, &o.config),
+        labels: Labelled::default(),
+        samples: Labelled::default(),
     };
-    for (seed, r) in seeds.iter().zip(results.into_inner().expect("no poisoned lock")) {
-        let Some((ok, runs)) = r else { continue };
-        report.failed_scripts += usize::from(!ok);
-        for (label, converged, px, mm, deg, steps) in runs {
-            let s = report.samples.entry(label).or_default();
-            s.seeds.push(*seed);
-            s.converged.push(converged);
-            s.final_error_px.push(px);
-            s.position_error_mm.push(mm);
-            s.rotation_error_deg.push(deg);
-            s.steps.push(steps);
+    // Each trial is reduced to its samples at once (traces dropped), and
+    // the samples are folded in seed order, whatever order trials finish in.
+    let trial = |&seed: &u64| {
+        let (ok, runs) = sample(&source, &o.config, dir.clone(), seed);
+        let mut mine: Labelled<Samples> = Labelled::default();
+        for r in &runs {
+            mine.entry(&r.label).push(seed, r);
+        }
+        bar.inc(1);
+        (seed, ok, mine)
+    };
+    let results: Vec<(u64, bool, Labelled<Samples>)> = match crate::pool(o.jobs, seeds.len()) {
+        Ok(pool) => pool.install(|| seeds.par_iter().map(trial).collect()),
+        Err(e) => {
+            eprintln!("vgrasp sweep: {e}");
+            return 2;
+        }
+    };
+    bar.finish_and_clear();
+    for (seed, ok, mine) in results {
+        if !ok {
+            report.failed_scripts += 1;
+            report.failed_seeds.push(seed);
+        }
+        for (label, s) in &mine.0 {
+            report.samples.entry(label).extend(s);
         }
     }
     finish(report, o.json, o.plot)
@@ -212,8 +307,10 @@ fn finish(mut report: SweepReport, json: bool, plot: Option<&Path>) -> u8 {
         print!("{}", report.table());
     }
     if let Some(path) = plot {
+        let curves: Vec<(&str, &[f64])> =
+            report.samples.0.iter().map(|(l, s)| (l.as_str(), s.position_error_mm.as_slice())).collect();
         if let Err(e) =
-            crate::atomic::with_temporary(path, |tmp| crate::plot::cdf(tmp, &report.script, &report.samples))
+            vgrasp_stdlib::atomic::with_temporary(path, |tmp| crate::plot::cdf(tmp, &report.script, &curves))
         {
             eprintln!("vgrasp sweep: cannot plot to {}: {e}", path.display());
             return 2;
@@ -223,7 +320,9 @@ fn finish(mut report: SweepReport, json: bool, plot: Option<&Path>) -> u8 {
 }
 
 /// `vgrasp sweep merge A.json B.json ...`: the shards' samples together,
-/// summarised again (exact: every sample is kept).
+/// summarised again (exact: every sample is kept). Failed seeds and each
+/// label's samples are put back in seed order, so the merge of a sweep's
+/// shards equals the unsharded sweep.
 pub fn merge(files: &[PathBuf], json: bool, plot: Option<&Path>) -> u8 {
     let mut merged: Option<SweepReport> = None;
     for f in files {
@@ -237,6 +336,14 @@ pub fn merge(files: &[PathBuf], json: bool, plot: Option<&Path>) -> u8 {
                 return 2;
             }
         };
+        if report.schema != SCHEMA {
+            eprintln!(
+                "vgrasp sweep merge: {}: sweep schema {}, this vgrasp reads {SCHEMA}",
+                f.display(),
+                report.schema
+            );
+            return 2;
+        }
         match merged.as_mut() {
             None => merged = Some(report),
             Some(m) => {
@@ -246,17 +353,77 @@ pub fn merge(files: &[PathBuf], json: bool, plot: Option<&Path>) -> u8 {
                 }
                 m.trials += report.trials;
                 m.failed_scripts += report.failed_scripts;
-                for (label, s) in &report.samples {
-                    m.samples.entry(label.clone()).or_default().extend(s);
+                m.failed_seeds.extend(&report.failed_seeds);
+                for (label, s) in &report.samples.0 {
+                    m.samples.entry(label).extend(s);
                 }
             }
         }
     }
     match merged {
-        Some(m) => finish(m, json, plot),
+        Some(mut m) => {
+            m.failed_seeds.sort_unstable();
+            for (_, s) in &mut m.samples.0 {
+                *s = in_seed_order(s);
+            }
+            finish(m, json, plot)
+        }
         None => {
             eprintln!("vgrasp sweep merge: no files");
             2
         }
+    }
+}
+
+/// `s` with its runs sorted by seed (stable: a label run twice by one
+/// trial keeps its order). A figure vector that has one entry per run is
+/// permuted with them; one that skips runs (not every run measured it)
+/// cannot be, and is left as it is: its quantiles do not depend on order.
+fn in_seed_order(s: &Samples) -> Samples {
+    let mut order: Vec<usize> = (0..s.seeds.len()).collect();
+    order.sort_by_key(|&i| s.seeds[i]);
+    let permute = |v: &Vec<f64>| if v.len() == order.len() { order.iter().map(|&i| v[i]).collect() } else { v.clone() };
+    Samples {
+        seeds: order.iter().map(|&i| s.seeds[i]).collect(),
+        converged: order.iter().map(|&i| s.converged[i]).collect(),
+        steps: permute(&s.steps),
+        final_error_px: permute(&s.final_error_px),
+        position_error_mm: permute(&s.position_error_mm),
+        rotation_error_deg: permute(&s.rotation_error_deg),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_keep_their_first_run_order_through_json() {
+        let mut l: Labelled<Samples> = Labelled::default();
+        for label in ["pregrasp", "grasp", "lift", "approach", "grasp"] {
+            l.entry(label).seeds.push(1);
+        }
+        let text = serde_json::to_string(&l).unwrap();
+        let back: Labelled<Samples> = serde_json::from_str(&text).unwrap();
+        let names: Vec<&str> = back.0.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["pregrasp", "grasp", "lift", "approach"]);
+        assert_eq!(back.0[1].1.seeds, [1, 1]);
+    }
+
+    #[test]
+    fn merging_restores_seed_order() {
+        let s = Samples {
+            seeds: vec![1, 3, 0, 2],
+            converged: vec![true, false, true, true],
+            steps: vec![10.0, 30.0, 0.0, 20.0],
+            final_error_px: vec![0.1, 0.3, 0.0, 0.2],
+            position_error_mm: vec![5.0],
+            rotation_error_deg: Vec::new(),
+        };
+        let o = in_seed_order(&s);
+        assert_eq!(o.seeds, [0, 1, 2, 3]);
+        assert_eq!(o.steps, [0.0, 10.0, 20.0, 30.0]);
+        assert_eq!(o.converged, [true, true, true, false]);
+        assert_eq!(o.position_error_mm, [5.0]);
     }
 }

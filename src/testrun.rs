@@ -4,9 +4,11 @@
 //!
 //! * Helper modules are not tests: files under a folder named `lib`, and
 //!   files another script imports (`import "NAME"`).
-//! * `--shard i/n` runs the scripts whose path hashes (FNV-1a of the path as
-//!   given) to `i - 1` modulo `n`: a stable assignment, which adding or
-//!   removing other scripts does not change.
+//! * `--shard i/n` runs the scripts whose key hashes (FNV-1a of the path
+//!   relative to the folder given, [`crate::paths::suite_key`]) to `i - 1`
+//!   modulo `n`: a stable assignment, which neither adding or removing other
+//!   scripts nor spelling the folder another way (`scripts`, `./scripts/`)
+//!   changes.
 //! * `--timeout SECS` (default [`DEFAULT_TIMEOUT_S`]) bounds each script's
 //!   wall-clock time, native `servo` loops included.
 //! * Golden summaries ([`crate::golden`]): `--update-golden` writes them,
@@ -14,11 +16,10 @@
 
 use indicatif::{ProgressBar, ProgressStyle};
 use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use vgrasp_stdlib::RunConfig;
 
 /// Seconds a script may run under `vgrasp test` unless `--timeout` says
@@ -28,11 +29,12 @@ pub const DEFAULT_TIMEOUT_S: f64 = 300.0;
 /// What `vgrasp test` was asked.
 pub struct TestOptions<'a> {
     pub paths: &'a [PathBuf],
+    /// Seed, parameters, robot, limits and timeout of every script (its
+    /// folder is set per script).
+    pub config: RunConfig,
     pub junit: Option<&'a Path>,
     pub json: bool,
     pub jobs: Option<usize>,
-    pub seed: u64,
-    pub timeout_s: f64,
     /// `(i, n)`, 1-based `i`.
     pub shard: Option<(usize, usize)>,
     /// Write `SCRIPT.golden.json` beside each passing script instead of
@@ -111,19 +113,13 @@ fn is_helper(path: &Path, imports: &[String]) -> bool {
     under_lib || imports.iter().any(|name| stem.ends_with(name))
 }
 
-fn run_one(path: &Path, opts: &TestOptions<'_>, timeout: Duration) -> Case {
+fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
     let (mut error, runs, output, trial_sets) = match std::fs::read_to_string(path) {
         Err(e) => (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new()),
         Ok(source) => {
-            let config = RunConfig {
-                seed: opts.seed,
-                search_dir: path.parent().map(|d| d.to_path_buf()),
-                quiet: true,
-                timeout: Some(timeout),
-                ..RunConfig::default()
-            };
+            let config = RunConfig { search_dir: crate::paths::search_dir(path), quiet: true, ..opts.config.clone() };
             let outcome = vgrasp_stdlib::run(&source, &config);
             (outcome.error.map(|e| e.render(&name)), outcome.runs, outcome.output, outcome.trial_sets)
         }
@@ -140,10 +136,11 @@ fn run_one(path: &Path, opts: &TestOptions<'_>, timeout: Duration) -> Case {
 fn golden_check(path: &Path, opts: &TestOptions<'_>, runs: &[vgrasp_engine::sim::ServoRun]) -> Result<(), String> {
     let name = path.display().to_string();
     if opts.update_golden {
-        return crate::golden::update(path, opts.seed, runs).map_err(|e| format!("{name}: {e}"));
+        return crate::golden::update(path, opts.config.seed, runs).map_err(|e| format!("{name}: {e}"));
     }
     match crate::golden::read(&crate::golden::path_for(path)).map_err(|e| format!("{name}: {e}"))? {
-        Some(g) if g.seed == opts.seed => match crate::golden::compare(&g, runs) {
+        Some(g) if g.seed == opts.config.seed && golden_applies(&opts.config) => match crate::golden::compare(&g, runs)
+        {
             None => Ok(()),
             Some(table) => Err(format!("{name}: {table}")),
         },
@@ -151,10 +148,18 @@ fn golden_check(path: &Path, opts: &TestOptions<'_>, runs: &[vgrasp_engine::sim:
     }
 }
 
+/// Golden figures hold for the script as written: not under `--set` or
+/// `--robot`, which change the task on purpose.
+fn golden_applies(config: &RunConfig) -> bool {
+    config.params.is_empty() && config.robot.is_none()
+}
+
 /// One testsuite, a testcase per script: classname the script's folder, the
 /// script's prints in `<system-out>`, a failure's message with its position;
 /// then one testcase per `trials(...)` set of the script (its table in
-/// `<system-out>`, the script's status: its assertions are the set's).
+/// `<system-out>`, the script's status: its assertions are the set's). A
+/// failure's first line is the element's `message`, the whole message (a
+/// golden table spans lines) its text.
 fn junit(cases: &[Case]) -> String {
     let mut suite = TestSuite::new("vgrasp scripts");
     for c in cases {
@@ -162,14 +167,14 @@ fn junit(cases: &[Case]) -> String {
             None => TestCaseStatus::success(),
             Some(e) => {
                 let mut s = TestCaseStatus::non_success(NonSuccessKind::Failure);
-                s.set_message(e.as_str());
+                s.set_message(e.lines().next().unwrap_or_default()).set_description(e.as_str());
                 s
             }
         };
         let name = c.path.file_name().map_or_else(|| c.path.display().to_string(), |f| f.to_string_lossy().into());
         let folder = c.path.parent().map_or(String::new(), |p| p.display().to_string().replace(['/', '\\'], "."));
         let mut case = TestCase::new(name.clone(), status());
-        case.set_classname(folder.clone()).set_time(Duration::from_secs_f64(c.seconds));
+        case.set_classname(folder.clone()).set_time(std::time::Duration::from_secs_f64(c.seconds));
         if !c.output.is_empty() {
             case.set_system_out(c.output.as_str());
         }
@@ -189,22 +194,21 @@ fn junit(cases: &[Case]) -> String {
 fn select(opts: &TestOptions<'_>) -> Result<Vec<PathBuf>, String> {
     let roots = if opts.paths.is_empty() { vec![PathBuf::from("scripts")] } else { opts.paths.to_vec() };
     let mut scripts = Vec::new();
-    for p in &roots {
-        collect(p, &mut scripts).map_err(|e| e.to_string())?;
+    for root in &roots {
+        let mut found = Vec::new();
+        collect(root, &mut found).map_err(|e| e.to_string())?;
+        scripts.extend(found.into_iter().map(|p| (crate::paths::suite_key(root, &p), p)));
     }
-    let imports = imported(&scripts);
-    scripts.retain(|p| !is_helper(p, &imports));
+    let paths: Vec<PathBuf> = scripts.iter().map(|(_, p)| p.clone()).collect();
+    let imports = imported(&paths);
+    scripts.retain(|(_, p)| !is_helper(p, &imports));
     if let Some((i, n)) = opts.shard {
-        scripts.retain(|p| fnv1a(&p.display().to_string()) % n as u64 == (i - 1) as u64);
+        scripts.retain(|(key, _)| fnv1a(key) % n as u64 == (i - 1) as u64);
     }
-    Ok(scripts)
+    Ok(scripts.into_iter().map(|(_, p)| p).collect())
 }
 
 pub fn test(opts: &TestOptions<'_>) -> u8 {
-    if !(opts.timeout_s.is_finite() && opts.timeout_s > 0.0) {
-        eprintln!("vgrasp test: --timeout {} must be a positive number of seconds", opts.timeout_s);
-        return 2;
-    }
     let scripts = match select(opts) {
         Ok(s) => s,
         Err(e) => {
@@ -216,30 +220,28 @@ pub fn test(opts: &TestOptions<'_>) -> u8 {
         eprintln!("vgrasp test: no .rhai scripts under {:?}", opts.paths);
         return 2;
     }
-    let timeout = Duration::from_secs_f64(opts.timeout_s);
-    let jobs = opts
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .clamp(1, scripts.len().max(1));
     let bar = ProgressBar::new(scripts.len() as u64);
     bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").expect("valid template"));
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Case>>> = Mutex::new((0..scripts.len()).map(|_| None).collect());
-    std::thread::scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some(path) = scripts.get(i) else { break };
-                let case = run_one(path, opts, timeout);
+    let run_all = || -> Vec<Case> {
+        scripts
+            .par_iter()
+            .map(|path| {
+                let case = run_one(path, opts);
                 bar.set_message(path.display().to_string());
                 bar.inc(1);
-                results.lock().expect("no poisoned lock")[i] = Some(case);
-            });
+                case
+            })
+            .collect()
+    };
+    // Results come back in path order, whatever order the jobs finished in.
+    let cases = match crate::pool(opts.jobs, scripts.len()) {
+        Ok(pool) => pool.install(run_all),
+        Err(e) => {
+            eprintln!("vgrasp test: {e}");
+            return 2;
         }
-    });
+    };
     bar.finish_and_clear();
-    let cases: Vec<Case> = results.into_inner().expect("no poisoned lock").into_iter().flatten().collect();
-    // Lines in path order, whatever order the jobs finished in.
     for c in &cases {
         let status = if c.ok { "ok  " } else { "FAIL" };
         let line = format!("{status} {} ({} runs, {:.2} s)", c.path.display(), c.runs, c.seconds);
@@ -256,13 +258,13 @@ pub fn test(opts: &TestOptions<'_>) -> u8 {
     let summary = format!("scripts: {} passed, {failed} failed", cases.len() - failed);
     if opts.json {
         eprintln!("{summary}");
-        let v = serde_json::json!({ "seed": opts.seed, "passed": cases.len() - failed, "failed": failed, "scripts": cases });
+        let v = serde_json::json!({ "seed": opts.config.seed, "passed": cases.len() - failed, "failed": failed, "scripts": cases });
         println!("{v}");
     } else {
         println!("{summary}");
     }
     if let Some(path) = opts.junit {
-        if let Err(e) = crate::atomic::write(path, junit(&cases).as_bytes()) {
+        if let Err(e) = vgrasp_stdlib::atomic::write(path, junit(&cases).as_bytes()) {
             eprintln!("vgrasp test: cannot write {}: {e}", path.display());
             return 2;
         }

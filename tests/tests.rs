@@ -1,6 +1,7 @@
 //! End-to-end tests: the CLI contract of ARCHITECTURE.md and the task
 //! scripts under `scripts/`.
 
+mod house;
 mod tasks;
 mod util;
 
@@ -458,9 +459,11 @@ fn junit_shards_helpers_and_json_summary() {
     assert_eq!(good.classname.as_ref().map(|c| c.as_str().ends_with("ci")), Some(true));
     let bad = cases.iter().find(|c| c.name.as_str() == "bad.rhai").unwrap();
     match &bad.status {
-        quick_junit::TestCaseStatus::NonSuccess { message, .. } => {
+        quick_junit::TestCaseStatus::NonSuccess { message, description, .. } => {
             let m = message.as_ref().unwrap().as_str();
             assert!(m.contains("bad.rhai:2:") && m.contains("on purpose"), "{m}");
+            // The whole message is the element's text (a golden table spans lines).
+            assert!(description.as_ref().is_some_and(|d| d.as_str().contains("on purpose")), "{description:?}");
         }
         other => panic!("bad.rhai: {other:?}"),
     }

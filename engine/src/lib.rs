@@ -27,7 +27,7 @@
 //! forward kinematics, Jacobian, limits), [`resolve`] (screw to joint rates
 //! under limits, a QP), [`collision`] (link shapes vs obstacles, closest
 //! pair, velocity dampers; parry), [`lm`] (the one Levenberg-Marquardt
-//! driver of pose, projective refinements and bundle adjustment), [`markers`], [`world`] (the truth: true
+//! driver of pose, projective refinements and bundle adjustment), [`markers`], [`random`] (named random streams per purpose), [`stats`] (medians and quantiles), [`world`] (the truth: true
 //! cameras, lens, kinematics, markers, obstacles, latency; renders
 //! observations), [`controller`] (what a real controller is given, and the
 //! law on it; cannot name a world type), [`signals`] (what passes between
@@ -47,12 +47,14 @@ pub mod lm;
 pub mod markers;
 pub mod pose;
 pub mod projective;
+pub mod random;
 pub mod resolve;
 pub mod robot;
 pub mod se3;
 pub mod servo;
 pub mod signals;
 pub mod sim;
+pub mod stats;
 #[cfg(test)]
 mod testing;
 pub mod world;

@@ -1049,11 +1049,11 @@ pub fn accuracy_study(trials: usize, seed: u64) -> PoseStudy {
         crb_rms_position_mm: (crb_trace / trials.max(1) as f64).sqrt() * 1e3,
         trials,
         failures,
-        median_position_mm: median(&mut pos),
-        median_rotation_deg: median(&mut rot),
-        median_rms_px: median(&mut rms),
-        reference_median_position_mm: median(&mut rpos),
-        reference_median_rotation_deg: median(&mut rrot),
+        median_position_mm: crate::stats::median(&pos),
+        median_rotation_deg: crate::stats::median(&rot),
+        median_rms_px: crate::stats::median(&rms),
+        reference_median_position_mm: crate::stats::median(&rpos),
+        reference_median_rotation_deg: crate::stats::median(&rrot),
     }
 }
 
@@ -1068,19 +1068,6 @@ fn random_rotation<R: Rng + ?Sized>(rng: &mut R) -> UnitQuaternion<f64> {
         a * (tau * u2).cos(),
         b * (tau * u3).sin(),
     ))
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    }
 }
 
 #[cfg(test)]

@@ -27,8 +27,9 @@ fn reach(arm) {
         .look_at([at[0] + 0.9, at[1] + 0.6, at[2] + 0.5], at);
     let target = setpoint(cam, grip, goal);
 
-    // A servo leaves the arm where it ends: keep the start for the next runs.
-    let start_arm = arm;
+    // A servo leaves the arm (the caller's: an arm is a handle) where it
+    // ends: keep the start for the next runs.
+    let start_arm = arm.snapshot();
     let run = servo(arm, cam, target, #{ label: arm.name, gain: 0.5, rate_hz: 10.0, until_px: 0.5, max_steps: 600 });
     print(run);
     print(`  limit violations ${run.limit_violations}, QP cycles ${run.bound_cycles}, position error ${run.position_error_mm} mm`);
@@ -37,21 +38,22 @@ fn reach(arm) {
 
     // The same grasp with velocity limits cut to 5 % of the arm's: the QP
     // binds, the run still converges, slower.
-    let slow_arm = start_arm;
-    let v = slow_arm.limits().velocity;
-    slow_arm.set_velocity_limits(v.map(|x| x * 0.05));
-    let slow = servo(copy(slow_arm), cam, target, #{ label: arm.name + " slow", max_steps: 3000 });
+    arm.restore(start_arm);
+    let v = arm.limits().velocity;
+    arm.set_velocity_limits(v.map(|x| x * 0.05));
+    let slow_start = arm.snapshot();
+    let slow = servo(arm, cam, target, #{ label: arm.name + " slow", max_steps: 3000 });
     print(slow);
     assert(slow.converged, arm.name + " slow: " + slow.stop_reason + " " + slow.stop_detail);
     assert(slow.bound_cycles > 0 && slow.steps > run.steps, arm.name + ": velocity limits did not bind");
     assert(slow.limit_violations == 0, arm.name + ": joint limits violated (slow)");
 
     // Direction-preserving resolution under the same limits.
-    let straight = servo(copy(slow_arm), cam, target, #{ label: arm.name + " direction", resolve: "direction", max_steps: 3000 });
+    arm.restore(slow_start);
+    let straight = servo(arm, cam, target, #{ label: arm.name + " direction", resolve: "direction", max_steps: 3000 });
     print(straight);
     assert(straight.converged && straight.limit_violations == 0, arm.name + " direction: " + straight.stop_reason);
+    // Leave the arm as it was given, its limits included.
+    arm.restore(start_arm);
     [run, slow, straight]
 }
-
-// A copy of a value (script functions take their arguments by value).
-fn copy(x) { x }

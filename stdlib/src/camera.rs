@@ -176,7 +176,7 @@ pub fn from_camera_info(text: &str, path: &str) -> Fallible<ScriptCamera> {
 pub fn register(engine: &mut Engine, session: &crate::Session) {
     let s = session.clone();
     engine.register_fn("camera_info", move |path: &str| -> Fallible<ScriptCamera> {
-        let file = s.borrow().resolve_path(path);
+        let file = s.borrow().find_input(path, "camera_info").map_err(crate::convert::error)?;
         let text = std::fs::read_to_string(&file)
             .map_err(|e| crate::convert::error(format!("camera_info: cannot read {}: {e}", file.display())))?;
         from_camera_info(&text, &file.display().to_string())

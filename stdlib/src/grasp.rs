@@ -26,6 +26,7 @@ use serde::Deserialize;
 use vgrasp_engine::collision::Obstacle;
 use vgrasp_engine::grasp::{self, Estimator, GraspPlan, LabCamera, RuntimeView};
 use vgrasp_engine::projective::StereoPoints;
+use vgrasp_engine::random::Purpose;
 use vgrasp_engine::sim::{Sensor, Setpoint};
 
 /// Two cameras (script type `Rig`).
@@ -335,17 +336,10 @@ fn plan_grasp(
         }
         Some(d) => return Err(error(format!("plan_grasp: approach must be a distance > 0 (m), got {d}"))),
     };
-    let plan = {
-        let mut state = session.borrow_mut();
-        grasp::plan(
-            [&sensors[0], &sensors[1]],
-            &part.world_points(),
-            &gripper_world,
-            o.frames.unwrap_or(1),
-            &mut state.rng,
-        )
-        .map_err(engine_error("plan_grasp"))?
-    };
+    let mut rng = session.borrow_mut().streams.next(Purpose::LabNoise);
+    let plan =
+        grasp::plan([&sensors[0], &sensors[1]], &part.world_points(), &gripper_world, o.frames.unwrap_or(1), &mut rng)
+            .map_err(engine_error("plan_grasp"))?;
     Ok(Grasp {
         plan,
         markers: grip.truth.len(),
@@ -398,11 +392,9 @@ fn setpoint_single(
 ) -> Fallible<Vec<(&'static str, Setpoint)>> {
     let lab = o.lab_camera.unwrap_or(LabCamera::Left);
     let sensor = cam.sensor();
-    let pixels = {
-        let mut state = session.borrow_mut();
-        grasp::observe(&sensor, "runtime", "object", &part.world_points(), o.frames.unwrap_or(1), &mut state.rng)
-            .map_err(engine_error("setpoint"))?
-    };
+    let mut rng = session.borrow_mut().streams.next(Purpose::SetpointNoise);
+    let pixels = grasp::observe(&sensor, "runtime", "object", &part.world_points(), o.frames.unwrap_or(1), &mut rng)
+        .map_err(engine_error("setpoint"))?;
     let sp =
         grasp::transfer(&g.plan, &RuntimeView::Single { pixels, lab, frames: o.frames.unwrap_or(1) }, estimator(o)?)
             .map_err(engine_error("setpoint"))?;
@@ -423,11 +415,11 @@ fn setpoint_rig(
     let world = part.world_points();
     let frames = o.frames.unwrap_or(1);
     let view = {
-        let mut state = session.borrow_mut();
+        let mut rng = session.borrow_mut().streams.next(Purpose::SetpointNoise);
         StereoPoints {
-            left: grasp::observe(&l, "runtime left", "object", &world, frames, &mut state.rng)
+            left: grasp::observe(&l, "runtime left", "object", &world, frames, &mut rng)
                 .map_err(engine_error("setpoint"))?,
-            right: grasp::observe(&r, "runtime right", "object", &world, frames, &mut state.rng)
+            right: grasp::observe(&r, "runtime right", "object", &world, frames, &mut rng)
                 .map_err(engine_error("setpoint"))?,
         }
     };
@@ -498,12 +490,12 @@ pub fn register(engine: &mut Engine, session: &Session) {
     let s = session.clone();
     engine.register_fn("save", move |g: &mut Grasp, path: &str| -> Fallible<()> {
         let file = s.borrow().output_path(path);
-        crate::write_file(&file, save_plan(g).as_bytes())
+        crate::atomic::write(&file, save_plan(g).as_bytes())
             .map_err(|e| error(format!("save: cannot write {}: {e}", file.display())))
     });
     let s = session.clone();
     engine.register_fn("load_grasp", move |path: &str| -> Fallible<Grasp> {
-        let file = s.borrow().resolve_path(path);
+        let file = s.borrow().find_input(path, "load_grasp").map_err(error)?;
         let text = std::fs::read_to_string(&file)
             .map_err(|e| error(format!("load_grasp: cannot read {}: {e}", file.display())))?;
         load_plan(&text).map_err(|e| error(format!("load_grasp: {}: {e}", file.display())))
@@ -514,11 +506,11 @@ pub fn register(engine: &mut Engine, session: &Session) {
         if !(1..=100_000).contains(&n) || size <= 0.0 {
             return Err(error(format!("cube_points: need 1..100000 points and a positive size, got {n} and {size}")));
         }
-        let mut state = s.borrow_mut();
+        let mut rng = s.borrow_mut().streams.next(Purpose::ObjectPoints);
         let h = size / 2.0;
         Ok((0..n)
             .map(|_| {
-                let mut c = || state.rng.random_range(-h..h);
+                let mut c = || rng.random_range(-h..h);
                 Dynamic::from_array(float_array([c(), c(), c()]))
             })
             .collect())

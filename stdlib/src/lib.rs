@@ -11,6 +11,7 @@
 // Frame names keep their capital T (`world_T_base`), as in the engine.
 #![allow(non_snake_case)]
 
+pub mod atomic;
 pub mod camera;
 pub mod catalog;
 pub mod convert;
@@ -21,7 +22,6 @@ pub mod robot;
 pub mod servo;
 pub mod trials;
 
-use rand::SeedableRng;
 use rhai::{Engine, EvalAltResult, ParseError, Position, AST};
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -40,11 +40,14 @@ pub struct Event {
     pub t_s: f64,
 }
 
-/// Script-wide state: the seeded random stream every noisy primitive draws
-/// from, and the servo runs recorded in call order.
+/// Script-wide state: the seeded random streams the noisy primitives draw
+/// from (one per purpose, [`vgrasp_engine::random`]), and the servo runs
+/// recorded in call order.
 pub struct SessionState {
     pub seed: u64,
-    pub rng: rand::rngs::StdRng,
+    pub streams: vgrasp_engine::random::Streams,
+    /// `vgrasp run --trial K`: every `trials(n, f)` runs its trial `K` alone.
+    pub only_trial: Option<u64>,
     pub runs: Vec<ServoRun>,
     /// Gripper events, in order.
     pub events: Vec<Event>,
@@ -68,26 +71,32 @@ pub struct SessionState {
 }
 
 impl SessionState {
-    /// Resolves a script's relative path: against the script's folder and
-    /// its ancestors, then in a `robots/` folder of any of them, then as
-    /// given from the working directory; if none exists, as given (so the
-    /// error names the path the script wrote).
-    pub fn resolve_path(&self, path: &str) -> std::path::PathBuf {
+    /// The places a relative input path is looked for, in order: the
+    /// script's folder and each of its ancestors, then `robots/` under each
+    /// of them, then the working directory. An absolute path is itself.
+    pub fn input_candidates(&self, path: &str) -> Vec<std::path::PathBuf> {
         let p = std::path::PathBuf::from(path);
         if p.is_absolute() {
-            return p;
+            return vec![p];
         }
+        let mut out = Vec::new();
         if let Some(dir) = &self.search_dir {
-            let found = dir
-                .ancestors()
-                .map(|base| base.join(&p))
-                .chain(dir.ancestors().map(|base| base.join("robots").join(&p)))
-                .find(|c| c.exists());
-            if let Some(c) = found {
-                return c;
-            }
+            out.extend(dir.ancestors().map(|base| base.join(&p)));
+            out.extend(dir.ancestors().map(|base| base.join("robots").join(&p)));
         }
-        p
+        out.push(p);
+        out
+    }
+
+    /// The first of [`Self::input_candidates`] that exists, or an error
+    /// listing every place tried.
+    pub fn find_input(&self, path: &str, what: &str) -> Result<std::path::PathBuf, String> {
+        let candidates = self.input_candidates(path);
+        if let Some(found) = candidates.iter().find(|c| c.exists()) {
+            return Ok(found.clone());
+        }
+        let tried: Vec<String> = candidates.iter().map(|c| c.display().to_string()).collect();
+        Err(format!("{what}: cannot find '{path}'; tried {}", tried.join(", ")))
     }
 
     /// Where a script's output file goes: an absolute path as given, a
@@ -112,19 +121,6 @@ impl SessionState {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder
-/// and a rename, so a reader never sees half a file.
-pub fn write_file(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
-    std::fs::create_dir_all(dir)?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
-}
-
 /// `--robot URDF [--tip LINK] [--home q1,q2,...]`: the arm every
 /// `robot(...)` loads instead of the script's, with its tip and home (each
 /// falling back to the URDF's sidecar, then to the defaults).
@@ -145,7 +141,8 @@ pub fn new_session(seed: u64) -> Session {
 fn fresh_state(seed: u64) -> SessionState {
     SessionState {
         seed,
-        rng: rand::rngs::StdRng::seed_from_u64(seed),
+        streams: vgrasp_engine::random::Streams::new(seed),
+        only_trial: None,
         runs: Vec::new(),
         events: Vec::new(),
         clock_s: 0.0,
@@ -181,6 +178,10 @@ pub struct RunConfig {
     /// `--set name=value`: the script reads them as `params.name` (a
     /// number, `true`/`false`, or else a string).
     pub params: Vec<(String, String)>,
+    /// `--trial K`: each `trials(n, f)` runs only its trial `K` (0-based),
+    /// with the same random streams as inside the whole set: the rerun of
+    /// one failing trial.
+    pub only_trial: Option<u64>,
 }
 
 /// A `--set` value as a script value: integer, float, bool, else string.
@@ -494,6 +495,7 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
         search_dir: config.search_dir.clone(),
         deadline: config.timeout.map(|t| std::time::Instant::now() + t),
         strict: config.strict,
+        only_trial: config.only_trial,
         output: config.quiet.then(String::new),
         ..fresh_state(config.seed)
     };

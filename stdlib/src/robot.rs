@@ -25,19 +25,84 @@ use crate::Session;
 use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
 use serde::Deserialize;
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::Arc;
 use vgrasp_engine::collision::{Obstacle, ObstacleShape};
 use vgrasp_engine::gripper::ParallelJaw;
+use vgrasp_engine::random::Purpose;
 use vgrasp_engine::robot::KinematicError;
 use vgrasp_engine::robot::RobotModel;
 use vgrasp_engine::sim::{self, ArmSetup, Body, MoveSettings, MoveTarget, World, WorldArm};
 
-/// An arm in a script (type `Robot`): the controller's model (the URDF),
-/// the world's true arm (the URDF with any kinematic error, and the joint
-/// rate lag), its joint state, where it stands, and the markers on its tip.
+/// An arm in a script (type `Robot`): a handle on one physical arm.
+///
+/// A cell has one arm, so copies share it: `let b = arm;`, an arm passed to
+/// a script function or kept in a map all move the same arm, as a handle on
+/// a real robot would. `arm.snapshot()` / `arm.restore(s)` rerun from a
+/// saved state; `arm.duplicate()` makes a second, independent arm; the
+/// builders `with_errors` and `placed` return a new arm.
 #[derive(Debug, Clone)]
-pub struct ScriptArm {
+pub struct ScriptArm(Rc<RefCell<ArmState>>);
+
+/// A saved state of an arm (script type `ArmSnapshot`): joints, what it
+/// holds, its markers and settings, for `arm.restore(s)`.
+#[derive(Debug, Clone)]
+pub struct ArmSnapshot {
+    /// The arm it was taken from (a snapshot restores only that arm).
+    of: std::rc::Weak<RefCell<ArmState>>,
+    state: ArmState,
+}
+
+impl ScriptArm {
+    pub fn new(state: ArmState) -> Self {
+        ScriptArm(Rc::new(RefCell::new(state)))
+    }
+
+    /// The arm's state, to read.
+    pub fn state(&self) -> Fallible<std::cell::Ref<'_, ArmState>> {
+        self.0.try_borrow().map_err(|_| error("the arm is in use by the call that is running"))
+    }
+
+    /// The arm's state, to change.
+    pub fn state_mut(&self) -> Fallible<std::cell::RefMut<'_, ArmState>> {
+        self.0.try_borrow_mut().map_err(|_| error("the arm is in use by the call that is running"))
+    }
+
+    /// Whether `other` is a handle on the same arm.
+    pub fn same_as(&self, other: &ScriptArm) -> bool {
+        Rc::ptr_eq(&self.0, &other.0)
+    }
+
+    fn snapshot(&self) -> Fallible<ArmSnapshot> {
+        Ok(ArmSnapshot { of: Rc::downgrade(&self.0), state: self.state()?.clone() })
+    }
+
+    fn restore(&self, snap: &ArmSnapshot) -> Fallible<()> {
+        if !snap.of.upgrade().is_some_and(|of| Rc::ptr_eq(&of, &self.0)) {
+            return Err(error(format!(
+                "restore: this snapshot was taken of another arm ({}); restore it on that arm",
+                snap.state.model.name
+            )));
+        }
+        *self.state_mut()? = snap.state.clone();
+        Ok(())
+    }
+
+    fn describe(&self) -> String {
+        match self.state() {
+            Ok(a) => format!("robot({}, {} dof, tip {})", a.model.name, a.model.dof(), a.model.tip_link()),
+            Err(_) => "robot(in use)".into(),
+        }
+    }
+}
+
+/// What an arm is: the controller's model (the URDF), the world's true arm
+/// (the URDF with any kinematic error, and the joint rate lag), its joint
+/// state, where it stands, and the markers on its tip.
+#[derive(Debug, Clone)]
+pub struct ArmState {
     /// The nominal model: what the controller is given.
     pub model: Arc<RobotModel>,
     /// The true kinematics the world moves (the nominal one unless
@@ -64,7 +129,7 @@ pub struct Held {
     pub grip_T_obj: Isometry3<f64>,
 }
 
-impl ScriptArm {
+impl ArmState {
     /// The gripper's true pose in the world.
     pub fn world_T_grip(&self) -> Fallible<Isometry3<f64>> {
         Ok(self.world_T_tip()? * self.tip_T_grip)
@@ -173,7 +238,7 @@ fn check_joints(model: &RobotModel, q: &[f64], what: &str) -> Fallible<()> {
     Ok(())
 }
 
-fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> {
+fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ArmState> {
     let (path, o) = match &session.borrow().robot_override {
         Some(r) => {
             if o.tip.is_some() || o.home.is_some() {
@@ -181,7 +246,10 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
             }
             (r.path.clone(), RobotOptions { tip: r.tip.clone(), home: r.home.clone() })
         }
-        None => (session.borrow().resolve_path(path), RobotOptions { tip: o.tip.clone(), home: o.home.clone() }),
+        None => (
+            session.borrow().find_input(path, "robot").map_err(error)?,
+            RobotOptions { tip: o.tip.clone(), home: o.home.clone() },
+        ),
     };
     let car = sidecar(&path)?;
     let tip = o.tip.or(car.tip).unwrap_or_default();
@@ -209,7 +277,7 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
     let gripper = car.gripper.unwrap_or_default();
     gripper.validate().map_err(|e| error(format!("robot: {}: {e}", path.with_extension("vgrasp.json").display())))?;
     let model = Arc::new(model);
-    Ok(ScriptArm {
+    Ok(ArmState {
         gripper,
         held: None,
         q: home.clone(),
@@ -224,7 +292,7 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ScriptArm> 
     })
 }
 
-fn joints_arg(arm: &ScriptArm, q: &Array, what: &str) -> Fallible<Vec<f64>> {
+fn joints_arg(arm: &ArmState, q: &Array, what: &str) -> Fallible<Vec<f64>> {
     let q = numbers(q, what)?;
     if q.len() != arm.model.dof() {
         return Err(error(format!(
@@ -260,7 +328,7 @@ enum MoveRequest {
 
 /// An open-loop move (engine `sim::move_arm`), recorded as a run; the arm
 /// (and what it holds) is left where the move ended.
-fn move_arm(session: &Session, arm: &mut ScriptArm, request: MoveRequest, m: &Map, what: &str) -> Fallible<Run> {
+fn move_arm(session: &Session, arm: &mut ArmState, request: MoveRequest, m: &Map, what: &str) -> Fallible<Run> {
     let (rest, obstacles) = crate::servo::split_obstacles(m, what)?;
     let settings: MoveSettings = options(&rest, what)?;
     let setup = arm.setup(&obstacles);
@@ -307,7 +375,7 @@ fn move_arm(session: &Session, arm: &mut ScriptArm, request: MoveRequest, m: &Ma
 
 /// `arm.close_gripper(objects)`: catches the object between the jaws, if
 /// one lies there within the gripper's tolerances.
-fn close_gripper(session: &Session, arm: &mut ScriptArm, objects: Vec<Object>) -> Fallible<Map> {
+fn close_gripper(session: &Session, arm: &mut ArmState, objects: Vec<Object>) -> Fallible<Map> {
     if let Some(h) = &arm.held {
         return Err(error(format!(
             "close_gripper: the gripper already holds '{}'; call open_gripper() first",
@@ -343,7 +411,7 @@ fn close_gripper(session: &Session, arm: &mut ScriptArm, objects: Vec<Object>) -
 
 /// `arm.open_gripper()`: releases the held object where it is (returned),
 /// or `()` when the jaws were empty.
-fn open_gripper(session: &Session, arm: &mut ScriptArm) -> Fallible<Dynamic> {
+fn open_gripper(session: &Session, arm: &mut ArmState) -> Fallible<Dynamic> {
     let Some(object) = arm.held_object()? else { return Ok(Dynamic::UNIT) };
     arm.held = None;
     let t = object.world_T_obj.translation.vector;
@@ -391,28 +459,30 @@ pub fn register(engine: &mut Engine, session: &Session) {
 
     let s = session.clone();
     engine.register_fn("move_by", move |a: &mut ScriptArm, delta: Pose, m: Map| -> Fallible<Run> {
-        move_arm(&s, a, MoveRequest::By(delta.0), &m, "move_by")
+        move_arm(&s, &mut *a.state_mut()?, MoveRequest::By(delta.0), &m, "move_by")
     });
     let s = session.clone();
     engine.register_fn("move_by", move |a: &mut ScriptArm, delta: Pose| -> Fallible<Run> {
-        move_arm(&s, a, MoveRequest::By(delta.0), &Map::new(), "move_by")
+        move_arm(&s, &mut *a.state_mut()?, MoveRequest::By(delta.0), &Map::new(), "move_by")
     });
     let s = session.clone();
     engine.register_fn("move_joints", move |a: &mut ScriptArm, q: Array, m: Map| -> Fallible<Run> {
+        let a = &mut *a.state_mut()?;
         let q = joints_arg(a, &q, "move_joints")?;
         move_arm(&s, a, MoveRequest::Joints(q), &m, "move_joints")
     });
     let s = session.clone();
     engine.register_fn("move_joints", move |a: &mut ScriptArm, q: Array| -> Fallible<Run> {
+        let a = &mut *a.state_mut()?;
         let q = joints_arg(a, &q, "move_joints")?;
         move_arm(&s, a, MoveRequest::Joints(q), &Map::new(), "move_joints")
     });
     let s = session.clone();
     engine.register_fn("close_gripper", move |a: &mut ScriptArm, objects: Dynamic| -> Fallible<Map> {
-        close_gripper(&s, a, objects_arg(objects)?)
+        close_gripper(&s, &mut *a.state_mut()?, objects_arg(objects)?)
     });
     let s = session.clone();
-    engine.register_fn("open_gripper", move |a: &mut ScriptArm| open_gripper(&s, a));
+    engine.register_fn("open_gripper", move |a: &mut ScriptArm| open_gripper(&s, &mut *a.state_mut()?));
     let s = session.clone();
     engine.register_fn("with_errors", move |a: &mut ScriptArm, m: Map| -> Fallible<ScriptArm> {
         let e: ArmErrors = options(&m, "with_errors")?;
@@ -420,94 +490,127 @@ pub fn register(engine: &mut Engine, session: &Session) {
             return Err(error(format!("with_errors: lag_s {} must be finite and >= 0", e.lag_s)));
         }
         let k = KinematicError { joint_offset_deg: e.joint_offset_deg, link_mm: e.link_mm, link_deg: e.link_deg };
-        let truth = a.model.with_kinematic_error(&k, &mut s.borrow_mut().rng).map_err(engine_error("with_errors"))?;
-        Ok(ScriptArm { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() })
+        let a = a.state()?;
+        let mut rng = s.borrow_mut().streams.next(Purpose::KinematicErrors);
+        let truth = a.model.with_kinematic_error(&k, &mut rng).map_err(engine_error("with_errors"))?;
+        // A new arm (a builder, like `placed`): the original keeps its truth.
+        Ok(ScriptArm::new(ArmState { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() }))
     });
     let s = session.clone();
     engine
         .register_type_with_name::<ScriptArm>("Robot")
-        .register_fn("robot", move |path: &str| -> Fallible<ScriptArm> { load(&s, path, &RobotOptions::default()) });
+        .register_type_with_name::<ArmSnapshot>("ArmSnapshot")
+        .register_fn("robot", move |path: &str| -> Fallible<ScriptArm> {
+            load(&s, path, &RobotOptions::default()).map(ScriptArm::new)
+        });
     let s = session.clone();
     engine.register_fn("robot", move |path: &str, m: Map| -> Fallible<ScriptArm> {
-        load(&s, path, &options(&m, "robot")?)
+        load(&s, path, &options(&m, "robot")?).map(ScriptArm::new)
     });
     engine
-        .register_get("name", |a: &mut ScriptArm| a.model.name.clone())
-        .register_get("dof", |a: &mut ScriptArm| a.model.dof() as i64)
-        .register_get("tip", |a: &mut ScriptArm| a.model.tip_link().to_string())
-        .register_get("joints", |a: &mut ScriptArm| float_array(a.q.iter().copied()))
-        .register_fn("home", |a: &mut ScriptArm| float_array(a.home.iter().copied()))
+        .register_fn("snapshot", |a: &mut ScriptArm| -> Fallible<ArmSnapshot> { a.snapshot() })
+        .register_fn("restore", |a: &mut ScriptArm, snap: ArmSnapshot| -> Fallible<()> { a.restore(&snap) })
+        .register_fn("duplicate", |a: &mut ScriptArm| -> Fallible<ScriptArm> { Ok(ScriptArm::new(a.state()?.clone())) })
+        .register_fn("same_arm", |a: &mut ScriptArm, b: ScriptArm| a.same_as(&b))
+        .register_get("joints", |s: &mut ArmSnapshot| float_array(s.state.q.iter().copied()))
+        .register_fn("to_string", |s: &mut ArmSnapshot| {
+            format!("snapshot of {} at {:?}", s.state.model.name, s.state.q)
+        })
+        .register_fn("to_debug", |s: &mut ArmSnapshot| {
+            format!("snapshot of {} at {:?}", s.state.model.name, s.state.q)
+        });
+    engine
+        .register_get("name", |a: &mut ScriptArm| -> Fallible<String> { Ok(a.state()?.model.name.clone()) })
+        .register_get("dof", |a: &mut ScriptArm| -> Fallible<i64> { Ok(a.state()?.model.dof() as i64) })
+        .register_get("tip", |a: &mut ScriptArm| -> Fallible<String> { Ok(a.state()?.model.tip_link().to_string()) })
+        .register_get("joints", |a: &mut ScriptArm| -> Fallible<Array> {
+            Ok(float_array(a.state()?.q.iter().copied()))
+        })
+        .register_fn("home", |a: &mut ScriptArm| -> Fallible<Array> {
+            Ok(float_array(a.state()?.home.iter().copied()))
+        })
         .register_fn("set_joints", |a: &mut ScriptArm, q: Array| -> Fallible<()> {
+            let a = &mut *a.state_mut()?;
             let q = joints_arg(a, &q, "set_joints")?;
             check_joints(&a.model, &q, "set_joints")?;
             a.q = q;
             Ok(())
         })
         .register_fn("fk", |a: &mut ScriptArm, q: Array| -> Fallible<Array> {
-            let q = joints_arg(a, &q, "fk")?;
+            let a = a.state()?;
+            let q = joints_arg(&a, &q, "fk")?;
             Ok(matrix_rows(&a.model.fk(&q).map_err(engine_error("fk"))?.to_homogeneous()))
         })
         .register_fn("jacobian", |a: &mut ScriptArm, q: Array| -> Fallible<Array> {
-            let q = joints_arg(a, &q, "jacobian")?;
+            let a = a.state()?;
+            let q = joints_arg(&a, &q, "jacobian")?;
             Ok(matrix_rows(&a.model.jacobian(&q).map_err(engine_error("jacobian"))?))
         })
-        .register_fn("limits", |a: &mut ScriptArm| {
+        .register_fn("limits", |a: &mut ScriptArm| -> Fallible<Map> {
+            let a = a.state()?;
             let mut m = Map::new();
             m.insert("lower".into(), Dynamic::from_array(float_array(a.model.lower_limits().iter().copied())));
             m.insert("upper".into(), Dynamic::from_array(float_array(a.model.upper_limits().iter().copied())));
             m.insert("velocity".into(), Dynamic::from_array(float_array(a.model.velocity_limits().iter().copied())));
-            m
+            Ok(m)
         })
         .register_fn("set_velocity_limits", |a: &mut ScriptArm, v: Array| -> Fallible<()> {
+            let a = &mut *a.state_mut()?;
             let v = numbers(&v, "set_velocity_limits")?;
             Arc::make_mut(&mut a.model).set_velocity_limits(&v).map_err(engine_error("set_velocity_limits"))?;
             Arc::make_mut(&mut a.truth).set_velocity_limits(&v).map_err(engine_error("set_velocity_limits"))
         })
         .register_fn("set_position_limits", |a: &mut ScriptArm, lo: Array, hi: Array| -> Fallible<()> {
+            let a = &mut *a.state_mut()?;
             let (lo, hi) = (numbers(&lo, "set_position_limits")?, numbers(&hi, "set_position_limits")?);
             Arc::make_mut(&mut a.model).set_position_limits(&lo, &hi).map_err(engine_error("set_position_limits"))?;
             Arc::make_mut(&mut a.truth).set_position_limits(&lo, &hi).map_err(engine_error("set_position_limits"))
         })
-        .register_fn("placed", |a: &mut ScriptArm, p: Pose| ScriptArm { world_T_base: p.0, ..a.clone() })
-        .register_get("base", |a: &mut ScriptArm| Pose(a.world_T_base))
-        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers| {
+        .register_fn("placed", |a: &mut ScriptArm, p: Pose| -> Fallible<ScriptArm> {
+            Ok(ScriptArm::new(ArmState { world_T_base: p.0, ..a.state()?.clone() }))
+        })
+        .register_get("base", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.world_T_base)) })
+        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers| -> Fallible<()> {
+            let a = &mut *a.state_mut()?;
             a.markers = Some(m);
             a.tip_T_grip = Isometry3::identity();
+            Ok(())
         })
-        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers, tip_T_grip: Pose| {
+        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers, tip_T_grip: Pose| -> Fallible<()> {
+            let a = &mut *a.state_mut()?;
             a.markers = Some(m);
             a.tip_T_grip = tip_T_grip.0;
+            Ok(())
         })
-        .register_fn("tip_pose", |a: &mut ScriptArm| -> Fallible<Pose> {
-            Ok(Pose(a.world_T_base * a.truth.fk(&a.q).map_err(engine_error("tip_pose"))?))
-        })
+        .register_fn("tip_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.world_T_tip()?)) })
         .register_fn("tip_pose", |a: &mut ScriptArm, q: Array| -> Fallible<Pose> {
-            let q = joints_arg(a, &q, "tip_pose")?;
+            let a = a.state()?;
+            let q = joints_arg(&a, &q, "tip_pose")?;
             Ok(Pose(a.world_T_base * a.truth.fk(&q).map_err(engine_error("tip_pose"))?))
         })
-        .register_get("gripper_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.world_T_grip()?)) })
+        .register_get("gripper_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.world_T_grip()?)) })
         .register_get("markers", |a: &mut ScriptArm| -> Fallible<ScriptMarkers> {
-            a.markers.clone().ok_or_else(|| error("the arm has no markers: call arm.attach(markers) first"))
+            a.state()?.markers.clone().ok_or_else(|| error("the arm has no markers: call arm.attach(markers) first"))
         })
-        .register_get("tip_T_jaw", |a: &mut ScriptArm| Pose(a.tip_T_jaw()))
-        .register_get("jaw_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.world_T_tip()? * a.tip_T_jaw())) })
-        .register_fn("gripper_at", |a: &mut ScriptArm, o: Object| {
+        .register_get("tip_T_jaw", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.tip_T_jaw())) })
+        .register_get("jaw_pose", |a: &mut ScriptArm| -> Fallible<Pose> {
+            let a = a.state()?;
+            Ok(Pose(a.world_T_tip()? * a.tip_T_jaw()))
+        })
+        .register_fn("gripper_at", |a: &mut ScriptArm, o: Object| -> Fallible<Pose> {
             // The marker frame's pose that puts the jaw frame on the handle.
-            Pose(o.world_T_handle() * a.tip_T_jaw().inverse() * a.tip_T_grip)
+            let a = a.state()?;
+            Ok(Pose(o.world_T_handle() * a.tip_T_jaw().inverse() * a.tip_T_grip))
         })
         .register_fn("set_gripper", |a: &mut ScriptArm, m: Map| -> Fallible<()> {
             let g: ParallelJaw = options(&m, "set_gripper")?;
             g.validate().map_err(engine_error("set_gripper"))?;
-            a.gripper = g;
+            a.state_mut()?.gripper = g;
             Ok(())
         })
         .register_get("held", |a: &mut ScriptArm| -> Fallible<Dynamic> {
-            Ok(a.held_object()?.map_or(Dynamic::UNIT, Dynamic::from))
+            Ok(a.state()?.held_object()?.map_or(Dynamic::UNIT, Dynamic::from))
         })
-        .register_fn("to_string", |a: &mut ScriptArm| {
-            format!("robot({}, {} dof, tip {})", a.model.name, a.model.dof(), a.model.tip_link())
-        })
-        .register_fn("to_debug", |a: &mut ScriptArm| {
-            format!("robot({}, {} dof, tip {})", a.model.name, a.model.dof(), a.model.tip_link())
-        });
+        .register_fn("to_string", |a: &mut ScriptArm| a.describe())
+        .register_fn("to_debug", |a: &mut ScriptArm| a.describe());
 }

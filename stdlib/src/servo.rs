@@ -14,11 +14,12 @@ use crate::camera::ScriptCamera;
 use crate::convert::{engine_error, error, float_array, options, points3, Fallible};
 use crate::geometry::Pose;
 use crate::grasp::{Rig, StereoSetpoint};
-use crate::robot::ScriptArm;
+use crate::robot::{ArmState, ScriptArm};
 use crate::Session;
 use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
 use vgrasp_engine::collision::Obstacle;
+use vgrasp_engine::random::Purpose;
 use vgrasp_engine::sim::{self, Body, FreeGripper, Markers, Nominal, Sensor, ServoRun, ServoSettings, Setpoint, World};
 
 /// Markers in a script (type `Markers`): the controller's nominal model
@@ -35,11 +36,32 @@ impl ScriptMarkers {
     }
 }
 
-/// A free-flying gripper in a script (type `Gripper`).
+/// A free-flying gripper in a script (type `Gripper`): a handle, as an arm
+/// is (copies share the one gripper; `free_gripper(...)` makes a new one).
 #[derive(Debug, Clone)]
-pub struct ScriptGripper {
+pub struct ScriptGripper(std::rc::Rc<std::cell::RefCell<GripperState>>);
+
+/// What a free gripper is: its markers and where it is.
+#[derive(Debug, Clone)]
+pub struct GripperState {
     pub markers: ScriptMarkers,
     pub world_T_grip: Isometry3<f64>,
+}
+
+impl ScriptGripper {
+    pub fn new(markers: ScriptMarkers, world_T_grip: Isometry3<f64>) -> Self {
+        ScriptGripper(std::rc::Rc::new(std::cell::RefCell::new(GripperState { markers, world_T_grip })))
+    }
+
+    /// The gripper's state, to read.
+    pub fn state(&self) -> Fallible<std::cell::Ref<'_, GripperState>> {
+        self.0.try_borrow().map_err(|_| error("the gripper is in use by the call that is running"))
+    }
+
+    /// The gripper's state, to change.
+    pub fn state_mut(&self) -> Fallible<std::cell::RefMut<'_, GripperState>> {
+        self.0.try_borrow_mut().map_err(|_| error("the gripper is in use by the call that is running"))
+    }
 }
 
 /// The outcome of `servo(...)` (script type `Run`).
@@ -60,9 +82,11 @@ fn record(
     settings: &ServoSettings,
 ) -> Fallible<Run> {
     let run = {
-        let mut state = session.borrow_mut();
-        let deadline = state.deadline;
-        sim::servo_until(world, nominal, setpoints, settings, &mut state.rng, deadline).map_err(|e| match e {
+        let (mut rng, deadline) = {
+            let mut state = session.borrow_mut();
+            (state.streams.next(Purpose::ServoNoise), state.deadline)
+        };
+        sim::servo_until(world, nominal, setpoints, settings, &mut rng, deadline).map_err(|e| match e {
             sim::SimError::Timeout => {
                 error("the script ran past its timeout inside servo (an endless loop?); raise it with --timeout")
             }
@@ -102,7 +126,7 @@ fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Vec<Obstacle>)> {
 
 fn servo_free(
     session: &Session,
-    g: &mut ScriptGripper,
+    g: &mut GripperState,
     cams: &[&ScriptCamera],
     sps: &[Setpoint],
     m: &Map,
@@ -123,7 +147,7 @@ fn servo_free(
 
 fn servo_arm(
     session: &Session,
-    arm: &mut ScriptArm,
+    arm: &mut ArmState,
     cams: &[&ScriptCamera],
     sps: &[Setpoint],
     m: &Map,
@@ -162,14 +186,14 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("true_points", |m: &mut ScriptMarkers| points_array(&m.truth))
         .register_fn("to_string", |m: &mut ScriptMarkers| markers_string(m))
         .register_fn("to_debug", |m: &mut ScriptMarkers| markers_string(m))
-        .register_fn("free_gripper", |m: ScriptMarkers, p: Pose| ScriptGripper { markers: m, world_T_grip: p.0 })
-        .register_get("pose", |g: &mut ScriptGripper| Pose(g.world_T_grip))
-        .register_get("markers", |g: &mut ScriptGripper| g.markers.clone())
+        .register_fn("free_gripper", |m: ScriptMarkers, p: Pose| ScriptGripper::new(m, p.0))
+        .register_get("pose", |g: &mut ScriptGripper| -> Fallible<Pose> { Ok(Pose(g.state()?.world_T_grip)) })
+        .register_get("markers", |g: &mut ScriptGripper| -> Fallible<ScriptMarkers> { Ok(g.state()?.markers.clone()) })
         .register_fn("setpoint", |c: ScriptCamera, m: ScriptMarkers, goal: Pose| -> Fallible<Setpoint> {
             Setpoint::from_goal(&c.sensor(), &m.truth, goal.0).map_err(engine_error("setpoint"))
         })
         .register_fn("setpoint", |c: ScriptCamera, g: ScriptGripper, goal: Pose| -> Fallible<Setpoint> {
-            Setpoint::from_goal(&c.sensor(), &g.markers.truth, goal.0).map_err(engine_error("setpoint"))
+            Setpoint::from_goal(&c.sensor(), &g.state()?.markers.truth, goal.0).map_err(engine_error("setpoint"))
         })
         .register_fn("to_string", |s: &mut Setpoint| setpoint_string(s))
         .register_fn("to_debug", |s: &mut Setpoint| setpoint_string(s))
@@ -234,40 +258,41 @@ pub fn register(engine: &mut Engine, session: &Session) {
     let s = session.clone();
     engine.register_fn("with_error", move |m: &mut ScriptMarkers, mm: Dynamic| -> Fallible<ScriptMarkers> {
         let mm = crate::convert::finite(&mm, "with_error")?;
-        let truth = m.nominal.displaced(mm, &mut s.borrow_mut().rng).map_err(engine_error("with_error"))?;
+        let mut rng = s.borrow_mut().streams.next(Purpose::MarkerErrors);
+        let truth = m.nominal.displaced(mm, &mut rng).map_err(engine_error("with_error"))?;
         Ok(ScriptMarkers { nominal: m.nominal.clone(), truth })
     });
     let s = session.clone();
     engine.register_fn("servo", move |g: &mut ScriptGripper, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_free(&s, g, &[&c], &[sp], &m)
+        servo_free(&s, &mut *g.state_mut()?, &[&c], &[sp], &m)
     });
     let s = session.clone();
     engine.register_fn("servo", move |g: &mut ScriptGripper, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_free(&s, g, &[&c], &[sp], &Map::new())
+        servo_free(&s, &mut *g.state_mut()?, &[&c], &[sp], &Map::new())
     });
     let s = session.clone();
     engine.register_fn("servo", move |g: &mut ScriptGripper, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        servo_free(&s, g, &[&r.left, &r.right], &stereo(&sp), &m)
+        servo_free(&s, &mut *g.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &m)
     });
     let s = session.clone();
     engine.register_fn("servo", move |g: &mut ScriptGripper, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
-        servo_free(&s, g, &[&r.left, &r.right], &stereo(&sp), &Map::new())
+        servo_free(&s, &mut *g.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &Map::new())
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: &mut ScriptArm, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        servo_arm(&s, a, &[&r.left, &r.right], &stereo(&sp), &m)
+        servo_arm(&s, &mut *a.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &m)
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: &mut ScriptArm, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
-        servo_arm(&s, a, &[&r.left, &r.right], &stereo(&sp), &Map::new())
+        servo_arm(&s, &mut *a.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &Map::new())
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: &mut ScriptArm, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_arm(&s, a, &[&c], &[sp], &m)
+        servo_arm(&s, &mut *a.state_mut()?, &[&c], &[sp], &m)
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: &mut ScriptArm, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_arm(&s, a, &[&c], &[sp], &Map::new())
+        servo_arm(&s, &mut *a.state_mut()?, &[&c], &[sp], &Map::new())
     });
 }
 

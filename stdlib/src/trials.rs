@@ -1,9 +1,9 @@
 //! Statistics over seeds in a script: `trials(n, |seed| { ...; run })`.
 //!
 //! With noise in the loop one seed proves little. `trials` runs the closure
-//! `n` times, each with its own random stream (the session's stream is
-//! reseeded from the CLI seed and the trial index, and restored after), and
-//! returns a `Trials` object to state what holds:
+//! `n` times, each with its own random streams (derived from the CLI seed
+//! and the trial index; the script's own are put back after), and returns
+//! a `Trials` object to state what holds:
 //!
 //! ```rhai
 //! let cam = camera(#{ fx: 1500.0, fy: 1000.0, noise_px: 0.3 });
@@ -13,15 +13,17 @@
 //! let target = setpoint(cam, grip, goal);
 //! let t = trials(8, |seed| servo(free_gripper(grip, goal.translated([0, 0, 0.3])), cam, target, #{ until_px: 1.5 }));
 //! assert(t.rate(|r| r.converged) == 1.0);
-//! assert(t.quantile("position_error_mm", 0.9) < 10.0);
+//! assert(t.quantile("position_error_mm", 0.9) < 20.0);   // about 9 mm: 1.5 px at 1 m leaves depth loose
 //! print(t);
 //! ```
 //!
 //! The closure may return one run or an array of runs (one per phase); the
 //! statistics are then per run label (`t.label("grasp").median(...)`).
-//! Trials run one after the other (a script is single-threaded); their runs
-//! stay out of the script's `runs` list (the JSON holds the statistics'
-//! input only through what the script prints).
+//! Trials run one after the other (a script is single-threaded); their runs,
+//! events and simulated time stay out of the script's (the JSON holds the
+//! statistics' input only through what the script prints). A trial that
+//! fails names its index; `vgrasp run SCRIPT --seed S --trial K` reruns
+//! trial `K` alone, with the streams it had.
 //! Fields: `final_error_px`, `position_error_mm`, `rotation_error_deg`,
 //! `steps`, `sim_time_s`, `initial_error_px`, `peak_error_px`,
 //! `setpoint_residual_px`, `converged` (0 or 1).
@@ -29,9 +31,10 @@
 use crate::convert::{error, Fallible};
 use crate::servo::Run;
 use crate::Session;
-use rand::SeedableRng;
 use rhai::{Array, Dynamic, Engine, FnPtr, NativeCallContext};
+use vgrasp_engine::random::Streams;
 use vgrasp_engine::sim::ServoRun;
+use vgrasp_engine::stats::quantile;
 
 /// Most trials one call may run.
 pub const MAX_TRIALS: i64 = 100_000;
@@ -70,19 +73,6 @@ fn field(r: &ServoRun, name: &str) -> Fallible<f64> {
             )))
         }
     })
-}
-
-/// The `q` quantile (0..1) of `xs` by linear interpolation between order
-/// statistics (NaNs dropped); NaN if empty.
-pub fn quantile(mut xs: Vec<f64>, q: f64) -> f64 {
-    xs.retain(|x| !x.is_nan());
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    xs.sort_by(f64::total_cmp);
-    let h = q.clamp(0.0, 1.0) * (xs.len() - 1) as f64;
-    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
-    xs[lo] + (h - lo as f64) * (xs[hi] - xs[lo])
 }
 
 impl Trials {
@@ -135,11 +125,11 @@ impl Trials {
                 "{label:<16} {:>6} {:>8.0}% {:>10.3} / {:<9.3} {:>10.2} / {:<9.2} {:>14.0}\n",
                 t.trials.len(),
                 rate * 100.0,
-                quantile(v("final_error_px"), 0.5),
-                quantile(v("final_error_px"), 0.9),
-                quantile(v("position_error_mm"), 0.5),
-                quantile(v("position_error_mm"), 0.9),
-                quantile(v("steps"), 0.5),
+                quantile(&v("final_error_px"), 0.5),
+                quantile(&v("final_error_px"), 0.9),
+                quantile(&v("position_error_mm"), 0.5),
+                quantile(&v("position_error_mm"), 0.9),
+                quantile(&v("steps"), 0.5),
             );
         }
         s
@@ -169,19 +159,46 @@ fn run_trials(session: &Session, ctx: &NativeCallContext, n: i64, f: &FnPtr) -> 
     if !(1..=MAX_TRIALS).contains(&n) {
         return Err(error(format!("trials: n must be between 1 and {MAX_TRIALS}, got {n}")));
     }
-    let (seed, saved_rng, recorded) = {
+    // Everything a trial may change, put back after each trial and at the
+    // end (on an error too): the streams, the runs, the events, the clock.
+    let (seed, only, saved_streams, recorded, events, clock_s) = {
         let s = session.borrow();
-        (s.seed, s.rng.clone(), s.runs.len())
+        (s.seed, s.only_trial, s.streams.clone(), s.runs.len(), s.events.len(), s.clock_s)
     };
-    let mut trials = Vec::with_capacity(n as usize);
-    for i in 0..n as u64 {
+    let restore = |streams: Streams| {
+        let mut s = session.borrow_mut();
+        s.streams = streams;
+        s.runs.truncate(recorded);
+        s.events.truncate(events);
+        s.clock_s = clock_s;
+    };
+    let indices: Vec<u64> = match only {
+        None => (0..n as u64).collect(),
+        Some(k) if k < n as u64 => vec![k],
+        Some(k) => {
+            return Err(error(format!("trials: --trial {k} is past this set's {n} trials (0..{})", n - 1)));
+        }
+    };
+    let mut trials = Vec::with_capacity(indices.len());
+    for i in indices {
         let trial = trial_seed(seed, i);
-        session.borrow_mut().rng = rand::rngs::StdRng::seed_from_u64(trial);
+        session.borrow_mut().streams = Streams::new(trial);
         let result = f.call_within_context::<Dynamic>(ctx, (trial as i64,));
-        session.borrow_mut().runs.truncate(recorded);
-        trials.push(runs_of(result?)?);
+        restore(saved_streams.clone());
+        let runs = result.and_then(runs_of).map_err(|e| {
+            // The innermost error, at its own position, told which trial.
+            let inner = e.unwrap_inner();
+            let why = match inner {
+                rhai::EvalAltResult::ErrorRuntime(value, _) => value.to_string(),
+                other => other.to_string().split(" (line ").next().unwrap_or_default().to_string(),
+            };
+            let message = format!(
+                "trial {i} of {n} failed: {why}\n  rerun it alone: add --trial {i} to the command (same --seed)"
+            );
+            Box::new(rhai::EvalAltResult::ErrorRuntime(message.into(), inner.position()))
+        })?;
+        trials.push(runs);
     }
-    session.borrow_mut().rng = saved_rng;
     let t = Trials { trials };
     session.borrow_mut().trial_sets.push(t.table());
     Ok(t)
@@ -202,15 +219,15 @@ pub fn register(engine: &mut Engine, session: &Session) {
             }
             Ok(hits as f64 / t.trials.len().max(1) as f64)
         })
-        .register_fn("median", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(t.values(name)?, 0.5)) })
+        .register_fn("median", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(&t.values(name)?, 0.5)) })
         .register_fn("quantile", |t: &mut Trials, name: &str, q: f64| -> Fallible<f64> {
             if !(0.0..=1.0).contains(&q) {
                 return Err(error(format!("trials: quantile {q} is not in [0, 1]")));
             }
-            Ok(quantile(t.values(name)?, q))
+            Ok(quantile(&t.values(name)?, q))
         })
-        .register_fn("min", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(t.values(name)?, 0.0)) })
-        .register_fn("max", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(t.values(name)?, 1.0)) })
+        .register_fn("min", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(&t.values(name)?, 0.0)) })
+        .register_fn("max", |t: &mut Trials, name: &str| -> Fallible<f64> { Ok(quantile(&t.values(name)?, 1.0)) })
         .register_fn("mean", |t: &mut Trials, name: &str| -> Fallible<f64> {
             let v: Vec<f64> = t.values(name)?.into_iter().filter(|x| !x.is_nan()).collect();
             Ok(v.iter().sum::<f64>() / v.len() as f64)
@@ -231,13 +248,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn quantiles_interpolate_and_seeds_differ() {
-        let xs = vec![4.0, 1.0, 3.0, 2.0, f64::NAN];
-        assert_eq!(quantile(xs.clone(), 0.0), 1.0);
-        assert_eq!(quantile(xs.clone(), 1.0), 4.0);
-        assert_eq!(quantile(xs.clone(), 0.5), 2.5);
-        assert!((quantile(xs, 0.9) - 3.7).abs() < 1e-12);
-        assert!(quantile(vec![], 0.5).is_nan());
+    fn trial_seeds_differ() {
         let seeds: Vec<u64> = (0..100).map(|i| trial_seed(7, i)).collect();
         let mut unique = seeds.clone();
         unique.sort();

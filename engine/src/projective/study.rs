@@ -228,15 +228,7 @@ fn not_applicable(config: StudyConfig, m: usize) -> [Option<&'static str>; 3] {
 fn stats(mut e: Vec<f64>, mut points: Vec<f64>, failures: usize, note: Option<&'static str>) -> EstimatorStats {
     e.sort_by(f64::total_cmp);
     points.sort_by(f64::total_cmp);
-    let q = |e: &[f64], p: f64| -> Option<f64> {
-        if e.is_empty() {
-            return None;
-        }
-        // Linear interpolation between order statistics.
-        let x = p * (e.len() - 1) as f64;
-        let (i, f) = (x.floor() as usize, x - x.floor());
-        Some(if i + 1 < e.len() { e[i] * (1.0 - f) + e[i + 1] * f } else { e[i] })
-    };
+    let q = |e: &[f64], p: f64| (!e.is_empty()).then(|| crate::stats::sorted_quantile(e, p));
     EstimatorStats {
         median_px: q(&e, 0.5),
         p90_px: q(&e, 0.9),

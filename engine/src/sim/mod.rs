@@ -175,11 +175,16 @@ impl From<&Isometry3<f64>> for PoseRecord {
 }
 
 /// The outcome of one servo run or move, with its metrics.
-#[derive(Debug, Clone, Serialize)]
+///
+/// This is the engine's result, not a file format: the CLI's JSON report is
+/// its own versioned type, converted from it. A move reads no image, so its
+/// image figures (`final_error_px`, `initial_error_px`, `peak_error_px`,
+/// `setpoint_residual_px`) are NaN here and absent from the report.
+#[derive(Debug, Clone)]
 pub struct ServoRun {
     pub label: String,
     pub kind: RunKind,
-    /// The servo's Jacobian model (`null` for a move).
+    /// The servo's Jacobian model (`None` for a move).
     pub jacobian: Option<JacobianMode>,
     pub converged: bool,
     /// Control cycles commanded.
@@ -187,13 +192,12 @@ pub struct ServoRun {
     pub sim_time_s: f64,
     pub final_error_px: f64,
     /// `||s* - s||` at the start, and its largest value over the run
-    /// (`null` for a move: no image is read).
+    /// (NaN for a move: no image is read).
     pub initial_error_px: f64,
     pub peak_error_px: f64,
     /// The gripper's true final pose in the world.
     pub final_pose: PoseRecord,
     /// With several cameras: each camera's final `||s* - s||`, in order.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub camera_final_error_px: Option<Vec<f64>>,
     /// The set-point's own residual over the cameras (the best marker pose
     /// fitted to `s*`): the floor of `final_error_px`.
@@ -205,7 +209,6 @@ pub struct ServoRun {
     pub rotation_error_deg: Option<f64>,
     pub stop_reason: StopReason,
     /// What stopped the run, when the reason alone does not say.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub stop_detail: Option<String>,
     pub gain: f64,
     pub dt_s: f64,
@@ -217,23 +220,17 @@ pub struct ServoRun {
     /// Cycles in which some camera saw fewer than all the markers.
     pub occluded_cycles: usize,
     /// Arms only: cycles where a joint left its limits (must be 0).
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub limit_violations: Option<usize>,
     /// Arms only: cycles in which a joint limit bound the rates.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub bound_cycles: Option<usize>,
     /// Arms only: the final joint positions.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub joints: Option<Vec<f64>>,
     /// `||s* - s||` at the start of every cycle, including the last.
     pub error_norm_px: Vec<f64>,
-    #[serde(skip)]
     pub trace: Vec<TraceRow>,
     /// Arms: the joint positions of every trace row, row after row
     /// ([`ServoRun::trace_joints`]).
-    #[serde(skip)]
     pub trace_q: Vec<f64>,
-    #[serde(skip)]
     pub world_T_grip_final: Isometry3<f64>,
 }
 
