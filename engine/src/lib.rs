@@ -1,62 +1,41 @@
 //! # vgrasp-engine
 //!
-//! The numerical core of vgrasp: pinhole cameras, eye-to-hand image-based
-//! servoing (Horaud, Dornaika, Espiau, *Visually Guided Object Grasping*,
-//! IEEE T-RA 1998), and the deterministic kinematic simulator the scripts run
-//! against. Nothing in this crate knows about scripting.
+//! The engine of vgrasp (nothing here knows about scripting): eye-to-hand
+//! image-based servoing (Horaud, Dornaika, Espiau, *Visually Guided Object
+//! Grasping*, IEEE T-RA 1998) against a deterministic kinematic simulator.
 //!
-//! ## Notation, used everywhere (code, docs and the script surface)
+//! Three crates keep the simulation honest, and this one joins them:
 //!
-//! * A pose is an [`nalgebra::Isometry3<f64>`] named `a_T_b`: it maps
-//!   coordinates expressed in frame `b` to coordinates in frame `a`
-//!   (`p_a = a_T_b * p_b`). So `cam_T_grip` is the gripper's pose seen from the
-//!   camera, `world_T_cam` the camera's pose in the world.
-//! * Points carry their frame as a suffix: `p_cam`, `p_grip`, `p_world`.
-//! * A screw (twist) is a 6-vector `[v; w]`, **linear part first**.
-//! * Camera frames: `z` along the optical axis (forward), `x` to the right of
-//!   the image (growing `u`), `y` down (growing `v`).
-//! * `F_g^0` is the gripper frame at the start of a servo run, `F_c^0` the
-//!   (fixed) camera frame, as in the paper's section 3.1.
+//! * [`vgrasp_core`] (re-exported here module by module: [`camera`],
+//!   [`se3`], [`pose`], [`servo`], [`projective`], [`robot`], [`resolve`],
+//!   [`collision`], [`gripper`], [`lm`], [`markers`], [`random`],
+//!   [`stats`], [`signals`]): what both sides share, with the notation
+//!   used everywhere (`a_T_b`, screws `[v; w]`).
+//! * [`world`] (crate `vgrasp-world`): the truth, true cameras, lens,
+//!   kinematics, markers, obstacles, latency; renders observations.
+//! * [`controller`] (crate `vgrasp-controller`): what a real controller is
+//!   given, and the law on it. It does not depend on the world's crate, so
+//!   it cannot name a world type.
 //!
-//! Modules are named after the concept they hold: [`camera`], [`se3`],
-//! [`projective`] (F, triangulation, 4x4 homographies, calibration-free
-//! point transfer), [`grasp`] (lab observation, projective plan, set-point
-//! transfer), [`pose`] (2D-3D pose estimation per control cycle),
-//! [`servo`] (the image Jacobian and control law), [`gripper`] (a
-//! parallel-jaw gripper and whether it catches an object), [`robot`] (URDF chains,
-//! forward kinematics, Jacobian, limits), [`resolve`] (screw to joint rates
-//! under limits, a QP), [`collision`] (link shapes vs obstacles, closest
-//! pair, velocity dampers; parry), [`lm`] (the one Levenberg-Marquardt
-//! driver of pose, projective refinements and bundle adjustment), [`markers`], [`random`] (named random streams per purpose), [`stats`] (medians and quantiles), [`world`] (the truth: true
-//! cameras, lens, kinematics, markers, obstacles, latency; renders
-//! observations), [`controller`] (what a real controller is given, and the
-//! law on it; cannot name a world type), [`signals`] (what passes between
-//! them), [`sim`] (the loop, stop rules, metrics), [`baseline`] (the
-//! calibrated look-then-move comparison).
+//! This crate holds what needs both: [`sim`] (the loop, stop rules,
+//! metrics), [`grasp`] (the lab's observation, the projective plan and the
+//! set-point transfer) and [`baseline`] (the calibrated look-then-move
+//! comparison).
 
 // Frame names keep their capital T (`cam_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
 
-pub mod baseline;
-pub mod camera;
-pub mod collision;
-pub mod controller;
-pub mod grasp;
-pub mod gripper;
-pub mod lm;
-pub mod markers;
-pub mod pose;
-pub mod projective;
-pub mod random;
-pub mod resolve;
-pub mod robot;
-pub mod se3;
-pub mod servo;
-pub mod signals;
-pub mod sim;
-pub mod stats;
-#[cfg(test)]
-mod testing;
-pub mod world;
+pub use vgrasp_controller as controller;
+pub use vgrasp_core::{
+    camera, collision, gripper, lm, markers, nalgebra, pose, projective, random, resolve, robot, se3, servo, signals,
+    stats,
+};
+pub use vgrasp_world as world;
 
-pub use nalgebra;
+pub mod baseline;
+pub mod grasp;
+pub mod sim;
+/// The counting allocator of the core's unit tests, for the loop's.
+#[cfg(test)]
+#[path = "../core/src/testing.rs"]
+mod testing;

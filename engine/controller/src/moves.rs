@@ -16,13 +16,13 @@
 
 use super::arm::{ArmResolver, ArmSetup};
 use super::{ControllerError, ServoSettings};
-use crate::resolve::ResolveMode;
-use crate::robot::{forward_kinematics, KinematicsData, RobotModel};
-use crate::se3;
-use crate::signals::{Command, ScrewFrame, Stop, StopReason};
 use nalgebra::{Isometry3, Vector6};
 use serde::Deserialize;
 use std::sync::Arc;
+use vgrasp_core::resolve::ResolveMode;
+use vgrasp_core::robot::{forward_kinematics, KinematicsData, RobotModel};
+use vgrasp_core::se3;
+use vgrasp_core::signals::{Command, ScrewFrame, Stop, StopReason};
 
 /// Where a move goes, in the controller's nominal terms.
 #[derive(Debug, Clone, PartialEq)]

@@ -198,9 +198,9 @@ impl CollisionModel {
     ///
     /// # Example
     /// ```
-    /// use vgrasp_engine::collision::CollisionModel;
-    /// use vgrasp_engine::robot::RobotModel;
-    /// let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/ur5e.urdf");
+    /// use vgrasp_core::collision::CollisionModel;
+    /// use vgrasp_core::robot::RobotModel;
+    /// let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots/ur5e.urdf");
     /// let arm = RobotModel::from_urdf_file(dir, "tool0").unwrap();
     /// let model = CollisionModel::new(&arm).unwrap();
     /// assert_eq!(model.shapes().len(), 9);
@@ -948,7 +948,7 @@ mod tests {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
     fn robots_dir() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots")
     }
 
     fn arm(file: &str, tip: &str) -> RobotModel {
@@ -1365,7 +1365,7 @@ mod damper_tests {
     const UR5E_HOME: [f64; 6] = [0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 0.0];
 
     fn arm(file: &str, tip: &str) -> RobotModel {
-        RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots").join(file), tip).unwrap()
+        RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots").join(file), tip).unwrap()
     }
 
     /// `J_p` against central differences of `base_T_link[k](q) * p_k`, every
@@ -1502,7 +1502,7 @@ mod alloc_tests {
     #[test]
     fn collision_per_cycle_queries_do_not_allocate() {
         let robot =
-            RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/ur5e.urdf"), "tool0")
+            RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots/ur5e.urdf"), "tool0")
                 .unwrap();
         let model = CollisionModel::new(&robot).unwrap();
         let world_T_base = Isometry3::translation(0.0, 0.0, 0.0);

@@ -47,21 +47,24 @@
 //! poor while the true camera can still reach `s*` exactly, so the residual
 //! only counts once the error has stopped falling.
 
+// Frame names keep their capital T (`cam_T_grip`), as Drake keeps `X_WE`.
+#![allow(non_snake_case)]
+
 mod arm;
 mod moves;
 
 pub use arm::ArmSetup;
 pub use moves::{MoveController, MoveFrame, MoveSettings, MoveTarget};
 
-use crate::camera::Intrinsics;
-use crate::markers::Markers;
-use crate::pose::{PoseError, PoseEstimator, PoseSettings, MIN_POINTS};
-use crate::resolve::ResolveMode;
-use crate::servo::{control_law, CameraCycle, CameraTask, JacobianMode, ServoError, Stacking};
-use crate::signals::{Command, Observation, Stop, StopReason};
 use arm::ArmResolver;
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};
 use serde::{Deserialize, Serialize};
+use vgrasp_core::camera::Intrinsics;
+use vgrasp_core::markers::Markers;
+use vgrasp_core::pose::{PoseError, PoseEstimator, PoseSettings, MIN_POINTS};
+use vgrasp_core::resolve::ResolveMode;
+use vgrasp_core::servo::{control_law, CameraCycle, CameraTask, JacobianMode, ServoError, Stacking};
+use vgrasp_core::signals::{Command, Observation, Stop, StopReason};
 
 /// Fewest markers a camera must see for the loop to go on (the pose needs 4).
 pub const MIN_VISIBLE: usize = MIN_POINTS;
@@ -79,7 +82,7 @@ pub const MAX_CAMERAS: usize = 4;
 #[serde(rename_all = "lowercase")]
 pub enum PoseSource {
     /// Estimated from the markers' image points every cycle
-    /// ([`crate::pose::PoseEstimator`], warm-started): what a real
+    /// ([`vgrasp_core::pose::PoseEstimator`], warm-started): what a real
     /// controller can do. The default.
     #[default]
     Estimated,
@@ -134,7 +137,7 @@ pub struct ServoSettings {
     /// Arms: margin kept inside the position limits, rad or m (default 0.01).
     pub margin: Option<f64>,
     /// Arms with obstacles: velocity dampers in the QP; absent: none.
-    pub dampers: Option<crate::collision::DamperSettings>,
+    pub dampers: Option<vgrasp_core::collision::DamperSettings>,
     /// Arms: stopped as `stuck` when the direction-preserving scale stays
     /// below 1% for this many cycles. Default 20.
     #[serde(deserialize_with = "count")]
@@ -631,17 +634,16 @@ fn initial_pose(
 
 #[cfg(test)]
 mod tests {
-    /// The split is by type: no file of the controller names the world.
+    /// The split is enforced by the compiler: this crate does not depend on
+    /// the world's crate (nor on the loop's, which holds both), so no file
+    /// of the controller can name a world type.
     #[test]
-    fn the_controller_cannot_name_the_world() {
-        for (file, text) in [("mod.rs", include_str!("mod.rs")), ("arm.rs", include_str!("arm.rs"))] {
-            let code: String =
-                text.lines().filter(|l| !l.trim_start().starts_with("//")).collect::<Vec<_>>().join("\n");
-            // Spelled in pieces so that this test does not find itself.
-            for forbidden in [["crate", "world"], ["super", "world"], ["crate", "sim"], ["world", "Sensor"]] {
-                let path = forbidden.join("::");
-                assert!(!code.contains(&path), "controller/{file} names `{path}`");
-            }
+    fn the_controller_crate_does_not_depend_on_the_world() {
+        let manifest = include_str!("../Cargo.toml");
+        let deps = manifest.split("[dependencies]").nth(1).unwrap_or_default();
+        for forbidden in ["vgrasp-world", "vgrasp-engine"] {
+            assert!(!deps.contains(forbidden), "controller/Cargo.toml lists {forbidden}");
         }
+        assert!(deps.contains("vgrasp-core"));
     }
 }

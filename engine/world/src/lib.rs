@@ -5,7 +5,7 @@
 //! the markers' true geometry, each camera's true intrinsics, pose, lens
 //! distortion, noise and latency ([`Sensor`]), and the obstacles. Each cycle
 //! it renders an [`Observation`] per camera and executes a [`Command`]; that
-//! is all the controller ([`crate::controller`]) ever exchanges with it.
+//! is all the controller (crate `vgrasp-controller`) ever exchanges with it.
 //!
 //! ## Rendering, per camera and marker `j`
 //!
@@ -27,17 +27,20 @@
 //! with `L = 1` servos on the image of the previous cycle. Joint encoders
 //! have no latency.
 
+// Frame names keep their capital T (`world_T_grip`), as Drake keeps `X_WE`.
+#![allow(non_snake_case)]
+
 mod arm;
 
 pub use arm::WorldArm;
 
-use crate::camera::{Camera, CameraError, Distortion, PixelNoise};
-use crate::collision::{line_of_sight_blocker, Obstacle};
-use crate::markers::Markers;
-use crate::se3;
-use crate::signals::{Command, Observation, Occluder, ScrewFrame, Stop, Visibility};
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};
 use rand::Rng;
+use vgrasp_core::camera::{Camera, CameraError, Distortion, PixelNoise};
+use vgrasp_core::collision::{line_of_sight_blocker, Obstacle};
+use vgrasp_core::markers::Markers;
+use vgrasp_core::se3;
+use vgrasp_core::signals::{Command, Observation, Occluder, ScrewFrame, Stop, Visibility};
 
 /// A line of sight stops this far short of the marker (m), so the surface
 /// the marker sits on does not hide it.
@@ -133,7 +136,7 @@ pub enum Body {
     Arm(Box<WorldArm>),
 }
 
-/// The truth of one scene, stepped by the loop in [`crate::sim`].
+/// The truth of one scene, stepped by the loop (`vgrasp_engine::sim`).
 #[derive(Debug)]
 pub struct World {
     sensors: Vec<Sensor>,

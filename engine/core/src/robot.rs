@@ -249,7 +249,7 @@ impl RobotModel {
     ///
     /// # Example
     /// ```
-    /// use vgrasp_engine::robot::RobotModel;
+    /// use vgrasp_core::robot::RobotModel;
     /// let xml = r#"<robot name="r">
     ///   <link name="base"/><link name="tip"/>
     ///   <joint name="j" type="revolute">
@@ -1181,7 +1181,7 @@ mod tests {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
     fn robots_dir() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots")
     }
 
     /// The arms of `robots/`: file, tip, DOF and the home configuration
@@ -1760,7 +1760,7 @@ mod alloc_tests {
     #[test]
     fn robot_per_cycle_kinematics_do_not_allocate() {
         use super::*;
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots");
         let arm = RobotModel::from_urdf_file(dir.join("panda.urdf"), "panda_hand_tcp").unwrap();
         let mut data = KinematicsData::new(&arm);
         let q = [0.1, -0.7, 0.2, -2.3, 0.1, 1.6, 0.8];

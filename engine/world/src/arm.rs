@@ -8,11 +8,11 @@
 //! q      <- q + qd_act dt
 //! ```
 
-use crate::collision::{check_collisions, place_shapes, CollisionData, CollisionModel, Obstacle};
-use crate::robot::{forward_kinematics, KinematicsData, RobotError, RobotModel};
-use crate::signals::{Stop, StopReason};
 use nalgebra::Isometry3;
 use std::sync::Arc;
+use vgrasp_core::collision::{check_collisions, place_shapes, CollisionData, CollisionModel, Obstacle};
+use vgrasp_core::robot::{forward_kinematics, KinematicsData, RobotError, RobotModel};
+use vgrasp_core::signals::{Stop, StopReason};
 
 /// Relative slack when counting limit violations (floating-point rounding).
 const LIMIT_SLACK: f64 = 1e-9;

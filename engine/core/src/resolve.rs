@@ -692,7 +692,7 @@ mod tests {
     use std::path::Path;
 
     fn panda() -> RobotModel {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots");
         RobotModel::from_urdf_file(dir.join("panda.urdf"), "panda_hand_tcp").unwrap()
     }
 
@@ -860,7 +860,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
         let ur5e =
-            RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/ur5e.urdf"), "tool0")
+            RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots/ur5e.urdf"), "tool0")
                 .unwrap();
         let mut bound_cases = 0;
         for case in 0..300 {

@@ -17,13 +17,15 @@
 //! With dampers, the controller's own distance queries (nominal model,
 //! obstacles in its base frame: the cell layout) give the extra QP rows.
 
-use crate::collision::{check_collisions, velocity_dampers, CollisionData, CollisionModel, DamperSettings, Obstacle};
-use crate::resolve::{LinearRows, ResolveSettings, ResolveStatus, Resolver};
-use crate::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
-use crate::se3;
-use crate::signals::{ScrewFrame, Stop, StopReason};
 use nalgebra::{Isometry3, Matrix3xX, Vector3, Vector6};
 use std::sync::Arc;
+use vgrasp_core::collision::{
+    check_collisions, velocity_dampers, CollisionData, CollisionModel, DamperSettings, Obstacle,
+};
+use vgrasp_core::resolve::{LinearRows, ResolveSettings, ResolveStatus, Resolver};
+use vgrasp_core::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
+use vgrasp_core::se3;
+use vgrasp_core::signals::{ScrewFrame, Stop, StopReason};
 
 use super::ServoSettings;
 
@@ -230,7 +232,7 @@ mod tests {
     use std::path::Path;
 
     fn resolver(q0: &[f64]) -> ArmResolver {
-        let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots/ur5e.urdf");
+        let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots/ur5e.urdf");
         let model = Arc::new(RobotModel::from_urdf_file(urdf, "tool0").unwrap());
         let setup = ArmSetup { model, tip_T_grip: Isometry3::identity(), base_obstacles: Vec::new() };
         ArmResolver::new(&setup, &ServoSettings::default(), q0).unwrap()
