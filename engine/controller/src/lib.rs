@@ -255,8 +255,6 @@ pub struct CameraSetup {
     pub intrinsics: Intrinsics,
     /// `s*`, one pixel per marker.
     pub setpoint: Vec<Vector2<f64>>,
-    /// `pose: oracle` studies only: the true goal pose in this camera.
-    pub oracle_cam_T_goal: Option<Isometry3<f64>>,
 }
 
 /// Everything the controller is given before a run.
@@ -303,11 +301,15 @@ impl Controller {
     /// pose (hence `Theta`), the goal pose for modes that need it, and the
     /// set-point residuals. A camera that sees fewer than [`MIN_VISIBLE`]
     /// markers skips its estimates (the run then stops as `features_lost`).
+    ///
+    /// `oracle` is for `pose: oracle` comparison studies only (the loop
+    /// passes `None` otherwise): the true poses that replace estimation.
     pub fn new(
         setup: &ControllerSetup,
         settings: &ServoSettings,
         first: &[&Observation],
         joints: Option<&[f64]>,
+        oracle: Option<&dyn PoseOracle>,
     ) -> Result<Self, ControllerError> {
         settings.validate()?;
         let n = setup.markers.len();
@@ -324,7 +326,7 @@ impl Controller {
             if obs.pixels.len() != n || obs.visibility.len() != n {
                 return Err(ControllerError::ObservationSize { camera: c, got: obs.pixels.len(), expected: n });
             }
-            let (task, state) = start_camera(c, cam, obs, &setup.markers, settings)?;
+            let (task, state) = start_camera(c, cam, obs, &setup.markers, settings, oracle)?;
             tasks.push(task);
             cameras.push(state);
         }
@@ -476,16 +478,19 @@ impl Controller {
     /// visible markers), the law (eq. 9), and for an arm the joint rates.
     /// Call it after [`Controller::assess`] on the same images (which reads
     /// their visibility). No allocation.
+    ///
+    /// `oracle`: as in [`Controller::new`].
     pub fn command(
         &mut self,
         observations: &[&Observation],
         joints: Option<&[f64]>,
         dt: f64,
+        oracle: Option<&dyn PoseOracle>,
     ) -> Result<Command<'_>, Stop> {
         let mode = self.settings.jacobian;
         if mode.needs_current() {
             for (c, obs) in observations.iter().enumerate() {
-                self.update_pose(c, obs);
+                self.update_pose(c, obs, oracle);
             }
         }
         let cycles: [CameraCycle<'_>; MAX_CAMERAS] = std::array::from_fn(|c| match observations.get(c) {
@@ -524,10 +529,10 @@ impl Controller {
 
     /// The current pose in camera `c` from its visible markers (warm start);
     /// a failure keeps the last good pose and is counted.
-    fn update_pose(&mut self, c: usize, obs: &Observation) {
+    fn update_pose(&mut self, c: usize, obs: &Observation, oracle: Option<&dyn PoseOracle>) {
         let k = self.tasks[c].intrinsics;
         let state = &mut self.cameras[c];
-        match (&mut state.estimator, obs.oracle_cam_T_grip) {
+        match (&mut state.estimator, oracle.and_then(|o| o.cam_T_grip(c))) {
             (Some(est), _) => match est.estimate_visible(&k, &obs.pixels, &state.visible, &state.cam_T_grip) {
                 Ok(e) if e.converged => state.cam_T_grip = e.cam_T_grip,
                 _ => self.pose_failures += 1,
@@ -541,6 +546,24 @@ impl Controller {
     }
 }
 
+/// Study-only truth for `pose: oracle` comparison runs: the poses a real
+/// controller must estimate, handed over instead.
+///
+/// This is the one channel by which truth reaches the controller, and it is
+/// not part of what a camera delivers ([`Observation`] carries none): the
+/// loop (crate `vgrasp-engine`) implements it from the world and passes it
+/// only when a run's settings ask for `pose: oracle`; with the default
+/// `pose: estimated` the controller is given `None` and never asks.
+/// Frames: both poses map gripper-frame coordinates into camera `c`'s frame
+/// (m, unit quaternion rotation).
+pub trait PoseOracle {
+    /// The gripper's true pose in camera `c` when the image camera `c` last
+    /// delivered was taken (latency included).
+    fn cam_T_grip(&self, c: usize) -> Option<Isometry3<f64>>;
+    /// The true goal pose behind camera `c`'s set-point, if it has one.
+    fn cam_T_goal(&self, c: usize) -> Option<Isometry3<f64>>;
+}
+
 /// One camera's task and state at the start of a run: `D^gc` from the first
 /// image, the goal pose (for the modes that use it) from the set-point, and
 /// the set-point residual.
@@ -550,6 +573,7 @@ fn start_camera(
     first: &Observation,
     markers: &Markers,
     settings: &ServoSettings,
+    oracle: Option<&dyn PoseOracle>,
 ) -> Result<(CameraTask, CameraState), ControllerError> {
     let n = markers.len();
     let visible: Vec<bool> = first.visibility.iter().map(|v| v.is_visible()).collect();
@@ -571,7 +595,7 @@ fn start_camera(
     if settings.pose == PoseSource::Oracle {
         estimator = None;
     }
-    let cam_T_grip0 = match (&mut estimator, first.oracle_cam_T_grip) {
+    let cam_T_grip0 = match (&mut estimator, oracle.and_then(|o| o.cam_T_grip(c))) {
         _ if seen < MIN_VISIBLE => Isometry3::identity(), // stops as features_lost before any use
         (Some(_), _) => initial_pose(markers, &cam.intrinsics, first, &visible)
             .map_err(|source| ControllerError::InitialPose { camera: c, source })?,
@@ -579,7 +603,7 @@ fn start_camera(
         (None, None) => return Err(ControllerError::NoGoalPose { what: "pose: oracle" }),
     };
     let cam_T_goal = if settings.jacobian.needs_goal() {
-        Some(match (&estimator, setpoint_fit, cam.oracle_cam_T_goal) {
+        Some(match (&estimator, setpoint_fit, oracle.and_then(|o| o.cam_T_goal(c))) {
             (Some(_), Some(fit), _) => fit
                 .and_then(|e| e.require_converged())
                 .map(|e| e.cam_T_grip)

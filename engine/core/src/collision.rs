@@ -465,6 +465,15 @@ pub fn place_shapes(
     Ok(())
 }
 
+/// What blocks a line of sight ([`line_of_sight_blocker`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Occluder {
+    /// The obstacle of that index.
+    Obstacle(usize),
+    /// The arm's chain link of that index.
+    Link(usize),
+}
+
 /// What blocks the line of sight from `from` (a camera centre) to `to` (a
 /// marker), both in the world frame: the first obstacle, then the first link
 /// shape of `arm` (its collision model and the shapes' world poses from
@@ -480,8 +489,7 @@ pub fn line_of_sight_blocker(
     to: &Point3<f64>,
     clearance: f64,
     skip: impl Fn(usize) -> bool,
-) -> Result<Option<crate::signals::Occluder>, CollisionError> {
-    use crate::signals::Occluder;
+) -> Result<Option<Occluder>, CollisionError> {
     let d = to - from;
     let length = d.norm();
     if !(length > clearance) {

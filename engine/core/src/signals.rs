@@ -9,9 +9,12 @@
 //! visibility flag per marker (and, for the arm, the joint encoders). A
 //! [`Command`] is what the controller sends back: a gripper screw (free
 //! gripper) or joint rates (arm). Neither side sees the other's types; this
-//! module is the whole interface between them.
+//! module is the whole interface between them. It carries no truth: a hidden
+//! marker is [`Visibility::Hidden`] (what hides it stays in the world's
+//! report), and the study-only oracle pose travels apart
+//! (`vgrasp_controller::PoseOracle`).
 
-use nalgebra::{Isometry3, Vector2, Vector6};
+use nalgebra::{Vector2, Vector6};
 use serde::Serialize;
 
 /// The frame a commanded gripper screw is expressed in (reference point
@@ -25,15 +28,6 @@ pub enum ScrewFrame {
     Current,
 }
 
-/// What hides a marker from a camera.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Occluder {
-    /// The world obstacle of that index.
-    Obstacle(usize),
-    /// The arm's chain link of that index.
-    Link(usize),
-}
-
 /// Whether a marker was seen in one image, and if not why.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Visibility {
@@ -42,8 +36,9 @@ pub enum Visibility {
     OutsideImage,
     /// At or behind the camera plane.
     BehindCamera,
-    /// The segment from the camera centre to the marker hits something.
-    Occluded(Occluder),
+    /// Something stands between the camera and the marker (what, the world
+    /// knows and reports; a real camera would not say).
+    Hidden,
 }
 
 impl Visibility {
@@ -61,20 +56,12 @@ pub struct Observation {
     /// One pixel per marker; meaningless where the marker is not visible.
     pub pixels: Vec<Vector2<f64>>,
     pub visibility: Vec<Visibility>,
-    /// The gripper's true pose in this camera, filled only for `pose: oracle`
-    /// comparison studies (`None` otherwise): the one privileged reading.
-    pub oracle_cam_T_grip: Option<Isometry3<f64>>,
 }
 
 impl Observation {
     /// An empty image of `n` markers (all invisible).
     pub fn new(n: usize) -> Self {
-        Observation {
-            t_s: 0.0,
-            pixels: vec![Vector2::zeros(); n],
-            visibility: vec![Visibility::BehindCamera; n],
-            oracle_cam_T_grip: None,
-        }
+        Observation { t_s: 0.0, pixels: vec![Vector2::zeros(); n], visibility: vec![Visibility::BehindCamera; n] }
     }
 
     pub fn visible_count(&self) -> usize {

@@ -29,7 +29,7 @@ pub use crate::signals::{ScrewFrame, StopReason};
 pub use crate::world::{Body, FreeGripper, Sensor, World, WorldArm};
 
 use crate::camera::{CameraError, Intrinsics};
-use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup, MoveController};
+use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup, MoveController, PoseOracle};
 use crate::se3;
 use crate::servo::JacobianMode;
 use crate::signals::{Observation, Stop};
@@ -258,7 +258,7 @@ fn features_lost(world: &World, images: &[&Observation], step: usize) -> Option<
         .iter()
         .enumerate()
         .filter(|(_, v)| !v.is_visible())
-        .map(|(j, v)| format!("marker {j} {}", world.visibility_name(*v)))
+        .map(|(j, _)| format!("marker {j} {}", world.visibility_name(c, j)))
         .collect();
     Some(Stop::new(
         StopReason::FeaturesLost,
@@ -311,12 +311,24 @@ pub fn servo_until<R: Rng + ?Sized>(
         return Err(SimError::Cameras { cameras: cams, setpoints: setpoints.len(), nominal: nominal.intrinsics.len() });
     }
     let oracle = settings.pose == PoseSource::Oracle;
-    world.set_oracle(oracle);
-    let setup = controller_setup(world, nominal, setpoints, oracle);
+    let setup = controller_setup(world, nominal, setpoints);
     let dt = settings.dt();
     world.begin(dt);
     world.observe(rng)?;
-    let mut controller = Controller::new(&setup, settings, &delivered(world)[..cams], world.joints())?;
+    let goals: Vec<Option<Isometry3<f64>>> = world
+        .sensors()
+        .iter()
+        .zip(setpoints)
+        .map(|(sensor, sp)| sp.world_T_goal.map(|g| sensor.camera.world_T_cam.inverse() * g))
+        .collect();
+    let truth = oracle.then(|| WorldOracle { world, goals: &goals });
+    let mut controller = Controller::new(
+        &setup,
+        settings,
+        &delivered(world)[..cams],
+        world.joints(),
+        truth.as_ref().map(|t| t as &dyn PoseOracle),
+    )?;
 
     let capacity = settings.max_steps.min(100_000) + 1;
     let mut error_norm_px = Vec::with_capacity(capacity);
@@ -344,7 +356,9 @@ pub fn servo_until<R: Rng + ?Sized>(
             trace.push(row);
             break stop;
         }
-        let command = match controller.command(images, world.joints(), dt) {
+        let truth = oracle.then(|| WorldOracle { world, goals: &goals });
+        let command = match controller.command(images, world.joints(), dt, truth.as_ref().map(|t| t as &dyn PoseOracle))
+        {
             Ok(c) => c,
             Err(stop) => {
                 trace.push(row);
@@ -371,25 +385,34 @@ pub fn servo_until<R: Rng + ?Sized>(
     ))
 }
 
-/// What the controller is given: `nominal`, the set-points' pixels and,
-/// for `pose: oracle` studies only, the true goal in each camera.
-fn controller_setup(world: &World, nominal: &Nominal, setpoints: &[Setpoint], oracle: bool) -> ControllerSetup {
+/// What the controller is given: `nominal` and the set-points' pixels.
+fn controller_setup(world: &World, nominal: &Nominal, setpoints: &[Setpoint]) -> ControllerSetup {
     let cameras = world
         .sensors()
         .iter()
         .zip(setpoints)
         .zip(&nominal.intrinsics)
-        .map(|((sensor, sp), k)| CameraSetup {
-            intrinsics: *k,
-            setpoint: sp.pixels.clone(),
-            oracle_cam_T_goal: if oracle {
-                sp.world_T_goal.map(|g| sensor.camera.world_T_cam.inverse() * g)
-            } else {
-                None
-            },
-        })
+        .map(|((_, sp), k)| CameraSetup { intrinsics: *k, setpoint: sp.pixels.clone() })
         .collect();
     ControllerSetup { markers: nominal.markers.clone(), cameras, arm: nominal.arm.clone() }
+}
+
+/// The study-only truth of `pose: oracle` runs, read from the world: the
+/// gripper's true pose behind each delivered image, and each set-point's
+/// true goal in its camera.
+struct WorldOracle<'a> {
+    world: &'a World,
+    goals: &'a [Option<Isometry3<f64>>],
+}
+
+impl PoseOracle for WorldOracle<'_> {
+    fn cam_T_grip(&self, c: usize) -> Option<Isometry3<f64>> {
+        Some(self.world.delivered_cam_T_grip(c))
+    }
+
+    fn cam_T_goal(&self, c: usize) -> Option<Isometry3<f64>> {
+        self.goals.get(c).copied().flatten()
+    }
 }
 
 /// The run's record and its metrics (truth read here, after the run).
@@ -460,7 +483,7 @@ fn hidden_reasons(world: &World) -> String {
             .iter()
             .enumerate()
             .filter(|(_, v)| !v.is_visible())
-            .map(|(j, v)| format!("marker {j} {}", world.visibility_name(*v)))
+            .map(|(j, _)| format!("marker {j} {}", world.visibility_name(c, j)))
             .collect();
         if !hidden.is_empty() {
             out.push_str(&format!("; camera {c}: {}", hidden.join(", ")));

@@ -398,18 +398,14 @@ fn the_controller_is_a_function_of_its_observations() {
     let settings = ServoSettings { max_steps: 30, ..Default::default() };
     let setup = ControllerSetup {
         markers: m.clone(),
-        cameras: vec![CameraSetup {
-            intrinsics: Intrinsics::PAPER,
-            setpoint: sp.pixels.clone(),
-            oracle_cam_T_goal: None,
-        }],
+        cameras: vec![CameraSetup { intrinsics: Intrinsics::PAPER, setpoint: sp.pixels.clone() }],
         arm: None,
     };
     let mut r = rng(11);
     world.begin(settings.dt());
     world.observe(&mut r).unwrap();
     let mut recorded = vec![world.delivered(0).clone()];
-    let mut live = Controller::new(&setup, &settings, &[world.delivered(0)], None).unwrap();
+    let mut live = Controller::new(&setup, &settings, &[world.delivered(0)], None, None).unwrap();
     let mut screws: Vec<Vector6<f64>> = Vec::new();
     for step in 0..30 {
         if step > 0 {
@@ -417,16 +413,17 @@ fn the_controller_is_a_function_of_its_observations() {
             recorded.push(world.delivered(0).clone());
         }
         live.assess(step, &[world.delivered(0)], None);
-        let Command::Screw { screw, frame } = live.command(&[world.delivered(0)], None, settings.dt()).unwrap() else {
+        let Command::Screw { screw, frame } = live.command(&[world.delivered(0)], None, settings.dt(), None).unwrap()
+        else {
             panic!("a free gripper gets a screw")
         };
         screws.push(screw);
         world.apply(Command::Screw { screw, frame }, settings.dt()).unwrap().unwrap();
     }
-    let mut replay = Controller::new(&setup, &settings, &[&recorded[0]], None).unwrap();
+    let mut replay = Controller::new(&setup, &settings, &[&recorded[0]], None, None).unwrap();
     for (step, (obs, screw)) in recorded.iter().zip(&screws).enumerate() {
         replay.assess(step, &[obs], None);
-        let Command::Screw { screw: again, .. } = replay.command(&[obs], None, settings.dt()).unwrap() else {
+        let Command::Screw { screw: again, .. } = replay.command(&[obs], None, settings.dt(), None).unwrap() else {
             panic!("a free gripper gets a screw")
         };
         assert_eq!(&again, screw, "cycle {step}");
@@ -494,7 +491,7 @@ mod arm {
         let model = load("ur5e.urdf", "tool0");
         let (mut world, sp) = setup(&model, &UR5E_HOME, Isometry3::identity());
         let r = go(&mut world, &model, &sp, &ServoSettings::default());
-        let hidden: Vec<String> = world.delivered(0).visibility.iter().map(|v| world.visibility_name(*v)).collect();
+        let hidden: Vec<String> = (0..world.markers().len()).map(|j| world.visibility_name(0, j)).collect();
         assert!(r.converged, "{:?} {:?} after {}; {hidden:?}", r.stop_reason, r.stop_detail, r.steps);
         assert_eq!(r.limit_violations, Some(0));
         assert!(r.position_error_mm.unwrap() < 3.0, "{:?}", r.position_error_mm);
@@ -662,10 +659,11 @@ mod arm {
         world.begin(0.1);
         world.observe(&mut rng(0)).unwrap();
         let seen = world.delivered(0).visibility.clone();
-        assert!(
-            seen.iter().all(|v| *v == crate::signals::Visibility::Occluded(crate::signals::Occluder::Obstacle(0))),
-            "{seen:?}"
-        );
+        // The controller is told only that the markers are hidden; the world
+        // knows by what.
+        assert!(seen.iter().all(|v| *v == crate::signals::Visibility::Hidden), "{seen:?}");
+        let by: Vec<_> = (0..seen.len()).map(|j| world.hidden_by(0, j)).collect();
+        assert!(by.iter().all(|o| *o == Some(crate::collision::Occluder::Obstacle(0))), "{by:?}");
         // The arm moves: no contact is reported with what it holds.
         let qd = [0.1; 6];
         assert_eq!(world.apply(Command::JointRates(&qd), 0.1).unwrap(), Ok(()));

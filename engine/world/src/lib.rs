@@ -37,10 +37,10 @@ pub use arm::WorldArm;
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};
 use rand::Rng;
 use vgrasp_core::camera::{Camera, CameraError, Distortion, PixelNoise};
-use vgrasp_core::collision::{line_of_sight_blocker, Obstacle};
+use vgrasp_core::collision::{line_of_sight_blocker, Obstacle, Occluder};
 use vgrasp_core::markers::Markers;
 use vgrasp_core::se3;
-use vgrasp_core::signals::{Command, Observation, Occluder, ScrewFrame, Stop, Visibility};
+use vgrasp_core::signals::{Command, Observation, ScrewFrame, Stop, Visibility};
 
 /// A line of sight stops this far short of the marker (m), so the surface
 /// the marker sits on does not hide it.
@@ -148,10 +148,14 @@ pub struct World {
     fixed_obstacles: usize,
     /// `grip_T_obstacle` of each carried obstacle, in order after the fixed.
     carried: Vec<Isometry3<f64>>,
-    oracle: bool,
     /// `history[slot][camera]`: the images of the last `max latency + 1`
     /// cycles, cycle `k` in slot `k % history.len()`.
     history: Vec<Vec<Observation>>,
+    /// What hid each marker of those images (`hidden_by[slot][camera][j]`),
+    /// and the gripper's true pose when each slot was taken: the truth
+    /// behind an image, for the world's reports and oracle studies only.
+    hidden_by: Vec<Vec<Vec<Option<Occluder>>>>,
+    taken_world_T_grip: Vec<Isometry3<f64>>,
     step: usize,
     dt: f64,
 }
@@ -178,6 +182,8 @@ impl World {
         }
         let n = markers.len();
         let history = vec![vec![Observation::new(n); sensors.len()]; max_latency + 1];
+        let hidden_by = vec![vec![vec![None; n]; sensors.len()]; max_latency + 1];
+        let taken_world_T_grip = vec![Isometry3::identity(); max_latency + 1];
         let fixed_obstacles = obstacles.len();
         Ok(World {
             sensors,
@@ -186,8 +192,9 @@ impl World {
             obstacles,
             fixed_obstacles,
             carried: Vec::new(),
-            oracle: false,
             history,
+            hidden_by,
+            taken_world_T_grip,
             step: 0,
             dt: 0.1,
         })
@@ -207,12 +214,6 @@ impl World {
         for (o, grip_T_o) in self.obstacles[self.fixed_obstacles..].iter_mut().zip(&self.carried) {
             o.world_T_obstacle = world_T_grip * grip_T_o;
         }
-    }
-
-    /// Fills [`Observation::oracle_cam_T_grip`] with the truth (comparison
-    /// studies of `pose: oracle` only).
-    pub fn set_oracle(&mut self, on: bool) {
-        self.oracle = on;
     }
 
     pub fn sensors(&self) -> &[Sensor] {
@@ -264,10 +265,13 @@ impl World {
         let now = self.step % self.history.len();
         let world_T_grip = self.world_T_grip();
         let t_s = self.step as f64 * self.dt;
+        self.taken_world_T_grip[now] = world_T_grip;
         for c in 0..self.sensors.len() {
             let mut image = std::mem::replace(&mut self.history[now][c], Observation::new(0));
-            let rendered = self.render(c, &world_T_grip, t_s, rng, &mut image);
+            let mut hidden = std::mem::take(&mut self.hidden_by[now][c]);
+            let rendered = self.render(c, &world_T_grip, t_s, rng, &mut image, &mut hidden);
             self.history[now][c] = image;
+            self.hidden_by[now][c] = hidden;
             rendered?;
         }
         self.step += 1;
@@ -277,8 +281,24 @@ impl World {
     /// What camera `c` delivers after the last [`World::observe`]: the image
     /// taken `latency_cycles` cycles before (or the first one).
     pub fn delivered(&self, c: usize) -> &Observation {
+        &self.history[self.delivered_slot(c)][c]
+    }
+
+    fn delivered_slot(&self, c: usize) -> usize {
         let taken = self.step.saturating_sub(1).saturating_sub(self.sensors[c].latency_cycles);
-        &self.history[taken % self.history.len()][c]
+        taken % self.history.len()
+    }
+
+    /// What hid marker `j` in camera `c`'s delivered image (`None` if it
+    /// was not hidden): the world's reason, never given to the controller.
+    pub fn hidden_by(&self, c: usize, j: usize) -> Option<Occluder> {
+        self.hidden_by[self.delivered_slot(c)][c].get(j).copied().flatten()
+    }
+
+    /// The gripper's true pose in camera `c` when its delivered image was
+    /// taken: the oracle of `pose: oracle` comparison studies.
+    pub fn delivered_cam_T_grip(&self, c: usize) -> Isometry3<f64> {
+        self.sensors[c].camera.world_T_cam.inverse() * self.taken_world_T_grip[self.delivered_slot(c)]
     }
 
     /// Renders camera `c`'s image of the markers (module doc).
@@ -289,6 +309,7 @@ impl World {
         t_s: f64,
         rng: &mut R,
         image: &mut Observation,
+        hidden_by: &mut [Option<Occluder>],
     ) -> Result<(), WorldError> {
         let sensor = &self.sensors[c];
         let cam_T_world = sensor.camera.world_T_cam.inverse();
@@ -302,8 +323,8 @@ impl World {
             Body::Free(_) => (None, usize::MAX),
         };
         image.t_s = t_s;
-        image.oracle_cam_T_grip = self.oracle.then(|| cam_T_world * world_T_grip);
         for (j, m) in self.markers.points().iter().enumerate() {
+            hidden_by[j] = None;
             let p_world = world_T_grip * m;
             let Ok(mut px) = sensor.project_cam(&(cam_T_world * p_world)) else {
                 image.pixels[j] = Vector2::new(f64::NAN, f64::NAN);
@@ -319,7 +340,10 @@ impl World {
                     link >= skip_from
                 }) {
                     Ok(None) => Visibility::Visible,
-                    Ok(Some(o)) => Visibility::Occluded(o),
+                    Ok(Some(o)) => {
+                        hidden_by[j] = Some(o);
+                        Visibility::Hidden
+                    }
                     Err(e) => return Err(WorldError::Occlusion(e.to_string())),
                 }
             };
@@ -356,13 +380,17 @@ impl World {
         }
     }
 
-    /// Why marker `j` is not visible, for people.
-    pub fn visibility_name(&self, v: Visibility) -> String {
-        match v {
+    /// Why marker `j` of camera `c`'s delivered image is not visible, for
+    /// people ("hidden by link 'wrist_2_link'").
+    pub fn visibility_name(&self, c: usize, j: usize) -> String {
+        match self.delivered(c).visibility[j] {
             Visibility::Visible => "visible".into(),
             Visibility::OutsideImage => "outside the image".into(),
             Visibility::BehindCamera => "behind the camera".into(),
-            Visibility::Occluded(o) => format!("hidden by {}", self.occluder_name(o)),
+            Visibility::Hidden => match self.hidden_by(c, j) {
+                Some(o) => format!("hidden by {}", self.occluder_name(o)),
+                None => "hidden".into(),
+            },
         }
     }
 }
