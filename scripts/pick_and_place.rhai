@@ -26,6 +26,6 @@ print(`placed ${out.placed.name} ${out.off_mm} mm from its place`);
 
 // One runtime camera: depth along its optical axis is the weak direction.
 // Over seeds 0-29 on the Panda, the UR5e and the iiwa every task succeeded
-// and the part ended 0.6-13.1 mm from its place (median 4.9-5.9 mm per
+// and the part ended at most 13.7 mm from its place (median 4.1-6.6 mm per
 // arm). The place tolerance:
 assert(out.off_mm < 25.0, "the part ended " + out.off_mm + " mm from its place");

@@ -19,6 +19,7 @@ let out = task::run(s.arm, s, rig, tracked, params.bias_px ?? 0.0);
 print(`placed ${out.placed.name} ${out.off_mm} mm from its place`);
 
 // Two runtime cameras: over seeds 0-29 on the Panda, the UR5e and the iiwa
-// every task succeeded and the part ended 0.14-2.3 mm from its place
-// (median 0.59-0.76 mm per arm), against 0.6-13.1 mm with one runtime camera.
+// every task succeeded and the part ended at most 1.8 mm from its place
+// (median 0.57-0.87 mm per arm), against up to 13.7 mm with one runtime
+// camera.
 assert(out.off_mm < 5.0, "the part ended " + out.off_mm + " mm from its place");

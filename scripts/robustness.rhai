@@ -44,8 +44,8 @@ print(`  grasp error ${run.position_error_mm} mm, ${run.rotation_error_deg} deg;
 assert(run.converged, run.stop_reason + " " + run.stop_detail);
 assert(run.limit_violations == 0, "joint limits violated");
 // Over seeds 0-29 (each draws its own kinematic and marker errors and
-// noise): every run converges, in 80-118 cycles, and the grasp error is
-// 0.6-5.1 mm, median 1.6 mm. It is what a 1.5 px stop leaves along the
+// noise): every run converges, in 79-126 cycles, and the grasp error is
+// 0.4-5.5 mm, median 1.8 mm. It is what a 1.5 px stop leaves along the
 // optical axis (8 cm of markers at 1 m see depth poorly), not the model
 // errors: the loop closes on the image. The bound is a gross-failure guard.
 assert(run.position_error_mm < 10.0, "grasp error " + run.position_error_mm + " mm");
@@ -53,9 +53,9 @@ assert(run.position_error_mm < 10.0, "grasp error " + run.position_error_mm + " 
 // Latency is the error the gain must respect: a delay of L cycles feeds the
 // law an error g L dt cycles stale. At gain 0.5/s and 10 Hz one cycle
 // (g L dt = 0.05) changes nothing visible. At gain 2/s with 3 cycles of
-// latency (g L dt = 0.6) the loop still converges here, faster (39-53
+// latency (g L dt = 0.6) the loop still converges here, faster (33-52
 // cycles over seeds 0-29), but it overshoots: the image error first grows
-// to 3.0-4.8 times its initial value, the markers swinging far across the
+// to 2.8-4.3 times its initial value, the markers swinging far across the
 // image, and a larger start or a narrower image would lose them (with
 // --robot robots/panda.urdf the markers leave the image at cycle 9 and the
 // run stops as features_lost).
