@@ -138,3 +138,67 @@ impl Stop {
         Stop { reason, detail: detail.into() }
     }
 }
+
+/// What a cell's fixed cameras deliver to the controller: one
+/// [`Observation`] per camera per cycle. The simulated world implements it
+/// (rendering points through the true cameras), a replay of recorded
+/// observations does, and a real camera driver would.
+///
+/// The contract, as the loop uses it:
+///
+/// * **Cameras** are numbered `0..cameras()`, fixed for a run.
+/// * **Timing:** [`Sensor::acquire`] is called once per control cycle, the
+///   first time before the first command and then after the plant has
+///   executed each command; it takes an image in every camera.
+/// * **What is delivered:** [`Sensor::image`]`(c)` is camera `c`'s image
+///   after the last `acquire`: one pixel per marker of the controller's
+///   model, in its order, in px (`u` right, `v` down, on the grid of the
+///   camera's intrinsics), with a [`Visibility`] each (a pixel is
+///   meaningless where the marker is not visible), stamped `t_s` with the
+///   time it was taken (s since the run began; a camera with latency
+///   delivers an older image).
+/// * **No truth:** nothing a real camera could not report (no pose, no
+///   reason a marker is hidden).
+pub trait Sensor {
+    /// Why an image could not be taken (misuse or a broken device, not an
+    /// outcome: a lost marker is a [`Visibility`]).
+    type Error: std::error::Error;
+
+    /// How many cameras deliver images.
+    fn cameras(&self) -> usize;
+
+    /// Takes this cycle's image in every camera. A simulated sensor draws
+    /// its pixel noise from `rng`; a real one ignores it.
+    fn acquire<R: rand::Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), Self::Error>;
+
+    /// Camera `c`'s delivered image (see the contract). Panics if `c` is
+    /// not below [`Sensor::cameras`].
+    fn image(&self, c: usize) -> &Observation;
+}
+
+/// What executes the controller's commands and reports the joint encoders:
+/// the simulated free gripper or arm of the world, later a real arm's
+/// driver.
+///
+/// The contract:
+///
+/// * [`Plant::begin`]`(dt)` starts a run of cycles `dt` seconds long; the
+///   gripper's pose then is `F_g^0`, the frame of [`ScrewFrame::Initial`].
+/// * [`Plant::encoders`]: the joint positions (rad or m, one per actuated
+///   joint in the URDF's chain order), exact and current; `None` for a
+///   plant without joints (a free gripper).
+/// * [`Plant::execute`]`(command, dt)` holds `command` for `dt` seconds: a
+///   screw `[v; w]` (m/s, rad/s) for a free gripper, joint rates (rad/s or
+///   m/s) for an arm. `Ok(Err(stop))` when the plant itself ends the run
+///   (a collision, naming what touched); `Err` for misuse (a command of the
+///   wrong kind).
+pub trait Plant {
+    /// A command the plant cannot execute.
+    type Error: std::error::Error;
+
+    fn begin(&mut self, dt: f64);
+
+    fn encoders(&self) -> Option<&[f64]>;
+
+    fn execute(&mut self, command: Command<'_>, dt: f64) -> Result<Result<(), Stop>, Self::Error>;
+}

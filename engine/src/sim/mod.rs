@@ -32,10 +32,13 @@ use crate::camera::{CameraError, Intrinsics};
 use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup, MoveController, PoseOracle};
 use crate::se3;
 use crate::servo::JacobianMode;
-use crate::signals::{Observation, Stop};
+use crate::signals::{Observation, Plant, Sensor as ImageSensor, Stop};
 use crate::world::WorldError;
+
+mod replay;
 use nalgebra::{Isometry3, Vector2};
 use rand::Rng;
+pub use replay::{Recorder, Replay};
 use serde::Serialize;
 
 /// Errors that stop a simulation before it runs (misuse, not outcomes).
@@ -135,8 +138,7 @@ pub struct TraceRow {
 
 impl TraceRow {
     /// The row of cycle `step` (screw still zero).
-    fn at(world: &World, step: usize, dt: f64, error_px: f64, visible: usize) -> Self {
-        let world_T_grip = world.world_T_grip();
+    fn at(world_T_grip: &Isometry3<f64>, step: usize, dt: f64, error_px: f64, visible: usize) -> Self {
         let (t, q) = (world_T_grip.translation.vector, world_T_grip.rotation.coords);
         TraceRow {
             step,
@@ -242,16 +244,63 @@ impl ServoRun {
     }
 }
 
+/// A cell as the servo loop runs it: a [`Sensor`](crate::signals::Sensor)
+/// the controller reads and a [`Plant`] it drives, plus the truth the loop
+/// itself may read, for metrics and reports only (the controller is never
+/// given it, except through [`PoseOracle`] in `pose: oracle` studies).
+///
+/// The world implements it; so do a [`Replay`] of recorded observations and
+/// a [`Recorder`] around another cell.
+pub trait Cell: ImageSensor + Plant {
+    /// The gripper's true pose in the world now.
+    fn world_T_grip(&self) -> Isometry3<f64>;
+    /// Camera `c`'s true pose in the world.
+    fn world_T_cam(&self, c: usize) -> Isometry3<f64>;
+    /// The gripper's true pose in camera `c` when its delivered image was
+    /// taken.
+    fn delivered_cam_T_grip(&self, c: usize) -> Isometry3<f64>;
+    /// Why marker `j` of camera `c`'s delivered image is not visible, for
+    /// people ("hidden by link 'wrist_2_link'").
+    fn visibility_name(&self, c: usize, j: usize) -> String;
+    /// Arms: the cycles in which a true joint left its limits.
+    fn limit_violations(&self) -> Option<usize>;
+}
+
+impl Cell for World {
+    fn world_T_grip(&self) -> Isometry3<f64> {
+        World::world_T_grip(self)
+    }
+
+    fn world_T_cam(&self, c: usize) -> Isometry3<f64> {
+        self.sensors()[c].camera.world_T_cam
+    }
+
+    fn delivered_cam_T_grip(&self, c: usize) -> Isometry3<f64> {
+        World::delivered_cam_T_grip(self, c)
+    }
+
+    fn visibility_name(&self, c: usize, j: usize) -> String {
+        World::visibility_name(self, c, j)
+    }
+
+    fn limit_violations(&self) -> Option<usize> {
+        match self.body() {
+            Body::Arm(a) => Some(a.limit_violations()),
+            Body::Free(_) => None,
+        }
+    }
+}
+
 /// The images each camera delivers this cycle (unused slots repeat the
 /// last camera's; the loop reads `[..cameras]`).
-fn delivered(world: &World) -> [&Observation; MAX_CAMERAS] {
-    let last = world.sensors().len() - 1;
-    std::array::from_fn(|c| world.delivered(c.min(last)))
+fn delivered<C: Cell>(cell: &C) -> [&Observation; MAX_CAMERAS] {
+    let last = cell.cameras() - 1;
+    std::array::from_fn(|c| cell.image(c.min(last)))
 }
 
 /// `features_lost` if a camera sees fewer than [`MIN_VISIBLE`] markers,
 /// naming them, why, the camera and the cycle.
-fn features_lost(world: &World, images: &[&Observation], step: usize) -> Option<Stop> {
+fn features_lost<C: Cell>(world: &C, images: &[&Observation], step: usize) -> Option<Stop> {
     let (c, image) = images.iter().enumerate().find(|(_, o)| o.visible_count() < MIN_VISIBLE)?;
     let hidden: Vec<String> = image
         .visibility
@@ -299,11 +348,27 @@ pub fn servo_until<R: Rng + ?Sized>(
     rng: &mut R,
     deadline: Option<std::time::Instant>,
 ) -> Result<ServoRun, SimError> {
+    servo_cell(world, nominal, setpoints, settings, rng, deadline)
+}
+
+/// The servo loop on any [`Cell`] (the world, a [`Replay`], a
+/// [`Recorder`]): [`servo_until`] is this on the world.
+pub fn servo_cell<C: Cell, R: Rng + ?Sized>(
+    world: &mut C,
+    nominal: &Nominal,
+    setpoints: &[Setpoint],
+    settings: &ServoSettings,
+    rng: &mut R,
+    deadline: Option<std::time::Instant>,
+) -> Result<ServoRun, SimError>
+where
+    SimError: From<<C as ImageSensor>::Error> + From<<C as Plant>::Error>,
+{
     settings.validate()?;
     if deadline.is_some_and(|d| std::time::Instant::now() > d) {
         return Err(SimError::Timeout);
     }
-    let cams = world.sensors().len();
+    let cams = world.cameras();
     if cams == 0 {
         return Err(SimError::World(WorldError::NoCamera));
     }
@@ -311,29 +376,25 @@ pub fn servo_until<R: Rng + ?Sized>(
         return Err(SimError::Cameras { cameras: cams, setpoints: setpoints.len(), nominal: nominal.intrinsics.len() });
     }
     let oracle = settings.pose == PoseSource::Oracle;
-    let setup = controller_setup(world, nominal, setpoints);
+    let setup = controller_setup(nominal, setpoints);
     let dt = settings.dt();
     world.begin(dt);
-    world.observe(rng)?;
-    let goals: Vec<Option<Isometry3<f64>>> = world
-        .sensors()
-        .iter()
-        .zip(setpoints)
-        .map(|(sensor, sp)| sp.world_T_goal.map(|g| sensor.camera.world_T_cam.inverse() * g))
-        .collect();
+    world.acquire(rng)?;
+    let goals: Vec<Option<Isometry3<f64>>> =
+        (0..cams).zip(setpoints).map(|(c, sp)| sp.world_T_goal.map(|g| world.world_T_cam(c).inverse() * g)).collect();
     let truth = oracle.then(|| WorldOracle { world, goals: &goals });
     let mut controller = Controller::new(
         &setup,
         settings,
         &delivered(world)[..cams],
-        world.joints(),
+        world.encoders(),
         truth.as_ref().map(|t| t as &dyn PoseOracle),
     )?;
 
     let capacity = settings.max_steps.min(100_000) + 1;
     let mut error_norm_px = Vec::with_capacity(capacity);
     let mut trace = Vec::with_capacity(capacity);
-    let mut trace_q = Vec::with_capacity(capacity * world.joints().map_or(0, |q| q.len()));
+    let mut trace_q = Vec::with_capacity(capacity * world.encoders().map_or(0, |q| q.len()));
     let (mut min_visible, mut occluded_cycles) = (usize::MAX, 0usize);
     let mut steps = 0usize;
     let stop = loop {
@@ -341,31 +402,31 @@ pub fn servo_until<R: Rng + ?Sized>(
             if steps % 64 == 0 && deadline.is_some_and(|d| std::time::Instant::now() > d) {
                 return Err(SimError::Timeout);
             }
-            world.observe(rng)?;
+            world.acquire(rng)?;
         }
         let images = delivered(world);
         let images = &images[..cams];
-        let (err, assessed) = controller.assess(steps, images, world.joints());
+        let (err, assessed) = controller.assess(steps, images, world.encoders());
         let visible = images.iter().map(|o| o.visible_count()).min().unwrap_or(0);
         min_visible = min_visible.min(visible);
         occluded_cycles += usize::from(visible < nominal.markers.len());
-        let mut row = TraceRow::at(world, steps, dt, err, visible);
-        trace_q.extend_from_slice(world.joints().unwrap_or(&[]));
+        let mut row = TraceRow::at(&world.world_T_grip(), steps, dt, err, visible);
+        trace_q.extend_from_slice(world.encoders().unwrap_or(&[]));
         error_norm_px.push(err);
         if let Some(stop) = features_lost(world, images, steps).or(assessed) {
             trace.push(row);
             break stop;
         }
         let truth = oracle.then(|| WorldOracle { world, goals: &goals });
-        let command = match controller.command(images, world.joints(), dt, truth.as_ref().map(|t| t as &dyn PoseOracle))
-        {
-            Ok(c) => c,
-            Err(stop) => {
-                trace.push(row);
-                break stop;
-            }
-        };
-        let applied = world.apply(command, dt)?;
+        let command =
+            match controller.command(images, world.encoders(), dt, truth.as_ref().map(|t| t as &dyn PoseOracle)) {
+                Ok(c) => c,
+                Err(stop) => {
+                    trace.push(row);
+                    break stop;
+                }
+            };
+        let applied = world.execute(command, dt)?;
         row.screw.copy_from_slice(controller.last_screw().as_slice());
         trace.push(row);
         if let Err(stop) = applied {
@@ -386,13 +447,11 @@ pub fn servo_until<R: Rng + ?Sized>(
 }
 
 /// What the controller is given: `nominal` and the set-points' pixels.
-fn controller_setup(world: &World, nominal: &Nominal, setpoints: &[Setpoint]) -> ControllerSetup {
-    let cameras = world
-        .sensors()
+fn controller_setup(nominal: &Nominal, setpoints: &[Setpoint]) -> ControllerSetup {
+    let cameras = setpoints
         .iter()
-        .zip(setpoints)
         .zip(&nominal.intrinsics)
-        .map(|((_, sp), k)| CameraSetup { intrinsics: *k, setpoint: sp.pixels.clone() })
+        .map(|(sp, k)| CameraSetup { intrinsics: *k, setpoint: sp.pixels.clone() })
         .collect();
     ControllerSetup { markers: nominal.markers.clone(), cameras, arm: nominal.arm.clone() }
 }
@@ -400,12 +459,12 @@ fn controller_setup(world: &World, nominal: &Nominal, setpoints: &[Setpoint]) ->
 /// The study-only truth of `pose: oracle` runs, read from the world: the
 /// gripper's true pose behind each delivered image, and each set-point's
 /// true goal in its camera.
-struct WorldOracle<'a> {
-    world: &'a World,
+struct WorldOracle<'a, C> {
+    world: &'a C,
     goals: &'a [Option<Isometry3<f64>>],
 }
 
-impl PoseOracle for WorldOracle<'_> {
+impl<C: Cell> PoseOracle for WorldOracle<'_, C> {
     fn cam_T_grip(&self, c: usize) -> Option<Isometry3<f64>> {
         Some(self.world.delivered_cam_T_grip(c))
     }
@@ -417,8 +476,8 @@ impl PoseOracle for WorldOracle<'_> {
 
 /// The run's record and its metrics (truth read here, after the run).
 #[allow(clippy::too_many_arguments)]
-fn report(
-    world: &World,
+fn report<C: Cell>(
+    world: &C,
     controller: &Controller,
     setpoints: &[Setpoint],
     settings: &ServoSettings,
@@ -435,10 +494,6 @@ fn report(
         detail.push_str(&hidden_reasons(world));
     }
     let residual = controller.setpoint_residuals().map(|r| r * r).sum::<f64>().sqrt();
-    let arm = match world.body() {
-        Body::Arm(a) => Some(a),
-        Body::Free(_) => None,
-    };
     ServoRun {
         label: settings.label(),
         kind: RunKind::Servo,
@@ -462,9 +517,9 @@ fn report(
         pose_failures: controller.pose_failures(),
         min_visible,
         occluded_cycles,
-        limit_violations: arm.map(|a| a.limit_violations()),
+        limit_violations: world.limit_violations(),
         bound_cycles: controller.bound_cycles(),
-        joints: arm.map(|a| a.q().to_vec()),
+        joints: world.encoders().map(|q| q.to_vec()),
         error_norm_px,
         trace,
         trace_q,
@@ -474,11 +529,11 @@ fn report(
 
 /// "; camera 0: marker 2 hidden by link 'wrist_2_link'" for every marker the
 /// last images miss (the world's reasons, for people; empty if none).
-fn hidden_reasons(world: &World) -> String {
+fn hidden_reasons<C: Cell>(world: &C) -> String {
     let mut out = String::new();
-    for c in 0..world.sensors().len() {
+    for c in 0..world.cameras() {
         let hidden: Vec<String> = world
-            .delivered(c)
+            .image(c)
             .visibility
             .iter()
             .enumerate()
@@ -530,7 +585,7 @@ pub fn move_arm(
             return Err(SimError::Timeout);
         }
         let q = world.joints().unwrap_or(&[]);
-        let mut row = TraceRow::at(world, steps, dt, f64::NAN, 0);
+        let mut row = TraceRow::at(&world.world_T_grip(), steps, dt, f64::NAN, 0);
         trace_q.extend_from_slice(q);
         let assessed = controller.assess(steps, q).and_then(|(_, stop)| stop.map_or(Ok(()), Err));
         if let Err(stop) = assessed {

@@ -734,3 +734,37 @@ mod arm {
         assert_eq!(slow.limit_violations, Some(0));
     }
 }
+
+/// The loop runs on any cell: a run's recorded images, replayed into a
+/// fresh world whose own camera is noisier and whose noise draws differ,
+/// reproduce the run exactly; the controller sees only the sensor.
+#[test]
+fn a_replayed_recording_reproduces_the_run() {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let noisy = Sensor { noise: PixelNoise::new(0.3).unwrap(), ..sensor };
+    let world = || World::new(vec![noisy], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![]).unwrap();
+    let settings = ServoSettings { until_px: 1.5, ..Default::default() };
+    let mut live_world = world();
+    let nominal = Nominal::exact(&live_world);
+    let mut recorder = Recorder::new(&mut live_world);
+    let live = servo_cell(&mut recorder, &nominal, &[sp.clone()], &settings, &mut rng(3), None).unwrap();
+    let frames = recorder.frames;
+    assert_eq!(frames.len(), live.steps + 1);
+
+    let mut fresh = World::new(
+        vec![Sensor { noise: PixelNoise::new(2.0).unwrap(), ..sensor }],
+        Body::Free(FreeGripper::new(start)),
+        tetrahedron(),
+        vec![],
+    )
+    .unwrap();
+    let mut replay = Replay::new(&mut fresh, &frames).unwrap();
+    let again = servo_cell(&mut replay, &nominal, &[sp], &settings, &mut rng(99), None).unwrap();
+    assert!(live.converged);
+    assert_eq!((again.steps, again.stop_reason), (live.steps, live.stop_reason));
+    assert_eq!(again.error_norm_px, live.error_norm_px);
+    assert_eq!(again.final_pose, live.final_pose);
+    // The plant is the fresh world's: it ends where the live gripper did.
+    assert_eq!(fresh.world_T_grip(), live_world.world_T_grip());
+    assert!(Replay::new(&mut fresh, &[]).is_err());
+}

@@ -394,3 +394,39 @@ impl World {
         }
     }
 }
+
+/// The world's cameras as the controller receives them ([`World::observe`],
+/// [`World::delivered`]).
+impl vgrasp_core::signals::Sensor for World {
+    type Error = WorldError;
+
+    fn cameras(&self) -> usize {
+        self.sensors.len()
+    }
+
+    fn acquire<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), WorldError> {
+        self.observe(rng)
+    }
+
+    fn image(&self, c: usize) -> &Observation {
+        self.delivered(c)
+    }
+}
+
+/// The world's free gripper or arm as the controller drives it
+/// ([`World::begin`], [`World::joints`], [`World::apply`]).
+impl vgrasp_core::signals::Plant for World {
+    type Error = WorldError;
+
+    fn begin(&mut self, dt: f64) {
+        World::begin(self, dt)
+    }
+
+    fn encoders(&self) -> Option<&[f64]> {
+        self.joints()
+    }
+
+    fn execute(&mut self, command: Command<'_>, dt: f64) -> Result<Result<(), Stop>, WorldError> {
+        self.apply(command, dt)
+    }
+}
