@@ -24,6 +24,10 @@
 //! statistics' input only through what the script prints). A trial that
 //! fails names its index; `vgrasp run SCRIPT --seed S --trial K` reruns
 //! trial `K` alone, with the streams it had.
+//! An arm the closure captures is the caller's (arms are handles): a trial
+//! that servos it leaves it where it ended, so a closure that wants every
+//! trial to start alike restores a snapshot first
+//! (`let home = arm.snapshot(); trials(n, |seed| { arm.restore(home); ... })`).
 //! Fields: `final_error_px`, `position_error_mm`, `rotation_error_deg`,
 //! `steps`, `sim_time_s`, `initial_error_px`, `peak_error_px`,
 //! `setpoint_residual_px`, `converged` (0 or 1).
