@@ -655,53 +655,35 @@ impl RobotModel {
             r.extend((0..n).map(|i| 0.05 * (q[i] - start[i]) / scale[i]));
             Ok(())
         };
-        let cost = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
-        // Damped Gauss-Newton from `q0` (forward-difference Jacobian of the
-        // residuals): the pose reached and its cost.
-        let solve = |data: &mut KinematicsData, q0: Vec<f64>| -> Result<(Vec<f64>, f64), RobotError> {
-            let (mut q, mut r) = (q0, Vec::new());
-            residual(data, &q, &mut r)?;
-            let (mut c, mut mu) = (cost(&r), 1e-3);
-            let (mut trial, mut r_trial) = (vec![0.0; n], Vec::new());
-            for _ in 0..100 {
-                let h = 1e-7;
-                let mut jac = DMatrix::zeros(r.len(), n);
-                for i in 0..n {
-                    trial.copy_from_slice(&q);
-                    trial[i] += h;
-                    residual(data, &trial, &mut r_trial)?;
-                    for (row, (a, b)) in r_trial.iter().zip(&r).enumerate() {
-                        jac[(row, i)] = (a - b) / h;
-                    }
-                }
-                let g = jac.transpose() * DVector::from_column_slice(&r);
-                let mut normal = jac.transpose() * &jac;
-                for i in 0..n {
-                    normal[(i, i)] += mu;
-                }
-                let Some(step) = normal.cholesky().map(|ch| ch.solve(&(-g))) else { break };
-                for i in 0..n {
-                    trial[i] = self.home_inside(i, q[i] + step[i]);
-                }
-                residual(data, &trial, &mut r_trial)?;
-                let c_trial = cost(&r_trial);
-                if c_trial < c {
-                    let gain = c - c_trial;
-                    q.copy_from_slice(&trial);
-                    std::mem::swap(&mut r, &mut r_trial);
-                    c = c_trial;
-                    mu = (mu / 3.0).max(1e-9);
-                    if gain < 1e-12 {
-                        break;
-                    }
-                } else {
-                    mu *= 10.0;
-                    if mu > 1e6 {
-                        break;
-                    }
-                }
+        // Damped Gauss-Newton (the shared Levenberg-Marquardt driver, with a
+        // forward-difference Jacobian of the residuals) from `q0`: the pose
+        // reached.
+        let schedule = crate::lm::Schedule {
+            initial_lambda: 1e-3,
+            up: 10.0,
+            down: 1.0 / 3.0,
+            min_lambda: 1e-9,
+            max_lambda: 1e6,
+            max_iterations: 100,
+            tolerance: 1e-12,
+            cost_floor: 0.0,
+        };
+        let solve = |data: &mut KinematicsData, q0: Vec<f64>| -> Result<Vec<f64>, RobotError> {
+            let mut problem = ReadyPose {
+                model: self,
+                data,
+                residual: &residual,
+                r: Vec::new(),
+                r_step: Vec::new(),
+                normal: DMatrix::zeros(n, n),
+                g: DVector::zeros(n),
+                error: None,
+            };
+            let out = crate::lm::minimise(&mut problem, q0.clone(), &schedule);
+            if let Some(e) = problem.error {
+                return Err(e);
             }
-            Ok((q, c))
+            Ok(out.map_or(q0, |o| o.state))
         };
         // Several starts (the shoulder and the elbow each turned 0.7 rad
         // either way) find both elbow branches; the cheapest acceptable
@@ -717,7 +699,7 @@ impl RobotModel {
         // `(off - lowest) / L`.
         let mut best: Option<(Vec<f64>, f64)> = None;
         for q0 in starts {
-            let (q, _) = solve(&mut data, q0)?;
+            let q = solve(&mut data, q0)?;
             forward_kinematics(self, &mut data, &q)?;
             let down = -(data.base_T_tip.rotation * Vector3::z()).z;
             let off = (data.base_T_tip.translation.vector - target).norm();
@@ -745,6 +727,77 @@ impl RobotModel {
         forward_kinematics(self, &mut data, q)?;
         tip_jacobian(self, &mut data)?;
         Ok(data.jacobian)
+    }
+}
+
+/// [`RobotModel::ready_pose`]'s least squares for the [`crate::lm`]
+/// driver: residuals `r(q)` (tool down, tip on the target, frames above the
+/// floor, a pull towards the start), their Jacobian by forward differences
+/// (step 1e-7), the normal equations `(J^T J + lambda I) dq = -J^T r`, and
+/// steps clamped inside the limits.
+struct ReadyPose<'a, F> {
+    model: &'a RobotModel,
+    data: &'a mut KinematicsData,
+    residual: &'a F,
+    r: Vec<f64>,
+    r_step: Vec<f64>,
+    normal: DMatrix<f64>,
+    g: DVector<f64>,
+    /// The first kinematics error met (the driver sees an undefined cost).
+    error: Option<RobotError>,
+}
+
+impl<F> crate::lm::Problem for ReadyPose<'_, F>
+where
+    F: Fn(&mut KinematicsData, &[f64], &mut Vec<f64>) -> Result<(), RobotError>,
+{
+    type State = Vec<f64>;
+    type Step = DVector<f64>;
+
+    fn cost(&mut self, q: &Vec<f64>) -> Option<f64> {
+        match (self.residual)(self.data, q, &mut self.r) {
+            Ok(()) => Some(self.r.iter().map(|x| x * x).sum()),
+            Err(e) => {
+                self.error.get_or_insert(e);
+                None
+            }
+        }
+    }
+
+    fn linearise(&mut self, q: &Vec<f64>) -> bool {
+        let n = q.len();
+        if self.cost(q).is_none() {
+            return false;
+        }
+        let h = 1e-7;
+        let mut jac = DMatrix::zeros(self.r.len(), n);
+        let mut trial = q.clone();
+        for i in 0..n {
+            trial.copy_from_slice(q);
+            trial[i] += h;
+            if let Err(e) = (self.residual)(self.data, &trial, &mut self.r_step) {
+                self.error.get_or_insert(e);
+                return false;
+            }
+            for (row, (a, b)) in self.r_step.iter().zip(&self.r).enumerate() {
+                jac[(row, i)] = (a - b) / h;
+            }
+        }
+        self.g = jac.transpose() * DVector::from_column_slice(&self.r);
+        self.normal = jac.transpose() * &jac;
+        true
+    }
+
+    fn solve(&mut self, lambda: f64) -> Option<DVector<f64>> {
+        let mut normal = self.normal.clone();
+        for i in 0..normal.nrows() {
+            normal[(i, i)] += lambda;
+        }
+        normal.cholesky().map(|ch| ch.solve(&(-&self.g)))
+    }
+
+    fn apply(&self, q: &Vec<f64>, step: &DVector<f64>) -> Vec<f64> {
+        q.iter().enumerate().map(|(i, x)| self.model.home_inside(i, x + step[i])).collect()
     }
 }
 
