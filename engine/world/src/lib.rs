@@ -17,7 +17,8 @@
 //! hidden:   segment camera centre -> marker hits an obstacle or an arm link
 //!           (parry ray casts, stopped 2 mm short of the marker; the links
 //!           rigidly attached to the tip, which carry the markers, excluded)
-//!                                                -> Occluded
+//!                                                -> Hidden (the world keeps
+//!                                                   what hid it: hidden_by)
 //! ```
 //!
 //! ## Latency
