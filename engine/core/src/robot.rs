@@ -764,11 +764,10 @@ where
         }
     }
 
+    /// The driver calls this after [`Self::cost`] at the same `q`, so
+    /// `self.r` already holds `r(q)`.
     fn linearise(&mut self, q: &Vec<f64>) -> bool {
         let n = q.len();
-        if self.cost(q).is_none() {
-            return false;
-        }
         let h = 1e-7;
         let mut jac = DMatrix::zeros(self.r.len(), n);
         let mut trial = q.clone();

@@ -298,17 +298,20 @@ fn delivered<C: Cell>(cell: &C) -> [&Observation; MAX_CAMERAS] {
     std::array::from_fn(|c| cell.image(c.min(last)))
 }
 
+/// "marker 2 hidden by link 'wrist_2_link'" for every marker camera `c`'s
+/// delivered image misses.
+fn hidden_markers<C: Cell>(world: &C, c: usize) -> Vec<String> {
+    (0..world.image(c).visibility.len())
+        .filter(|&j| !world.image(c).visibility[j].is_visible())
+        .map(|j| format!("marker {j} {}", world.visibility_name(c, j)))
+        .collect()
+}
+
 /// `features_lost` if a camera sees fewer than [`MIN_VISIBLE`] markers,
 /// naming them, why, the camera and the cycle.
 fn features_lost<C: Cell>(world: &C, images: &[&Observation], step: usize) -> Option<Stop> {
     let (c, image) = images.iter().enumerate().find(|(_, o)| o.visible_count() < MIN_VISIBLE)?;
-    let hidden: Vec<String> = image
-        .visibility
-        .iter()
-        .enumerate()
-        .filter(|(_, v)| !v.is_visible())
-        .map(|(j, _)| format!("marker {j} {}", world.visibility_name(c, j)))
-        .collect();
+    let hidden = hidden_markers(world, c);
     Some(Stop::new(
         StopReason::FeaturesLost,
         format!(
@@ -532,14 +535,7 @@ fn report<C: Cell>(
 fn hidden_reasons<C: Cell>(world: &C) -> String {
     let mut out = String::new();
     for c in 0..world.cameras() {
-        let hidden: Vec<String> = world
-            .image(c)
-            .visibility
-            .iter()
-            .enumerate()
-            .filter(|(_, v)| !v.is_visible())
-            .map(|(j, _)| format!("marker {j} {}", world.visibility_name(c, j)))
-            .collect();
+        let hidden = hidden_markers(world, c);
         if !hidden.is_empty() {
             out.push_str(&format!("; camera {c}: {}", hidden.join(", ")));
         }
