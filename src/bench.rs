@@ -25,8 +25,9 @@ use vgrasp_engine::nalgebra::{Isometry3, Point3, UnitQuaternion, Vector2, Vector
 use vgrasp_engine::pose::{PoseEstimator, PoseSettings};
 use vgrasp_engine::resolve::{ResolveSettings, Resolver};
 use vgrasp_engine::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
+use vgrasp_engine::scene::{Arm, Carrier, CellCamera, MarkerModel, Scene};
 use vgrasp_engine::servo::{control_screw, CameraCycle, CameraTask, JacobianMode};
-use vgrasp_engine::sim::{self, ArmSetup, Body, Nominal, Sensor, ServoSettings, Setpoint, World, WorldArm};
+use vgrasp_engine::sim::{self, Nominal, Sensor, ServoSettings, Setpoint, World};
 
 #[derive(Serialize)]
 struct Report {
@@ -175,7 +176,7 @@ fn ml_stage() -> Result<f64, String> {
     let pixels = grasp::observe(&rt, "runtime", "object", &moved, 10, &mut rng).map_err(|e| e.to_string())?;
     let view = RuntimeView::Single { pixels, lab: LabCamera::Left, frames: 10 };
     Ok(time(|| {
-        let _ = black_box(grasp::transfer(&plan, &view, Estimator::Ml));
+        let _ = black_box(grasp::transfer(&plan, &view, Estimator::Ml.get()));
     }))
 }
 
@@ -198,8 +199,12 @@ fn arm_scene(file: &str, tip: &str, bound: bool) -> Result<(World, Nominal, Setp
             .collect(),
     )
     .map_err(|e| e.to_string())?;
-    let arm = WorldArm::new(model.clone(), &q, Isometry3::identity(), mount, 0.0).map_err(|e| e.to_string())?;
-    let start = arm.world_T_grip();
+    let arm = Arm {
+        markers: Some(MarkerModel::exact(markers.clone())),
+        tip_T_grip: mount,
+        ..Arm::new(model, q).map_err(|e| e.to_string())?
+    };
+    let start = arm.world_T_grip().map_err(|e| e.to_string())?;
     let goal = Isometry3::from_parts(
         (start.translation.vector + Vector3::new(0.08, -0.06, 0.05)).into(),
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.25) * start.rotation,
@@ -208,15 +213,11 @@ fn arm_scene(file: &str, tip: &str, bound: bool) -> Result<(World, Nominal, Setp
     let k = Intrinsics::new(1000.0, 1000.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
     let cam = Camera::look_at(k, &(at + Vector3::new(0.9, 0.5, 0.4)).into(), &at.into(), &Vector3::z())
         .map_err(|e| e.to_string())?;
-    let sensor = Sensor::new(cam, PixelNoise::none());
-    let sp = Setpoint::from_goal(&sensor, &markers, goal).map_err(|e| e.to_string())?;
-    let world =
-        World::new(vec![sensor], Body::Arm(Box::new(arm)), markers.clone(), vec![]).map_err(|e| e.to_string())?;
-    let nominal = Nominal {
-        markers,
-        intrinsics: vec![k],
-        arm: Some(ArmSetup { model, tip_T_grip: mount, base_obstacles: vec![] }),
-    };
+    let cameras = [CellCamera::exact(Sensor::new(cam, PixelNoise::none()))];
+    let sp = Setpoint::from_goal(&cameras[0].truth, &markers, goal).map_err(|e| e.to_string())?;
+    let (world, nominal) = Scene { cameras: &cameras, carrier: Carrier::Arm(&arm), obstacles: vec![] }
+        .build()
+        .map_err(|e| e.to_string())?;
     Ok((world, nominal, sp))
 }
 

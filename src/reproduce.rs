@@ -25,15 +25,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use vgrasp_engine::baseline;
 use vgrasp_engine::camera::{Camera, Intrinsics, PixelNoise};
-use vgrasp_engine::grasp::{self, Estimator, LabCamera, RuntimeView};
+use vgrasp_engine::grasp::{self, plan_grasp, Estimator, LabCamera, RuntimeCameras, RuntimeView};
 use vgrasp_engine::markers::Markers;
 use vgrasp_engine::nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use vgrasp_engine::projective::StereoPoints;
 use vgrasp_engine::robot::{KinematicError, RobotModel};
-use vgrasp_engine::sim::{
-    self, ArmSetup, Body, FreeGripper, MoveSettings, MoveTarget, Nominal, Sensor, ServoSettings, Setpoint, World,
-    WorldArm,
-};
+use vgrasp_engine::scene::{Arm, CellCamera, FreeHand, MarkerModel, Object, RunContext};
+use vgrasp_engine::sim::{MoveSettings, MoveTarget, Sensor, ServoSettings, Setpoint};
 use vgrasp_engine::stats::{median, quantile};
 use vgrasp_stdlib::trials::trial_seed;
 
@@ -135,66 +133,47 @@ fn precision_trial(cell: &Cell, seed: u64) -> Result<(f64, bool, f64, usize, f64
         sensor(1000.0, 960.0, Vector3::new(1.25, 0.45, 0.80), at, s),
         sensor(850.0, 880.0, Vector3::new(1.20, -0.45, 0.85), at, s),
     ];
-    let object = random_points(&mut rng, cell.points, 0.2);
+    let object = Object::new(random_points(&mut rng, cell.points, 0.2)).map_err(|e| e.to_string())?;
     let markers = marker_set(cell.markers);
     let world_T_obj_lab = Isometry3::new(Vector3::new(0.6, 0.0, 0.1), Vector3::z() * 10f64.to_radians());
     let obj_T_grip = Isometry3::translation(0.0, 0.0, 0.16);
-    let world = |t: &Isometry3<f64>, p: &[Point3<f64>]| p.iter().map(|q| t * q).collect::<Vec<_>>();
-    let plan = grasp::plan(
-        [&lab[0], &lab[1]],
-        &world(&world_T_obj_lab, &object),
-        &world(&(world_T_obj_lab * obj_T_grip), markers.points()),
-        cell.frames,
-        &mut rng,
-    )
-    .map_err(|e| e.to_string())?;
+    let in_lab = Object { world_T_obj: world_T_obj_lab, ..object.clone() };
+    let plan =
+        plan_grasp([&lab[0], &lab[1]], &in_lab, &markers, &(world_T_obj_lab * obj_T_grip), None, cell.frames, &mut rng)
+            .map_err(|e| e.to_string())?;
     let world_T_obj = Isometry3::new(Vector3::new(0.55, 0.08, 0.1), Vector3::z() * 35f64.to_radians());
     let goal = world_T_obj * obj_T_grip;
     let rt = [
         sensor(1000.0, 1000.0, Vector3::new(0.05, 0.95, 0.75), Vector3::new(0.55, 0.08, 0.2), s),
         sensor(900.0, 920.0, Vector3::new(1.25, 0.55, 0.8), Vector3::new(0.55, 0.08, 0.2), s),
     ];
-    let seen = world(&world_T_obj, &object);
-    let view = if cell.stereo {
-        RuntimeView::Stereo {
-            pixels: StereoPoints {
-                left: grasp::observe(&rt[0], "runtime left", "object", &seen, cell.frames, &mut rng)
-                    .map_err(|e| e.to_string())?,
-                right: grasp::observe(&rt[1], "runtime right", "object", &seen, cell.frames, &mut rng)
-                    .map_err(|e| e.to_string())?,
-            },
-            frames: cell.frames,
-        }
-    } else {
-        RuntimeView::Single {
-            pixels: grasp::observe(&rt[0], "runtime", "object", &seen, cell.frames, &mut rng)
-                .map_err(|e| e.to_string())?,
-            lab: LabCamera::Left,
-            frames: cell.frames,
-        }
-    };
-    let sps = grasp::transfer(&plan, &view, Estimator::Ml).map_err(|e| e.to_string())?;
-    let cams: Vec<Sensor> = rt[..sps.len()].iter().map(|c| Sensor { noise: PixelNoise::none(), ..*c }).collect();
+    let runtime =
+        if cell.stereo { RuntimeCameras::Two([&rt[0], &rt[1]]) } else { RuntimeCameras::One(&rt[0], LabCamera::Left) };
+    let moved = Object { world_T_obj, ..object };
+    let mut phases =
+        plan.setpoints(runtime, &moved, cell.frames, Estimator::Ml.get(), &mut rng).map_err(|e| e.to_string())?;
+    let setpoints = phases.remove(0).1;
+    let cams: Vec<CellCamera> =
+        rt[..setpoints.len()].iter().map(|c| CellCamera::exact(Sensor { noise: PixelNoise::none(), ..*c })).collect();
     // The set-point's own error, and the depth information of the markers
     // at the goal in the first runtime camera.
     let (mut sq, mut count, mut info) = (0.0, 0usize, 0.0);
-    let k = cams[0].camera.intrinsics;
-    for (px, m) in sps[0].iter().zip(markers.points()) {
-        let p = cams[0].camera.world_T_cam.inverse() * (goal * m);
+    let k = cams[0].truth.camera.intrinsics;
+    for (px, m) in setpoints[0].pixels.iter().zip(markers.points()) {
+        let p = cams[0].truth.camera.world_T_cam.inverse() * (goal * m);
         let truth = k.project(&p).map_err(|e| e.to_string())?;
         sq += (px - truth).norm_squared();
         count += 2;
         info += (k.fx * p.x).powi(2) / p.z.powi(4) + (k.fy * p.y).powi(2) / p.z.powi(4);
     }
-    let setpoints: Vec<Setpoint> =
-        sps.into_iter().map(|pixels| Setpoint { pixels, world_T_goal: Some(goal) }).collect();
     let start = goal
         .rotated_by_axis(&Vector3::new(0.0, 1.0, 1.0), 25f64.to_radians())
         .translated(Vector3::new(0.12, -0.1, 0.12));
-    let mut w = World::new(cams, Body::Free(FreeGripper::new(start)), markers, vec![]).map_err(|e| e.to_string())?;
-    let nominal = Nominal::exact(&w);
+    let mut hand = FreeHand { markers: MarkerModel::exact(markers), world_T_grip: start };
     let settings = ServoSettings { max_steps: 500, until_px: 0.5, ..ServoSettings::default() };
-    let run = sim::servo(&mut w, &nominal, &setpoints, &settings, &mut rng).map_err(|e| e.to_string())?;
+    let run = hand
+        .servo(&cams, vec![], &setpoints, &settings, RunContext { rng: &mut rng, deadline: None })
+        .map_err(|e| e.to_string())?;
     Ok((run.position_error_mm.unwrap_or(f64::NAN), run.converged, sq, count, info))
 }
 
@@ -354,10 +333,12 @@ fn robustness_trial(
         left: grasp::observe(&rig[0], "left", "object", &seen, 10, &mut rng).map_err(|e| e.to_string())?,
         right: grasp::observe(&rig[1], "right", "object", &seen, 10, &mut rng).map_err(|e| e.to_string())?,
     };
-    let setup = ArmSetup { model: model.clone(), tip_T_grip: mount, base_obstacles: vec![] };
-    let new_world = |sensors: Vec<Sensor>| -> Result<World, String> {
-        let arm = WorldArm::new(truth.clone(), home, Isometry3::identity(), mount, 0.0).map_err(|e| e.to_string())?;
-        World::new(sensors, Body::Arm(Box::new(arm)), markers.clone(), vec![]).map_err(|e| e.to_string())
+    // The arm: the controller's URDF, the world's true kinematics.
+    let arm = Arm {
+        truth: truth.clone(),
+        markers: Some(MarkerModel::exact(markers.clone())),
+        tip_T_grip: mount,
+        ..Arm::new(model.clone(), home.to_vec()).map_err(|e| e.to_string())?
     };
     let tolerance_mm = 5.0;
 
@@ -370,8 +351,9 @@ fn robustness_trial(
     let ltm = match baseline::locate_object([&believed[0], &believed[1]], &pixels, &object) {
         Ok(found) => {
             let target = MoveTarget::Pose(found * obj_T_grip);
-            let mut w = new_world(vec![])?;
-            let run = sim::move_arm(&mut w, &setup, target, &MoveSettings::default(), Some(goal), None)
+            let run = arm
+                .clone()
+                .move_to(target, Some(goal), vec![], &MoveSettings::default(), None)
                 .map_err(|e| e.to_string())?;
             let e = run.position_error_mm.unwrap_or(f64::NAN);
             (e, run.converged && e < tolerance_mm)
@@ -398,16 +380,22 @@ fn robustness_trial(
         &mut rng,
     )
     .map_err(|e| e.to_string())?;
-    let closed = match grasp::transfer(&plan, &RuntimeView::Stereo { pixels, frames: 10 }, Estimator::Ml) {
+    let closed = match grasp::transfer(&plan, &RuntimeView::Stereo { pixels, frames: 10 }, Estimator::Ml.get()) {
         Ok(sps) => {
             let setpoints: Vec<Setpoint> =
                 sps.into_iter().map(|p| Setpoint { pixels: p, world_T_goal: Some(goal) }).collect();
-            let sensors =
-                rig.iter().map(|s| Sensor { noise: PixelNoise::none(), latency_cycles: latency, ..*s }).collect();
-            let mut w = new_world(sensors)?;
-            let nominal = Nominal { markers: markers.clone(), intrinsics: told.clone(), arm: Some(setup.clone()) };
+            // The controller is told the perturbed intrinsics.
+            let cams: Vec<CellCamera> = rig
+                .iter()
+                .zip(&told)
+                .map(|(s, k)| CellCamera {
+                    truth: Sensor { noise: PixelNoise::none(), latency_cycles: latency, ..*s },
+                    nominal: Some(*k),
+                })
+                .collect();
             let settings = ServoSettings { max_steps: 800, until_px: 0.8, ..ServoSettings::default() };
-            match sim::servo(&mut w, &nominal, &setpoints, &settings, &mut rng) {
+            match arm.clone().servo(&cams, vec![], &setpoints, &settings, RunContext { rng: &mut rng, deadline: None })
+            {
                 Ok(run) => {
                     let e = run.position_error_mm.unwrap_or(f64::NAN);
                     (e, run.converged && e < tolerance_mm)

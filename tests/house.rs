@@ -287,3 +287,27 @@ fn shards_do_not_depend_on_how_the_folder_is_spelled() {
         assert_eq!(plain, names(&absolute, shard), "{shard}");
     }
 }
+
+/// One scene builder: outside the engine nobody assembles a world or a
+/// nominal model (the CLI, `reproduce`, `bench` and the script surface all go
+/// through `vgrasp_engine::scene`). `Nominal`'s fields are private to the
+/// engine, so that half is the compiler's; this checks the world's half.
+#[test]
+fn worlds_are_built_by_the_scene_builder_alone() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut offenders = Vec::new();
+    for dir in ["src", "stdlib/src"] {
+        for entry in std::fs::read_dir(root.join(dir)).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "rs") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                for needle in ["World::new(", "WorldArm::new(", "FreeGripper::new(", "Body::Arm(", "Body::Free("] {
+                    if text.contains(needle) {
+                        offenders.push(format!("{} builds a world ({needle})", path.display()));
+                    }
+                }
+            }
+        }
+    }
+    assert!(offenders.is_empty(), "{offenders:#?}");
+}

@@ -17,10 +17,13 @@
 //!   given, and the law on it. It does not depend on the world's crate, so
 //!   it cannot name a world type.
 //!
-//! This crate holds what needs both: [`sim`] (the loop, stop rules,
-//! metrics), [`grasp`] (the lab's observation, the projective plan and the
-//! set-point transfer) and [`baseline`] (the calibrated look-then-move
-//! comparison).
+//! This crate holds what needs both: [`scene`] (the one scene builder: a
+//! cell's cameras, arm or free gripper, markers, objects and obstacles, each
+//! with its truth and what the controller is told, turned into a world and a
+//! nominal model; grasp / hold / release), [`sim`] (the loop, stop rules,
+//! metrics), [`grasp`] (the lab's observation, the projective plan, the
+//! set-point estimators behind [`grasp::SetpointEstimator`], the plan file)
+//! and [`baseline`] (the calibrated look-then-move comparison).
 
 // Frame names keep their capital T (`cam_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
@@ -34,6 +37,7 @@ pub use vgrasp_world as world;
 
 pub mod baseline;
 pub mod grasp;
+pub mod scene;
 pub mod sim;
 /// The counting allocator of the core's unit tests, for the loop's.
 #[cfg(test)]

@@ -56,10 +56,11 @@ fn script_type(t: &str) -> String {
         "Dynamic" => "any",
         "i64" => "int",
         "f64" => "float",
-        "ScriptCamera" => "Camera",
+        "CellCamera" => "Camera",
         "ScriptArm" => "Robot",
-        "ScriptMarkers" => "Markers",
+        "MarkerModel" => "Markers",
         "ScriptGripper" => "Gripper",
+        "PlannedGrasp" => "Grasp",
         "" | "()" => "()",
         other => other,
     }
@@ -345,7 +346,7 @@ mod tests {
 
     #[test]
     fn signatures_read_as_script_types() {
-        let s = parse("look_at(_: &mut Camera, _: array, _: array) -> core::result::Result<vgrasp_stdlib::camera::ScriptCamera,alloc::boxed::Box<rhai::types::error::EvalAltResult>>").unwrap();
+        let s = parse("look_at(_: &mut Camera, _: array, _: array) -> core::result::Result<vgrasp_engine::scene::camera::CellCamera,alloc::boxed::Box<rhai::types::error::EvalAltResult>>").unwrap();
         assert_eq!(s.render(), "look_at(Camera, array, array) -> Camera");
         let s = parse("setpoints(_: &mut Grasp, _: Rig, _: Object) -> core::result::Result<alloc::collections::btree::map::BTreeMap<smartstring::SmartString<smartstring::config::LazyCompact>,rhai::types::dynamic::Dynamic>,alloc::boxed::Box<rhai::types::error::EvalAltResult>>").unwrap();
         assert_eq!(s.render(), "setpoints(Grasp, Rig, Object) -> map");

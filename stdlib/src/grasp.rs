@@ -14,214 +14,28 @@
 //! assert(target.pixels.len() == 6);
 //! ```
 
-use crate::camera::ScriptCamera;
 use crate::convert::{de_opt_count, engine_error, error, float_array, options, points3, Fallible};
 use crate::geometry::Pose;
-use crate::servo::ScriptMarkers;
 use crate::Session;
-use nalgebra::{Isometry3, Point3};
 use rand::Rng;
 use rhai::{Array, Dynamic, Engine, Map};
 use serde::Deserialize;
 use vgrasp_engine::collision::Obstacle;
-use vgrasp_engine::grasp::{self, Estimator, GraspPlan, LabCamera, RuntimeView};
-use vgrasp_engine::projective::StereoPoints;
+use vgrasp_engine::grasp::{plan_grasp, Approach, Estimator, LabCamera, PlannedGrasp, RuntimeCameras};
 use vgrasp_engine::random::Purpose;
-use vgrasp_engine::sim::{Sensor, Setpoint};
+use vgrasp_engine::scene::{CellCamera, MarkerModel, Object};
+use vgrasp_engine::sim::Setpoint;
 
 /// Two cameras (script type `Rig`).
 #[derive(Debug, Clone, Copy)]
 pub struct Rig {
-    pub left: ScriptCamera,
-    pub right: ScriptCamera,
-}
-
-impl Rig {
-    pub fn sensors(&self) -> [Sensor; 2] {
-        [self.left.sensor(), self.right.sensor()]
-    }
-}
-
-/// An object (script type `Object`): feature points in its own frame, where
-/// it is, and how a parallel-jaw gripper holds it: the handle frame (where
-/// the jaw frame should meet it, `y` across the jaws) and its width there.
-#[derive(Debug, Clone)]
-pub struct Object {
-    pub name: String,
-    pub points: Vec<Point3<f64>>,
-    pub world_T_obj: Isometry3<f64>,
-    pub obj_T_handle: Isometry3<f64>,
-    /// Width across the jaws at the handle, m (0: thin).
-    pub width: f64,
-}
-
-impl Object {
-    pub fn world_points(&self) -> Vec<Point3<f64>> {
-        self.points.iter().map(|p| self.world_T_obj * p).collect()
-    }
-
-    pub fn world_T_handle(&self) -> Isometry3<f64> {
-        self.world_T_obj * self.obj_T_handle
-    }
-
-    /// Its shape for lines of sight: the box around its points.
-    pub fn obstacle(&self) -> Fallible<Obstacle> {
-        Obstacle::bounding_box(self.name.clone(), &self.world_T_obj, &self.points, 0.0).map_err(engine_error("object"))
-    }
-}
-
-/// A grasp plan on disk (`grasp.save(path)`, `load_grasp(path)`): what the
-/// runtime needs, the lab rig's images, and, for simulated scenes only, the
-/// truth behind them (used for the runs' error metrics, never by the
-/// controller).
-#[derive(Debug, serde::Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PlanFile {
-    format: String,
-    version: u32,
-    frames: usize,
-    /// Markers per phase.
-    markers: usize,
-    /// The pre-grasp's offset in the gripper frame (m), when planned.
-    approach: Option<[f64; 3]>,
-    lab: LabImages,
-    evaluation: Option<Evaluation>,
-}
-
-const PLAN_FORMAT: &str = "vgrasp grasp plan";
-
-#[derive(Debug, serde::Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LabImages {
-    object: StereoPixels,
-    gripper: StereoPixels,
-}
-
-#[derive(Debug, serde::Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct StereoPixels {
-    left: Vec<[f64; 2]>,
-    right: Vec<[f64; 2]>,
-}
-
-#[derive(Debug, serde::Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Evaluation {
-    world_T_obj_lab: PoseJson,
-    world_T_grip_lab: PoseJson,
-}
-
-#[derive(Debug, serde::Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PoseJson {
-    position: [f64; 3],
-    quaternion: [f64; 4],
-}
-
-impl From<&Isometry3<f64>> for PoseJson {
-    fn from(p: &Isometry3<f64>) -> Self {
-        let (t, q) = (p.translation.vector, p.rotation.coords);
-        PoseJson { position: [t.x, t.y, t.z], quaternion: [q.x, q.y, q.z, q.w] }
-    }
-}
-
-impl PoseJson {
-    fn pose(&self) -> Option<Isometry3<f64>> {
-        let [x, y, z, w] = self.quaternion;
-        let q = nalgebra::Quaternion::new(w, x, y, z);
-        let n = q.norm();
-        if !(n.is_finite() && (n - 1.0).abs() < 1e-6 && self.position.iter().all(|v| v.is_finite())) {
-            return None;
-        }
-        Some(Isometry3::from_parts(self.position.into(), nalgebra::UnitQuaternion::from_quaternion(q)))
-    }
-}
-
-fn to_pixels(p: &StereoPoints) -> StereoPixels {
-    let px = |v: &[nalgebra::Vector2<f64>]| v.iter().map(|p| [p.x, p.y]).collect();
-    StereoPixels { left: px(&p.left), right: px(&p.right) }
-}
-
-fn from_pixels(p: &StereoPixels, what: &str) -> Result<StereoPoints, String> {
-    if p.left.len() != p.right.len() {
-        return Err(format!("{what}: {} left and {} right points", p.left.len(), p.right.len()));
-    }
-    if p.left.iter().chain(&p.right).flatten().any(|v| !v.is_finite()) {
-        return Err(format!("{what}: a pixel is not finite"));
-    }
-    let px = |v: &[[f64; 2]]| v.iter().map(|[u, w]| nalgebra::Vector2::new(*u, *w)).collect();
-    Ok(StereoPoints { left: px(&p.left), right: px(&p.right) })
-}
-
-fn save_plan(g: &Grasp) -> String {
-    let file = PlanFile {
-        format: PLAN_FORMAT.into(),
-        version: 1,
-        frames: g.plan.frames,
-        markers: g.markers,
-        approach: g.approach.map(|p| p.translation.vector.into()),
-        lab: LabImages { object: to_pixels(&g.plan.object), gripper: to_pixels(&g.plan.gripper) },
-        evaluation: Some(Evaluation {
-            world_T_obj_lab: (&g.truth_world_T_obj_lab).into(),
-            world_T_grip_lab: (&g.truth_world_T_grip_lab).into(),
-        }),
-    };
-    serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
-}
-
-fn load_plan(text: &str) -> Result<Grasp, String> {
-    let f: PlanFile = serde_json::from_str(text).map_err(|e| e.to_string())?;
-    if f.format != PLAN_FORMAT || f.version != 1 {
-        return Err(format!("not a version-1 \"{PLAN_FORMAT}\" file (format \"{}\", version {})", f.format, f.version));
-    }
-    let object = from_pixels(&f.lab.object, "lab.object")?;
-    let gripper = from_pixels(&f.lab.gripper, "lab.gripper")?;
-    let phases = 1 + usize::from(f.approach.is_some());
-    if f.markers < 3 || gripper.len() != f.markers * phases {
-        return Err(format!(
-            "lab.gripper has {} points; {} markers over {phases} phase(s) need {}",
-            gripper.len(),
-            f.markers,
-            f.markers * phases
-        ));
-    }
-    if f.frames == 0 || f.frames > grasp::MAX_FRAMES {
-        return Err(format!("frames {} must be 1 to {}", f.frames, grasp::MAX_FRAMES));
-    }
-    let approach = match f.approach {
-        Some(t) if t.iter().all(|v| v.is_finite()) => Some(Isometry3::translation(t[0], t[1], t[2])),
-        Some(_) => return Err("approach is not finite".into()),
-        None => None,
-    };
-    let (obj, grip) = match &f.evaluation {
-        Some(e) => (
-            e.world_T_obj_lab.pose().ok_or("evaluation.world_T_obj_lab is not a pose")?,
-            e.world_T_grip_lab.pose().ok_or("evaluation.world_T_grip_lab is not a pose")?,
-        ),
-        None => (Isometry3::identity(), Isometry3::identity()),
-    };
-    Ok(Grasp {
-        plan: GraspPlan { object, gripper, frames: f.frames },
-        markers: f.markers,
-        approach,
-        truth_world_T_obj_lab: obj,
-        truth_world_T_grip_lab: grip,
-    })
+    pub left: CellCamera,
+    pub right: CellCamera,
 }
 
 /// `object(points, #{ name, width, handle })`.
 fn object_with(points: &Array, m: &Map) -> Fallible<Object> {
-    let points = points3(points, "object")?;
-    if points.is_empty() {
-        return Err(error("object: no points"));
-    }
-    let mut o = Object {
-        name: "object".into(),
-        points,
-        world_T_obj: Isometry3::identity(),
-        obj_T_handle: Isometry3::identity(),
-        width: 0.0,
-    };
+    let mut o = Object::new(points3(points, "object")?).map_err(engine_error("object"))?;
     for (key, value) in m {
         match key.as_str() {
             "name" => {
@@ -262,24 +76,6 @@ fn object_string(o: &Object) -> String {
     )
 }
 
-/// A planned grasp (script type `Grasp`): the lab rig's images only, plus
-/// the truth kept aside for evaluation (the `position_error_mm` of a run).
-///
-/// With an approach, the lab also saw the gripper at the pre-grasp pose
-/// (backed off along its approach axis): the plan's gripper points are the
-/// markers at the grasp, then the markers at the pre-grasp, and one transfer
-/// carries both into the runtime images.
-#[derive(Debug, Clone)]
-pub struct Grasp {
-    pub plan: GraspPlan,
-    /// Markers per phase.
-    markers: usize,
-    /// `grip_T_pregrasp`, when an approach was planned.
-    approach: Option<Isometry3<f64>>,
-    truth_world_T_obj_lab: Isometry3<f64>,
-    truth_world_T_grip_lab: Isometry3<f64>,
-}
-
 /// A set-point in both cameras of a rig (script type `StereoSetpoint`).
 #[derive(Debug, Clone)]
 pub struct StereoSetpoint {
@@ -313,97 +109,52 @@ struct SetpointOptions {
     lab_camera: Option<LabCamera>,
 }
 
-fn plan_grasp(
+fn plan(
     session: &Session,
     lab: &Rig,
     part: &Object,
-    grip: &ScriptMarkers,
+    grip: &MarkerModel,
     grasp_pose: &Pose,
     o: &PlanOptions,
-) -> Fallible<Grasp> {
-    let sensors = lab.sensors();
-    let mut gripper_world: Vec<Point3<f64>> = grip.truth.points().iter().map(|p| grasp_pose.0 * p).collect();
-    let approach = match o.approach {
-        None => None,
-        Some(d) if d.is_finite() && d > 0.0 => {
-            let axis = nalgebra::Vector3::from(o.approach_axis.unwrap_or([0.0, 0.0, 1.0]));
-            let axis = nalgebra::Unit::try_new(axis, 1e-9)
-                .ok_or_else(|| error("plan_grasp: approach_axis must not be zero"))?;
-            let grip_T_pre = Isometry3::translation(-d * axis.x, -d * axis.y, -d * axis.z);
-            let world_T_pre = grasp_pose.0 * grip_T_pre;
-            gripper_world.extend(grip.truth.points().iter().map(|p| world_T_pre * p));
-            Some(grip_T_pre)
-        }
-        Some(d) => return Err(error(format!("plan_grasp: approach must be a distance > 0 (m), got {d}"))),
-    };
+) -> Fallible<PlannedGrasp> {
+    let approach = o.approach.map(|distance| Approach {
+        distance,
+        axis: nalgebra::Vector3::from(o.approach_axis.unwrap_or([0.0, 0.0, 1.0])),
+    });
     let mut rng = session.borrow_mut().streams.next(Purpose::LabNoise);
-    let plan =
-        grasp::plan([&sensors[0], &sensors[1]], &part.world_points(), &gripper_world, o.frames.unwrap_or(1), &mut rng)
-            .map_err(engine_error("plan_grasp"))?;
-    Ok(Grasp {
-        plan,
-        markers: grip.truth.len(),
-        approach,
-        truth_world_T_obj_lab: part.world_T_obj,
-        truth_world_T_grip_lab: grasp_pose.0,
-    })
+    let lab = [&lab.left.truth, &lab.right.truth];
+    plan_grasp(lab, part, &grip.truth, &grasp_pose.0, approach, o.frames.unwrap_or(1), &mut rng)
+        .map_err(engine_error("plan_grasp"))
 }
 
-fn estimator(o: &SetpointOptions) -> Fallible<Estimator> {
-    Ok(o.estimator.unwrap_or(Estimator::Ml))
-}
-
-fn goal(g: &Grasp, part: &Object) -> Isometry3<f64> {
-    grasp::true_goal(&g.truth_world_T_obj_lab, &g.truth_world_T_grip_lab, &part.world_T_obj)
-}
-
-/// The phases a plan's transferred gripper points hold: the grasp, then the
-/// pre-grasp if planned, each with its true goal (for metrics).
-fn phases(g: &Grasp, part: &Object) -> Vec<(&'static str, Isometry3<f64>)> {
-    let at = goal(g, part);
-    let mut out = vec![("grasp", at)];
-    if let Some(grip_T_pre) = g.approach {
-        out.push(("approach", at * grip_T_pre));
-    }
-    out
-}
-
-/// Splits one camera's transferred pixels into the phases' set-points.
-fn split(
-    g: &Grasp,
-    cam: &ScriptCamera,
+/// Every phase's set-point in `cameras` (one per camera).
+fn setpoints(
+    session: &Session,
+    g: &PlannedGrasp,
+    cameras: RuntimeCameras<'_>,
     part: &Object,
-    pixels: Vec<nalgebra::Vector2<f64>>,
-    name: &str,
-) -> Fallible<Vec<(&'static str, Setpoint)>> {
-    phases(g, part)
-        .into_iter()
-        .zip(pixels.chunks(g.markers))
-        .map(|((phase, goal), px)| Ok((phase, checked(cam, px.to_vec(), goal, &format!("{name} ({phase})"))?)))
-        .collect()
+    o: &SetpointOptions,
+) -> Fallible<Vec<(&'static str, Vec<Setpoint>)>> {
+    let estimator = o.estimator.unwrap_or(Estimator::Ml).get();
+    let mut rng = session.borrow_mut().streams.next(Purpose::SetpointNoise);
+    g.setpoints(cameras, part, o.frames.unwrap_or(1), estimator, &mut rng).map_err(engine_error("setpoint"))
 }
 
 fn setpoint_single(
     session: &Session,
-    g: &Grasp,
-    cam: &ScriptCamera,
+    g: &PlannedGrasp,
+    cam: &CellCamera,
     part: &Object,
     o: &SetpointOptions,
 ) -> Fallible<Vec<(&'static str, Setpoint)>> {
-    let lab = o.lab_camera.unwrap_or(LabCamera::Left);
-    let sensor = cam.sensor();
-    let mut rng = session.borrow_mut().streams.next(Purpose::SetpointNoise);
-    let pixels = grasp::observe(&sensor, "runtime", "object", &part.world_points(), o.frames.unwrap_or(1), &mut rng)
-        .map_err(engine_error("setpoint"))?;
-    let sp =
-        grasp::transfer(&g.plan, &RuntimeView::Single { pixels, lab, frames: o.frames.unwrap_or(1) }, estimator(o)?)
-            .map_err(engine_error("setpoint"))?;
-    split(g, cam, part, sp.into_iter().next().unwrap_or_default(), "runtime")
+    let cameras = RuntimeCameras::One(&cam.truth, o.lab_camera.unwrap_or(LabCamera::Left));
+    let phases = setpoints(session, g, cameras, part, o)?;
+    Ok(phases.into_iter().map(|(phase, mut sps)| (phase, sps.remove(0))).collect())
 }
 
 fn setpoint_rig(
     session: &Session,
-    g: &Grasp,
+    g: &PlannedGrasp,
     rig: &Rig,
     part: &Object,
     o: &SetpointOptions,
@@ -411,23 +162,14 @@ fn setpoint_rig(
     if o.lab_camera.is_some() {
         return Err(error("setpoint: lab_camera applies to one runtime camera, not to a rig"));
     }
-    let [l, r] = rig.sensors();
-    let world = part.world_points();
-    let frames = o.frames.unwrap_or(1);
-    let view = {
-        let mut rng = session.borrow_mut().streams.next(Purpose::SetpointNoise);
-        StereoPoints {
-            left: grasp::observe(&l, "runtime left", "object", &world, frames, &mut rng)
-                .map_err(engine_error("setpoint"))?,
-            right: grasp::observe(&r, "runtime right", "object", &world, frames, &mut rng)
-                .map_err(engine_error("setpoint"))?,
-        }
-    };
-    let mut sp = grasp::transfer(&g.plan, &RuntimeView::Stereo { pixels: view, frames }, estimator(o)?)
-        .map_err(engine_error("setpoint"))?;
-    let right = split(g, &rig.right, part, sp.pop().unwrap_or_default(), "runtime right")?;
-    let left = split(g, &rig.left, part, sp.pop().unwrap_or_default(), "runtime left")?;
-    Ok(left.into_iter().zip(right).map(|((phase, left), (_, right))| (phase, StereoSetpoint { left, right })).collect())
+    let phases = setpoints(session, g, RuntimeCameras::Two([&rig.left.truth, &rig.right.truth]), part, o)?;
+    Ok(phases
+        .into_iter()
+        .map(|(phase, mut sps)| {
+            let right = sps.remove(1);
+            (phase, StereoSetpoint { left: sps.remove(0), right })
+        })
+        .collect())
 }
 
 /// The grasp phase alone (`grasp.setpoint(...)`).
@@ -440,30 +182,13 @@ fn by_phase<T: Clone + Send + Sync + 'static>(phases: Vec<(&'static str, T)>) ->
     phases.into_iter().map(|(phase, s)| (phase.into(), Dynamic::from(s))).collect()
 }
 
-/// A transferred set-point must lie in the image to be reachable.
-fn checked(
-    cam: &ScriptCamera,
-    pixels: Vec<nalgebra::Vector2<f64>>,
-    goal: Isometry3<f64>,
-    name: &str,
-) -> Fallible<Setpoint> {
-    let k = &cam.camera.intrinsics;
-    if let Some((i, p)) = pixels.iter().enumerate().find(|(_, p)| !k.contains(p)) {
-        return Err(error(format!(
-            "setpoint: transferred gripper point {i} at ({:.1}, {:.1}) px is outside the {name} camera's image",
-            p.x, p.y
-        )));
-    }
-    Ok(Setpoint { pixels, world_T_goal: Some(goal) })
-}
-
 pub fn register(engine: &mut Engine, session: &Session) {
     engine
         .register_type_with_name::<Rig>("Rig")
         .register_type_with_name::<Object>("Object")
-        .register_type_with_name::<Grasp>("Grasp")
+        .register_type_with_name::<PlannedGrasp>("Grasp")
         .register_type_with_name::<StereoSetpoint>("StereoSetpoint")
-        .register_fn("stereo_rig", |l: ScriptCamera, r: ScriptCamera| Rig { left: l, right: r })
+        .register_fn("stereo_rig", |l: CellCamera, r: CellCamera| Rig { left: l, right: r })
         .register_get("left", |r: &mut Rig| r.left)
         .register_get("right", |r: &mut Rig| r.right)
         .register_fn("object", |a: Array| object_with(&a, &Map::new()))
@@ -478,27 +203,27 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("points", |o: &mut Object| {
             o.world_points().iter().map(|p| Dynamic::from_array(float_array([p.x, p.y, p.z]))).collect::<Array>()
         })
-        .register_get("frames", |g: &mut Grasp| g.plan.frames as i64)
+        .register_get("frames", |g: &mut PlannedGrasp| g.plan.frames as i64)
         .register_fn("as_obstacle", |o: &mut Object, name: &str, padding: Dynamic| -> Fallible<Obstacle> {
             let pad = crate::convert::finite(&padding, "as_obstacle")?;
-            Obstacle::bounding_box(name, &o.world_T_obj, &o.points, pad).map_err(engine_error("as_obstacle"))
+            o.obstacle(name, pad).map_err(engine_error("as_obstacle"))
         })
         .register_fn("stereo_setpoint", |left: Setpoint, right: Setpoint| StereoSetpoint { left, right })
         .register_get("left", |s: &mut StereoSetpoint| s.left.clone())
         .register_get("right", |s: &mut StereoSetpoint| s.right.clone());
 
     let s = session.clone();
-    engine.register_fn("save", move |g: &mut Grasp, path: &str| -> Fallible<()> {
+    engine.register_fn("save", move |g: &mut PlannedGrasp, path: &str| -> Fallible<()> {
         let file = s.borrow().output_path(path);
-        crate::atomic::write(&file, save_plan(g).as_bytes())
+        crate::atomic::write(&file, g.to_json().as_bytes())
             .map_err(|e| error(format!("save: cannot write {}: {e}", file.display())))
     });
     let s = session.clone();
-    engine.register_fn("load_grasp", move |path: &str| -> Fallible<Grasp> {
+    engine.register_fn("load_grasp", move |path: &str| -> Fallible<PlannedGrasp> {
         let file = s.borrow().find_input(path, "load_grasp").map_err(error)?;
         let text = std::fs::read_to_string(&file)
             .map_err(|e| error(format!("load_grasp: cannot read {}: {e}", file.display())))?;
-        load_plan(&text).map_err(|e| error(format!("load_grasp: {}: {e}", file.display())))
+        PlannedGrasp::from_json(&text).map_err(|e| error(format!("load_grasp: {}: {e}", file.display())))
     });
     let s = session.clone();
     engine.register_fn("cube_points", move |n: i64, size: Dynamic| -> Fallible<Array> {
@@ -516,46 +241,55 @@ pub fn register(engine: &mut Engine, session: &Session) {
             .collect())
     });
     let s = session.clone();
-    engine.register_fn("plan_grasp", move |lab: Rig, part: Object, grip: ScriptMarkers, at: Pose| {
-        plan_grasp(&s, &lab, &part, &grip, &at, &PlanOptions::default())
+    engine.register_fn("plan_grasp", move |lab: Rig, part: Object, grip: MarkerModel, at: Pose| {
+        plan(&s, &lab, &part, &grip, &at, &PlanOptions::default())
     });
     let s = session.clone();
     engine.register_fn(
         "plan_grasp",
-        move |lab: Rig, part: Object, grip: ScriptMarkers, at: Pose, m: Map| -> Fallible<Grasp> {
-            plan_grasp(&s, &lab, &part, &grip, &at, &options(&m, "plan_grasp")?)
+        move |lab: Rig, part: Object, grip: MarkerModel, at: Pose, m: Map| -> Fallible<PlannedGrasp> {
+            plan(&s, &lab, &part, &grip, &at, &options(&m, "plan_grasp")?)
         },
     );
     let s = session.clone();
-    engine.register_fn("setpoint", move |g: &mut Grasp, c: ScriptCamera, part: Object| {
+    engine.register_fn("setpoint", move |g: &mut PlannedGrasp, c: CellCamera, part: Object| {
         first(setpoint_single(&s, g, &c, &part, &SetpointOptions::default())?)
     });
     let s = session.clone();
-    engine.register_fn("setpoint", move |g: &mut Grasp, c: ScriptCamera, part: Object, m: Map| -> Fallible<Setpoint> {
-        first(setpoint_single(&s, g, &c, &part, &options(&m, "setpoint")?)?)
-    });
+    engine.register_fn(
+        "setpoint",
+        move |g: &mut PlannedGrasp, c: CellCamera, part: Object, m: Map| -> Fallible<Setpoint> {
+            first(setpoint_single(&s, g, &c, &part, &options(&m, "setpoint")?)?)
+        },
+    );
     let s = session.clone();
-    engine.register_fn("setpoint", move |g: &mut Grasp, r: Rig, part: Object| {
+    engine.register_fn("setpoint", move |g: &mut PlannedGrasp, r: Rig, part: Object| {
         first(setpoint_rig(&s, g, &r, &part, &SetpointOptions::default())?)
     });
     let s = session.clone();
-    engine.register_fn("setpoint", move |g: &mut Grasp, r: Rig, part: Object, m: Map| -> Fallible<StereoSetpoint> {
-        first(setpoint_rig(&s, g, &r, &part, &options(&m, "setpoint")?)?)
-    });
+    engine.register_fn(
+        "setpoint",
+        move |g: &mut PlannedGrasp, r: Rig, part: Object, m: Map| -> Fallible<StereoSetpoint> {
+            first(setpoint_rig(&s, g, &r, &part, &options(&m, "setpoint")?)?)
+        },
+    );
     let s = session.clone();
-    engine.register_fn("setpoints", move |g: &mut Grasp, c: ScriptCamera, part: Object| -> Fallible<Map> {
+    engine.register_fn("setpoints", move |g: &mut PlannedGrasp, c: CellCamera, part: Object| -> Fallible<Map> {
         Ok(by_phase(setpoint_single(&s, g, &c, &part, &SetpointOptions::default())?))
     });
     let s = session.clone();
-    engine.register_fn("setpoints", move |g: &mut Grasp, c: ScriptCamera, part: Object, m: Map| -> Fallible<Map> {
-        Ok(by_phase(setpoint_single(&s, g, &c, &part, &options(&m, "setpoints")?)?))
-    });
+    engine.register_fn(
+        "setpoints",
+        move |g: &mut PlannedGrasp, c: CellCamera, part: Object, m: Map| -> Fallible<Map> {
+            Ok(by_phase(setpoint_single(&s, g, &c, &part, &options(&m, "setpoints")?)?))
+        },
+    );
     let s = session.clone();
-    engine.register_fn("setpoints", move |g: &mut Grasp, r: Rig, part: Object| -> Fallible<Map> {
+    engine.register_fn("setpoints", move |g: &mut PlannedGrasp, r: Rig, part: Object| -> Fallible<Map> {
         Ok(by_phase(setpoint_rig(&s, g, &r, &part, &SetpointOptions::default())?))
     });
     let s = session.clone();
-    engine.register_fn("setpoints", move |g: &mut Grasp, r: Rig, part: Object, m: Map| -> Fallible<Map> {
+    engine.register_fn("setpoints", move |g: &mut PlannedGrasp, r: Rig, part: Object, m: Map| -> Fallible<Map> {
         Ok(by_phase(setpoint_rig(&s, g, &r, &part, &options(&m, "setpoints")?)?))
     });
 }

@@ -19,22 +19,20 @@
 
 use crate::convert::{engine_error, error, float_array, numbers, options, Fallible};
 use crate::geometry::Pose;
-use crate::grasp::Object;
-use crate::servo::{Run, ScriptMarkers};
+use crate::servo::{scene_error, Run};
 use crate::Session;
 use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
 use serde::Deserialize;
 use std::cell::RefCell;
-use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::sync::Arc;
 use vgrasp_engine::collision::{Obstacle, ObstacleShape};
 use vgrasp_engine::gripper::ParallelJaw;
 use vgrasp_engine::random::Purpose;
 use vgrasp_engine::robot::KinematicError;
-use vgrasp_engine::robot::RobotModel;
-use vgrasp_engine::sim::{self, ArmSetup, Body, MoveSettings, MoveTarget, World, WorldArm};
+use vgrasp_engine::scene::{Arm, MarkerModel, MoveRequest, Object, SceneError};
+use vgrasp_engine::sim::MoveSettings;
 
 /// An arm in a script (type `Robot`): a handle on one physical arm.
 ///
@@ -44,29 +42,29 @@ use vgrasp_engine::sim::{self, ArmSetup, Body, MoveSettings, MoveTarget, World, 
 /// saved state; `arm.duplicate()` makes a second, independent arm; the
 /// builders `with_errors` and `placed` return a new arm.
 #[derive(Debug, Clone)]
-pub struct ScriptArm(Rc<RefCell<ArmState>>);
+pub struct ScriptArm(Rc<RefCell<Arm>>);
 
 /// A saved state of an arm (script type `ArmSnapshot`): joints, what it
 /// holds, its markers and settings, for `arm.restore(s)`.
 #[derive(Debug, Clone)]
 pub struct ArmSnapshot {
     /// The arm it was taken from (a snapshot restores only that arm).
-    of: std::rc::Weak<RefCell<ArmState>>,
-    state: ArmState,
+    of: std::rc::Weak<RefCell<Arm>>,
+    state: Arm,
 }
 
 impl ScriptArm {
-    pub fn new(state: ArmState) -> Self {
+    pub fn new(state: Arm) -> Self {
         ScriptArm(Rc::new(RefCell::new(state)))
     }
 
     /// The arm's state, to read.
-    pub fn state(&self) -> Fallible<std::cell::Ref<'_, ArmState>> {
+    pub fn state(&self) -> Fallible<std::cell::Ref<'_, Arm>> {
         self.0.try_borrow().map_err(|_| error("the arm is in use by the call that is running"))
     }
 
     /// The arm's state, to change.
-    pub fn state_mut(&self) -> Fallible<std::cell::RefMut<'_, ArmState>> {
+    pub fn state_mut(&self) -> Fallible<std::cell::RefMut<'_, Arm>> {
         self.0.try_borrow_mut().map_err(|_| error("the arm is in use by the call that is running"))
     }
 
@@ -98,89 +96,6 @@ impl ScriptArm {
     }
 }
 
-/// What an arm is: the controller's model (the URDF), the world's true arm
-/// (the URDF with any kinematic error, and the joint rate lag), its joint
-/// state, where it stands, and the markers on its tip.
-#[derive(Debug, Clone)]
-pub struct ArmState {
-    /// The nominal model: what the controller is given.
-    pub model: Arc<RobotModel>,
-    /// The true kinematics the world moves (the nominal one unless
-    /// `with_errors` changed it).
-    pub truth: Arc<RobotModel>,
-    /// First-order lag of the joint rates, s (0: none).
-    pub lag_s: f64,
-    pub path: PathBuf,
-    pub q: Vec<f64>,
-    pub home: Vec<f64>,
-    pub world_T_base: Isometry3<f64>,
-    pub markers: Option<ScriptMarkers>,
-    pub tip_T_grip: Isometry3<f64>,
-    /// The parallel-jaw gripper on the tip (the sidecar's, else the default).
-    pub gripper: ParallelJaw,
-    /// The object between the closed jaws, if any.
-    pub held: Option<Held>,
-}
-
-/// An object the gripper holds, rigidly, at `grip_T_obj`.
-#[derive(Debug, Clone)]
-pub struct Held {
-    pub object: Object,
-    pub grip_T_obj: Isometry3<f64>,
-}
-
-impl ArmState {
-    /// The gripper's true pose in the world.
-    pub fn world_T_grip(&self) -> Fallible<Isometry3<f64>> {
-        Ok(self.world_T_tip()? * self.tip_T_grip)
-    }
-
-    fn world_T_tip(&self) -> Fallible<Isometry3<f64>> {
-        Ok(self.world_T_base * self.truth.fk(&self.q).map_err(engine_error("robot"))?)
-    }
-
-    /// The held object where it is now (it moves with the gripper).
-    pub fn held_object(&self) -> Fallible<Option<Object>> {
-        match &self.held {
-            None => Ok(None),
-            Some(h) => Ok(Some(Object { world_T_obj: self.world_T_grip()? * h.grip_T_obj, ..h.object.clone() })),
-        }
-    }
-
-    /// The world of this arm (true kinematics, lag, joints, base) carrying
-    /// its held object, among `obstacles`.
-    pub fn world(&self, sensors: Vec<vgrasp_engine::sim::Sensor>, obstacles: Vec<Obstacle>) -> Fallible<World> {
-        let markers =
-            self.markers.clone().ok_or_else(|| error("the arm has no markers: call arm.attach(markers) first"))?;
-        let true_arm = WorldArm::new(self.truth.clone(), &self.q, self.world_T_base, self.tip_T_grip, self.lag_s)
-            .map_err(engine_error("servo"))?;
-        let mut world = World::new(sensors, Body::Arm(Box::new(true_arm)), markers.truth, obstacles)
-            .map_err(engine_error("servo"))?;
-        if let Some(obj) = self.held_object()? {
-            let shape = obj.obstacle()?;
-            let grip_T_shape = self.world_T_grip()?.inverse() * shape.world_T_obstacle;
-            world.carry(shape, grip_T_shape);
-        }
-        Ok(world)
-    }
-
-    /// What the controller is given: the URDF, the markers' frame, and the
-    /// cell layout (the obstacles in the base frame).
-    pub fn setup(&self, obstacles: &[Obstacle]) -> ArmSetup {
-        let base_T_world = self.world_T_base.inverse();
-        let base_obstacles = obstacles
-            .iter()
-            .map(|o| Obstacle { world_T_obstacle: base_T_world * o.world_T_obstacle, ..o.clone() })
-            .collect();
-        ArmSetup { model: self.model.clone(), tip_T_grip: self.tip_T_grip, base_obstacles }
-    }
-
-    /// The jaw frame on the tip.
-    pub fn tip_T_jaw(&self) -> Isometry3<f64> {
-        self.gripper.tip_T_jaw()
-    }
-}
-
 /// `arm.with_errors(#{...})`: the world's arm differs from its URDF.
 #[derive(Debug, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -204,41 +119,7 @@ struct RobotOptions {
     home: Option<Vec<f64>>,
 }
 
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Sidecar {
-    tip: Option<String>,
-    home: Option<Vec<f64>>,
-    /// The parallel-jaw gripper on the tip ([`ParallelJaw`]).
-    gripper: Option<ParallelJaw>,
-}
-
-fn sidecar(urdf: &Path) -> Fallible<Sidecar> {
-    let path = urdf.with_extension("vgrasp.json");
-    match std::fs::read_to_string(&path) {
-        Err(_) => Ok(Sidecar::default()),
-        Ok(text) => serde_json::from_str(&text).map_err(|e| error(format!("robot: {}: {e}", path.display()))),
-    }
-}
-
-fn check_joints(model: &RobotModel, q: &[f64], what: &str) -> Fallible<()> {
-    if q.len() != model.dof() {
-        return Err(error(format!("{what}: {} has {} joints, got {} values", model.name, model.dof(), q.len())));
-    }
-    for (i, x) in q.iter().enumerate() {
-        let (lo, hi) = (model.lower_limits()[i], model.upper_limits()[i]);
-        if *x < lo || *x > hi {
-            return Err(error(format!(
-                "{what}: joint {} ({}) = {x} is outside its limits [{lo}, {hi}]",
-                i,
-                model.joint_names()[i]
-            )));
-        }
-    }
-    Ok(())
-}
-
-fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ArmState> {
+fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<Arm> {
     let (path, o) = match &session.borrow().robot_override {
         Some(r) => {
             if o.tip.is_some() || o.home.is_some() {
@@ -251,48 +132,24 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<ArmState> {
             RobotOptions { tip: o.tip.clone(), home: o.home.clone() },
         ),
     };
-    let car = sidecar(&path)?;
-    let tip = o.tip.or(car.tip).unwrap_or_default();
-    let model = RobotModel::from_urdf_file(&path, &tip).map_err(|e| {
-        if tip.is_empty() && matches!(e, vgrasp_engine::robot::RobotError::UnknownLink { .. }) {
-            error(format!(
-                "robot: no tip link given (pass #{{ tip: \"...\" }}, --tip LINK or a .vgrasp.json sidecar): {e}"
-            ))
-        } else {
-            error(format!("robot: {e}"))
-        }
+    let arm = Arm::from_urdf(&path, o.tip.as_deref(), o.home).map_err(|e| match e {
+        SceneError::NoTip(e) => error(format!(
+            "robot: no tip link given (pass #{{ tip: \"...\" }}, --tip LINK or a .vgrasp.json sidecar): {e}"
+        )),
+        SceneError::JointCount { .. } | SceneError::JointLimit { .. } => error(format!("robot home: {e}")),
+        e => error(format!("robot: {e}")),
     })?;
-    if session.borrow().strict && !model.warnings().is_empty() {
-        return Err(error(format!("robot: {} (--strict): {}", path.display(), model.warnings().join("; "))));
+    let warnings = arm.model.warnings();
+    if session.borrow().strict && !warnings.is_empty() {
+        return Err(error(format!("robot: {} (--strict): {}", path.display(), warnings.join("; "))));
     }
-    for w in model.warnings() {
+    for w in warnings {
         eprintln!("vgrasp: {}: {w}", path.display());
     }
-    let home = match o.home.or(car.home) {
-        Some(h) => h,
-        // Mid-limits moved off singularities (RobotModel::default_home).
-        None => model.default_home().map_err(engine_error("robot"))?,
-    };
-    check_joints(&model, &home, "robot home")?;
-    let gripper = car.gripper.unwrap_or_default();
-    gripper.validate().map_err(|e| error(format!("robot: {}: {e}", path.with_extension("vgrasp.json").display())))?;
-    let model = Arc::new(model);
-    Ok(ArmState {
-        gripper,
-        held: None,
-        q: home.clone(),
-        home,
-        truth: model.clone(),
-        lag_s: 0.0,
-        model,
-        path,
-        world_T_base: Isometry3::identity(),
-        markers: None,
-        tip_T_grip: Isometry3::identity(),
-    })
+    Ok(arm)
 }
 
-fn joints_arg(arm: &ArmState, q: &Array, what: &str) -> Fallible<Vec<f64>> {
+fn joints_arg(arm: &Arm, q: &Array, what: &str) -> Fallible<Vec<f64>> {
     let q = numbers(q, what)?;
     if q.len() != arm.model.dof() {
         return Err(error(format!(
@@ -320,83 +177,28 @@ fn positive(x: &Dynamic, what: &str) -> Fallible<f64> {
     }
 }
 
-/// What `move_by` / `move_joints` asks for.
-enum MoveRequest {
-    By(Isometry3<f64>),
-    Joints(Vec<f64>),
-}
-
-/// An open-loop move (engine `sim::move_arm`), recorded as a run; the arm
+/// An open-loop move (engine [`Arm::move_to`]), recorded as a run; the arm
 /// (and what it holds) is left where the move ended.
-fn move_arm(session: &Session, arm: &mut ArmState, request: MoveRequest, m: &Map, what: &str) -> Fallible<Run> {
+fn move_arm(session: &Session, arm: &mut Arm, request: MoveRequest, m: &Map, what: &'static str) -> Fallible<Run> {
     let (rest, obstacles) = crate::servo::split_obstacles(m, what)?;
     let settings: MoveSettings = options(&rest, what)?;
-    let setup = arm.setup(&obstacles);
-    let q = arm.q.clone();
-    let nominal_T_grip = arm.model.fk(&q).map_err(engine_error(what))? * arm.tip_T_grip;
-    let true_T_grip = arm.truth.fk(&q).map_err(engine_error(what))? * arm.tip_T_grip;
-    let (target, goal) = match request {
-        MoveRequest::By(delta) => (
-            MoveTarget::Pose(settings.frame.apply(&nominal_T_grip, &delta)),
-            arm.world_T_base * settings.frame.apply(&true_T_grip, &delta),
-        ),
-        MoveRequest::Joints(q_goal) => {
-            let goal = arm.world_T_base * arm.truth.fk(&q_goal).map_err(engine_error(what))? * arm.tip_T_grip;
-            (MoveTarget::Joints(q_goal), goal)
-        }
-    };
-    // A move reads no image: without markers the world gets a stand-in set
-    // it never renders (it has no camera).
-    let mut arm_for_world = arm.clone();
-    if arm_for_world.markers.is_none() {
-        let tetra = vec![
-            nalgebra::Point3::new(0.01, 0.0, 0.0),
-            nalgebra::Point3::new(0.0, 0.01, 0.0),
-            nalgebra::Point3::new(0.0, 0.0, 0.01),
-            nalgebra::Point3::origin(),
-        ];
-        let m = vgrasp_engine::markers::Markers::new(tetra).map_err(engine_error(what))?;
-        arm_for_world.markers = Some(ScriptMarkers { nominal: m.clone(), truth: m });
-    }
-    let mut world = arm_for_world.world(Vec::new(), obstacles)?;
+    let (target, goal) = arm.move_goal(&request, settings.frame).map_err(scene_error(what))?;
     let deadline = session.borrow().deadline;
-    let run = sim::move_arm(&mut world, &setup, target, &settings, Some(goal), deadline).map_err(|e| match e {
-        sim::SimError::Timeout => {
-            error(format!("the script ran past its timeout inside {what} (an endless loop?); raise it with --timeout"))
-        }
-        other => error(format!("{what}: {other}")),
-    })?;
-    if let Some(q) = &run.joints {
-        arm.q = q.clone();
-    }
+    let run = arm.move_to(target, Some(goal), obstacles, &settings, deadline).map_err(scene_error(what))?;
     session.borrow_mut().record_run(run.clone());
     Ok(Run(run))
 }
 
 /// `arm.close_gripper(objects)`: catches the object between the jaws, if
 /// one lies there within the gripper's tolerances.
-fn close_gripper(session: &Session, arm: &mut ArmState, objects: Vec<Object>) -> Fallible<Map> {
-    if let Some(h) = &arm.held {
-        return Err(error(format!(
-            "close_gripper: the gripper already holds '{}'; call open_gripper() first",
-            h.object.name
-        )));
-    }
-    if objects.is_empty() {
-        return Err(error("close_gripper: no object given"));
-    }
-    let world_T_jaw = arm.world_T_tip()? * arm.tip_T_jaw();
-    let catches: Vec<_> =
-        objects.iter().map(|o| arm.gripper.catch(&world_T_jaw, &o.world_T_handle(), o.width)).collect();
-    let distance = |i: usize| (objects[i].world_T_handle().translation.vector - world_T_jaw.translation.vector).norm();
-    let best = (0..objects.len())
-        .min_by(|&a, &b| (!catches[a].grasped).cmp(&!catches[b].grasped).then(distance(a).total_cmp(&distance(b))))
-        .unwrap_or(0);
-    let (object, catch) = (&objects[best], &catches[best]);
-    if catch.grasped {
-        let world_T_obj = world_T_jaw * catch.jaw_T_handle * object.obj_T_handle.inverse();
-        arm.held = Some(Held { object: object.clone(), grip_T_obj: arm.world_T_grip()?.inverse() * world_T_obj });
-    }
+fn close_gripper(session: &Session, arm: &mut Arm, objects: Vec<Object>) -> Fallible<Map> {
+    let got = arm.close_gripper(&objects).map_err(|e| match e {
+        SceneError::AlreadyHolding(name) => {
+            error(format!("close_gripper: the gripper already holds '{name}'; call open_gripper() first"))
+        }
+        e => error(format!("close_gripper: {e}")),
+    })?;
+    let (object, catch) = (&objects[got.index], &got.catch);
     session.borrow_mut().event("grasp", &object.name, catch.grasped, &catch.detail);
     let mut out = Map::new();
     out.insert("grasped".into(), Dynamic::from_bool(catch.grasped));
@@ -411,9 +213,8 @@ fn close_gripper(session: &Session, arm: &mut ArmState, objects: Vec<Object>) ->
 
 /// `arm.open_gripper()`: releases the held object where it is (returned),
 /// or `()` when the jaws were empty.
-fn open_gripper(session: &Session, arm: &mut ArmState) -> Fallible<Dynamic> {
-    let Some(object) = arm.held_object()? else { return Ok(Dynamic::UNIT) };
-    arm.held = None;
+fn open_gripper(session: &Session, arm: &mut Arm) -> Fallible<Dynamic> {
+    let Some(object) = arm.open_gripper().map_err(scene_error("open_gripper"))? else { return Ok(Dynamic::UNIT) };
     let t = object.world_T_obj.translation.vector;
     let detail = format!("released at ({:.4}, {:.4}, {:.4}) m", t.x, t.y, t.z);
     session.borrow_mut().event("release", &object.name, true, &detail);
@@ -494,7 +295,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
         let mut rng = s.borrow_mut().streams.next(Purpose::KinematicErrors);
         let truth = a.model.with_kinematic_error(&k, &mut rng).map_err(engine_error("with_errors"))?;
         // A new arm (a builder, like `placed`): the original keeps its truth.
-        Ok(ScriptArm::new(ArmState { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() }))
+        Ok(ScriptArm::new(Arm { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() }))
     });
     let s = session.clone();
     engine
@@ -532,9 +333,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_fn("set_joints", |a: &mut ScriptArm, q: Array| -> Fallible<()> {
             let a = &mut *a.state_mut()?;
             let q = joints_arg(a, &q, "set_joints")?;
-            check_joints(&a.model, &q, "set_joints")?;
-            a.q = q;
-            Ok(())
+            a.set_joints(q).map_err(engine_error("set_joints"))
         })
         .register_fn("fk", |a: &mut ScriptArm, q: Array| -> Fallible<Array> {
             let a = a.state()?;
@@ -567,40 +366,43 @@ pub fn register(engine: &mut Engine, session: &Session) {
             Arc::make_mut(&mut a.truth).set_position_limits(&lo, &hi).map_err(engine_error("set_position_limits"))
         })
         .register_fn("placed", |a: &mut ScriptArm, p: Pose| -> Fallible<ScriptArm> {
-            Ok(ScriptArm::new(ArmState { world_T_base: p.0, ..a.state()?.clone() }))
+            Ok(ScriptArm::new(Arm { world_T_base: p.0, ..a.state()?.clone() }))
         })
         .register_get("base", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.world_T_base)) })
-        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers| -> Fallible<()> {
+        .register_fn("attach", |a: &mut ScriptArm, m: MarkerModel| -> Fallible<()> {
             let a = &mut *a.state_mut()?;
             a.markers = Some(m);
             a.tip_T_grip = Isometry3::identity();
             Ok(())
         })
-        .register_fn("attach", |a: &mut ScriptArm, m: ScriptMarkers, tip_T_grip: Pose| -> Fallible<()> {
+        .register_fn("attach", |a: &mut ScriptArm, m: MarkerModel, tip_T_grip: Pose| -> Fallible<()> {
             let a = &mut *a.state_mut()?;
             a.markers = Some(m);
             a.tip_T_grip = tip_T_grip.0;
             Ok(())
         })
-        .register_fn("tip_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.world_T_tip()?)) })
+        .register_fn("tip_pose", |a: &mut ScriptArm| -> Fallible<Pose> {
+            Ok(Pose(a.state()?.world_T_tip().map_err(engine_error("tip_pose"))?))
+        })
         .register_fn("tip_pose", |a: &mut ScriptArm, q: Array| -> Fallible<Pose> {
             let a = a.state()?;
             let q = joints_arg(&a, &q, "tip_pose")?;
             Ok(Pose(a.world_T_base * a.truth.fk(&q).map_err(engine_error("tip_pose"))?))
         })
-        .register_get("gripper_pose", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.world_T_grip()?)) })
-        .register_get("markers", |a: &mut ScriptArm| -> Fallible<ScriptMarkers> {
+        .register_get("gripper_pose", |a: &mut ScriptArm| -> Fallible<Pose> {
+            Ok(Pose(a.state()?.world_T_grip().map_err(engine_error("gripper_pose"))?))
+        })
+        .register_get("markers", |a: &mut ScriptArm| -> Fallible<MarkerModel> {
             a.state()?.markers.clone().ok_or_else(|| error("the arm has no markers: call arm.attach(markers) first"))
         })
         .register_get("tip_T_jaw", |a: &mut ScriptArm| -> Fallible<Pose> { Ok(Pose(a.state()?.tip_T_jaw())) })
         .register_get("jaw_pose", |a: &mut ScriptArm| -> Fallible<Pose> {
             let a = a.state()?;
-            Ok(Pose(a.world_T_tip()? * a.tip_T_jaw()))
+            Ok(Pose(a.world_T_tip().map_err(engine_error("jaw_pose"))? * a.tip_T_jaw()))
         })
         .register_fn("gripper_at", |a: &mut ScriptArm, o: Object| -> Fallible<Pose> {
             // The marker frame's pose that puts the jaw frame on the handle.
-            let a = a.state()?;
-            Ok(Pose(o.world_T_handle() * a.tip_T_jaw().inverse() * a.tip_T_grip))
+            Ok(Pose(a.state()?.gripper_at(&o)))
         })
         .register_fn("set_gripper", |a: &mut ScriptArm, m: Map| -> Fallible<()> {
             let g: ParallelJaw = options(&m, "set_gripper")?;
@@ -609,7 +411,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
             Ok(())
         })
         .register_get("held", |a: &mut ScriptArm| -> Fallible<Dynamic> {
-            Ok(a.state()?.held_object()?.map_or(Dynamic::UNIT, Dynamic::from))
+            Ok(a.state()?.held_object().map_err(engine_error("held"))?.map_or(Dynamic::UNIT, Dynamic::from))
         })
         .register_fn("to_string", |a: &mut ScriptArm| a.describe())
         .register_fn("to_debug", |a: &mut ScriptArm| a.describe());

@@ -10,56 +10,34 @@
 //! assert(run.converged, run.stop_reason);
 //! ```
 
-use crate::camera::ScriptCamera;
 use crate::convert::{engine_error, error, float_array, options, points3, Fallible};
 use crate::geometry::Pose;
 use crate::grasp::{Rig, StereoSetpoint};
-use crate::robot::{ArmState, ScriptArm};
+use crate::robot::ScriptArm;
 use crate::Session;
-use nalgebra::Isometry3;
 use rhai::{Array, Dynamic, Engine, Map};
 use vgrasp_engine::collision::Obstacle;
 use vgrasp_engine::random::Purpose;
-use vgrasp_engine::sim::{self, Body, FreeGripper, Markers, Nominal, Sensor, ServoRun, ServoSettings, Setpoint, World};
-
-/// Markers in a script (type `Markers`): the controller's nominal model
-/// and the world's true geometry (the same unless `with_error` displaced it).
-#[derive(Debug, Clone)]
-pub struct ScriptMarkers {
-    pub nominal: Markers,
-    pub truth: Markers,
-}
-
-impl ScriptMarkers {
-    fn exact(m: Markers) -> Self {
-        ScriptMarkers { truth: m.clone(), nominal: m }
-    }
-}
+use vgrasp_engine::scene::{CellCamera, FreeHand, MarkerModel, RunContext, SceneError};
+use vgrasp_engine::sim::{self, Markers, ServoRun, ServoSettings, Setpoint};
 
 /// A free-flying gripper in a script (type `Gripper`): a handle, as an arm
 /// is (copies share the one gripper; `free_gripper(...)` makes a new one).
 #[derive(Debug, Clone)]
-pub struct ScriptGripper(std::rc::Rc<std::cell::RefCell<GripperState>>);
-
-/// What a free gripper is: its markers and where it is.
-#[derive(Debug, Clone)]
-pub struct GripperState {
-    pub markers: ScriptMarkers,
-    pub world_T_grip: Isometry3<f64>,
-}
+pub struct ScriptGripper(std::rc::Rc<std::cell::RefCell<FreeHand>>);
 
 impl ScriptGripper {
-    pub fn new(markers: ScriptMarkers, world_T_grip: Isometry3<f64>) -> Self {
-        ScriptGripper(std::rc::Rc::new(std::cell::RefCell::new(GripperState { markers, world_T_grip })))
+    pub fn new(markers: MarkerModel, world_T_grip: nalgebra::Isometry3<f64>) -> Self {
+        ScriptGripper(std::rc::Rc::new(std::cell::RefCell::new(FreeHand { markers, world_T_grip })))
     }
 
     /// The gripper's state, to read.
-    pub fn state(&self) -> Fallible<std::cell::Ref<'_, GripperState>> {
+    pub fn state(&self) -> Fallible<std::cell::Ref<'_, FreeHand>> {
         self.0.try_borrow().map_err(|_| error("the gripper is in use by the call that is running"))
     }
 
     /// The gripper's state, to change.
-    pub fn state_mut(&self) -> Fallible<std::cell::RefMut<'_, GripperState>> {
+    pub fn state_mut(&self) -> Fallible<std::cell::RefMut<'_, FreeHand>> {
         self.0.try_borrow_mut().map_err(|_| error("the gripper is in use by the call that is running"))
     }
 }
@@ -72,34 +50,30 @@ fn opt(x: Option<f64>) -> Dynamic {
     x.map_or(Dynamic::UNIT, Dynamic::from_float)
 }
 
-/// Runs the servo loop in `world` with the controller given `nominal`, and
-/// records the run.
-fn record(
-    session: &Session,
-    world: &mut World,
-    nominal: &Nominal,
-    setpoints: &[Setpoint],
-    settings: &ServoSettings,
-) -> Fallible<Run> {
-    let run = {
-        let (mut rng, deadline) = {
-            let mut state = session.borrow_mut();
-            (state.streams.next(Purpose::ServoNoise), state.deadline)
-        };
-        sim::servo_until(world, nominal, setpoints, settings, &mut rng, deadline).map_err(|e| match e {
-            sim::SimError::Timeout => {
-                error("the script ran past its timeout inside servo (an endless loop?); raise it with --timeout")
-            }
-            other => error(format!("servo: {other}")),
-        })?
-    };
-    session.borrow_mut().record_run(run.clone());
-    Ok(Run(run))
+/// A scene error as a script error: `what: ...`, with the script's hints.
+pub(crate) fn scene_error(what: &'static str) -> impl Fn(SceneError) -> Box<rhai::EvalAltResult> {
+    move |e| match e {
+        e if e.is_timeout() => {
+            error(format!("the script ran past its timeout inside {what} (an endless loop?); raise it with --timeout"))
+        }
+        SceneError::NoMarkers => error(format!("{what}: the arm has no markers: call arm.attach(markers) first")),
+        other => error(format!("{what}: {other}")),
+    }
 }
 
-/// The cameras' world side and the controller's nominal intrinsics.
-fn cameras(cams: &[&ScriptCamera]) -> (Vec<Sensor>, Vec<vgrasp_engine::camera::Intrinsics>) {
-    (cams.iter().map(|c| c.sensor()).collect(), cams.iter().map(|c| c.nominal()).collect())
+/// Runs one servo leg (`run` given the session's servo noise and deadline)
+/// and records it.
+fn record(
+    session: &Session,
+    run: impl FnOnce(RunContext<'_, rand::rngs::StdRng>) -> Result<ServoRun, SceneError>,
+) -> Fallible<Run> {
+    let (mut rng, deadline) = {
+        let mut state = session.borrow_mut();
+        (state.streams.next(Purpose::ServoNoise), state.deadline)
+    };
+    let run = run(RunContext { rng: &mut rng, deadline }).map_err(scene_error("servo"))?;
+    session.borrow_mut().record_run(run.clone());
+    Ok(Run(run))
 }
 
 /// Splits `obstacles: [...]` (script objects, not serde data) off an option
@@ -124,48 +98,18 @@ fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Vec<Obstacle>)> {
     Ok((options(&rest, "servo")?, obstacles))
 }
 
-fn servo_free(
-    session: &Session,
-    g: &mut GripperState,
-    cams: &[&ScriptCamera],
-    sps: &[Setpoint],
-    m: &Map,
-) -> Fallible<Run> {
+fn servo_free(session: &Session, g: &mut FreeHand, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
     let (settings, obstacles) = settings_and_obstacles(m)?;
     if settings.has_arm_settings() {
         return Err(error("servo: resolve, damping, margin and dampers apply to arms, not to a free gripper"));
     }
-    let (sensors, intrinsics) = cameras(cams);
-    let body = Body::Free(FreeGripper::new(g.world_T_grip));
-    let mut world = World::new(sensors, body, g.markers.truth.clone(), obstacles).map_err(engine_error("servo"))?;
-    let nominal = Nominal { markers: g.markers.nominal.clone(), intrinsics, arm: None };
-    let run = record(session, &mut world, &nominal, sps, &settings)?;
-    // State carries: the gripper stays where the run ended.
-    g.world_T_grip = world.world_T_grip();
-    Ok(run)
+    record(session, |ctx| g.servo(cams, obstacles, sps, &settings, ctx))
 }
 
-fn servo_arm(
-    session: &Session,
-    arm: &mut ArmState,
-    cams: &[&ScriptCamera],
-    sps: &[Setpoint],
-    m: &Map,
-) -> Fallible<Run> {
+fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
     let (settings, obstacles) = settings_and_obstacles(m)?;
-    let markers =
-        arm.markers.clone().ok_or_else(|| error("servo: the arm has no markers: call arm.attach(markers) first"))?;
-    let (sensors, intrinsics) = cameras(cams);
-    // The cell layout the controller is given: the obstacles in its base frame.
-    let setup = arm.setup(&obstacles);
-    let mut world = arm.world(sensors, obstacles)?;
-    let nominal = Nominal { markers: markers.nominal, intrinsics, arm: Some(setup) };
-    let run = record(session, &mut world, &nominal, sps, &settings)?;
-    // State carries: the arm (and what it holds) stays where the run ended.
-    if let Some(q) = &run.0.joints {
-        arm.q = q.clone();
-    }
-    Ok(run)
+    let arm = &mut *arm.state_mut()?;
+    record(session, |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))
 }
 
 fn stereo(sp: &StereoSetpoint) -> [Setpoint; 2] {
@@ -174,26 +118,26 @@ fn stereo(sp: &StereoSetpoint) -> [Setpoint; 2] {
 
 pub fn register(engine: &mut Engine, session: &Session) {
     engine
-        .register_type_with_name::<ScriptMarkers>("Markers")
+        .register_type_with_name::<MarkerModel>("Markers")
         .register_type_with_name::<ScriptGripper>("Gripper")
         .register_type_with_name::<Setpoint>("Setpoint")
         .register_type_with_name::<Run>("Run")
-        .register_fn("markers", |a: Array| -> Fallible<ScriptMarkers> {
-            Markers::new(points3(&a, "markers")?).map(ScriptMarkers::exact).map_err(engine_error("markers"))
+        .register_fn("markers", |a: Array| -> Fallible<MarkerModel> {
+            Markers::new(points3(&a, "markers")?).map(MarkerModel::exact).map_err(engine_error("markers"))
         })
-        .register_get("len", |m: &mut ScriptMarkers| m.nominal.len() as i64)
-        .register_get("points", |m: &mut ScriptMarkers| points_array(&m.nominal))
-        .register_get("true_points", |m: &mut ScriptMarkers| points_array(&m.truth))
-        .register_fn("to_string", |m: &mut ScriptMarkers| markers_string(m))
-        .register_fn("to_debug", |m: &mut ScriptMarkers| markers_string(m))
-        .register_fn("free_gripper", |m: ScriptMarkers, p: Pose| ScriptGripper::new(m, p.0))
+        .register_get("len", |m: &mut MarkerModel| m.nominal.len() as i64)
+        .register_get("points", |m: &mut MarkerModel| points_array(&m.nominal))
+        .register_get("true_points", |m: &mut MarkerModel| points_array(&m.truth))
+        .register_fn("to_string", |m: &mut MarkerModel| markers_string(m))
+        .register_fn("to_debug", |m: &mut MarkerModel| markers_string(m))
+        .register_fn("free_gripper", |m: MarkerModel, p: Pose| ScriptGripper::new(m, p.0))
         .register_get("pose", |g: &mut ScriptGripper| -> Fallible<Pose> { Ok(Pose(g.state()?.world_T_grip)) })
-        .register_get("markers", |g: &mut ScriptGripper| -> Fallible<ScriptMarkers> { Ok(g.state()?.markers.clone()) })
-        .register_fn("setpoint", |c: ScriptCamera, m: ScriptMarkers, goal: Pose| -> Fallible<Setpoint> {
-            Setpoint::from_goal(&c.sensor(), &m.truth, goal.0).map_err(engine_error("setpoint"))
+        .register_get("markers", |g: &mut ScriptGripper| -> Fallible<MarkerModel> { Ok(g.state()?.markers.clone()) })
+        .register_fn("setpoint", |c: CellCamera, m: MarkerModel, goal: Pose| -> Fallible<Setpoint> {
+            Setpoint::from_goal(&c.truth, &m.truth, goal.0).map_err(engine_error("setpoint"))
         })
-        .register_fn("setpoint", |c: ScriptCamera, g: ScriptGripper, goal: Pose| -> Fallible<Setpoint> {
-            Setpoint::from_goal(&c.sensor(), &g.state()?.markers.truth, goal.0).map_err(engine_error("setpoint"))
+        .register_fn("setpoint", |c: CellCamera, g: ScriptGripper, goal: Pose| -> Fallible<Setpoint> {
+            Setpoint::from_goal(&c.truth, &g.state()?.markers.truth, goal.0).map_err(engine_error("setpoint"))
         })
         .register_fn("to_string", |s: &mut Setpoint| setpoint_string(s))
         .register_fn("to_debug", |s: &mut Setpoint| setpoint_string(s))
@@ -256,43 +200,42 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_fn("to_debug", |r: &mut Run| run_string(&r.0));
 
     let s = session.clone();
-    engine.register_fn("with_error", move |m: &mut ScriptMarkers, mm: Dynamic| -> Fallible<ScriptMarkers> {
+    engine.register_fn("with_error", move |m: &mut MarkerModel, mm: Dynamic| -> Fallible<MarkerModel> {
         let mm = crate::convert::finite(&mm, "with_error")?;
         let mut rng = s.borrow_mut().streams.next(Purpose::MarkerErrors);
-        let truth = m.nominal.displaced(mm, &mut rng).map_err(engine_error("with_error"))?;
-        Ok(ScriptMarkers { nominal: m.nominal.clone(), truth })
+        m.displaced(mm, &mut rng).map_err(engine_error("with_error"))
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: &mut ScriptGripper, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_free(&s, &mut *g.state_mut()?, &[&c], &[sp], &m)
+    engine.register_fn("servo", move |g: &mut ScriptGripper, c: CellCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
+        servo_free(&s, &mut *g.state_mut()?, &[c], &[sp], &m)
     });
     let s = session.clone();
-    engine.register_fn("servo", move |g: &mut ScriptGripper, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_free(&s, &mut *g.state_mut()?, &[&c], &[sp], &Map::new())
+    engine.register_fn("servo", move |g: &mut ScriptGripper, c: CellCamera, sp: Setpoint| -> Fallible<Run> {
+        servo_free(&s, &mut *g.state_mut()?, &[c], &[sp], &Map::new())
     });
     let s = session.clone();
     engine.register_fn("servo", move |g: &mut ScriptGripper, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        servo_free(&s, &mut *g.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &m)
+        servo_free(&s, &mut *g.state_mut()?, &[r.left, r.right], &stereo(&sp), &m)
     });
     let s = session.clone();
     engine.register_fn("servo", move |g: &mut ScriptGripper, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
-        servo_free(&s, &mut *g.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &Map::new())
+        servo_free(&s, &mut *g.state_mut()?, &[r.left, r.right], &stereo(&sp), &Map::new())
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: &mut ScriptArm, r: Rig, sp: StereoSetpoint, m: Map| -> Fallible<Run> {
-        servo_arm(&s, &mut *a.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &m)
+        servo_arm(&s, a, &[r.left, r.right], &stereo(&sp), &m)
     });
     let s = session.clone();
     engine.register_fn("servo", move |a: &mut ScriptArm, r: Rig, sp: StereoSetpoint| -> Fallible<Run> {
-        servo_arm(&s, &mut *a.state_mut()?, &[&r.left, &r.right], &stereo(&sp), &Map::new())
+        servo_arm(&s, a, &[r.left, r.right], &stereo(&sp), &Map::new())
     });
     let s = session.clone();
-    engine.register_fn("servo", move |a: &mut ScriptArm, c: ScriptCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
-        servo_arm(&s, &mut *a.state_mut()?, &[&c], &[sp], &m)
+    engine.register_fn("servo", move |a: &mut ScriptArm, c: CellCamera, sp: Setpoint, m: Map| -> Fallible<Run> {
+        servo_arm(&s, a, &[c], &[sp], &m)
     });
     let s = session.clone();
-    engine.register_fn("servo", move |a: &mut ScriptArm, c: ScriptCamera, sp: Setpoint| -> Fallible<Run> {
-        servo_arm(&s, &mut *a.state_mut()?, &[&c], &[sp], &Map::new())
+    engine.register_fn("servo", move |a: &mut ScriptArm, c: CellCamera, sp: Setpoint| -> Fallible<Run> {
+        servo_arm(&s, a, &[c], &[sp], &Map::new())
     });
 }
 
@@ -323,9 +266,9 @@ fn points_array(m: &Markers) -> Array {
     m.points().iter().map(|p| Dynamic::from_array(float_array([p.x, p.y, p.z]))).collect()
 }
 
-fn markers_string(m: &ScriptMarkers) -> String {
+fn markers_string(m: &MarkerModel) -> String {
     let pts: Vec<String> = m.nominal.points().iter().map(|p| format!("[{:.4}, {:.4}, {:.4}]", p.x, p.y, p.z)).collect();
-    let off = m.nominal.points().iter().zip(m.truth.points()).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+    let off = m.largest_error();
     let truth = if off > 0.0 { format!("; the world's are up to {:.2} mm off", off * 1e3) } else { String::new() };
     format!("markers({} points: {}{truth})", pts.len(), pts.join(", "))
 }

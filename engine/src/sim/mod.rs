@@ -97,12 +97,32 @@ impl Setpoint {
 
 /// What the controller is given beyond the set-points: the nominal marker
 /// model, each camera's nominal intrinsics, and for an arm its nominal model.
+///
+/// Made by [`crate::scene::Scene::build`] beside the world it describes (or
+/// [`Nominal::exact`]); outside the engine it is read, never assembled.
 #[derive(Debug, Clone)]
 pub struct Nominal {
-    pub markers: Markers,
+    pub(crate) markers: Markers,
     /// One per camera, in the world's camera order.
-    pub intrinsics: Vec<Intrinsics>,
-    pub arm: Option<ArmSetup>,
+    pub(crate) intrinsics: Vec<Intrinsics>,
+    pub(crate) arm: Option<ArmSetup>,
+}
+
+impl Nominal {
+    /// The nominal marker model.
+    pub fn markers(&self) -> &Markers {
+        &self.markers
+    }
+
+    /// Each camera's nominal intrinsics, in the world's camera order.
+    pub fn intrinsics(&self) -> &[Intrinsics] {
+        &self.intrinsics
+    }
+
+    /// The arm's nominal model, if the markers ride on an arm.
+    pub fn arm(&self) -> Option<&ArmSetup> {
+        self.arm.as_ref()
+    }
 }
 
 impl Nominal {

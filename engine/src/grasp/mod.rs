@@ -23,7 +23,10 @@ use crate::projective::{
     RuntimeFrames, StereoPoints, TransferSettings,
 };
 use crate::world::Sensor;
+
+mod planned;
 use nalgebra::{Isometry3, Point3, Vector2};
+pub use planned::{plan_grasp, Approach, PlannedGrasp, RuntimeCameras, PLAN_FORMAT};
 use rand::Rng;
 
 /// Errors of grasp planning and transfer.
@@ -41,6 +44,13 @@ pub enum GraspError {
     Projective(#[from] ProjectiveError),
     #[error("estimator '{0}' is not available for this configuration")]
     Unsupported(&'static str),
+    #[error("{0}")]
+    Approach(String),
+    #[error("transferred gripper point {index} at ({u:.1}, {v:.1}) px is outside the {camera} camera's image")]
+    SetpointOutside { index: usize, u: f64, v: f64, camera: String },
+    /// A plan file that cannot be read.
+    #[error("{0}")]
+    File(String),
 }
 
 /// How the set-point is estimated (script names `"linear"`, `"h_refined"`,
@@ -62,10 +72,133 @@ pub enum Estimator {
 }
 
 impl Estimator {
-    fn settings(self) -> TransferSettings {
+    /// The estimator this name selects.
+    pub fn get(self) -> &'static dyn SetpointEstimator {
         match self {
-            Estimator::Linear => TransferSettings::linear(),
-            Estimator::HRefined | Estimator::Resection | Estimator::Ml => TransferSettings::default(),
+            Estimator::Linear => &LinearTransfer,
+            Estimator::HRefined => &RefinedTransfer,
+            Estimator::Resection => &ResectionTransfer,
+            Estimator::Ml => &MaximumLikelihood,
+        }
+    }
+}
+
+/// A way to turn a plan and the runtime images of the object into the
+/// set-point: the gripper points' pixels in each runtime camera.
+///
+/// Contract: `runtime` holds as many object points as `plan.object`, in the
+/// same order ([`transfer`] checks it); the result has one pixel list per
+/// runtime camera (left then right for a rig), each with every gripper point
+/// of the plan in order. Pixels only: an estimator is given no intrinsics
+/// and no pose.
+pub trait SetpointEstimator: Sync {
+    /// The script name (`"ml"`, `"h_refined"`, ...).
+    fn name(&self) -> &'static str;
+    /// The set-point in each runtime camera.
+    fn setpoint(&self, plan: &GraspPlan, runtime: &RuntimeView) -> Result<Vec<Vec<Vector2<f64>>>, GraspError>;
+}
+
+/// 8-point F, DLT triangulation, DLT `H^xy` (paper section 4, linear).
+#[derive(Debug, Clone, Copy)]
+pub struct LinearTransfer;
+
+/// Refined F and points, `H^xy` refined on the runtime images.
+#[derive(Debug, Clone, Copy)]
+pub struct RefinedTransfer;
+
+/// One runtime camera: resected from the lab reconstruction of the object
+/// points, then the lab gripper points projected.
+#[derive(Debug, Clone, Copy)]
+pub struct ResectionTransfer;
+
+/// A projective bundle adjustment over every camera of both setups, the
+/// object and gripper points and all the observations, started from the
+/// linear pipeline.
+#[derive(Debug, Clone, Copy)]
+pub struct MaximumLikelihood;
+
+impl SetpointEstimator for LinearTransfer {
+    fn name(&self) -> &'static str {
+        "linear"
+    }
+    fn setpoint(&self, plan: &GraspPlan, runtime: &RuntimeView) -> Result<Vec<Vec<Vector2<f64>>>, GraspError> {
+        two_step(plan, runtime, &TransferSettings::linear())
+    }
+}
+
+impl SetpointEstimator for RefinedTransfer {
+    fn name(&self) -> &'static str {
+        "h_refined"
+    }
+    fn setpoint(&self, plan: &GraspPlan, runtime: &RuntimeView) -> Result<Vec<Vec<Vector2<f64>>>, GraspError> {
+        two_step(plan, runtime, &TransferSettings::default())
+    }
+}
+
+impl SetpointEstimator for ResectionTransfer {
+    fn name(&self) -> &'static str {
+        "resection"
+    }
+    fn setpoint(&self, plan: &GraspPlan, runtime: &RuntimeView) -> Result<Vec<Vec<Vector2<f64>>>, GraspError> {
+        let RuntimeView::Single { pixels, lab, .. } = runtime else {
+            return Err(GraspError::Unsupported("resection (one runtime camera only)"));
+        };
+        let (object, gripper) = paired_with(plan, *lab);
+        Ok(vec![transfer_by_resection(&object, &gripper, pixels, &TransferSettings::default())?])
+    }
+}
+
+impl SetpointEstimator for MaximumLikelihood {
+    fn name(&self) -> &'static str {
+        "ml"
+    }
+    fn setpoint(&self, plan: &GraspPlan, runtime: &RuntimeView) -> Result<Vec<Vec<Vector2<f64>>>, GraspError> {
+        let settings = TransferSettings::default();
+        // K frames averaged are, for the bundle adjustment, K observations
+        // of their mean (the same minimum): replicate to keep the weights.
+        let lab_object = vec![plan.object.clone(); plan.frames];
+        let lab_gripper = vec![plan.gripper.clone(); plan.frames];
+        let bundle = BundleSettings::default();
+        let ml = match runtime {
+            RuntimeView::Stereo { pixels, frames } => {
+                let f = vec![pixels.clone(); (*frames).max(1)];
+                ml_setpoint(&lab_object, &lab_gripper, RuntimeFrames::Stereo(&f), &settings, &bundle)?
+            }
+            RuntimeView::Single { pixels, frames, .. } => {
+                let f = vec![pixels.clone(); (*frames).max(1)];
+                ml_setpoint(&lab_object, &lab_gripper, RuntimeFrames::OneCamera(&f), &settings, &bundle)?
+            }
+        };
+        Ok(ml.setpoint)
+    }
+}
+
+/// The lab images with the chosen lab camera first (the one a single
+/// runtime camera is paired with).
+fn paired_with(plan: &GraspPlan, lab: LabCamera) -> (StereoPoints, StereoPoints) {
+    let swap = |s: &StereoPoints| StereoPoints { left: s.right.clone(), right: s.left.clone() };
+    match lab {
+        LabCamera::Left => (plan.object.clone(), plan.gripper.clone()),
+        LabCamera::Right => (swap(&plan.object), swap(&plan.gripper)),
+    }
+}
+
+/// The paper's four-step transfer (reconstruct, align by `H^xy`, project)
+/// into a runtime rig or one runtime camera.
+fn two_step(
+    plan: &GraspPlan,
+    runtime: &RuntimeView,
+    settings: &TransferSettings,
+) -> Result<Vec<Vec<Vector2<f64>>>, GraspError> {
+    match runtime {
+        RuntimeView::Stereo { pixels, .. } => {
+            let t = transfer_stereo(&plan.object, &plan.gripper, pixels, settings)?;
+            Ok(vec![t.setpoint.left, t.setpoint.right])
+        }
+        RuntimeView::Single { pixels, lab, .. } => {
+            let (object, gripper) = paired_with(plan, *lab);
+            let t = transfer_one_camera(&object, &gripper, pixels, settings)?;
+            Ok(vec![t.setpoint.right])
         }
     }
 }
@@ -171,11 +304,12 @@ pub enum RuntimeView {
     Single { pixels: Vec<Vector2<f64>>, lab: LabCamera, frames: usize },
 }
 
-/// Estimation side: the set-point, one pixel list per runtime camera.
+/// Estimation side: the set-point, one pixel list per runtime camera, by
+/// `estimator` ([`Estimator::get`] for the built-in ones).
 pub fn transfer(
     plan: &GraspPlan,
     runtime: &RuntimeView,
-    estimator: Estimator,
+    estimator: &dyn SetpointEstimator,
 ) -> Result<Vec<Vec<Vector2<f64>>>, GraspError> {
     let m = plan.object.len();
     let seen = match runtime {
@@ -185,46 +319,7 @@ pub fn transfer(
     if seen != m {
         return Err(GraspError::ObjectMismatch { plan: m, runtime: seen });
     }
-    let settings = estimator.settings();
-    match (runtime, estimator) {
-        (RuntimeView::Stereo { .. }, Estimator::Resection) => {
-            Err(GraspError::Unsupported("resection (one runtime camera only)"))
-        }
-        (_, Estimator::Ml) => {
-            // K frames averaged are, for the bundle adjustment, K observations
-            // of their mean (the same minimum): replicate to keep the weights.
-            let lab_object = vec![plan.object.clone(); plan.frames];
-            let lab_gripper = vec![plan.gripper.clone(); plan.frames];
-            let bundle = BundleSettings::default();
-            let ml = match runtime {
-                RuntimeView::Stereo { pixels, frames } => {
-                    let f = vec![pixels.clone(); (*frames).max(1)];
-                    ml_setpoint(&lab_object, &lab_gripper, RuntimeFrames::Stereo(&f), &settings, &bundle)?
-                }
-                RuntimeView::Single { pixels, frames, .. } => {
-                    let f = vec![pixels.clone(); (*frames).max(1)];
-                    ml_setpoint(&lab_object, &lab_gripper, RuntimeFrames::OneCamera(&f), &settings, &bundle)?
-                }
-            };
-            Ok(ml.setpoint)
-        }
-        (RuntimeView::Stereo { pixels, .. }, _) => {
-            let t = transfer_stereo(&plan.object, &plan.gripper, pixels, &settings)?;
-            Ok(vec![t.setpoint.left, t.setpoint.right])
-        }
-        (RuntimeView::Single { pixels, lab, .. }, _) => {
-            let swap = |s: &StereoPoints| StereoPoints { left: s.right.clone(), right: s.left.clone() };
-            let (object, gripper) = match lab {
-                LabCamera::Left => (plan.object.clone(), plan.gripper.clone()),
-                LabCamera::Right => (swap(&plan.object), swap(&plan.gripper)),
-            };
-            if estimator == Estimator::Resection {
-                return Ok(vec![transfer_by_resection(&object, &gripper, pixels, &settings)?]);
-            }
-            let t = transfer_one_camera(&object, &gripper, pixels, &settings)?;
-            Ok(vec![t.setpoint.right])
-        }
-    }
+    estimator.setpoint(plan, runtime)
 }
 
 /// The true pose of the gripper at the grasp, for evaluation only: the lab's
@@ -317,7 +412,8 @@ mod tests {
             (Estimator::Ml, LabCamera::Left),
         ] {
             let sp =
-                transfer(&plan, &RuntimeView::Single { pixels: single.clone(), lab: lab_cam, frames: 1 }, est).unwrap();
+                transfer(&plan, &RuntimeView::Single { pixels: single.clone(), lab: lab_cam, frames: 1 }, est.get())
+                    .unwrap();
             for (a, b) in sp[0].iter().zip(&truth(&rt)) {
                 assert!((a - b).norm() < 1e-6, "{est:?}: {a} vs {b}");
             }
@@ -327,7 +423,7 @@ mod tests {
             right: observe(&rt2, "runtime right", "object", &object_rt, 1, &mut rng).unwrap(),
         };
         for est in [Estimator::HRefined, Estimator::Ml] {
-            let sp = transfer(&plan, &RuntimeView::Stereo { pixels: stereo.clone(), frames: 1 }, est).unwrap();
+            let sp = transfer(&plan, &RuntimeView::Stereo { pixels: stereo.clone(), frames: 1 }, est.get()).unwrap();
             for (c, sensor) in [&rt, &rt2].iter().enumerate() {
                 for (a, b) in sp[c].iter().zip(&truth(sensor)) {
                     assert!((a - b).norm() < 1e-6, "{est:?} camera {c}: {a} vs {b}");

@@ -1,0 +1,324 @@
+//! An arm of the cell: its URDF (what the controller is given), its true
+//! kinematics, where it stands, its joint state, the markers and the
+//! parallel-jaw gripper on its tip, and the object it holds; servo legs,
+//! open-loop moves, grasping and releasing.
+//!
+//! A URDF may come with a sidecar `NAME.vgrasp.json` beside it,
+//! `{"tip": "tool0", "home": [...], "gripper": {...}}`, so that swapping
+//! the robot needs nothing else ([`Arm::from_urdf`]).
+
+use super::{Carrier, CellCamera, MarkerModel, Object, RunContext, Scene, SceneError};
+use crate::collision::Obstacle;
+use crate::gripper::{Catch, ParallelJaw};
+use crate::markers::Markers;
+use crate::robot::{RobotError, RobotModel};
+use crate::sim::{self, ArmSetup, Body, MoveFrame, MoveSettings, MoveTarget, ServoRun, ServoSettings, Setpoint};
+use crate::world::{Sensor, World, WorldArm};
+use nalgebra::{Isometry3, Point3};
+use serde::Deserialize;
+use std::path::Path;
+use std::sync::Arc;
+
+/// An arm in a cell.
+#[derive(Debug, Clone)]
+pub struct Arm {
+    /// The nominal model: what the controller is given.
+    pub model: Arc<RobotModel>,
+    /// The true kinematics the world moves (the nominal one unless a
+    /// scenario changed it).
+    pub truth: Arc<RobotModel>,
+    /// First-order lag of the joint rates, s (0: none).
+    pub lag_s: f64,
+    /// The joint positions now.
+    pub q: Vec<f64>,
+    pub home: Vec<f64>,
+    pub world_T_base: Isometry3<f64>,
+    pub markers: Option<MarkerModel>,
+    /// The markers' frame on the tip.
+    pub tip_T_grip: Isometry3<f64>,
+    /// The parallel-jaw gripper on the tip (the sidecar's, else the default).
+    pub gripper: ParallelJaw,
+    /// The object between the closed jaws, if any.
+    pub held: Option<Held>,
+}
+
+/// An object the gripper holds, rigidly, at `grip_T_obj`.
+#[derive(Debug, Clone)]
+pub struct Held {
+    pub object: Object,
+    pub grip_T_obj: Isometry3<f64>,
+}
+
+/// The sidecar `NAME.vgrasp.json` of a URDF.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Sidecar {
+    tip: Option<String>,
+    home: Option<Vec<f64>>,
+    /// The parallel-jaw gripper on the tip ([`ParallelJaw`]).
+    gripper: Option<ParallelJaw>,
+}
+
+/// What an open-loop move asks for.
+#[derive(Debug, Clone)]
+pub enum MoveRequest {
+    /// The gripper moved by a delta, in the frame of [`MoveSettings::frame`].
+    By(Isometry3<f64>),
+    /// The joints driven to these positions.
+    Joints(Vec<f64>),
+}
+
+/// What `close_gripper` found: which object it tried and how the jaws met it.
+#[derive(Debug, Clone)]
+pub struct Grasped {
+    /// Index of the object tried (the caught one, else the nearest).
+    pub index: usize,
+    pub catch: Catch,
+}
+
+impl Arm {
+    /// An arm of `model` at `home` (checked against the joint limits), its
+    /// base at the world origin, no markers, the default gripper; the world
+    /// moves the nominal kinematics.
+    pub fn new(model: Arc<RobotModel>, home: Vec<f64>) -> Result<Self, SceneError> {
+        check_joints(&model, &home)?;
+        Ok(Arm {
+            truth: model.clone(),
+            model,
+            lag_s: 0.0,
+            q: home.clone(),
+            home,
+            world_T_base: Isometry3::identity(),
+            markers: None,
+            tip_T_grip: Isometry3::identity(),
+            gripper: ParallelJaw::default(),
+            held: None,
+        })
+    }
+
+    /// The arm of a URDF file: its tip link `tip` (else the sidecar's), its
+    /// home `home` (else the sidecar's, else [`RobotModel::default_home`]),
+    /// the sidecar's gripper. The model's warnings are in
+    /// `arm.model.warnings()`.
+    pub fn from_urdf(path: &Path, tip: Option<&str>, home: Option<Vec<f64>>) -> Result<Self, SceneError> {
+        let car_path = path.with_extension("vgrasp.json");
+        let car: Sidecar = match std::fs::read_to_string(&car_path) {
+            Err(_) => Sidecar::default(),
+            Ok(text) => {
+                serde_json::from_str(&text).map_err(|e| SceneError::Sidecar(format!("{}: {e}", car_path.display())))?
+            }
+        };
+        let tip = tip.map(str::to_string).or(car.tip).unwrap_or_default();
+        let model = RobotModel::from_urdf_file(path, &tip).map_err(|e| match e {
+            RobotError::UnknownLink { .. } if tip.is_empty() => SceneError::NoTip(e),
+            e => SceneError::Robot(e),
+        })?;
+        let home = match home.or(car.home) {
+            Some(h) => h,
+            // Mid-limits moved off singularities.
+            None => model.default_home()?,
+        };
+        let gripper = car.gripper.unwrap_or_default();
+        gripper.validate().map_err(|e| SceneError::Sidecar(format!("{}: {e}", car_path.display())))?;
+        Ok(Arm { gripper, ..Arm::new(Arc::new(model), home)? })
+    }
+
+    /// The tip's true pose in the world.
+    pub fn world_T_tip(&self) -> Result<Isometry3<f64>, SceneError> {
+        Ok(self.world_T_base * self.truth.fk(&self.q)?)
+    }
+
+    /// The gripper's (marker frame's) true pose in the world.
+    pub fn world_T_grip(&self) -> Result<Isometry3<f64>, SceneError> {
+        Ok(self.world_T_tip()? * self.tip_T_grip)
+    }
+
+    /// The jaw frame on the tip.
+    pub fn tip_T_jaw(&self) -> Isometry3<f64> {
+        self.gripper.tip_T_jaw()
+    }
+
+    /// The held object where it is now (it moves with the gripper).
+    pub fn held_object(&self) -> Result<Option<Object>, SceneError> {
+        match &self.held {
+            None => Ok(None),
+            Some(h) => Ok(Some(Object { world_T_obj: self.world_T_grip()? * h.grip_T_obj, ..h.object.clone() })),
+        }
+    }
+
+    /// Sets the joints, checked against the count and the limits.
+    pub fn set_joints(&mut self, q: Vec<f64>) -> Result<(), SceneError> {
+        check_joints(&self.model, &q)?;
+        self.q = q;
+        Ok(())
+    }
+
+    /// What the controller is given: the URDF, the markers' frame, and the
+    /// cell layout (`obstacles` in the base frame).
+    pub fn setup(&self, obstacles: &[Obstacle]) -> ArmSetup {
+        let base_T_world = self.world_T_base.inverse();
+        let base_obstacles = obstacles
+            .iter()
+            .map(|o| Obstacle { world_T_obstacle: base_T_world * o.world_T_obstacle, ..o.clone() })
+            .collect();
+        ArmSetup { model: self.model.clone(), tip_T_grip: self.tip_T_grip, base_obstacles }
+    }
+
+    /// The world of this arm (true kinematics, lag, joints, base) with the
+    /// true `markers` on it, carrying its held object, among `obstacles`.
+    pub(super) fn world(
+        &self,
+        sensors: Vec<Sensor>,
+        markers: Markers,
+        obstacles: Vec<Obstacle>,
+    ) -> Result<World, SceneError> {
+        let true_arm = WorldArm::new(self.truth.clone(), &self.q, self.world_T_base, self.tip_T_grip, self.lag_s)?;
+        let mut world = World::new(sensors, Body::Arm(Box::new(true_arm)), markers, obstacles)?;
+        if let Some(obj) = self.held_object()? {
+            let shape = obj.obstacle(obj.name.clone(), 0.0)?;
+            let grip_T_shape = self.world_T_grip()?.inverse() * shape.world_T_obstacle;
+            world.carry(shape, grip_T_shape);
+        }
+        Ok(world)
+    }
+
+    /// Servos the arm in `cameras` towards `setpoints` (one per camera); the
+    /// arm (and what it holds) stays where the run ended.
+    pub fn servo<R: rand::Rng + ?Sized>(
+        &mut self,
+        cameras: &[CellCamera],
+        obstacles: Vec<Obstacle>,
+        setpoints: &[Setpoint],
+        settings: &ServoSettings,
+        ctx: RunContext<'_, R>,
+    ) -> Result<ServoRun, SceneError> {
+        let (mut world, nominal) = Scene { cameras, carrier: Carrier::Arm(self), obstacles }.build()?;
+        let run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        if let Some(q) = &run.joints {
+            self.q = q.clone();
+        }
+        Ok(run)
+    }
+
+    /// What a move request means: the controller's target (on the nominal
+    /// kinematics) and where it truly takes the gripper (the delta applied
+    /// to the true pose, or the true kinematics at the goal joints), for the
+    /// run's metrics.
+    pub fn move_goal(
+        &self,
+        request: &MoveRequest,
+        frame: MoveFrame,
+    ) -> Result<(MoveTarget, Isometry3<f64>), SceneError> {
+        Ok(match request {
+            MoveRequest::By(delta) => {
+                let nominal_T_grip = self.model.fk(&self.q)? * self.tip_T_grip;
+                let true_T_grip = self.truth.fk(&self.q)? * self.tip_T_grip;
+                (
+                    MoveTarget::Pose(frame.apply(&nominal_T_grip, delta)),
+                    self.world_T_base * frame.apply(&true_T_grip, delta),
+                )
+            }
+            MoveRequest::Joints(q_goal) => {
+                check_count(&self.model, q_goal)?;
+                let goal = self.world_T_base * self.truth.fk(q_goal)? * self.tip_T_grip;
+                (MoveTarget::Joints(q_goal.clone()), goal)
+            }
+        })
+    }
+
+    /// An open-loop move to `target` on the nominal kinematics
+    /// ([`sim::move_arm`]), `world_T_goal` (truth, metrics only) where it
+    /// was meant to take the gripper; the arm (and what it holds) stays
+    /// where the move ended. A move reads no image: it needs no markers and
+    /// no camera.
+    pub fn move_to(
+        &mut self,
+        target: MoveTarget,
+        world_T_goal: Option<Isometry3<f64>>,
+        obstacles: Vec<Obstacle>,
+        settings: &MoveSettings,
+        deadline: Option<std::time::Instant>,
+    ) -> Result<ServoRun, SceneError> {
+        let setup = self.setup(&obstacles);
+        // Without markers the world gets a stand-in set it never renders (it
+        // has no camera).
+        let markers = match &self.markers {
+            Some(m) => m.truth.clone(),
+            None => Markers::new(vec![
+                Point3::new(0.01, 0.0, 0.0),
+                Point3::new(0.0, 0.01, 0.0),
+                Point3::new(0.0, 0.0, 0.01),
+                Point3::origin(),
+            ])?,
+        };
+        let mut world = self.world(Vec::new(), markers, obstacles)?;
+        let run = sim::move_arm(&mut world, &setup, target, settings, world_T_goal, deadline)?;
+        if let Some(q) = &run.joints {
+            self.q = q.clone();
+        }
+        Ok(run)
+    }
+
+    /// Closes the jaws on the first of `objects` that lies between them
+    /// within the gripper's tolerances (else reports on the nearest): the
+    /// caught object is held from then on, rigidly.
+    pub fn close_gripper(&mut self, objects: &[Object]) -> Result<Grasped, SceneError> {
+        if let Some(h) = &self.held {
+            return Err(SceneError::AlreadyHolding(h.object.name.clone()));
+        }
+        if objects.is_empty() {
+            return Err(SceneError::NoObject);
+        }
+        let world_T_jaw = self.world_T_tip()? * self.tip_T_jaw();
+        let catches: Vec<Catch> =
+            objects.iter().map(|o| self.gripper.catch(&world_T_jaw, &o.world_T_handle(), o.width)).collect();
+        let distance =
+            |i: usize| (objects[i].world_T_handle().translation.vector - world_T_jaw.translation.vector).norm();
+        let index = (0..objects.len())
+            .min_by(|&a, &b| (!catches[a].grasped).cmp(&!catches[b].grasped).then(distance(a).total_cmp(&distance(b))))
+            .unwrap_or(0);
+        let (object, catch) = (&objects[index], &catches[index]);
+        if catch.grasped {
+            let world_T_obj = world_T_jaw * catch.jaw_T_handle * object.obj_T_handle.inverse();
+            self.held = Some(Held { object: object.clone(), grip_T_obj: self.world_T_grip()?.inverse() * world_T_obj });
+        }
+        Ok(Grasped { index, catch: catch.clone() })
+    }
+
+    /// Opens the jaws: the held object, released where it is, if any.
+    pub fn open_gripper(&mut self) -> Result<Option<Object>, SceneError> {
+        let object = self.held_object()?;
+        self.held = None;
+        Ok(object)
+    }
+
+    /// The marker frame's pose that puts the jaw frame on `object`'s handle.
+    pub fn gripper_at(&self, object: &Object) -> Isometry3<f64> {
+        object.world_T_handle() * self.tip_T_jaw().inverse() * self.tip_T_grip
+    }
+}
+
+fn check_count(model: &RobotModel, q: &[f64]) -> Result<(), SceneError> {
+    if q.len() != model.dof() {
+        return Err(SceneError::JointCount { robot: model.name.clone(), dof: model.dof(), got: q.len() });
+    }
+    Ok(())
+}
+
+/// `q` has one value per joint, each within its limits.
+pub(super) fn check_joints(model: &RobotModel, q: &[f64]) -> Result<(), SceneError> {
+    check_count(model, q)?;
+    for (i, x) in q.iter().enumerate() {
+        let (lo, hi) = (model.lower_limits()[i], model.upper_limits()[i]);
+        if *x < lo || *x > hi {
+            return Err(SceneError::JointLimit {
+                joint: i,
+                name: model.joint_names()[i].clone(),
+                value: *x,
+                lower: lo,
+                upper: hi,
+            });
+        }
+    }
+    Ok(())
+}

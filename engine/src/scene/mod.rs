@@ -1,0 +1,195 @@
+//! The cell as a task describes it, and the one place that turns it into a
+//! world (the truth) and a controller's nominal model.
+//!
+//! Everything in a cell comes in pairs: what *is* (the world renders and
+//! moves it) and what the controller is *told* (a scenario may make it wrong
+//! on purpose). A [`CellCamera`] pairs a true [`Sensor`] with the intrinsics
+//! the controller is given; a [`MarkerModel`] pairs the markers' true
+//! geometry with their nominal one; an [`Arm`] pairs the true kinematics
+//! with the URDF. [`Scene::build`] splits each pair: the truth into a
+//! [`World`], the told half into a [`Nominal`]. Nothing else in vgrasp (the
+//! scripting layer, `vgrasp reproduce`, `vgrasp bench`) assembles a world.
+//!
+//! ```text
+//! Scene { cameras, carrier (arm | free gripper), obstacles }
+//!   build -> World   { sensors = cameras.truth, body = carrier.truth,
+//!                      markers.truth, obstacles (+ the held object, carried) }
+//!            Nominal { cameras.told, markers.nominal,
+//!                      arm: URDF + tip_T_grip + obstacles in the base frame }
+//! ```
+//!
+//! The objects a task grasps ([`Object`]), the arm's grasp / hold / release
+//! bookkeeping ([`Arm::close_gripper`], [`Arm::open_gripper`]) and its moves
+//! ([`Arm::move_to`]) live here too: they are the cell's state between runs.
+
+// Frame names keep their capital T (`world_T_grip`), as Drake keeps `X_WE`.
+#![allow(non_snake_case)]
+
+mod arm;
+mod camera;
+mod object;
+
+pub use arm::{Arm, Grasped, Held, MoveRequest};
+pub use camera::{CameraSpec, CellCamera};
+pub use object::Object;
+
+use crate::camera::{CameraError, Intrinsics};
+use crate::collision::Obstacle;
+use crate::markers::{MarkerError, Markers};
+use crate::robot::RobotError;
+use crate::sim::{self, Body, FreeGripper, Nominal, ServoRun, ServoSettings, Setpoint, SimError, World};
+use crate::world::WorldError;
+use nalgebra::Isometry3;
+use rand::Rng;
+
+/// Errors of building or running a scene.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SceneError {
+    /// The arm carries no markers, so no camera can see it.
+    #[error("the arm has no markers attached")]
+    NoMarkers,
+    /// `close_gripper` while an object is held.
+    #[error("the gripper already holds '{0}'")]
+    AlreadyHolding(String),
+    /// `close_gripper` with no object.
+    #[error("no object given")]
+    NoObject,
+    #[error("{0}")]
+    Object(String),
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    /// A URDF without a tip link given (and no sidecar naming one).
+    #[error("no tip link given: {0}")]
+    NoTip(RobotError),
+    /// A sidecar `NAME.vgrasp.json` that cannot be read.
+    #[error("{0}")]
+    Sidecar(String),
+    #[error("{robot} has {dof} joints, got {got} values")]
+    JointCount { robot: String, dof: usize, got: usize },
+    #[error("joint {joint} ({name}) = {value} is outside its limits [{lower}, {upper}]")]
+    JointLimit { joint: usize, name: String, value: f64, lower: f64, upper: f64 },
+    #[error(transparent)]
+    Markers(#[from] MarkerError),
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    #[error("{0}")]
+    CameraInfo(String),
+    #[error("latency_cycles {cycles} is more than {max}")]
+    Latency { cycles: usize, max: usize },
+    #[error(transparent)]
+    World(#[from] WorldError),
+    #[error(transparent)]
+    Sim(#[from] SimError),
+}
+
+impl SceneError {
+    /// Whether the run passed its wall-clock deadline.
+    pub fn is_timeout(&self) -> bool {
+        matches!(self, SceneError::Sim(SimError::Timeout))
+    }
+}
+
+/// The markers on the gripper: the controller's nominal model and the
+/// world's true geometry (the same unless a scenario displaced them).
+#[derive(Debug, Clone)]
+pub struct MarkerModel {
+    pub nominal: Markers,
+    pub truth: Markers,
+}
+
+impl MarkerModel {
+    /// Markers the controller knows exactly.
+    pub fn exact(markers: Markers) -> Self {
+        MarkerModel { truth: markers.clone(), nominal: markers }
+    }
+
+    /// The nominal markers, with the world's displaced by up to `mm` each
+    /// ([`Markers::displaced`]).
+    pub fn displaced<R: Rng + ?Sized>(&self, mm: f64, rng: &mut R) -> Result<Self, MarkerError> {
+        Ok(MarkerModel { nominal: self.nominal.clone(), truth: self.nominal.displaced(mm, rng)? })
+    }
+
+    /// The largest distance between a true marker and its nominal one (m).
+    pub fn largest_error(&self) -> f64 {
+        self.nominal.points().iter().zip(self.truth.points()).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max)
+    }
+}
+
+/// A free-flying gripper (no arm): its markers and where it is.
+#[derive(Debug, Clone)]
+pub struct FreeHand {
+    pub markers: MarkerModel,
+    pub world_T_grip: Isometry3<f64>,
+}
+
+/// What carries the markers in a scene.
+#[derive(Debug, Clone, Copy)]
+pub enum Carrier<'a> {
+    Free(&'a FreeHand),
+    Arm(&'a Arm),
+}
+
+/// A cell to run: cameras, what carries the markers, and the obstacles.
+#[derive(Debug, Clone)]
+pub struct Scene<'a> {
+    pub cameras: &'a [CellCamera],
+    pub carrier: Carrier<'a>,
+    pub obstacles: Vec<Obstacle>,
+}
+
+impl Scene<'_> {
+    /// The world (truth) and what the controller is told ([`Nominal`]).
+    ///
+    /// An arm's held object rides with the gripper as a carried obstacle (it
+    /// hides markers and collides); the controller's obstacles are the
+    /// scene's, in the arm's base frame.
+    pub fn build(self) -> Result<(World, Nominal), SceneError> {
+        let sensors = self.cameras.iter().map(|c| c.truth).collect();
+        let intrinsics: Vec<Intrinsics> = self.cameras.iter().map(CellCamera::told).collect();
+        match self.carrier {
+            Carrier::Free(hand) => {
+                let world = World::new(
+                    sensors,
+                    Body::Free(FreeGripper::new(hand.world_T_grip)),
+                    hand.markers.truth.clone(),
+                    self.obstacles,
+                )?;
+                Ok((world, Nominal { markers: hand.markers.nominal.clone(), intrinsics, arm: None }))
+            }
+            Carrier::Arm(arm) => {
+                let markers = arm.markers.as_ref().ok_or(SceneError::NoMarkers)?;
+                let setup = arm.setup(&self.obstacles);
+                let world = arm.world(sensors, markers.truth.clone(), self.obstacles)?;
+                Ok((world, Nominal { markers: markers.nominal.clone(), intrinsics, arm: Some(setup) }))
+            }
+        }
+    }
+}
+
+/// Where a servo run reads its noise and when it must give up.
+pub struct RunContext<'r, R: Rng + ?Sized> {
+    pub rng: &'r mut R,
+    /// Wall-clock deadline ([`sim::servo_until`]).
+    pub deadline: Option<std::time::Instant>,
+}
+
+impl FreeHand {
+    /// Servos this gripper in `cameras` towards `setpoints` (one per
+    /// camera); the gripper stays where the run ended.
+    pub fn servo<R: Rng + ?Sized>(
+        &mut self,
+        cameras: &[CellCamera],
+        obstacles: Vec<Obstacle>,
+        setpoints: &[Setpoint],
+        settings: &ServoSettings,
+        ctx: RunContext<'_, R>,
+    ) -> Result<ServoRun, SceneError> {
+        let (mut world, nominal) = Scene { cameras, carrier: Carrier::Free(self), obstacles }.build()?;
+        let run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        self.world_T_grip = world.world_T_grip();
+        Ok(run)
+    }
+}
+
+#[cfg(test)]
+mod tests;

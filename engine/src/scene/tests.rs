@@ -1,0 +1,162 @@
+//! The scene builder: each pair split the right way, state carried between
+//! runs, grasping and releasing.
+
+use super::*;
+use crate::camera::{Camera, Intrinsics, PixelNoise};
+use crate::sim::{MoveFrame, MoveSettings, StopReason};
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use std::path::PathBuf;
+
+fn robots() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../robots")
+}
+
+fn cube(h: f64) -> Markers {
+    let s = [(1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1), (1, 1, -1), (-1, -1, -1)];
+    Markers::new(s.iter().map(|&(a, b, c)| Point3::new(h * a as f64, h * b as f64, h * c as f64)).collect()).unwrap()
+}
+
+fn camera_at(eye: Vector3<f64>, at: Vector3<f64>) -> CellCamera {
+    let k = Intrinsics::new(1000.0, 1000.0, 320.0, 240.0, 640.0, 480.0).unwrap();
+    CellCamera::exact(crate::world::Sensor::new(
+        Camera::look_at(k, &eye.into(), &at.into(), &Vector3::z()).unwrap(),
+        PixelNoise::none(),
+    ))
+}
+
+fn ur5e() -> Arm {
+    let mut arm = Arm::from_urdf(&robots().join("ur5e.urdf"), None, None).unwrap();
+    arm.markers = Some(MarkerModel::exact(cube(0.04)));
+    arm.tip_T_grip = Isometry3::translation(0.0, 0.0, 0.1);
+    arm
+}
+
+#[test]
+fn build_gives_the_world_the_truth_and_the_controller_what_it_is_told() {
+    let mut arm = ur5e();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    arm.markers = Some(arm.markers.as_ref().unwrap().displaced(2.0, &mut rng).unwrap());
+    arm.world_T_base = Isometry3::translation(0.3, -0.2, 0.05);
+    let wrong = Intrinsics { fx: 1100.0, ..camera_at(Vector3::x(), Vector3::zeros()).told() };
+    let cam = camera_at(Vector3::new(1.5, 0.6, 0.8), Vector3::new(0.3, 0.0, 0.4)).with_nominal(wrong).unwrap();
+    let table = Obstacle::new(
+        "table",
+        Isometry3::translation(0.8, 0.0, -0.1),
+        crate::collision::ObstacleShape::Box { size: Vector3::new(0.4, 0.4, 0.05) },
+    );
+    let cams = [cam];
+    let (world, nominal) =
+        Scene { cameras: &cams, carrier: Carrier::Arm(&arm), obstacles: vec![table.clone()] }.build().unwrap();
+    // World: true markers, true camera; controller: nominal markers, told intrinsics.
+    let m = arm.markers.as_ref().unwrap();
+    assert_eq!(world.markers().points(), m.truth.points());
+    assert_eq!(nominal.markers.points(), m.nominal.points());
+    assert!(m.largest_error() > 0.0);
+    assert_eq!(world.sensors()[0].camera.intrinsics.fx, 1000.0);
+    assert_eq!(nominal.intrinsics[0].fx, 1100.0);
+    // The controller's obstacles are in the base frame.
+    let setup = nominal.arm.unwrap();
+    let base_T_table = setup.base_obstacles[0].world_T_obstacle;
+    assert!((base_T_table.translation.vector - Vector3::new(0.5, 0.2, -0.15)).norm() < 1e-12);
+    // The world's gripper is the arm's.
+    let d = world.world_T_grip().translation.vector - arm.world_T_grip().unwrap().translation.vector;
+    assert!(d.norm() < 1e-12);
+    // No markers, no scene.
+    let bare = Arm { markers: None, ..arm.clone() };
+    let err = Scene { cameras: &cams, carrier: Carrier::Arm(&bare), obstacles: vec![] }.build().unwrap_err();
+    assert_eq!(err, SceneError::NoMarkers);
+}
+
+#[test]
+fn a_servo_leaves_the_arm_where_the_run_ended_and_a_move_goes_by_its_delta() {
+    let mut arm = ur5e();
+    let start = arm.world_T_grip().unwrap();
+    let goal = Isometry3::from_parts(
+        (start.translation.vector + Vector3::new(0.05, -0.04, 0.03)).into(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2) * start.rotation,
+    );
+    let at = goal.translation.vector;
+    let cams = [camera_at(at + Vector3::new(0.9, 0.5, 0.4), at)];
+    let sp = Setpoint::from_goal(&cams[0].truth, &arm.markers.as_ref().unwrap().truth, goal).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let ctx = RunContext { rng: &mut rng, deadline: None };
+    let run = arm.servo(&cams, vec![], &[sp], &ServoSettings::default(), ctx).unwrap();
+    assert!(run.converged, "{:?}", run.stop_reason);
+    assert_eq!(run.joints.as_deref(), Some(arm.q.as_slice()));
+    assert!((arm.world_T_grip().unwrap().translation.vector - at).norm() < 1e-3);
+    // A move by 3 cm up in the base frame, on exact kinematics.
+    let before = arm.world_T_grip().unwrap();
+    let (target, world_T_goal) =
+        arm.move_goal(&MoveRequest::By(Isometry3::translation(0.0, 0.0, 0.03)), MoveFrame::Base).unwrap();
+    let run = arm.move_to(target, Some(world_T_goal), vec![], &MoveSettings::default(), None).unwrap();
+    assert_eq!(run.stop_reason, StopReason::Converged);
+    let moved = arm.world_T_grip().unwrap().translation.vector - before.translation.vector;
+    assert!((moved - Vector3::new(0.0, 0.0, 0.03)).norm() < 1e-3, "{moved}");
+    // Joint goals are counted.
+    let err = arm.move_goal(&MoveRequest::Joints(vec![0.0; 3]), MoveFrame::Base).unwrap_err();
+    assert!(matches!(err, SceneError::JointCount { dof: 6, got: 3, .. }));
+}
+
+#[test]
+fn the_gripper_catches_the_object_between_its_jaws_carries_it_and_lets_it_go() {
+    let mut arm = ur5e();
+    let world_T_jaw = arm.world_T_tip().unwrap() * arm.tip_T_jaw();
+    let pts = vec![Point3::new(-0.02, -0.02, -0.02), Point3::new(0.02, 0.02, 0.02)];
+    let near =
+        Object { name: "near".into(), world_T_obj: world_T_jaw, width: 0.04, ..Object::new(pts.clone()).unwrap() };
+    let far =
+        Object { name: "far".into(), world_T_obj: Isometry3::translation(2.0, 0.0, 0.0), ..Object::new(pts).unwrap() };
+    assert_eq!(arm.close_gripper(&[]).unwrap_err(), SceneError::NoObject);
+    let got = arm.close_gripper(&[far.clone(), near.clone()]).unwrap();
+    assert_eq!(got.index, 1, "{}", got.catch.detail);
+    assert!(got.catch.grasped);
+    assert!(matches!(arm.close_gripper(&[near]), Err(SceneError::AlreadyHolding(n)) if n == "near"));
+    // It rides with the gripper: moved 2 cm, the object moved 2 cm.
+    let before = arm.held_object().unwrap().unwrap().world_T_obj.translation.vector;
+    let (target, goal) =
+        arm.move_goal(&MoveRequest::By(Isometry3::translation(0.02, 0.0, 0.0)), MoveFrame::Base).unwrap();
+    arm.move_to(target, Some(goal), vec![], &MoveSettings::default(), None).unwrap();
+    let after = arm.held_object().unwrap().unwrap().world_T_obj.translation.vector;
+    assert!((after - before - Vector3::new(0.02, 0.0, 0.0)).norm() < 1e-3, "{}", after - before);
+    let released = arm.open_gripper().unwrap().unwrap();
+    assert_eq!(released.name, "near");
+    assert!(arm.held.is_none() && arm.open_gripper().unwrap().is_none());
+    // Nothing between the jaws: nothing held, the nearest reported.
+    let missed = arm.close_gripper(&[far]).unwrap();
+    assert!(!missed.catch.grasped && arm.held.is_none());
+}
+
+#[test]
+fn a_free_hand_servos_to_its_goal_and_stays_there() {
+    let goal = Isometry3::new(Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.1, -0.2, 0.15));
+    let mut hand = FreeHand {
+        markers: MarkerModel::exact(cube(0.05)),
+        world_T_grip: goal * Isometry3::translation(0.0, 0.0, 0.2),
+    };
+    let mut cam = CellCamera::new(&CameraSpec::new(1500.0, 1000.0)).unwrap();
+    cam = cam.placed(Isometry3::identity());
+    let sp = Setpoint::from_goal(&cam.truth, &hand.markers.truth, goal).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let run = hand
+        .servo(&[cam], vec![], &[sp], &ServoSettings::default(), RunContext { rng: &mut rng, deadline: None })
+        .unwrap();
+    assert!(run.converged);
+    assert!((hand.world_T_grip.translation.vector - goal.translation.vector).norm() < 1e-3);
+}
+
+#[test]
+fn camera_info_reads_ros_files_and_names_what_is_wrong() {
+    let text = "image_width: 640\nimage_height: 480\ncamera_matrix:\n  data: [800, 0, 320, 0, 810, 240, 0, 0, 1]\n\
+                distortion_model: plumb_bob\ndistortion_coefficients:\n  data: [-0.1, 0.02, 0.001, 0, 0]\n";
+    let (cam, warnings) = CellCamera::from_camera_info(text).unwrap();
+    let k = cam.told();
+    assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width, k.height), (800.0, 810.0, 320.0, 240.0, 640.0, 480.0));
+    assert_eq!((cam.truth.distortion.k1, cam.truth.distortion.k2), (-0.1, 0.02));
+    assert_eq!(warnings.len(), 1);
+    let skew = text.replace("[800, 0, 320", "[800, 3, 320");
+    assert!(CellCamera::from_camera_info(&skew).unwrap_err().to_string().contains("no skew"));
+    assert!(CellCamera::from_camera_info("image_width: 640").unwrap_err().to_string().contains("image_height"));
+    let spec = CameraSpec { latency_cycles: 1000, ..CameraSpec::new(500.0, 500.0) };
+    assert!(matches!(CellCamera::new(&spec), Err(SceneError::Latency { cycles: 1000, .. })));
+}
