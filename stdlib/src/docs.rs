@@ -30,7 +30,7 @@ pub const FUNCTIONS: &[(&str, &str, &str, &str)] = &[
     ("Cameras", "with_nominal", "the intrinsics the controller is told (keys fx, fy, cx, cy)", "let wrong = cam.with_nominal(#{ fx: 1725.0 });"),
     ("Cameras", "with_distortion", "radial lens distortion k1, k2 the controller does not model", "let lens = cam.with_distortion(-0.08, 0.0);"),
     ("Cameras", "with_latency", "images delivered this many cycles late", "let late = cam.with_latency(1);"),
-    ("Cameras", "project", "pixels of world points through the true camera", "let px = cam.project([[0.0, 0.0, 1.0]]);"),
+    ("Cameras", "project", "pixels of world points through the true camera", "let px = cam.project(goal.translation);"),
     ("Cameras", "stereo_rig", "two cameras as a rig (lab or runtime)", "let lab = stereo_rig(left, right);"),
     ("Markers and set-points", "markers", "gripper markers in the gripper frame, m", "let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);"),
     ("Markers and set-points", "with_error", "the world's markers displaced up to this many mm from the model", "let grip = grip.with_error(1.0);"),
@@ -46,8 +46,8 @@ pub const FUNCTIONS: &[(&str, &str, &str, &str)] = &[
     ("Grasp planning", "load_grasp", "a grasp plan read from JSON", "let grasp = load_grasp(\"plans/part.json\");"),
     ("Grasp planning", "as_obstacle", "an object's bounding box (with padding, m) as an obstacle", "let block = part.as_obstacle(\"part\", 0.01);"),
     ("Robots", "robot", "an arm from a URDF (options tip, home; else its .vgrasp.json sidecar)", "let arm = robot(\"robots/panda.urdf\");"),
-    ("Robots", "snapshot", "the arm's state now (joints, what it holds, limits, markers), to restore later", "let start = arm.snapshot();"),
-    ("Robots", "restore", "puts the arm back in a state it had (a snapshot of this arm)", "arm.restore(start);"),
+    ("Robots", "snapshot", "the arm's state now (joints, what it holds, limits, markers), to restore later", "let saved = arm.snapshot();"),
+    ("Robots", "restore", "puts the arm back in a state it had (a snapshot of this arm)", "arm.restore(saved);"),
     ("Robots", "duplicate", "a second, independent arm in the same state (copies of an arm share it)", "let twin = arm.duplicate();"),
     ("Robots", "same_arm", "whether two handles are the same arm", "assert(helper_arm.same_arm(arm));"),
     ("Robots", "with_errors", "a new arm: the world's arm off its URDF (joint_offset_deg, link_mm, link_deg, lag_s)", "let arm = arm.with_errors(#{ joint_offset_deg: 1.0, link_mm: 2.0 });"),
@@ -70,7 +70,7 @@ pub const FUNCTIONS: &[(&str, &str, &str, &str)] = &[
     ("Servo and moves", "servo", "servo a free gripper or an arm until its markers reach the set-point (a run; the body stays where it ends)", "let run = servo(arm, cam, target, #{ gain: 0.5, until_px: 0.5 });"),
     ("Servo and moves", "move_by", "an open-loop move by a pose delta (frame: base or tool), nominal kinematics, through the QP", "arm.move_by(pose([0.0, 0.0, 0.10]), #{ label: \"lift\" });"),
     ("Servo and moves", "move_joints", "an open-loop joint-space move, within the velocity limits", "arm.move_joints(arm.home(), #{ label: \"home\" });"),
-    ("Trials", "trials", "run a closure over n seeded trials and keep its runs", "let t = trials(50, |seed| transfer_trial(lab, part, grip, cam));"),
+    ("Trials", "trials", "run a closure over n seeded trials and keep its runs", "let t = trials(20, |seed| servo(free_gripper(grip.with_error(0.5), start), cam, target, #{ label: \"grasp\" }));"),
     ("Trials", "rate", "the share of trials a predicate holds for", "let ok = t.rate(|r| r.converged);"),
     ("Trials", "median", "the median of a run figure over the trials", "let m = t.median(\"position_error_mm\");"),
     ("Trials", "quantile", "a quantile (0..1) of a run figure", "let p90 = t.quantile(\"position_error_mm\", 0.9);"),
@@ -79,23 +79,23 @@ pub const FUNCTIONS: &[(&str, &str, &str, &str)] = &[
     ("Trials", "mean", "the mean of a run figure", "let avg = t.mean(\"steps\");"),
     ("Trials", "label", "only the runs with this label", "let grasps = t.label(\"grasp\");"),
     ("Assertions", "assert", "fails the script (with a message) unless true", "assert(run.converged, run.stop_reason);"),
-    ("Assertions", "assert_near", "fails unless numbers (or arrays of numbers) are within a tolerance", "assert_near(run.final_pose.translation, [0.5, 0.0, 0.2], 0.005, \"grasp\");"),
+    ("Assertions", "assert_near", "fails unless numbers (or arrays of numbers) are within a tolerance", "assert_near(run.final_pose.translation, goal.translation, 0.005, \"grasp\");"),
 ];
 
 /// One example per script type's properties.
 pub const PROPERTIES: &[(&str, &str)] = &[
-    ("Camera", "print(cam.fx, cam.pose, cam.nominal.fx);"),
+    ("Camera", "print(`${cam.fx} ${cam.pose} ${cam.nominal.fx}`);"),
     ("Rig", "let left = lab.left;"),
     ("Markers", "print(grip.len); let truth = grip.true_points;"),
     ("Gripper", "let where = hand.pose;"),
     ("Setpoint", "let px = target.pixels;"),
     ("StereoSetpoint", "let l = targets.left;"),
-    ("Object", "print(part.name, part.pose, part.handle);"),
+    ("Object", "print(`${part.name} at ${part.pose}, handle ${part.handle}`);"),
     ("Grasp", "print(grasp.frames);"),
-    ("Robot", "print(arm.dof, arm.joints, arm.gripper_pose, arm.held);"),
-    ("ArmSnapshot", "print(start.joints);"),
+    ("Robot", "print(`${arm.dof} joints at ${arm.joints}, holding ${arm.held}`);"),
+    ("ArmSnapshot", "print(saved.joints);"),
     ("Obstacle", "print(table.name);"),
-    ("Run", "print(run.steps, run.position_error_mm, run.trace[0].joints);"),
+    ("Run", "print(`${run.steps} steps, ${run.position_error_mm} mm; first joints ${run.trace[0].joints}`);"),
     ("Trials", "print(t.len);"),
     ("Pose", "let xyz = goal.translation;"),
     ("Rotation", "print(goal.rotation.rpy);"),
@@ -129,7 +129,9 @@ pub fn markdown(catalog: &Catalog) -> String {
          Generated by `vgrasp defs --markdown` from the functions the engine registers (a test keeps it\n\
          current). Types are script types: `float`, `int`, `array`, `map`, `any`, and vgrasp's own\n\
          (`Camera`, `Robot`, ...). A method `x.f(a)` is the function `f(x, a)`. For editors,\n\
-         `vgrasp defs > vgrasp.d.rhai` writes Rhai definitions.\n",
+         `vgrasp defs > vgrasp.d.rhai` writes Rhai definitions. Every example below runs as a test,\n\
+         in the scene of `stdlib/src/docs_context.rhai` (which defines `arm`, `cam`, `grip`, `part`,\n\
+         `grasp`, `goal`, `target`, `run`, ...).\n",
     );
     let mut section = "";
     for (sec, name, what, example) in FUNCTIONS {
@@ -169,6 +171,37 @@ mod tests {
         let (missing, stale) = coverage(&catalog());
         assert!(missing.is_empty(), "registered but not in docs::FUNCTIONS: {missing:?}");
         assert!(stale.is_empty(), "documented but not registered: {stale:?}");
+    }
+
+    /// Every example of `docs/scripting.md` runs, each on its own after the
+    /// scene of `docs_context.rhai`, in a scratch folder holding the files
+    /// the examples read (`calib/side.yaml`; `plans/part.json` is written
+    /// by the context).
+    #[test]
+    fn every_example_runs() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let dir = root.join("target/docs-examples");
+        std::fs::create_dir_all(dir.join("calib")).unwrap();
+        std::fs::write(
+            dir.join("calib/side.yaml"),
+            "image_width: 640\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 3\n  \
+             data: [900, 0, 320, 0, 900, 240, 0, 0, 1]\ndistortion_model: plumb_bob\n\
+             distortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [-0.05, 0.01, 0, 0, 0]\n",
+        )
+        .unwrap();
+        let context = include_str!("docs_context.rhai");
+        let config = crate::RunConfig { quiet: true, search_dir: Some(dir.clone()), ..Default::default() };
+        let bare = crate::run(context, &config);
+        assert!(bare.error.is_none(), "the context fails: {}", bare.error.unwrap().render("docs_context.rhai"));
+        let examples = FUNCTIONS.iter().map(|(_, name, _, ex)| (*name, *ex)).chain(PROPERTIES.iter().copied());
+        let mut failures = Vec::new();
+        for (name, example) in examples {
+            let outcome = crate::run(&format!("{context}\n{example}\n"), &config);
+            if let Some(e) = outcome.error {
+                failures.push(format!("{name}: `{example}`: {}", e.render("example")));
+            }
+        }
+        assert!(failures.is_empty(), "{} examples fail:\n{}", failures.len(), failures.join("\n"));
     }
 
     #[test]
