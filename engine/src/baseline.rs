@@ -22,12 +22,27 @@ use nalgebra::{DMatrix, Isometry3, Matrix3, Point3, Rotation3, Translation3, Uni
 /// Errors of the baseline.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BaselineError {
+    /// The model and the observed points do not correspond one to one (or
+    /// the left and right images have different counts).
     #[error("{model} model points for {seen} observed ones")]
-    Mismatch { model: usize, seen: usize },
+    Mismatch {
+        /// Points in the model.
+        model: usize,
+        /// Points observed (triangulated, or in the images).
+        seen: usize,
+    },
+    /// Fewer than 3 points for the rigid fit.
     #[error("a rigid fit needs 3 points not on a line, got {0}")]
     TooFewPoints(usize),
+    /// A point could not be triangulated, or lies at infinity.
     #[error("triangulation of point {index}: {why}")]
-    Triangulation { index: usize, why: String },
+    Triangulation {
+        /// Index of the point.
+        index: usize,
+        /// Why it failed.
+        why: String,
+    },
+    /// The SVD of the rigid fit failed or the points are collinear.
     #[error("the rigid fit is degenerate (collinear points)")]
     Degenerate,
 }

@@ -27,6 +27,7 @@
 
 // Frame names keep their capital T (`cam_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
+#![warn(missing_docs)]
 
 pub use vgrasp_controller as controller;
 pub use vgrasp_core::{

@@ -49,6 +49,7 @@
 
 // Frame names keep their capital T (`cam_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
+#![warn(missing_docs)]
 
 mod arm;
 mod moves;
@@ -209,10 +210,12 @@ impl ServoSettings {
         check_settings(&positive, self.max_steps)
     }
 
+    /// The control period `1 / rate_hz`, s.
     pub fn dt(&self) -> f64 {
         1.0 / self.rate_hz
     }
 
+    /// The run label: `label`, or else the Jacobian mode's name.
     pub fn label(&self) -> String {
         self.label.clone().unwrap_or_else(|| self.jacobian.as_str().to_string())
     }
@@ -226,26 +229,81 @@ impl ServoSettings {
 /// Errors that stop a controller from starting (misuse, not outcomes).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ControllerError {
+    /// A setting is not finite and positive, or `max_steps` is not between 1
+    /// and [`MAX_STEPS`].
     #[error("invalid setting {name} = {value}: {why}")]
-    InvalidSetting { name: &'static str, value: f64, why: &'static str },
+    InvalidSetting {
+        /// The setting's name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// What the value must be.
+        why: &'static str,
+    },
+    /// No camera, more than [`MAX_CAMERAS`], or not one first image per camera.
     #[error("{cameras} cameras: need 1 to {max}, each with a set-point and a first image")]
-    Cameras { cameras: usize, max: usize },
+    Cameras {
+        /// Cameras in the setup.
+        cameras: usize,
+        /// [`MAX_CAMERAS`].
+        max: usize,
+    },
+    /// A camera's set-point does not have one pixel per marker of the model.
     #[error("set-point has {got} points but the gripper has {expected} markers")]
-    SetpointSize { got: usize, expected: usize },
+    SetpointSize {
+        /// Pixels in the set-point.
+        got: usize,
+        /// Markers in the nominal model.
+        expected: usize,
+    },
+    /// The pose estimator could not be built on the nominal marker model.
     #[error("pose estimation: {0}")]
     Pose(PoseError),
+    /// The initial gripper pose (`D^gc`) could not be estimated from a camera's
+    /// first image.
     #[error("the initial gripper pose could not be estimated from the image of camera {camera}: {source}")]
-    InitialPose { camera: usize, source: PoseError },
+    InitialPose {
+        /// Index of the camera.
+        camera: usize,
+        /// Why the estimate failed.
+        source: PoseError,
+    },
+    /// A Jacobian mode needs the goal pose, and the pose fitted to a camera's
+    /// set-point failed or did not converge.
     #[error("the goal pose could not be estimated from the set-point of camera {camera}: {source}")]
-    GoalPose { camera: usize, source: PoseError },
+    GoalPose {
+        /// Index of the camera.
+        camera: usize,
+        /// Why the fit failed.
+        source: PoseError,
+    },
+    /// With `pose: oracle`, a pose the run needs (the initial one, or the goal
+    /// of a constant/mean Jacobian) is neither estimated nor given by the
+    /// oracle.
     #[error("{what} needs the goal pose behind the set-point (pose: oracle), and this set-point has none")]
-    NoGoalPose { what: &'static str },
+    NoGoalPose {
+        /// What needed the pose.
+        what: &'static str,
+    },
+    /// A camera's servo task could not be built at the start.
     #[error("at the start: {0}")]
     Servo(#[from] ServoError),
+    /// The arm side cannot start: a bad arm setup, an arm without joint
+    /// encoders (or the reverse), a move without an arm, or a joint goal of the
+    /// wrong size or outside the limits. The message says which.
     #[error("{0}")]
     Arm(String),
+    /// A first image does not have one pixel and one visibility flag per marker
+    /// of the model.
     #[error("observation of camera {camera} has {got} markers, the model {expected}")]
-    ObservationSize { camera: usize, got: usize, expected: usize },
+    ObservationSize {
+        /// Index of the camera.
+        camera: usize,
+        /// Pixels in the observation.
+        got: usize,
+        /// Markers in the nominal model.
+        expected: usize,
+    },
 }
 
 /// What the controller is given about one camera.
@@ -262,6 +320,8 @@ pub struct CameraSetup {
 pub struct ControllerSetup {
     /// The nominal marker model.
     pub markers: Markers,
+    /// What is given about each camera (1 to [`MAX_CAMERAS`]), in the order of
+    /// the observations.
     pub cameras: Vec<CameraSetup>,
     /// Arms only.
     pub arm: Option<ArmSetup>,

@@ -77,8 +77,11 @@ pub struct MoveSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum MoveFrame {
+    /// Translation along the base axes, rotation about the gripper origin in
+    /// base axes. The default.
     #[default]
     Base,
+    /// The whole delta in the gripper frame: `base_T_grip delta`.
     Tool,
 }
 
@@ -132,10 +135,12 @@ impl MoveSettings {
         super::check_settings(&positive, self.max_steps)
     }
 
+    /// The control period `1 / rate_hz`, s.
     pub fn dt(&self) -> f64 {
         1.0 / self.rate_hz
     }
 
+    /// The run label: `label`, or else "move".
     pub fn label(&self) -> String {
         self.label.clone().unwrap_or_else(|| "move".to_string())
     }

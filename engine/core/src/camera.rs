@@ -21,14 +21,37 @@ pub const MIN_DEPTH: f64 = 1e-6;
 /// Errors from camera construction and projection.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CameraError {
+    /// An intrinsic parameter (or a distortion coefficient) out of range: a
+    /// focal length or image size not finite and `> 0`, or a non-finite
+    /// principal point or `k1, k2`.
     #[error("invalid intrinsics: {what} = {value} ({why})")]
-    InvalidIntrinsics { what: &'static str, value: f64, why: &'static str },
+    InvalidIntrinsics {
+        /// The parameter's name (`"fx"`, `"cx"`, `"k1"`, ...).
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// The rule it breaks.
+        why: &'static str,
+    },
+    /// A point with camera-frame depth `z <= MIN_DEPTH` (or NaN) was projected.
     #[error("point at depth z = {z:.6} m is at or behind the camera plane")]
-    BehindCamera { z: f64 },
+    BehindCamera {
+        /// The point's depth along the optical axis, m.
+        z: f64,
+    },
+    /// [`Camera::look_at`] with `eye == target` (or non-finite), or an `up`
+    /// with no usable fallback.
     #[error("degenerate look-at: {why}")]
-    DegenerateLookAt { why: &'static str },
+    DegenerateLookAt {
+        /// What is degenerate.
+        why: &'static str,
+    },
+    /// A pixel noise standard deviation that is negative or not finite.
     #[error("invalid pixel noise sigma {sigma} (must be finite and >= 0)")]
-    InvalidNoise { sigma: f64 },
+    InvalidNoise {
+        /// The standard deviation given, px.
+        sigma: f64,
+    },
 }
 
 /// Pinhole intrinsics in pixels, plus the image size.
@@ -102,7 +125,10 @@ impl Intrinsics {
 /// A camera: intrinsics and its pose `world_T_cam` in the world.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
+    /// The pinhole intrinsics, px.
     pub intrinsics: Intrinsics,
+    /// The camera frame in the world: maps camera-frame points to world ones
+    /// (`z` the optical axis, `x` image right, `y` image down).
     pub world_T_cam: Isometry3<f64>,
 }
 
@@ -173,7 +199,9 @@ impl Camera {
 /// industrial lens has `|k1| < 0.3`. Both zero (the default) is the pinhole.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Distortion {
+    /// The `r^2` coefficient, dimensionless.
     pub k1: f64,
+    /// The `r^4` coefficient, dimensionless.
     pub k2: f64,
 }
 
@@ -188,6 +216,7 @@ impl Distortion {
         Ok(Distortion { k1, k2 })
     }
 
+    /// Whether `k1 = k2 = 0`: the pinhole, no distortion.
     pub fn is_none(&self) -> bool {
         self.k1 == 0.0 && self.k2 == 0.0
     }

@@ -78,26 +78,107 @@ use std::path::{Path, PathBuf};
 /// Errors of collision model building and of the collision queries.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CollisionError {
+    /// A collision mesh that was not found when the URDF was loaded.
     #[error("link '{link}': collision mesh '{}' was not found", path.display())]
-    MissingMesh { link: String, path: PathBuf },
+    MissingMesh {
+        /// The link the mesh belongs to.
+        link: String,
+        /// The resolved path that does not exist.
+        path: PathBuf,
+    },
+    /// A collision mesh file that cannot be read or parsed.
     #[error("link '{link}': cannot read collision mesh '{}': {why}", path.display())]
-    MeshIo { link: String, path: PathBuf, why: String },
+    MeshIo {
+        /// The link the mesh belongs to.
+        link: String,
+        /// The mesh file.
+        path: PathBuf,
+        /// The loader's message.
+        why: String,
+    },
+    /// A collision mesh whose extension is not `stl`, `obj` or `dae`.
     #[error("link '{link}': collision mesh '{}' has format '{format}'; STL, OBJ and COLLADA (.dae) are supported", path.display())]
-    UnsupportedMesh { link: String, path: PathBuf, format: String },
+    UnsupportedMesh {
+        /// The link the mesh belongs to.
+        link: String,
+        /// The mesh file.
+        path: PathBuf,
+        /// The file's extension, lower case.
+        format: String,
+    },
+    /// A collision mesh with no volume: a zero or non-finite scale factor, a
+    /// non-finite vertex, fewer than 4 vertices, or vertices that are
+    /// coincident, collinear or coplanar.
     #[error("link '{link}': collision mesh '{}' is degenerate: {why}", path.display())]
-    DegenerateMesh { link: String, path: PathBuf, why: String },
+    DegenerateMesh {
+        /// The link the mesh belongs to.
+        link: String,
+        /// The mesh file.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
+    /// A negative or non-finite dimension of a link shape or an obstacle, or
+    /// a bounding box with no points, a non-finite point or a bad padding.
     #[error("invalid {what} '{name}': {why}")]
-    InvalidShape { what: &'static str, name: String, why: String },
+    InvalidShape {
+        /// The kind of shape (`"box"`, `"obstacle"`, `"bounding box"`, ...).
+        what: &'static str,
+        /// The link or obstacle name.
+        name: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// A link name given to [`CollisionModel::for_links`] that is not a chain link.
     #[error("unknown link '{name}'; the chain's links are: {}", known.join(", "))]
-    UnknownLink { name: String, known: Vec<String> },
+    UnknownLink {
+        /// The name given.
+        name: String,
+        /// The chain's links, root first.
+        known: Vec<String>,
+    },
+    /// A kinematics workspace or a matrix whose size does not fit the model.
     #[error("size mismatch: {what} has {got} entries, expected {expected}")]
-    SizeMismatch { what: &'static str, got: usize, expected: usize },
+    SizeMismatch {
+        /// The argument or workspace part.
+        what: &'static str,
+        /// Its size.
+        got: usize,
+        /// The size the model needs.
+        expected: usize,
+    },
+    /// More obstacles than a [`CollisionData`] was built for, or more damper
+    /// rows than the output matrices hold.
     #[error("{what}: {got} needed, the workspace holds {capacity}")]
-    Capacity { what: &'static str, got: usize, capacity: usize },
+    Capacity {
+        /// What ran out (`"obstacles"`, `"damper rows"`).
+        what: &'static str,
+        /// How many were needed.
+        got: usize,
+        /// How many there is room for.
+        capacity: usize,
+    },
+    /// A [`DamperSettings`] value out of range (see [`DamperSettings::validate`]
+    /// and [`DamperSettings::validate_for`]).
     #[error("invalid damper setting {what} = {value}: {why}")]
-    InvalidSetting { what: &'static str, value: f64, why: &'static str },
+    InvalidSetting {
+        /// The setting's name.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// The rule it breaks.
+        why: &'static str,
+    },
+    /// GJK/EPA failed to converge on a link-obstacle pair.
     #[error("distance query between shape {shape} (link '{link}') and obstacle {obstacle} did not converge")]
-    NoConvergence { shape: usize, link: String, obstacle: usize },
+    NoConvergence {
+        /// The link shape's index in [`CollisionModel::shapes`].
+        shape: usize,
+        /// Its link.
+        link: String,
+        /// The obstacle's index in the obstacles given.
+        obstacle: usize,
+    },
 }
 
 /// A convex collision shape in its own (parry) frame. Cylinders run along
@@ -105,9 +186,13 @@ pub enum CollisionError {
 /// and the obstacle constructors fold in the turn from URDF's z.
 #[derive(Debug, Clone)]
 pub enum ConvexShape {
+    /// A sphere (URDF `<sphere>`, or an obstacle's).
     Ball(Ball),
+    /// A box, by its half side lengths.
     Cuboid(Cuboid),
+    /// A cylinder along the shape frame's y axis.
     Cylinder(Cylinder),
+    /// A capsule along the shape frame's z axis (as URDF).
     Capsule(Capsule),
     /// The convex hull of a scaled mesh (see the module doc).
     Hull(ConvexPolyhedron),
@@ -166,6 +251,7 @@ pub struct LinkShape {
     /// The parry shape's frame in the link frame (`link_T_geom`, turned by
     /// `Rx(pi/2)` for cylinders).
     pub link_T_shape: Isometry3<f64>,
+    /// The convex shape, in the `link_T_shape` frame.
     pub shape: ConvexShape,
     /// A ball about the shape frame's origin of this radius holds the shape.
     pub bounding_radius: f64,
@@ -349,14 +435,19 @@ fn flat(points: &[Point3<f64>]) -> Option<String> {
 pub enum ObstacleShape {
     /// **Full** side lengths along x, y, z (as URDF's `<box size>`).
     Box {
+        /// Side lengths `[x, y, z]`, m.
         size: Vector3<f64>,
     },
+    /// A ball.
     Sphere {
+        /// Radius, m.
         radius: f64,
     },
     /// Axis along the obstacle frame's z (as URDF), `length` the full length.
     Cylinder {
+        /// Radius, m.
         radius: f64,
+        /// Full length along z, m.
         length: f64,
     },
 }
@@ -364,12 +455,16 @@ pub enum ObstacleShape {
 /// A fixed obstacle in the world (a table, a wall, the object to grasp).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Obstacle {
+    /// A name for messages and reports.
     pub name: String,
+    /// The obstacle frame in the world; the shape is centred on its origin.
     pub world_T_obstacle: Isometry3<f64>,
+    /// The geometry, in the obstacle frame.
     pub shape: ObstacleShape,
 }
 
 impl Obstacle {
+    /// An obstacle of `shape` at `world_T_obstacle` (dimensions are checked by the queries).
     pub fn new(name: impl Into<String>, world_T_obstacle: Isometry3<f64>, shape: ObstacleShape) -> Self {
         Obstacle { name: name.into(), world_T_obstacle, shape }
     }

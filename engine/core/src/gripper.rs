@@ -23,8 +23,17 @@ use serde::Deserialize;
 /// Errors of a gripper model.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GripperError {
+    /// A size or the angle tolerance not finite and `> 0`, or a non-finite
+    /// jaw offset or angle.
     #[error("gripper {name} = {value}: {why}")]
-    Invalid { name: &'static str, value: f64, why: &'static str },
+    Invalid {
+        /// The field's name.
+        name: &'static str,
+        /// Its (first bad) value.
+        value: f64,
+        /// The rule it breaks.
+        why: &'static str,
+    },
 }
 
 /// A parallel-jaw gripper. Script option maps and robot sidecars
@@ -63,11 +72,15 @@ impl Default for ParallelJaw {
 /// What closing the jaws did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Catch {
+    /// Whether every check of the module doc passed: the object is held.
     pub grasped: bool,
     /// Handle offsets from the jaw centre (mm): along the closing axis,
     /// along the pads (lateral), along the approach axis (depth).
     pub closing_mm: f64,
+    /// Signed offset along the pads (jaw `x`), mm.
     pub lateral_mm: f64,
+    /// Signed offset along the approach axis (jaw `z`, positive beyond the
+    /// jaw centre), mm.
     pub depth_mm: f64,
     /// Angle between the jaw frame and the handle (degrees).
     pub angle_deg: f64,

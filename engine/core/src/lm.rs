@@ -20,7 +20,9 @@
 
 /// A least-squares problem for [`minimise`].
 pub trait Problem {
+    /// The unknowns `s` (a pose, a matrix, a joint vector).
     type State: Clone;
+    /// An update `delta` of the unknowns, as [`Problem::solve`] returns it.
     type Step;
     /// `c(s) = |r(s)|^2`; `None` where undefined (a point behind a camera).
     fn cost(&mut self, state: &Self::State) -> Option<f64>;
@@ -47,11 +49,13 @@ pub trait Problem {
 /// The damping schedule and the stopping rules.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Schedule {
+    /// `lambda` at the start.
     pub initial_lambda: f64,
     /// `lambda *= up` after a rejected step or a singular system.
     pub up: f64,
     /// `lambda *= down` after an accepted one.
     pub down: f64,
+    /// `lambda` never goes below this after an accepted step.
     pub min_lambda: f64,
     /// Past this the driver stops as [`Status::Stuck`].
     pub max_lambda: f64,
@@ -95,11 +99,15 @@ pub enum Status {
 /// The result of [`minimise`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome<S> {
+    /// The state reached (the start if no step was accepted).
     pub state: S,
+    /// The cost `c` at the start.
     pub initial_cost: f64,
+    /// The cost `c` at `state`.
     pub final_cost: f64,
     /// Accepted steps.
     pub iterations: usize,
+    /// Why the driver stopped.
     pub status: Status,
 }
 

@@ -12,14 +12,32 @@ use rand_distr::{Distribution, UnitSphere};
 /// Errors of marker sets.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MarkerError {
+    /// Fewer than 3 markers.
     #[error("need at least {need} markers, got {got}")]
-    TooFewMarkers { need: usize, got: usize },
+    TooFewMarkers {
+        /// The least number of markers (3).
+        need: usize,
+        /// The number given.
+        got: usize,
+    },
+    /// All markers coincide or lie on one line.
     #[error("markers are degenerate: {why}")]
-    DegenerateMarkers { why: &'static str },
+    DegenerateMarkers {
+        /// Which degeneracy.
+        why: &'static str,
+    },
+    /// A marker with a NaN or infinite coordinate.
     #[error("marker {index} is not finite")]
-    NotFinite { index: usize },
+    NotFinite {
+        /// The first such marker's index.
+        index: usize,
+    },
+    /// A displacement for [`Markers::displaced`] that is negative or not finite.
     #[error("marker displacement must be finite and >= 0 mm, got {mm}")]
-    InvalidDisplacement { mm: f64 },
+    InvalidDisplacement {
+        /// The displacement given, mm.
+        mm: f64,
+    },
 }
 
 /// Marker points `B_j^g` in the gripper frame (at least 3, not collinear:
@@ -53,14 +71,17 @@ impl Markers {
         Ok(Markers { p_grip })
     }
 
+    /// The points `B_j^g` in the gripper frame, m.
     pub fn points(&self) -> &[Point3<f64>] {
         &self.p_grip
     }
 
+    /// The number of markers.
     pub fn len(&self) -> usize {
         self.p_grip.len()
     }
 
+    /// Whether there are no markers (never, once built by [`Markers::new`]).
     pub fn is_empty(&self) -> bool {
         self.p_grip.is_empty()
     }

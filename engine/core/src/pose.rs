@@ -116,20 +116,70 @@ const COPLANAR_RATIO: f64 = 1e-4;
 /// numerical failure (`BehindCamera`, `NotConverged`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PoseError {
+    /// Fewer than [`MIN_POINTS`] markers (or visible markers).
     #[error("pose estimation needs at least {min} points, got {got}")]
-    TooFewPoints { got: usize, min: usize },
+    TooFewPoints {
+        /// Markers given (or visible).
+        got: usize,
+        /// The minimum, [`MIN_POINTS`].
+        min: usize,
+    },
+    /// Pixels or visibility flags not one per marker.
     #[error("size mismatch: {what} has {got} entries, expected {expected}")]
-    SizeMismatch { what: &'static str, got: usize, expected: usize },
+    SizeMismatch {
+        /// Which input.
+        what: &'static str,
+        /// Entries given.
+        got: usize,
+        /// Entries expected (the number of markers).
+        expected: usize,
+    },
+    /// A NaN or infinity in the markers, the pixels or the warm pose.
     #[error("non-finite value in {what} (entry {index})")]
-    NotFinite { what: &'static str, index: usize },
+    NotFinite {
+        /// Which input.
+        what: &'static str,
+        /// Index of the first bad entry (0 for the warm pose).
+        index: usize,
+    },
+    /// Markers that coincide, are collinear, or give a singular scatter matrix.
     #[error("degenerate marker layout: {why}")]
-    Degenerate { why: &'static str },
+    Degenerate {
+        /// Which degeneracy.
+        why: &'static str,
+    },
+    /// A marker at depth `z <= MIN_DEPTH` (1e-6 m) where it must be projected (the LM
+    /// start pose, a reprojection error or Jacobian).
     #[error("marker {index} is at depth z = {z:.6} m, at or behind the camera plane")]
-    BehindCamera { index: usize, z: f64 },
+    BehindCamera {
+        /// Index of the marker (0 from [`reprojection_jacobian`], which sees one).
+        index: usize,
+        /// Its camera-frame depth, m.
+        z: f64,
+    },
+    /// The linear initialisation or LM could not produce a usable pose (no
+    /// decreasing step, non-finite error, degenerate linear solution), or
+    /// [`PoseEstimate::require_converged`] on an estimate that hit the cap.
     #[error("pose did not converge: {why} ({iterations} iterations, rms {rms_px:.3} px)")]
-    NotConverged { why: &'static str, iterations: usize, rms_px: f64 },
+    NotConverged {
+        /// What went wrong.
+        why: &'static str,
+        /// Iterations run.
+        iterations: usize,
+        /// RMS reprojection error reached, pixels (NaN if undefined).
+        rms_px: f64,
+    },
+    /// A [`PoseSettings`] value out of range (see [`PoseSettings::validate`]).
     #[error("invalid pose setting {what} = {value} ({why})")]
-    InvalidSettings { what: &'static str, value: f64, why: &'static str },
+    InvalidSettings {
+        /// The setting's name.
+        what: &'static str,
+        /// Its value (iteration caps as `f64`).
+        value: f64,
+        /// The rule it breaks.
+        why: &'static str,
+    },
+    /// Invalid intrinsics.
     #[error(transparent)]
     Camera(#[from] CameraError),
 }
@@ -137,7 +187,11 @@ pub enum PoseError {
 /// How the markers are laid out (decides the initialisation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub enum Layout {
+    /// Markers spanning 3D: reference-method initialisation.
     NonCoplanar,
+    /// Markers within about 1% of the extent of a plane (smallest scatter
+    /// eigenvalue `<= 1e-4` of the largest): homography or two-branch reference
+    /// initialisation.
     Coplanar,
 }
 
@@ -213,11 +267,13 @@ impl PoseSettings {
 /// [`PoseEstimate::require_converged`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseEstimate {
+    /// The estimated pose: maps gripper-frame coordinates into the camera frame.
     pub cam_T_grip: Isometry3<f64>,
     /// `sqrt(sum_i |s_i - pi(P_i)|^2 / n)`: RMS reprojection distance, pixels.
     pub rms_px: f64,
     /// LM iterations (or fixed-point iterations for the reference method).
     pub iterations: usize,
+    /// Whether the stopping test was met before the iteration cap.
     pub converged: bool,
 }
 
@@ -343,18 +399,22 @@ impl PoseEstimator {
         self.p_grip.len()
     }
 
+    /// Whether there are no markers (never true for a built estimator).
     pub fn is_empty(&self) -> bool {
         self.p_grip.is_empty()
     }
 
+    /// The layout the markers were classified as (decides the initialisation).
     pub fn layout(&self) -> Layout {
         self.layout
     }
 
+    /// The marker coordinates `p_grip` in the gripper frame, m, as given.
     pub fn p_grip(&self) -> &[Point3<f64>] {
         &self.p_grip
     }
 
+    /// The solver settings.
     pub fn settings(&self) -> &PoseSettings {
         &self.settings
     }
@@ -957,6 +1017,7 @@ pub fn estimate_pose(
 /// Medians of an [`accuracy_study`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PoseStudy {
+    /// Number of random poses tried.
     pub trials: usize,
     /// Trials where the ML path returned an error or did not converge.
     pub failures: usize,

@@ -87,10 +87,12 @@ pub struct Streams {
 }
 
 impl Streams {
+    /// The streams of `seed`, none taken yet.
     pub fn new(seed: u64) -> Self {
         Streams { seed, taken: [0; Purpose::ALL.len()] }
     }
 
+    /// The seed the streams are keyed by.
     pub fn seed(&self) -> u64 {
         self.seed
     }

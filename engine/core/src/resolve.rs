@@ -30,7 +30,7 @@
 //! problem already satisfies every bound it *is* the QP optimum, and it is
 //! returned from a Cholesky solve without calling the solver. A least-squares
 //! problem with only its box (no extra rows) goes to an exact primal
-//! active-set method ([`Resolver::solve_box`]): with `H = J^T J + lambda I`
+//! active-set method (`Resolver::solve_box`): with `H = J^T J + lambda I`
 //! and `g = J^T V`, from the feasible `qd = 0`,
 //!
 //! ```text
@@ -54,16 +54,48 @@ use nalgebra::{Cholesky, DMatrix, DVector, Vector6};
 /// Errors of the joint-rate resolution.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ResolveError {
+    /// An argument (Jacobian, joint vectors, `qd`, constraint rows) whose size
+    /// does not fit the resolver's `n` joints.
     #[error("size mismatch: {what} has {got} entries, expected {expected}")]
-    SizeMismatch { what: &'static str, got: usize, expected: usize },
+    SizeMismatch {
+        /// The argument.
+        what: &'static str,
+        /// Its size.
+        got: usize,
+        /// The size expected.
+        expected: usize,
+    },
+    /// A NaN or infinity in the inputs, or normal equations that are not
+    /// positive definite (Cholesky failed).
     #[error("non-finite value in {what}")]
-    NotFinite { what: &'static str },
+    NotFinite {
+        /// The input or stage at fault.
+        what: &'static str,
+    },
+    /// A setting out of range: damping not `> 0`, margin not `>= 0`, or
+    /// `dt` not `> 0`.
     #[error("invalid setting {name} = {value}: {why}")]
-    InvalidSetting { name: &'static str, value: f64, why: &'static str },
+    InvalidSetting {
+        /// The setting's name.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// The rule it breaks.
+        why: &'static str,
+    },
+    /// The QP solver reports the constraints (primal) infeasible.
     #[error("the joint-rate QP is infeasible ({status})")]
-    Infeasible { status: &'static str },
+    Infeasible {
+        /// The solver's status.
+        status: &'static str,
+    },
+    /// The QP solver failed to set up, update or converge, or the box
+    /// active-set method did not settle.
     #[error("the joint-rate QP solver failed ({status})")]
-    SolverFailed { status: &'static str },
+    SolverFailed {
+        /// The solver's status or the failing stage.
+        status: &'static str,
+    },
 }
 
 /// How the screw is resolved when a bound binds (script names
@@ -96,6 +128,7 @@ impl Default for ResolveSettings {
 }
 
 impl ResolveSettings {
+    /// Checks `damping > 0` and `margin >= 0`, both finite.
     pub fn validate(&self) -> Result<(), ResolveError> {
         if !(self.damping.is_finite() && self.damping > 0.0) {
             return Err(ResolveError::InvalidSetting { name: "damping", value: self.damping, why: "must be > 0" });
@@ -113,9 +146,17 @@ pub enum ResolveStatus {
     /// No bound binds: the damped least-squares solution, no QP.
     Unconstrained,
     /// A bound binds: solved by the QP.
-    Constrained { iterations: u32 },
+    Constrained {
+        /// Passes of the box active-set method, or the QP solver's iterations.
+        iterations: u32,
+    },
     /// Direction-preserving QP: the screw was scaled by `alpha` in `[0, 1]`.
-    Scaled { alpha: f64, iterations: u32 },
+    Scaled {
+        /// The scale `a` applied to the screw.
+        alpha: f64,
+        /// The QP solver's iterations (0 when no QP ran).
+        iterations: u32,
+    },
 }
 
 /// Extra linear constraints `a qd <= b` for the QP (velocity dampers, say):
@@ -123,8 +164,11 @@ pub enum ResolveStatus {
 /// are ignored. The capacity is fixed so the QP's structure is too.
 #[derive(Debug, Clone)]
 pub struct LinearRows {
+    /// The row matrix, `capacity x n`.
     pub a: DMatrix<f64>,
+    /// The right-hand sides, `capacity` entries.
     pub b: DVector<f64>,
+    /// How many leading rows are in force.
     pub active: usize,
 }
 
@@ -134,6 +178,7 @@ impl LinearRows {
         LinearRows { a: DMatrix::zeros(capacity, n), b: DVector::zeros(capacity), active: 0 }
     }
 
+    /// The number of rows there is room for.
     pub fn capacity(&self) -> usize {
         self.a.nrows()
     }
@@ -298,6 +343,7 @@ impl Resolver {
         })
     }
 
+    /// The settings the workspace was built with.
     pub fn settings(&self) -> &ResolveSettings {
         &self.settings
     }

@@ -53,30 +53,116 @@ const MIN_AXIS_NORM: f64 = 1e-9;
 /// Errors of URDF loading and of the kinematic algorithms.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RobotError {
+    /// The URDF file cannot be read.
     #[error("cannot read URDF file '{}': {why}", path.display())]
-    Io { path: PathBuf, why: String },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error's message.
+        why: String,
+    },
+    /// The file is xacro (by its name, or a xacro element outside comments),
+    /// not an expanded URDF.
     #[error("'{}' is a xacro file, not a URDF: expand it first, e.g. `xacro {} > robot.urdf` (ROS 2: `ros2 run xacro xacro {} > robot.urdf`)", path.display(), path.display(), path.display())]
-    Xacro { path: PathBuf },
+    Xacro {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The URDF text does not parse.
     #[error("malformed URDF ({origin}): {why}")]
-    Malformed { origin: String, why: String },
+    Malformed {
+        /// Where the text came from: the file's path, or `"string"`.
+        origin: String,
+        /// The parser's message.
+        why: String,
+    },
+    /// The tip link is not a link of the URDF.
     #[error("unknown link '{name}'; the URDF's links are: {}", known.join(", "))]
-    UnknownLink { name: String, known: Vec<String> },
+    UnknownLink {
+        /// The link asked for.
+        name: String,
+        /// Every link name of the URDF.
+        known: Vec<String>,
+    },
+    /// A floating, planar or spherical joint on the chain to the tip.
     #[error("joint '{joint}' on the chain to '{tip}' is {kind}, which is not supported (only revolute, continuous, prismatic and fixed)")]
-    UnsupportedJoint { joint: String, kind: &'static str, tip: String },
+    UnsupportedJoint {
+        /// The joint's name.
+        joint: String,
+        /// Its URDF type: `"floating"`, `"planar"` or `"spherical"`.
+        kind: &'static str,
+        /// The tip link.
+        tip: String,
+    },
+    /// A mimic joint on the chain whose leader is not an actuated, non-mimic
+    /// joint of the same chain.
     #[error("joint '{joint}' on the chain to '{tip}' mimics joint '{mimics}', which is not an actuated, non-mimic joint of that chain")]
-    MimicOnChain { joint: String, mimics: String, tip: String },
+    MimicOnChain {
+        /// The follower joint.
+        joint: String,
+        /// The joint it names as its leader.
+        mimics: String,
+        /// The tip link.
+        tip: String,
+    },
+    /// A chain joint with a non-finite origin, a zero or non-finite axis,
+    /// invalid position limits or a non-finite mimic multiplier or offset;
+    /// also an invalid [`KinematicError`] setting.
     #[error("joint '{joint}': {why}")]
-    InvalidJoint { joint: String, why: String },
+    InvalidJoint {
+        /// The joint's name (the setting's name for a [`KinematicError`]).
+        joint: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// The links and joints do not form one tree: a link defined twice, a
+    /// joint naming a missing link, a link with two parents, not exactly one
+    /// root, or a cycle.
     #[error("URDF tree: {why}")]
-    InvalidTree { why: String },
+    InvalidTree {
+        /// What is wrong.
+        why: String,
+    },
+    /// An argument or a workspace whose length does not fit the model.
     #[error("size mismatch: {what} has {got} entries, expected {expected}")]
-    SizeMismatch { what: &'static str, got: usize, expected: usize },
+    SizeMismatch {
+        /// The argument or workspace part.
+        what: &'static str,
+        /// Its length.
+        got: usize,
+        /// The length the model needs.
+        expected: usize,
+    },
+    /// A NaN or infinity in an input (the joint positions `q`).
     #[error("non-finite value in {what} at index {index}")]
-    NotFinite { what: &'static str, index: usize },
+    NotFinite {
+        /// The input.
+        what: &'static str,
+        /// The first non-finite entry.
+        index: usize,
+    },
+    /// A limit refused: position limits with `lower > upper` or a NaN, a
+    /// velocity limit not `> 0` (also the world arm's joint-rate lag).
     #[error("invalid {what} limit for joint {index} ('{joint}'): {why}")]
-    InvalidLimit { what: &'static str, index: usize, joint: String, why: String },
+    InvalidLimit {
+        /// Which limit: `"position"`, `"velocity"` (or `"lag"`).
+        what: &'static str,
+        /// The joint's index in `q`.
+        index: usize,
+        /// The joint's name.
+        joint: String,
+        /// What is wrong.
+        why: String,
+    },
+    /// An algorithm called before the one it depends on ([`tip_jacobian`]
+    /// before [`forward_kinematics`] on the same workspace).
     #[error("{what} needs {prerequisite} first")]
-    NotComputed { what: &'static str, prerequisite: &'static str },
+    NotComputed {
+        /// The algorithm called.
+        what: &'static str,
+        /// The algorithm that must run first.
+        prerequisite: &'static str,
+    },
 }
 
 /// The motion a chain joint allows.
@@ -103,7 +189,9 @@ impl JointKind {
 /// (child) of the model.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ChainJoint {
+    /// The URDF joint name.
     pub name: String,
+    /// The motion the joint allows.
     pub kind: JointKind,
     /// The URDF `<origin>`: the joint frame (= child link frame at q = 0) in
     /// the parent link frame.
@@ -116,6 +204,7 @@ pub struct ChainJoint {
     /// The joint's value is `scale q[q_index] + offset`: 1 and 0 but for a
     /// URDF `<mimic multiplier offset>` follower.
     pub scale: f64,
+    /// See `scale`; in the joint's unit (rad or m).
     pub offset: f64,
 }
 
@@ -136,7 +225,9 @@ impl ChainJoint {
 /// Whether a geometry came from a `<collision>` or a `<visual>` element.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GeometryRole {
+    /// A `<collision>` element.
     Collision,
+    /// A `<visual>` element.
     Visual,
 }
 
@@ -145,27 +236,38 @@ pub enum GeometryRole {
 pub enum Shape {
     /// Full side lengths along x, y, z.
     Box {
+        /// Side lengths `[x, y, z]`, m.
         size: Vector3<f64>,
     },
     /// Axis along z, centred on the origin.
     Cylinder {
+        /// Radius, m.
         radius: f64,
+        /// Length along z, m.
         length: f64,
     },
     /// Axis along z, centred on the origin (`length` between the sphere centres).
     Capsule {
+        /// Radius of the cylinder and the end spheres, m.
         radius: f64,
+        /// Distance between the sphere centres, m.
         length: f64,
     },
+    /// Centred on the origin.
     Sphere {
+        /// Radius, m.
         radius: f64,
     },
     /// A mesh file. `path` is resolved (see [`RobotModel::from_urdf_file`]);
     /// `found` says whether it existed when the model was loaded.
     Mesh {
+        /// The filename as the URDF gives it (`package://...`, `file://...` or relative).
         filename: String,
+        /// The resolved path (the first candidate when none exists).
         path: PathBuf,
+        /// The URDF `scale` per axis `[x, y, z]`; 1 when absent.
         scale: Vector3<f64>,
+        /// Whether `path` existed when the model was loaded.
         found: bool,
     },
 }
@@ -177,9 +279,11 @@ pub struct LinkGeometry {
     pub link: String,
     /// Index into [`RobotModel::links`] when the link is on the chain.
     pub chain_link: Option<usize>,
+    /// Whether it is collision or visual geometry.
     pub role: GeometryRole,
     /// The geometry's frame in the link frame (URDF `<origin>`).
     pub link_T_geom: Isometry3<f64>,
+    /// The shape, in the geometry frame.
     pub shape: Shape,
 }
 
@@ -818,6 +922,8 @@ pub struct KinematicError {
 }
 
 impl KinematicError {
+    /// Checks that every field is finite and `>= 0`; errors with
+    /// [`RobotError::InvalidJoint`] naming the field.
     pub fn validate(&self) -> Result<(), RobotError> {
         for (what, v) in
             [("joint_offset_deg", self.joint_offset_deg), ("link_mm", self.link_mm), ("link_deg", self.link_deg)]
@@ -832,6 +938,7 @@ impl KinematicError {
         Ok(())
     }
 
+    /// Whether every field is 0 (the true arm is the URDF's).
     pub fn is_zero(&self) -> bool {
         self.joint_offset_deg == 0.0 && self.link_mm == 0.0 && self.link_deg == 0.0
     }

@@ -44,16 +44,50 @@ const RANK_TOLERANCE: f64 = 1e-12;
 /// Errors of the servo law.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ServoError {
+    /// The normal matrix `J^T W J` (stacked, or one camera's for
+    /// [`Stacking::Sum`]) is not positive definite or its relative Cholesky
+    /// pivot is below tolerance: the visible markers do not fix all 6 dof.
     #[error("the image Jacobian has rank < 6 ({why}; smallest singular value {sigma_min:.3e}); use at least 3 non-collinear markers")]
-    RankDeficient { why: &'static str, sigma_min: f64 },
+    RankDeficient {
+        /// Which test failed.
+        why: &'static str,
+        /// `sqrt` of the smallest eigenvalue of `J^T W J` (smallest singular
+        /// value of `W^{1/2} J`).
+        sigma_min: f64,
+    },
+    /// An input has the wrong number of entries, or a needed one (current
+    /// marker estimate, goal interaction matrices) is missing (`got == 0`).
     #[error("size mismatch: {what} has {got} entries, expected {expected}")]
-    SizeMismatch { what: &'static str, got: usize, expected: usize },
+    SizeMismatch {
+        /// Which input.
+        what: &'static str,
+        /// Entries given.
+        got: usize,
+        /// Entries expected (cameras or markers).
+        expected: usize,
+    },
+    /// A marker at depth `z <= MIN_DEPTH` (1e-6 m), where `L_j` is undefined.
     #[error("marker {index} is at depth {z:.6} m, at or behind the camera: no interaction matrix")]
-    BehindCamera { index: usize, z: f64 },
+    BehindCamera {
+        /// Index of the marker.
+        index: usize,
+        /// Its camera-frame depth, m.
+        z: f64,
+    },
+    /// A NaN or infinity in the set-point or in the normal equations.
     #[error("non-finite value in {what}")]
-    NotFinite { what: &'static str },
+    NotFinite {
+        /// Which quantity.
+        what: &'static str,
+    },
+    /// A weight of `W` that is negative or not finite.
     #[error("invalid weight {value} for point {index} (weights must be finite and >= 0)")]
-    InvalidWeight { index: usize, value: f64 },
+    InvalidWeight {
+        /// Index of the marker.
+        index: usize,
+        /// The offending weight.
+        value: f64,
+    },
 }
 
 /// Which model `J^` of the image Jacobian the law uses.
@@ -81,6 +115,8 @@ pub enum JacobianMode {
 }
 
 impl JacobianMode {
+    /// The mode's snake_case name, as in the serde form (`"exact"`,
+    /// `"constant"`, `"paper_constant"`, `"mean"`).
     pub fn as_str(&self) -> &'static str {
         match self {
             JacobianMode::Exact => "exact",
@@ -214,6 +250,7 @@ impl CameraTask {
         self.setpoint.len()
     }
 
+    /// Whether the task has no markers.
     pub fn is_empty(&self) -> bool {
         self.setpoint.is_empty()
     }
@@ -229,7 +266,10 @@ impl CameraTask {
 /// of the markers.
 #[derive(Debug, Clone, Copy)]
 pub struct CameraCycle<'a> {
+    /// The observed pixels `s`, one per marker (same order as the set-point).
     pub observed: &'a [Vector2<f64>],
+    /// The markers' current (estimated) camera coordinates, m; needed by the
+    /// `exact` and `mean` modes (see [`JacobianMode::needs_current`]).
     pub current_p_cam: Option<&'a [Point3<f64>]>,
     /// `visible[j] == false` drops marker `j`'s two rows this cycle (its
     /// weight is taken as 0). Empty: every marker is visible.

@@ -31,6 +31,7 @@ pub enum ScrewFrame {
 /// Whether a marker was seen in one image, and if not why.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Visibility {
+    /// Seen: its pixel counts.
     Visible,
     /// Projects outside the image rectangle.
     OutsideImage,
@@ -42,6 +43,7 @@ pub enum Visibility {
 }
 
 impl Visibility {
+    /// Whether the marker was seen ([`Visibility::Visible`]).
     pub fn is_visible(&self) -> bool {
         matches!(self, Visibility::Visible)
     }
@@ -55,6 +57,7 @@ pub struct Observation {
     pub t_s: f64,
     /// One pixel per marker; meaningless where the marker is not visible.
     pub pixels: Vec<Vector2<f64>>,
+    /// One flag per marker, in the order of `pixels`.
     pub visibility: Vec<Visibility>,
 }
 
@@ -64,6 +67,7 @@ impl Observation {
         Observation { t_s: 0.0, pixels: vec![Vector2::zeros(); n], visibility: vec![Visibility::BehindCamera; n] }
     }
 
+    /// The number of visible markers.
     pub fn visible_count(&self) -> usize {
         self.visibility.iter().filter(|v| v.is_visible()).count()
     }
@@ -73,7 +77,12 @@ impl Observation {
 #[derive(Debug, Clone, Copy)]
 pub enum Command<'a> {
     /// A gripper screw `[v; w]` (m/s, rad/s) in `frame`: free grippers.
-    Screw { screw: Vector6<f64>, frame: ScrewFrame },
+    Screw {
+        /// The screw `[v; w]`, linear first (m/s, rad/s).
+        screw: Vector6<f64>,
+        /// The frame it is expressed in (reference point its origin).
+        frame: ScrewFrame,
+    },
     /// Joint rates (rad/s or m/s, one per actuated joint): arms.
     JointRates(&'a [f64]),
 }
@@ -109,6 +118,7 @@ pub enum StopReason {
 }
 
 impl StopReason {
+    /// The reason's `snake_case` name, as serialised.
     pub fn as_str(&self) -> &'static str {
         match self {
             StopReason::Converged => "converged",
@@ -129,11 +139,14 @@ impl StopReason {
 /// by obstacle 'post' in camera 0 at cycle 31").
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stop {
+    /// Why the run stopped.
     pub reason: StopReason,
+    /// What happened, in words.
     pub detail: String,
 }
 
 impl Stop {
+    /// A stop for `reason`, with `detail` in words.
     pub fn new(reason: StopReason, detail: impl Into<String>) -> Self {
         Stop { reason, detail: detail.into() }
     }
@@ -196,9 +209,13 @@ pub trait Plant {
     /// A command the plant cannot execute.
     type Error: std::error::Error;
 
+    /// Starts a run of cycles `dt` seconds long (see the contract).
     fn begin(&mut self, dt: f64);
 
+    /// The joint positions (rad or m, chain order); `None` without joints.
     fn encoders(&self) -> Option<&[f64]>;
 
+    /// Holds `command` for `dt` seconds; `Ok(Err(stop))` when the plant ends
+    /// the run, `Err` for a command it cannot execute.
     fn execute(&mut self, command: Command<'_>, dt: f64) -> Result<Result<(), Stop>, Self::Error>;
 }

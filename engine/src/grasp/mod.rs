@@ -32,22 +32,71 @@ use rand::Rng;
 /// Errors of grasp planning and transfer.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GraspError {
+    /// Simulator side: a point cannot be projected (it is behind the
+    /// camera).
     #[error("{what} point {index} in camera {camera}: {source}")]
-    Projection { what: &'static str, index: usize, camera: &'static str, source: CameraError },
+    Projection {
+        /// Which points: `"object"` or `"gripper"`.
+        what: &'static str,
+        /// Index of the point.
+        index: usize,
+        /// Name of the camera (`"lab left"`, `"runtime"`, ...).
+        camera: &'static str,
+        /// Why the projection failed.
+        source: CameraError,
+    },
+    /// Simulator side: a point's noise-free pixel is outside the image.
     #[error("{what} point {index} at ({u:.1}, {v:.1}) px is outside camera {camera}'s image")]
-    OutsideImage { what: &'static str, index: usize, camera: &'static str, u: f64, v: f64 },
+    OutsideImage {
+        /// Which points: `"object"` or `"gripper"`.
+        what: &'static str,
+        /// Index of the point.
+        index: usize,
+        /// Name of the camera (`"lab left"`, `"runtime"`, ...).
+        camera: &'static str,
+        /// Its pixel column, px.
+        u: f64,
+        /// Its pixel row, px.
+        v: f64,
+    },
+    /// A frame count of 0 or more than [`MAX_FRAMES`].
     #[error("{frames} frames: need 1 to 10000")]
-    Frames { frames: usize },
+    Frames {
+        /// The frame count given.
+        frames: usize,
+    },
+    /// The runtime images do not hold as many object points as the plan.
     #[error("the plan saw {plan} object points, the runtime {runtime}")]
-    ObjectMismatch { plan: usize, runtime: usize },
+    ObjectMismatch {
+        /// Object points in the plan.
+        plan: usize,
+        /// Object points in the runtime images.
+        runtime: usize,
+    },
+    /// A projective estimator of the transfer failed.
     #[error("transfer: {0}")]
     Projective(#[from] ProjectiveError),
+    /// The estimator does not handle these runtime cameras (resection with
+    /// a stereo rig).
     #[error("estimator '{0}' is not available for this configuration")]
     Unsupported(&'static str),
+    /// An approach with a zero axis, or a distance that is not finite and
+    /// positive.
     #[error("{0}")]
     Approach(String),
+    /// A transferred gripper point falls outside its runtime camera's image,
+    /// so the set-point cannot be reached.
     #[error("transferred gripper point {index} at ({u:.1}, {v:.1}) px is outside the {camera} camera's image")]
-    SetpointOutside { index: usize, u: f64, v: f64, camera: String },
+    SetpointOutside {
+        /// Index of the point (over the phase's markers).
+        index: usize,
+        /// Its pixel column, px.
+        u: f64,
+        /// Its pixel row, px.
+        v: f64,
+        /// The runtime camera and the phase, e.g. `"runtime left (grasp)"`.
+        camera: String,
+    },
     /// A plan file that cannot be read.
     #[error("{0}")]
     File(String),
@@ -259,7 +308,10 @@ fn average_noise<R: Rng + ?Sized>(noise: &PixelNoise, pixels: &mut [Vector2<f64>
 /// Purely projective: no camera parameter, no pose.
 #[derive(Debug, Clone)]
 pub struct GraspPlan {
+    /// The lab rig's images of the object points, px.
     pub object: StereoPoints,
+    /// The lab rig's images of the gripper markers aligned with the object
+    /// (with an approach: the grasp's, then the pre-grasp's), px.
     pub gripper: StereoPoints,
     /// Learning frames averaged.
     pub frames: usize,
@@ -290,7 +342,9 @@ pub fn plan<R: Rng + ?Sized>(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LabCamera {
+    /// The lab rig's left camera.
     Left,
+    /// The lab rig's right camera.
     Right,
 }
 
@@ -298,10 +352,22 @@ pub enum LabCamera {
 #[derive(Debug, Clone)]
 pub enum RuntimeView {
     /// A runtime stereo rig: the set-point comes out in both images.
-    Stereo { pixels: StereoPoints, frames: usize },
+    Stereo {
+        /// The rig's images of the object points, px.
+        pixels: StereoPoints,
+        /// Frames averaged.
+        frames: usize,
+    },
     /// One runtime camera, combined with one lab camera (the ML estimator
     /// uses both lab cameras).
-    Single { pixels: Vec<Vector2<f64>>, lab: LabCamera, frames: usize },
+    Single {
+        /// The camera's image of the object points, px.
+        pixels: Vec<Vector2<f64>>,
+        /// The lab camera it is paired with.
+        lab: LabCamera,
+        /// Frames averaged.
+        frames: usize,
+    },
 }
 
 /// Estimation side: the set-point, one pixel list per runtime camera, by

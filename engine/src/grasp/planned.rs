@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 /// evaluation (a run's `position_error_mm`; never given to the controller).
 #[derive(Debug, Clone)]
 pub struct PlannedGrasp {
+    /// The lab rig's images: object points, then the markers per phase.
     pub plan: GraspPlan,
     /// Markers per phase.
     pub markers: usize,
@@ -29,13 +30,18 @@ pub struct PlannedGrasp {
     /// Truth: the object and the gripper in the lab (identity when a plan
     /// file carried no evaluation).
     pub truth_world_T_obj_lab: Isometry3<f64>,
+    /// Truth: the gripper's pose at the grasp in the lab (identity when a
+    /// plan file carried no evaluation).
     pub truth_world_T_grip_lab: Isometry3<f64>,
 }
 
 /// A pre-grasp `distance` (m) back along `axis` (gripper frame).
 #[derive(Debug, Clone, Copy)]
 pub struct Approach {
+    /// How far back the pre-grasp is, m (finite, > 0).
     pub distance: f64,
+    /// The approach direction in the gripper frame (any non-zero length: it
+    /// is normalised).
     pub axis: Vector3<f64>,
 }
 

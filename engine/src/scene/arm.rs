@@ -31,8 +31,12 @@ pub struct Arm {
     pub lag_s: f64,
     /// The joint positions now.
     pub q: Vec<f64>,
+    /// The home joint positions (rad or m), within the limits.
     pub home: Vec<f64>,
+    /// Where the robot's base stands in the world.
     pub world_T_base: Isometry3<f64>,
+    /// The markers on the tip, nominal and true; `None`: none attached (a
+    /// servo run then errors with [`SceneError::NoMarkers`]).
     pub markers: Option<MarkerModel>,
     /// The markers' frame on the tip.
     pub tip_T_grip: Isometry3<f64>,
@@ -45,7 +49,10 @@ pub struct Arm {
 /// An object the gripper holds, rigidly, at `grip_T_obj`.
 #[derive(Debug, Clone)]
 pub struct Held {
+    /// The object as it was when caught ([`Arm::held_object`] gives it where
+    /// it is now).
     pub object: Object,
+    /// The object's frame in the gripper (marker) frame, fixed while held.
     pub grip_T_obj: Isometry3<f64>,
 }
 
@@ -73,6 +80,8 @@ pub enum MoveRequest {
 pub struct Grasped {
     /// Index of the object tried (the caught one, else the nearest).
     pub index: usize,
+    /// How the jaws met that object (whether it is now held, and how far
+    /// off).
     pub catch: Catch,
 }
 

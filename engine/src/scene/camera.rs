@@ -12,7 +12,9 @@ use nalgebra::{Isometry3, Point3, Vector3};
 /// (`None`: the truth).
 #[derive(Debug, Clone, Copy)]
 pub struct CellCamera {
+    /// The world's true camera.
     pub truth: Sensor,
+    /// The intrinsics the controller is told; `None`: the true ones.
     pub nominal: Option<Intrinsics>,
 }
 
@@ -21,17 +23,24 @@ pub struct CellCamera {
 /// its centre, no noise, no distortion, no latency.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraSpec {
+    /// Horizontal focal length, px.
     pub fx: f64,
+    /// Vertical focal length, px.
     pub fy: f64,
+    /// Principal point column, px; `None`: the image centre.
     pub cx: Option<f64>,
+    /// Principal point row, px; `None`: the image centre.
     pub cy: Option<f64>,
+    /// Image width, px.
     pub width: f64,
+    /// Image height, px.
     pub height: f64,
     /// Gaussian noise on each image coordinate, pixels.
     pub noise_px: f64,
     /// Radial lens distortion (normalised coordinates), which the pinhole
     /// controller ignores.
     pub k1: f64,
+    /// The second radial coefficient (the `r^4` term), as `k1`.
     pub k2: f64,
     /// Cycles between taking an image and delivering it.
     pub latency_cycles: usize,

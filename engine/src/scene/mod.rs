@@ -3,7 +3,7 @@
 //!
 //! Everything in a cell comes in pairs: what *is* (the world renders and
 //! moves it) and what the controller is *told* (a scenario may make it wrong
-//! on purpose). A [`CellCamera`] pairs a true [`Sensor`] with the intrinsics
+//! on purpose). A [`CellCamera`] pairs a true [`Sensor`](crate::world::Sensor) with the intrinsics
 //! the controller is given; a [`MarkerModel`] pairs the markers' true
 //! geometry with their nominal one; an [`Arm`] pairs the true kinematics
 //! with the URDF. [`Scene::build`] splits each pair: the truth into a
@@ -54,8 +54,10 @@ pub enum SceneError {
     /// `close_gripper` with no object.
     #[error("no object given")]
     NoObject,
+    /// An object without points, or whose bounding box cannot be built.
     #[error("{0}")]
     Object(String),
+    /// A URDF that cannot be loaded, or a kinematics failure.
     #[error(transparent)]
     Robot(#[from] RobotError),
     /// A URDF without a tip link given (and no sidecar naming one).
@@ -64,20 +66,51 @@ pub enum SceneError {
     /// A sidecar `NAME.vgrasp.json` that cannot be read.
     #[error("{0}")]
     Sidecar(String),
+    /// Joint positions (home, `set_joints`, a move's goal) not one per joint.
     #[error("{robot} has {dof} joints, got {got} values")]
-    JointCount { robot: String, dof: usize, got: usize },
+    JointCount {
+        /// The robot's name.
+        robot: String,
+        /// Its actuated joints.
+        dof: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// A joint position outside the nominal model's limits.
     #[error("joint {joint} ({name}) = {value} is outside its limits [{lower}, {upper}]")]
-    JointLimit { joint: usize, name: String, value: f64, lower: f64, upper: f64 },
+    JointLimit {
+        /// Index of the joint.
+        joint: usize,
+        /// Its URDF name.
+        name: String,
+        /// The position given, rad or m.
+        value: f64,
+        /// Its lower limit, rad or m.
+        lower: f64,
+        /// Its upper limit, rad or m.
+        upper: f64,
+    },
+    /// An invalid marker set, or a bad displacement of it.
     #[error(transparent)]
     Markers(#[from] MarkerError),
+    /// Invalid intrinsics, noise, distortion or look-at.
     #[error(transparent)]
     Camera(#[from] CameraError),
+    /// A ROS `camera_info` text that cannot be read (the message says why).
     #[error("{0}")]
     CameraInfo(String),
+    /// A camera's `latency_cycles` is more than [`crate::world::MAX_LATENCY`].
     #[error("latency_cycles {cycles} is more than {max}")]
-    Latency { cycles: usize, max: usize },
+    Latency {
+        /// The latency given, cycles.
+        cycles: usize,
+        /// [`crate::world::MAX_LATENCY`].
+        max: usize,
+    },
+    /// The world could not be built.
     #[error(transparent)]
     World(#[from] WorldError),
+    /// The servo run or move failed as misuse, or passed its deadline.
     #[error(transparent)]
     Sim(#[from] SimError),
 }
@@ -93,7 +126,9 @@ impl SceneError {
 /// world's true geometry (the same unless a scenario displaced them).
 #[derive(Debug, Clone)]
 pub struct MarkerModel {
+    /// What the controller is told (the hand-tool calibration), gripper frame.
     pub nominal: Markers,
+    /// What the world renders, gripper frame.
     pub truth: Markers,
 }
 
@@ -118,22 +153,29 @@ impl MarkerModel {
 /// A free-flying gripper (no arm): its markers and where it is.
 #[derive(Debug, Clone)]
 pub struct FreeHand {
+    /// Its markers, nominal and true.
     pub markers: MarkerModel,
+    /// The gripper's true pose in the world (updated by a servo run).
     pub world_T_grip: Isometry3<f64>,
 }
 
 /// What carries the markers in a scene.
 #[derive(Debug, Clone, Copy)]
 pub enum Carrier<'a> {
+    /// A free-flying gripper.
     Free(&'a FreeHand),
+    /// An arm with the markers on its tip.
     Arm(&'a Arm),
 }
 
 /// A cell to run: cameras, what carries the markers, and the obstacles.
 #[derive(Debug, Clone)]
 pub struct Scene<'a> {
+    /// The cameras, in the order of the controller's set-points.
     pub cameras: &'a [CellCamera],
+    /// What carries the markers.
     pub carrier: Carrier<'a>,
+    /// The fixed obstacles, in the world frame.
     pub obstacles: Vec<Obstacle>,
 }
 
@@ -168,6 +210,7 @@ impl Scene<'_> {
 
 /// Where a servo run reads its noise and when it must give up.
 pub struct RunContext<'r, R: Rng + ?Sized> {
+    /// The source of the image noise.
     pub rng: &'r mut R,
     /// Wall-clock deadline ([`sim::servo_until`]).
     pub deadline: Option<std::time::Instant>,

@@ -9,10 +9,13 @@ use nalgebra::{Isometry3, Point3};
 /// should meet it, `y` across the jaws) and its width there.
 #[derive(Debug, Clone)]
 pub struct Object {
+    /// Its name in reports and as an obstacle.
     pub name: String,
     /// Feature points in the object frame.
     pub points: Vec<Point3<f64>>,
+    /// Where it is: its true pose in the world.
     pub world_T_obj: Isometry3<f64>,
+    /// The handle frame in the object frame.
     pub obj_T_handle: Isometry3<f64>,
     /// Width across the jaws at the handle, m (0: thin).
     pub width: f64,

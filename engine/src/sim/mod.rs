@@ -44,18 +44,52 @@ use serde::Serialize;
 /// Errors that stop a simulation before it runs (misuse, not outcomes).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SimError {
+    /// An invalid marker set.
     #[error(transparent)]
     Markers(#[from] MarkerError),
+    /// [`Setpoint::from_goal`]: a marker at the goal is behind the camera.
     #[error("set-point point {index}: {source}")]
-    SetpointProjection { index: usize, source: CameraError },
+    SetpointProjection {
+        /// Index of the marker.
+        index: usize,
+        /// Why the projection failed.
+        source: CameraError,
+    },
+    /// [`Setpoint::from_goal`]: a marker at the goal projects outside the
+    /// image.
     #[error("set-point point {index} at ({u:.1}, {v:.1}) px is outside the {width}x{height} image")]
-    SetpointOutsideImage { index: usize, u: f64, v: f64, width: f64, height: f64 },
+    SetpointOutsideImage {
+        /// Index of the marker.
+        index: usize,
+        /// Its pixel column, px.
+        u: f64,
+        /// Its pixel row, px.
+        v: f64,
+        /// Image width, px.
+        width: f64,
+        /// Image height, px.
+        height: f64,
+    },
+    /// Not one set-point and one nominal intrinsics per camera, or more than
+    /// [`MAX_CAMERAS`] cameras.
     #[error("{cameras} cameras, {setpoints} set-points and {nominal} nominal intrinsics: need one of each per camera")]
-    Cameras { cameras: usize, setpoints: usize, nominal: usize },
+    Cameras {
+        /// Cameras of the cell.
+        cameras: usize,
+        /// Set-points given.
+        setpoints: usize,
+        /// Nominal intrinsics given.
+        nominal: usize,
+    },
+    /// The controller refused to start (bad settings or inputs).
     #[error(transparent)]
     Controller(#[from] ControllerError),
+    /// The world has no camera for a servo run, or failed in a cycle (a
+    /// command it cannot take, a line-of-sight query).
     #[error(transparent)]
     World(#[from] WorldError),
+    /// The wall clock passed the run's deadline (checked at the start and
+    /// every 64 cycles).
     #[error("the run passed its deadline")]
     Timeout,
 }
@@ -64,6 +98,7 @@ pub enum SimError {
 /// made from, when there is one.
 #[derive(Debug, Clone)]
 pub struct Setpoint {
+    /// `s*`: one pixel per marker, px.
     pub pixels: Vec<Vector2<f64>>,
     /// Truth for metrics; the controller reads it only under `pose: oracle`.
     pub world_T_goal: Option<Isometry3<f64>>,
@@ -141,13 +176,17 @@ impl Nominal {
 /// commanded in it (zero on the last row).
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct TraceRow {
+    /// The cycle, from 0.
     pub step: usize,
+    /// Simulated time at the start of the cycle, s (`step dt`).
     pub t_s: f64,
     /// `||s* - s||` over the visible markers of every camera.
     pub error_px: f64,
     /// The true gripper pose in the world: origin (m) and orientation
     /// (unit quaternion `[x, y, z, w]`).
     pub world_p_grip: [f64; 3],
+    /// The true gripper orientation in the world, unit quaternion
+    /// `[x, y, z, w]`.
     pub world_q_grip: [f64; 4],
     /// Markers visible in the camera that sees fewest.
     pub visible: usize,
@@ -185,7 +224,9 @@ pub enum RunKind {
 /// A pose for reports: origin (m) and unit quaternion `[x, y, z, w]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PoseRecord {
+    /// Origin, m.
     pub position: [f64; 3],
+    /// Orientation, unit quaternion `[x, y, z, w]`.
     pub quaternion: [f64; 4],
 }
 
@@ -204,18 +245,25 @@ impl From<&Isometry3<f64>> for PoseRecord {
 /// `setpoint_residual_px`) are NaN here and absent from the report.
 #[derive(Debug, Clone)]
 pub struct ServoRun {
+    /// The run label (the settings' `label`, else the Jacobian mode's name,
+    /// or "move").
     pub label: String,
+    /// A servo leg or an open-loop move.
     pub kind: RunKind,
     /// The servo's Jacobian model (`None` for a move).
     pub jacobian: Option<JacobianMode>,
+    /// Whether the run stopped as `converged`.
     pub converged: bool,
     /// Control cycles commanded.
     pub steps: usize,
+    /// Simulated time of the run, s (`steps dt`).
     pub sim_time_s: f64,
+    /// `||s* - s||` at the last cycle, px (NaN for a move).
     pub final_error_px: f64,
     /// `||s* - s||` at the start, and its largest value over the run
     /// (NaN for a move: no image is read).
     pub initial_error_px: f64,
+    /// The largest `||s* - s||` over the run, px (NaN for a move).
     pub peak_error_px: f64,
     /// The gripper's true final pose in the world.
     pub final_pose: PoseRecord,
@@ -229,11 +277,16 @@ pub struct ServoRun {
     pub position_error_mm: Option<f64>,
     /// Rotation angle between final and goal gripper orientations, if known.
     pub rotation_error_deg: Option<f64>,
+    /// Why the run stopped.
     pub stop_reason: StopReason,
     /// What stopped the run, when the reason alone does not say.
     pub stop_detail: Option<String>,
+    /// The gain of the run, 1/s.
     pub gain: f64,
+    /// The control period, s.
     pub dt_s: f64,
+    /// Where the controller's marker depths came from
+    /// ([`PoseSource::Estimated`] for a move, which reads none).
     pub pose: PoseSource,
     /// Cycles whose pose estimate failed (the last good one was kept).
     pub pose_failures: usize,
@@ -249,10 +302,12 @@ pub struct ServoRun {
     pub joints: Option<Vec<f64>>,
     /// `||s* - s||` at the start of every cycle, including the last.
     pub error_norm_px: Vec<f64>,
+    /// One row per cycle, the last included.
     pub trace: Vec<TraceRow>,
     /// Arms: the joint positions of every trace row, row after row
     /// ([`ServoRun::trace_joints`]).
     pub trace_q: Vec<f64>,
+    /// The gripper's true final pose in the world (as `final_pose`).
     pub world_T_grip_final: Isometry3<f64>,
 }
 

@@ -16,11 +16,14 @@ use rand::Rng;
 /// `c`'s image of cycle `k`.
 #[derive(Debug)]
 pub struct Recorder<'a, C> {
+    /// The wrapped cell, whose images are delivered unchanged.
     pub cell: &'a mut C,
+    /// The recording so far: `frames[k][c]`.
     pub frames: Vec<Vec<Observation>>,
 }
 
 impl<'a, C: Cell> Recorder<'a, C> {
+    /// Wraps `cell`, with an empty recording.
     pub fn new(cell: &'a mut C) -> Self {
         Recorder { cell, frames: Vec::new() }
     }
@@ -49,6 +52,8 @@ impl<C: Cell> Sensor for Recorder<'_, C> {
 /// recording's end the last frame repeats.
 #[derive(Debug)]
 pub struct Replay<'a, C> {
+    /// The wrapped cell: its plant executes the commands and its truth scores
+    /// the run.
     pub cell: &'a mut C,
     frames: &'a [Vec<Observation>],
     next: usize,

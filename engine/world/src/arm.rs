@@ -114,14 +114,17 @@ impl WorldArm {
         }
     }
 
+    /// The joint positions (rad, or m for a prismatic joint).
     pub fn q(&self) -> &[f64] {
         &self.q
     }
 
+    /// The true robot model (the URDF with the scenario's kinematic error).
     pub fn model(&self) -> &RobotModel {
         &self.model
     }
 
+    /// The markers' true pose in the world: `world_T_base FK(q) tip_T_grip`.
     pub fn world_T_grip(&self) -> Isometry3<f64> {
         self.world_T_base * self.data.base_T_tip * self.tip_T_grip
     }

@@ -30,6 +30,7 @@
 
 // Frame names keep their capital T (`world_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
+#![warn(missing_docs)]
 
 mod arm;
 
@@ -53,14 +54,26 @@ pub const MAX_LATENCY: usize = 100;
 /// Errors that stop a world from being built or stepped (misuse).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WorldError {
+    /// A sensor's `latency_cycles` is more than [`MAX_LATENCY`].
     #[error("latency of {cycles} cycles is more than {max}")]
-    Latency { cycles: usize, max: usize },
+    Latency {
+        /// The largest latency among the sensors, cycles.
+        cycles: usize,
+        /// [`MAX_LATENCY`].
+        max: usize,
+    },
+    /// A servo run was asked of a world without a camera.
     #[error("a world needs at least one camera")]
     NoCamera,
+    /// A command the body cannot take: a screw for an arm, joint rates for a
+    /// free gripper.
     #[error("{0}")]
     Command(&'static str),
+    /// An arm's link shapes cannot be built, or the arm touches an obstacle at
+    /// the start.
     #[error("{0}")]
     Start(String),
+    /// A line-of-sight query failed while rendering an image.
     #[error("line-of-sight check: {0}")]
     Occlusion(String),
 }
@@ -69,8 +82,12 @@ pub enum WorldError {
 /// distortion, the noise of its image points, and its latency.
 #[derive(Debug, Clone, Copy)]
 pub struct Sensor {
+    /// True intrinsics and true pose `world_T_cam`.
     pub camera: Camera,
+    /// True radial lens distortion (default none).
     pub distortion: Distortion,
+    /// Zero-mean Gaussian noise on each rendered pixel coordinate (sigma in
+    /// px).
     pub noise: PixelNoise,
     /// Cycles between taking an image and delivering it (default 0).
     pub latency_cycles: usize,
@@ -107,10 +124,12 @@ pub struct FreeGripper {
 }
 
 impl FreeGripper {
+    /// A free gripper at `world_T_grip`, which is also its `F_g^0`.
     pub fn new(world_T_grip: Isometry3<f64>) -> Self {
         FreeGripper { world_T_grip, world_T_grip0: world_T_grip, grip0_T_grip: Isometry3::identity() }
     }
 
+    /// The gripper's true pose in the world.
     pub fn world_T_grip(&self) -> Isometry3<f64> {
         self.world_T_grip
     }
@@ -133,7 +152,9 @@ impl FreeGripper {
 /// What carries the markers.
 #[derive(Debug)]
 pub enum Body {
+    /// A free-flying gripper, driven by screws.
     Free(FreeGripper),
+    /// An arm with the markers on its tip, driven by joint rates.
     Arm(Box<WorldArm>),
 }
 
@@ -217,18 +238,22 @@ impl World {
         }
     }
 
+    /// The true cameras, in camera order (camera `c` is `sensors()[c]`).
     pub fn sensors(&self) -> &[Sensor] {
         &self.sensors
     }
 
+    /// The markers' true geometry in the gripper frame.
     pub fn markers(&self) -> &Markers {
         &self.markers
     }
 
+    /// What carries the markers, with its true state.
     pub fn body(&self) -> &Body {
         &self.body
     }
 
+    /// Consumes the world, keeping its body (the plant's state at the end).
     pub fn into_body(self) -> Body {
         self.body
     }

@@ -70,8 +70,11 @@ type Mat15x3 = SMatrix<f64, 15, 3>;
 /// frames (separate residuals).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Observation {
+    /// Index of the camera (the moved cameras of a [`RigMotion`] follow the free ones).
     pub camera: usize,
+    /// Index of the point.
     pub point: usize,
+    /// The observed pixel `m_cjk`.
     pub pixel: Vector2<f64>,
 }
 
@@ -79,8 +82,11 @@ pub struct Observation {
 /// stop when an accepted step lowers the cost by less than `1e-12` of it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BundleSettings {
+    /// Cap on accepted LM steps.
     pub max_iterations: usize,
+    /// Initial damping `lambda_0` (floored at `1e-9`).
     pub initial_lambda: f64,
+    /// Stop when an accepted step lowers `E` by less than this fraction of it.
     pub relative_tolerance: f64,
 }
 
@@ -104,14 +110,19 @@ pub enum BundleStatus {
 /// in the input's projective frame up to the gauge, costs `E` in px^2.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BundleAdjustment {
+    /// The refined free cameras, in input order.
     pub cameras: Vec<ProjectiveCamera>,
     /// The refined rig motion `M` (`|M| = 1`) of [`bundle_adjust_with_motion`].
     pub motion: Option<Matrix4<f64>>,
+    /// The refined points, in input order.
     pub points: Vec<Vector4<f64>>,
+    /// `E` at the input cameras and points, px^2.
     pub initial_cost: f64,
+    /// `E` at the result, px^2 (frame scatter included).
     pub final_cost: f64,
     /// Accepted LM steps.
     pub iterations: usize,
+    /// Why the adjustment stopped.
     pub status: BundleStatus,
 }
 
@@ -151,6 +162,7 @@ const WHAT: &str = "bundle adjustment";
 /// `Z_rq = sum_s X_s (B_M)_(4r+s, q)` (4x15), `dh/dd_X = P M B_X`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RigMotion {
+    /// The initial common motion `M` (4x4, up to scale).
     pub motion: Matrix4<f64>,
     /// Base camera of each moved camera.
     pub moved: Vec<usize>,
@@ -825,9 +837,13 @@ pub enum RuntimeFrames<'a> {
 /// points.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SetpointInit {
+    /// The lab pair `(P^x, P'^x)`.
     pub lab_cameras: [ProjectiveCamera; 2],
+    /// The runtime cameras in the lab frame (two for a stereo rig, one for one camera).
     pub runtime_cameras: Vec<ProjectiveCamera>,
+    /// Object points `A_i` (homogeneous, lab frame).
     pub object: Vec<Vector4<f64>>,
+    /// Gripper points `B_j` (homogeneous, lab frame).
     pub gripper: Vec<Vector4<f64>>,
 }
 
@@ -930,9 +946,13 @@ pub fn refine_setpoint(
 /// cameras), object and gripper points.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SameRigInit {
+    /// The lab pair `(P_0, P_1)`, also the runtime rig.
     pub lab_cameras: [ProjectiveCamera; 2],
+    /// The object's motion `M` (4x4, lab frame): runtime camera `c` is `P_c M`.
     pub motion: Matrix4<f64>,
+    /// Object points `A_i` (homogeneous, lab frame).
     pub object: Vec<Vector4<f64>>,
+    /// Gripper points `B_j` (homogeneous, lab frame).
     pub gripper: Vec<Vector4<f64>>,
 }
 

@@ -26,7 +26,9 @@ pub struct FundamentalEstimate {
     pub f: Matrix3<f64>,
     /// `F_n` in Hartley-normalised coordinates: `F = T_right^T F_n T_left`.
     pub f_normalised: Matrix3<f64>,
+    /// Hartley normalisation `T` of the left image (pixels to normalised coordinates).
     pub t_left: Matrix3<f64>,
+    /// Hartley normalisation `T'` of the right image.
     pub t_right: Matrix3<f64>,
     /// Sum of squared Sampson distances (px^2) of the linear estimate.
     pub sampson_linear: f64,
@@ -122,7 +124,9 @@ pub fn estimate_fundamental(
 pub struct SampsonRefinement {
     /// The refined pixel `F`, rank 2, `|F| = 1`.
     pub f: Matrix3<f64>,
+    /// Sum of squared Sampson distances (px^2) of the input `F` made rank 2.
     pub initial_cost: f64,
+    /// The same for the refined `F`.
     pub final_cost: f64,
 }
 

@@ -39,9 +39,13 @@ pub struct HomographyEstimate {
 /// The outcome of [`refine_homography_3d`]: costs in pixels^2.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HomographyRefinement {
+    /// The refined `H` (source to target frame), `|H| = 1`.
     pub h: Matrix4<f64>,
+    /// Reprojection cost `sum_i sum_c |pi(P^y_c H A^x_i) - a^y_ci|^2` of the input `H`.
     pub initial_cost: f64,
+    /// The same for the refined `H`.
     pub final_cost: f64,
+    /// Accepted LM steps.
     pub iterations: usize,
 }
 

@@ -52,7 +52,9 @@ pub const NULL_TOL: f64 = 1e-13;
 /// `A`'s column count when it has fewer rows (`values[0] = |A h|^2`: the
 /// eigenvalues of `A^T A`, computed without forming it).
 pub struct NullSpace {
+    /// The unit null vector `h` (right singular vector of the smallest singular value).
     pub vector: DVector<f64>,
+    /// Squared singular values of `A`, ascending, zero-padded to the column count.
     pub values: DVector<f64>,
 }
 
@@ -149,9 +151,13 @@ pub fn tangent_basis(x: &DVector<f64>) -> DMatrix<f64> {
 /// Outcome of [`levenberg_marquardt`]: the final state and the costs
 /// `sum r_i^2` before and after.
 pub struct LmOutcome<S> {
+    /// The final state.
     pub state: S,
+    /// `sum r_i^2` at the start.
     pub initial_cost: f64,
+    /// `sum r_i^2` at the final state.
     pub final_cost: f64,
+    /// Accepted steps.
     pub iterations: usize,
 }
 

@@ -71,22 +71,86 @@ pub const AT_INFINITY_TOL: f64 = 1e-12;
 /// Errors of the projective estimators. `what` names the estimator.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ProjectiveError {
+    /// Fewer points (matches, cameras, frames) than the estimator needs, e.g. 8 for `F`,
+    /// 5 for `H^xy`, 6 for a resection.
     #[error("{what}: needs at least {needed} points, got {got}")]
-    TooFewPoints { what: &'static str, needed: usize, got: usize },
+    TooFewPoints {
+        /// The estimator.
+        what: &'static str,
+        /// The minimum count.
+        needed: usize,
+        /// The count given.
+        got: usize,
+    },
+    /// Two lists that must correspond one to one have different lengths.
     #[error("{what}: {first} points against {second} (the sets must correspond one to one)")]
-    LengthMismatch { what: &'static str, first: usize, second: usize },
+    LengthMismatch {
+        /// The estimator.
+        what: &'static str,
+        /// Length of the first list.
+        first: usize,
+        /// Length of the second list.
+        second: usize,
+    },
+    /// A NaN or infinite coordinate (or an all-zero homogeneous point).
     #[error("{what}: point {index} has a non-finite coordinate")]
-    NonFinite { what: &'static str, index: usize },
+    NonFinite {
+        /// The estimator.
+        what: &'static str,
+        /// Index of the offending point (or camera, observation).
+        index: usize,
+    },
+    /// The DLT system `A h = 0` has a numerical null space of dimension > 1
+    /// (relative tolerance [`linalg::NULL_TOL`]): the data do not fix the answer.
     #[error("{what} is not unique: the DLT null space has dimension {null_dimension} ({why})")]
-    NotUnique { what: &'static str, null_dimension: usize, why: &'static str },
+    NotUnique {
+        /// The estimator.
+        what: &'static str,
+        /// Numerical dimension of the null space.
+        null_dimension: usize,
+        /// The configuration that causes it.
+        why: &'static str,
+    },
+    /// With exactly 5 points for `H^xy`, four of them are coplanar in one set.
     #[error("{what}: points {points:?} of the {set} set are coplanar (five basis points must be in general position)")]
-    NotInGeneralPosition { what: &'static str, set: &'static str, points: [usize; 4] },
+    NotInGeneralPosition {
+        /// The estimator.
+        what: &'static str,
+        /// `"source"` or `"target"`.
+        set: &'static str,
+        /// Indices of the four coplanar points.
+        points: [usize; 4],
+    },
+    /// The condition number of a (normalised) system is above the estimator's limit.
     #[error("{what}: ill-conditioned system, condition number {condition:.3e} > {limit:.1e}")]
-    IllConditioned { what: &'static str, condition: f64, limit: f64 },
+    IllConditioned {
+        /// The estimator.
+        what: &'static str,
+        /// The condition number found (infinite if the system is not positive definite).
+        condition: f64,
+        /// The limit it exceeds.
+        limit: f64,
+    },
+    /// The input admits no valid answer (coincident or coplanar points, `F` of rank < 2,
+    /// a singular `H`, an SVD that did not converge, ...).
     #[error("{what} is degenerate: {why}")]
-    Degenerate { what: &'static str, why: &'static str },
+    Degenerate {
+        /// The estimator.
+        what: &'static str,
+        /// The degeneracy.
+        why: &'static str,
+    },
+    /// A point is on a camera's principal plane, `|(P M)_3| <= AT_INFINITY_TOL |P| |M|`:
+    /// its image is at infinity.
     #[error("{what}: point {index} lies on the principal plane of camera {camera} (its image is at infinity)")]
-    AtInfinity { what: &'static str, index: usize, camera: usize },
+    AtInfinity {
+        /// The estimator.
+        what: &'static str,
+        /// Index of the point.
+        index: usize,
+        /// Index of the camera (0 left, 1 right of a pair; in the bundle, its index in the camera list).
+        camera: usize,
+    },
 }
 
 /// An uncalibrated (projective) camera: `m ~ P M`, `P` 3x4 up to scale.
@@ -129,7 +193,9 @@ impl ProjectiveCamera {
 /// (`left[i] <-> right[i]`), in pixels.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct StereoPoints {
+    /// Pixels `m_i` in the left image.
     pub left: Vec<Vector2<f64>>,
+    /// Pixels `m'_i` in the right image.
     pub right: Vec<Vector2<f64>>,
 }
 
@@ -139,6 +205,7 @@ impl StereoPoints {
         self.left.len().min(self.right.len())
     }
 
+    /// Whether there are no matches.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -148,7 +215,9 @@ impl StereoPoints {
 /// projective frame (eq. proj-rec-x), known up to a 4x4 homography.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reconstruction {
+    /// The pair `(P, P')` (left, right), e.g. the canonical `P = [I | 0]`, `P' = [[e']x F | e']`.
     pub cameras: [ProjectiveCamera; 2],
+    /// Homogeneous points `M` in the pair's projective frame.
     pub points: Vec<Vector4<f64>>,
 }
 

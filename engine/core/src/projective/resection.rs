@@ -15,8 +15,12 @@ use nalgebra::{DMatrix, DVector, Matrix3x4, Vector2, Vector4};
 /// A resected camera with its reprojection costs (pixels^2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraResection {
+    /// The camera `P`, `|P| = 1`.
     pub camera: ProjectiveCamera,
+    /// `sum_i |pi(P X_i) - x_i|^2` of the starting camera (the linear DLT in
+    /// [`resect_camera`], the given one in [`refine_camera`]).
     pub linear_cost: f64,
+    /// The same after refinement (equal to `linear_cost` without LM).
     pub refined_cost: f64,
 }
 

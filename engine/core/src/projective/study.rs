@@ -84,7 +84,9 @@ pub enum StudyConfig {
 /// `p90_px` are `None` ("n/a") when no trial could run; `note` says why.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EstimatorStats {
+    /// Median over trials of each trial's mean set-point error, px.
     pub median_px: Option<f64>,
+    /// 90th percentile over trials of the same, px.
     pub p90_px: Option<f64>,
     /// Median over all transferred points of all trials (pooled), px.
     pub median_point_px: Option<f64>,
@@ -92,40 +94,58 @@ pub struct EstimatorStats {
     pub trials: usize,
     /// Trials where the estimator returned an error (degenerate draw).
     pub failures: usize,
+    /// Why the estimator cannot run in this cell (too few object points), if so.
     pub note: Option<&'static str>,
 }
 
 /// One configuration of the study.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StudyCell {
+    /// The scenario.
     pub config: StudyConfig,
+    /// Object points `m`.
     pub object_points: usize,
+    /// Gaussian pixel noise `sigma`, px.
     pub sigma_px: f64,
     /// Learning frames `K` (and as many runtime frames).
     pub frames: usize,
+    /// `linear`: 8-point F, DLT triangulation, DLT `H^xy` (or DLT resection).
     pub linear: EstimatorStats,
+    /// `h_refined`: the linear pipeline with `H^xy` refined on the runtime images.
     pub h_refined: EstimatorStats,
+    /// `ml`: the projective bundle adjustment over both rigs.
     pub ml: EstimatorStats,
+    /// `floor`: the lab's own noise on the gripper alone (true cameras).
     pub floor: EstimatorStats,
 }
 
 /// The whole study.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct StudyReport {
+    /// Trials per cell.
     pub trials: usize,
+    /// Base seed of the study.
     pub seed: u64,
+    /// Gripper points per scene ([`GRIPPER_POINTS`]).
     pub gripper_points: usize,
+    /// One cell per grid point, ordered by config, `m`, `sigma`, `K`.
     pub cells: Vec<StudyCell>,
 }
 
 /// The grid of a study. [`StudySpec::full`] is the published grid.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StudySpec {
+    /// The scenarios to run.
     pub configs: Vec<StudyConfig>,
+    /// The object point counts `m`.
     pub object_points: Vec<usize>,
+    /// The pixel noise levels `sigma`, px.
     pub sigmas: Vec<f64>,
+    /// The frame counts `K`.
     pub frames: Vec<usize>,
+    /// Trials per cell.
     pub trials: usize,
+    /// Base seed of the per-trial RNGs.
     pub seed: u64,
 }
 
