@@ -4,6 +4,7 @@
 mod house;
 mod tasks;
 mod util;
+mod verdicts;
 
 use util::*;
 

@@ -78,6 +78,8 @@ pub const FUNCTIONS: &[(&str, &str, &str, &str)] = &[
     ("Trials", "max", "the largest value of a run figure", "let worst = t.max(\"position_error_mm\");"),
     ("Trials", "mean", "the mean of a run figure", "let avg = t.mean(\"steps\");"),
     ("Trials", "label", "only the runs with this label", "let grasps = t.label(\"grasp\");"),
+    ("Trials", "expect_rate", "fails only if the trials show the rate below a target at a confidence (exact one-sided bounds); #{ rate, lower, upper, verdict, ... }", "let v = t.expect_rate(|r| r.converged, 0.9, #{ confidence: 0.95 });"),
+    ("Trials", "expect_quantile", "fails if the trials show a quantile at or above a bound (order statistics); refuses when too few trials can bound it (p95 needs 59)", "let v = t.expect_quantile(\"steps\", 0.5, 500.0);"),
     ("Assertions", "assert", "fails the script (with a message) unless true", "assert(run.converged, run.stop_reason);"),
     ("Assertions", "assert_near", "fails unless numbers (or arrays of numbers) are within a tolerance", "assert_near(run.final_pose.translation, goal.translation, 0.005, \"grasp\");"),
 ];

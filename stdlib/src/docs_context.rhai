@@ -51,4 +51,4 @@ let lower = arm.limits().lower;
 let upper = arm.limits().upper;
 let table = obstacle_box("table", [1.5, 1.5, 0.04], pose([0.0, 0.0, -0.05]));
 let saved = arm.snapshot();
-let t = trials(3, |seed| servo(free_gripper(grip, start), cam, target, #{ label: "grasp" }));
+let t = trials(5, |seed| servo(free_gripper(grip, start), cam, target, #{ label: "grasp" }));

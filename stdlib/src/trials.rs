@@ -38,7 +38,7 @@ use crate::Session;
 use rhai::{Array, Dynamic, Engine, FnPtr, NativeCallContext};
 use vgrasp_engine::random::Streams;
 use vgrasp_engine::sim::ServoRun;
-use vgrasp_engine::stats::quantile;
+use vgrasp_engine::stats::{self, quantile};
 
 /// Most trials one call may run.
 pub const MAX_TRIALS: i64 = 100_000;
@@ -208,6 +208,114 @@ fn run_trials(session: &Session, ctx: &NativeCallContext, n: i64, f: &FnPtr) -> 
     Ok(t)
 }
 
+/// `#{ confidence }` of the statistical assertions (default 0.95).
+fn confidence(m: &rhai::Map, what: &str) -> Fallible<f64> {
+    let mut c = 0.95;
+    for (key, value) in m {
+        match key.as_str() {
+            "confidence" => c = crate::convert::finite(value, &format!("{what}: `confidence`"))?,
+            other => return Err(crate::convert::unknown_key(what, other, &["confidence"])),
+        }
+    }
+    if !(c > 0.5 && c < 1.0) {
+        return Err(error(format!("{what}: confidence {c} must be in (0.5, 1)")));
+    }
+    Ok(c)
+}
+
+fn float_map(pairs: &[(&str, f64)]) -> rhai::Map {
+    pairs.iter().map(|(k, v)| ((*k).into(), Dynamic::from_float(*v))).collect()
+}
+
+/// `t.expect_rate(pred, at_least, #{ confidence })`: fails only when the
+/// trials show the rate below `at_least` at that confidence (the exact
+/// one-sided upper bound is under it); returns the counts, the rate, both
+/// bounds and whether the claim is `"shown"` (the lower bound reaches it)
+/// or `"undecided"`, with the trials that would decide.
+fn expect_rate(ctx: &NativeCallContext, t: &Trials, f: &FnPtr, at_least: f64, m: &rhai::Map) -> Fallible<rhai::Map> {
+    let c = confidence(m, "expect_rate")?;
+    if !(at_least > 0.0 && at_least <= 1.0) {
+        return Err(error(format!("expect_rate: the target rate {at_least} must be in (0, 1]")));
+    }
+    let mut hits = 0u64;
+    for r in t.runs() {
+        if f.call_within_context::<bool>(ctx, (Run(r.clone()),))? {
+            hits += 1;
+        }
+    }
+    let n = t.trials.len() as u64;
+    let b = stats::rate_bounds(hits, n, c).ok_or_else(|| error("expect_rate: no trials"))?;
+    let pct = |x: f64| format!("{:.1} %", 100.0 * x);
+    if b.upper < at_least {
+        return Err(error(format!(
+            "expect_rate: {hits} of {n} trials ({}): the rate is below {} at {} confidence (at most {})",
+            pct(b.rate),
+            pct(at_least),
+            pct(c),
+            pct(b.upper)
+        )));
+    }
+    let mut out = float_map(&[
+        ("rate", b.rate),
+        ("lower", b.lower),
+        ("upper", b.upper),
+        ("confidence", c),
+        ("successes", hits as f64),
+        ("trials", n as f64),
+    ]);
+    let shown = b.lower >= at_least;
+    out.insert("verdict".into(), Dynamic::from(if shown { "shown" } else { "undecided" }.to_string()));
+    if !shown {
+        let need = stats::trials_to_show_rate(at_least.min(1.0 - 1e-12), c).unwrap_or(0);
+        out.insert(
+            "note".into(),
+            Dynamic::from(format!(
+                "{hits} of {n} neither shows nor refutes {} at {}: with no failure, {need} trials would show it",
+                pct(at_least),
+                pct(c)
+            )),
+        );
+    }
+    Ok(out)
+}
+
+/// `t.expect_quantile(figure, q, below, #{ confidence })`: fails when the
+/// trials show the `q` quantile at or above `below` (its order-statistic
+/// lower bound reaches it), and refuses to decide when `n` is too small to
+/// bound the quantile from above at all (p95 at 95 % needs 59 trials).
+fn expect_quantile(t: &Trials, name: &str, q: f64, below: f64, m: &rhai::Map) -> Fallible<rhai::Map> {
+    let c = confidence(m, "expect_quantile")?;
+    if !(q > 0.0 && q < 1.0) {
+        return Err(error(format!("expect_quantile: q {q} must be in (0, 1)")));
+    }
+    let mut v: Vec<f64> = t.values(name)?.into_iter().filter(|x| !x.is_nan()).collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let b = stats::quantile_bounds(&v, q, c).ok_or_else(|| error(format!("expect_quantile: no '{name}' values")))?;
+    let Some(upper) = b.upper else {
+        let need = stats::samples_to_bound_quantile(q, c).unwrap_or(0);
+        return Err(error(format!(
+            "expect_quantile: {n} trials cannot bound the {:.0} % quantile of {name} at {:.0} % confidence; \
+             that needs at least {need}",
+            q * 100.0,
+            c * 100.0
+        )));
+    };
+    if let Some(lower) = b.lower.filter(|l| *l >= below) {
+        return Err(error(format!(
+            "expect_quantile: the {:.0} % quantile of {name} is at least {lower:.4} at {:.0} % confidence \
+             (estimate {:.4}, {n} trials): not below {below}",
+            q * 100.0,
+            c * 100.0,
+            b.estimate
+        )));
+    }
+    let mut out = float_map(&[("estimate", b.estimate), ("upper", upper), ("confidence", c), ("trials", n as f64)]);
+    out.insert("lower".into(), b.lower.map_or(Dynamic::UNIT, Dynamic::from_float));
+    out.insert("verdict".into(), Dynamic::from(if upper < below { "shown" } else { "undecided" }.to_string()));
+    Ok(out)
+}
+
 pub fn register(engine: &mut Engine, session: &Session) {
     let s = session.clone();
     engine
@@ -243,6 +351,27 @@ pub fn register(engine: &mut Engine, session: &Session) {
             }
             Ok(sub)
         })
+        .register_fn(
+            "expect_rate",
+            |ctx: NativeCallContext, t: &mut Trials, f: FnPtr, at_least: f64| -> Fallible<rhai::Map> {
+                expect_rate(&ctx, t, &f, at_least, &rhai::Map::new())
+            },
+        )
+        .register_fn(
+            "expect_rate",
+            |ctx: NativeCallContext, t: &mut Trials, f: FnPtr, at_least: f64, m: rhai::Map| -> Fallible<rhai::Map> {
+                expect_rate(&ctx, t, &f, at_least, &m)
+            },
+        )
+        .register_fn("expect_quantile", |t: &mut Trials, name: &str, q: f64, below: f64| -> Fallible<rhai::Map> {
+            expect_quantile(t, name, q, below, &rhai::Map::new())
+        })
+        .register_fn(
+            "expect_quantile",
+            |t: &mut Trials, name: &str, q: f64, below: f64, m: rhai::Map| -> Fallible<rhai::Map> {
+                expect_quantile(t, name, q, below, &m)
+            },
+        )
         .register_fn("to_string", |t: &mut Trials| t.table())
         .register_fn("to_debug", |t: &mut Trials| t.table());
 }

@@ -35,6 +35,229 @@ pub fn median(xs: &[f64]) -> f64 {
     quantile(xs, 0.5)
 }
 
+/// `ln C(n, k)`, exact enough for every `n` vgrasp counts (sums of logs).
+fn ln_choose(n: u64, k: u64) -> f64 {
+    let k = k.min(n - k);
+    (0..k).map(|i| ((n - i) as f64).ln() - ((i + 1) as f64).ln()).sum()
+}
+
+/// `P(X <= k)` for `X ~ Binomial(n, p)`, summed in log space.
+pub fn binomial_cdf(k: u64, n: u64, p: f64) -> f64 {
+    if k >= n {
+        return 1.0;
+    }
+    if p <= 0.0 {
+        return 1.0;
+    }
+    if p >= 1.0 {
+        return 0.0;
+    }
+    let (lp, lq) = (p.ln(), (-p).ln_1p());
+    let mut ln_c = 0.0; // ln C(n, 0)
+    let mut total = 0.0;
+    for i in 0..=k {
+        if i > 0 {
+            ln_c += ((n - i + 1) as f64).ln() - (i as f64).ln();
+        }
+        total += (ln_c + i as f64 * lp + (n - i) as f64 * lq).exp();
+    }
+    total.min(1.0)
+}
+
+/// The `p` in `[0, 1]` where the decreasing function `f` crosses `target`.
+fn bisect(f: impl Fn(f64) -> f64, target: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) > target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// A success rate with its confidence bounds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RateBounds {
+    /// Successes counted.
+    pub successes: u64,
+    /// Trials counted.
+    pub trials: u64,
+    /// `successes / trials`.
+    pub rate: f64,
+    /// One-sided lower bound: the true rate is at least this, at the
+    /// confidence asked (Clopper-Pearson, exact).
+    pub lower: f64,
+    /// One-sided upper bound: the true rate is at most this.
+    pub upper: f64,
+    /// The confidence of each one-sided bound (`0.95`: 95 %).
+    pub confidence: f64,
+}
+
+/// Exact (Clopper-Pearson) one-sided bounds on a binomial rate from `k`
+/// successes in `n` trials: `lower` solves `P(X >= k | p) = 1 - c` and
+/// `upper` solves `P(X <= k | p) = 1 - c`; with no failure `lower =
+/// (1 - c)^(1/n)` (30 of 30 at 95 %: the failure rate is below 9.5 %).
+/// Each bound holds with probability at least `c`; the pair is the
+/// two-sided interval at `2c - 1`.
+pub fn rate_bounds(k: u64, n: u64, confidence: f64) -> Option<RateBounds> {
+    if n == 0 || k > n || !(confidence > 0.0 && confidence < 1.0) {
+        return None;
+    }
+    let alpha = 1.0 - confidence;
+    let lower = if k == 0 { 0.0 } else { 1.0 - bisect(|q| binomial_cdf(n - k, n, q), alpha) };
+    let upper = if k == n { 1.0 } else { bisect(|p| binomial_cdf(k, n, p), alpha) };
+    Some(RateBounds { successes: k, trials: n, rate: k as f64 / n as f64, lower, upper, confidence })
+}
+
+/// The Wilson score interval for a rate, two-sided at the normal quantile
+/// `z` (1.96 for 95 %): `(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)`.
+pub fn wilson_interval(k: u64, n: u64, z: f64) -> Option<(f64, f64)> {
+    if n == 0 || k > n {
+        return None;
+    }
+    let (nf, p) = (n as f64, k as f64 / n as f64);
+    let centre = p + z * z / (2.0 * nf);
+    let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt();
+    let d = 1.0 + z * z / nf;
+    Some((((centre - half) / d).max(0.0), ((centre + half) / d).min(1.0)))
+}
+
+/// Trials needed before a rate of `target` can be shown at `confidence`
+/// with no failure at all: the least `n` with `target^n <= 1 - c` (59 for
+/// 95 % at 95 %).
+pub fn trials_to_show_rate(target: f64, confidence: f64) -> Option<u64> {
+    if !(target > 0.0 && target < 1.0 && confidence > 0.0 && confidence < 1.0) {
+        return None;
+    }
+    Some(((1.0 - confidence).ln() / target.ln()).ceil().max(1.0) as u64)
+}
+
+/// Distribution-free bounds on the `q` quantile from the sorted sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuantileBounds {
+    /// The type-7 point estimate ([`sorted_quantile`]).
+    pub estimate: f64,
+    /// The quantile is at least this, at the confidence (an order
+    /// statistic `x_(l)`), or `None` when `n` is too small.
+    pub lower: Option<f64>,
+    /// The quantile is at most this (an order statistic `x_(u)`), or
+    /// `None` when `n` is too small ([`samples_to_bound_quantile`]).
+    pub upper: Option<f64>,
+}
+
+/// One-sided order-statistic bounds on the `q` quantile `xi` of a
+/// continuous distribution from `n` sorted samples: with `B ~ Binomial(n,
+/// q)`, `P(x_(u) >= xi) = P(B <= u - 1)` and `P(x_(l) <= xi) = P(B >= l)`
+/// (1-based order statistics). `upper` is the smallest `x_(u)` with
+/// `P(B <= u - 1) >= c`, `lower` the largest `x_(l)` with `P(B >= l) >= c`.
+pub fn quantile_bounds(sorted: &[f64], q: f64, confidence: f64) -> Option<QuantileBounds> {
+    let n = sorted.len() as u64;
+    if n == 0 || !(0.0..=1.0).contains(&q) || !(confidence > 0.0 && confidence < 1.0) {
+        return None;
+    }
+    let upper = (1..=n).find(|&u| binomial_cdf(u - 1, n, q) >= confidence).map(|u| sorted[(u - 1) as usize]);
+    // P(B >= l) = 1 - P(B <= l - 1), decreasing in l.
+    let lower =
+        (1..=n).rev().find(|&l| 1.0 - binomial_cdf(l - 1, n, q) >= confidence).map(|l| sorted[(l - 1) as usize]);
+    Some(QuantileBounds { estimate: sorted_quantile(sorted, q), lower, upper })
+}
+
+/// The fewest samples whose maximum bounds the `q` quantile from above at
+/// `confidence`: the least `n` with `1 - q^n >= c` (59 for p95 at 95 %).
+pub fn samples_to_bound_quantile(q: f64, confidence: f64) -> Option<u64> {
+    trials_to_show_rate(q, confidence)
+}
+
+/// The upper-tail probability of the standard normal, `P(Z >= z)`.
+fn normal_sf(z: f64) -> f64 {
+    0.5 * erfc(z / std::f64::consts::SQRT_2)
+}
+
+/// `erfc` by the continued-fraction-free rational approximation of W. J.
+/// Cody's form as given in Numerical Recipes (`erfcc`, fractional error
+/// below 1.2e-7 everywhere).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.26551223
+        + t * (1.00002368
+            + t * (0.37409196
+                + t * (0.09678418
+                    + t * (-0.18628806
+                        + t * (0.27886807
+                            + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 {
+        r
+    } else {
+        2.0 - r
+    }
+}
+
+/// A one-sided two-sample test: whether `after` tends to be larger than
+/// `before`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShiftTest {
+    /// `P(after > before) + P(after = before) / 2` over all pairs: 0.5 when
+    /// the two do not differ (the common-language effect size).
+    pub effect: f64,
+    /// The one-sided p-value of "after is stochastically larger".
+    pub p_value: f64,
+}
+
+/// The Mann-Whitney U test, one-sided (`after` larger), with the normal
+/// approximation, tie correction and continuity correction: `U` counts
+/// the pairs with `after > before` (ties a half), `E[U] = n m / 2`,
+/// `Var U = n m / 12 ((n + m + 1) - sum(t^3 - t) / ((n + m)(n + m - 1)))`.
+/// NaNs are dropped; `None` with fewer than two samples on a side.
+pub fn mann_whitney_greater(before: &[f64], after: &[f64]) -> Option<ShiftTest> {
+    let b: Vec<f64> = before.iter().copied().filter(|x| !x.is_nan()).collect();
+    let a: Vec<f64> = after.iter().copied().filter(|x| !x.is_nan()).collect();
+    let (n, m) = (a.len() as f64, b.len() as f64);
+    if a.len() < 2 || b.len() < 2 {
+        return None;
+    }
+    // Ranks of the pooled sample (mid-ranks for ties).
+    let mut pooled: Vec<(f64, bool)> = a.iter().map(|&x| (x, true)).chain(b.iter().map(|&x| (x, false))).collect();
+    pooled.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let (mut rank_sum_a, mut ties, mut i) = (0.0, 0.0, 0usize);
+    while i < pooled.len() {
+        let mut j = i;
+        while j + 1 < pooled.len() && pooled[j + 1].0 == pooled[i].0 {
+            j += 1;
+        }
+        let mid = (i + j) as f64 / 2.0 + 1.0;
+        let t = (j - i + 1) as f64;
+        ties += t * t * t - t;
+        rank_sum_a += mid * pooled[i..=j].iter().filter(|p| p.1).count() as f64;
+        i = j + 1;
+    }
+    let u = rank_sum_a - n * (n + 1.0) / 2.0;
+    let total = n + m;
+    let var = n * m / 12.0 * ((total + 1.0) - ties / (total * (total - 1.0)));
+    let p_value = if var <= 0.0 { 1.0 } else { normal_sf((u - n * m / 2.0 - 0.5) / var.sqrt()) };
+    Some(ShiftTest { effect: u / (n * m), p_value: p_value.clamp(0.0, 1.0) })
+}
+
+/// Fisher's exact test, one-sided: the p-value of "the rate fell" from
+/// `k0` of `n0` (before) to `k1` of `n1` (after): the hypergeometric
+/// probability of `k1` or fewer successes after, given the margins.
+pub fn fisher_rate_fell(k0: u64, n0: u64, k1: u64, n1: u64) -> Option<f64> {
+    if k0 > n0 || k1 > n1 || n0 == 0 || n1 == 0 {
+        return None;
+    }
+    let (total, successes) = (n0 + n1, k0 + k1);
+    let ln_denominator = ln_choose(total, n1);
+    let lo = successes.saturating_sub(n0);
+    let p: f64 = (lo..=k1.min(successes))
+        .map(|x| (ln_choose(successes, x) + ln_choose(total - successes, n1 - x) - ln_denominator).exp())
+        .sum();
+    Some(p.min(1.0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -53,5 +276,93 @@ mod tests {
         // NumPy: np.percentile(range(11), 95) = 9.5
         let ten: Vec<f64> = (0..=10).map(f64::from).collect();
         assert!((quantile(&ten, 0.95) - 9.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn binomial_cdf_matches_closed_forms() {
+        // P(X <= 0) = (1 - p)^n; P(X <= n - 1) = 1 - p^n.
+        assert!((binomial_cdf(0, 10, 0.3) - 0.7f64.powi(10)).abs() < 1e-14);
+        assert!((binomial_cdf(9, 10, 0.3) - (1.0 - 0.3f64.powi(10))).abs() < 1e-14);
+        // R: pbinom(3, 10, 0.5) = 0.171875
+        assert!((binomial_cdf(3, 10, 0.5) - 0.171875).abs() < 1e-12);
+        // A large n stays finite: scipy binom.cdf(480, 1000, 0.5) = 0.108724
+        assert!((binomial_cdf(480, 1000, 0.5) - 0.108724).abs() < 1e-5);
+    }
+
+    #[test]
+    fn rate_bounds_match_exact_tables() {
+        // 30 of 30 at 95 %: the failure rate is below 1 - 0.05^(1/30) = 9.50 %.
+        let b = rate_bounds(30, 30, 0.95).unwrap();
+        assert!((1.0 - b.lower - 0.0950).abs() < 1e-4, "{b:?}");
+        assert_eq!(b.upper, 1.0);
+        // scipy beta.ppf(0.05, 7, 14) = 0.17731 and beta.ppf(0.95, 8, 13) =
+        // 0.55803: the one-sided 95 % Clopper-Pearson bounds of 7 of 20.
+        let b = rate_bounds(7, 20, 0.95).unwrap();
+        assert!((b.lower - 0.17731).abs() < 1e-4 && (b.upper - 0.55803).abs() < 1e-4, "{b:?}");
+        // 0 of n: upper = 1 - 0.05^(1/n).
+        let b = rate_bounds(0, 59, 0.95).unwrap();
+        assert!((b.upper - (1.0 - 0.05f64.powf(1.0 / 59.0))).abs() < 1e-9 && b.lower == 0.0);
+        assert!(rate_bounds(3, 2, 0.95).is_none() && rate_bounds(0, 0, 0.95).is_none());
+        // Wilson, 7 of 20 at z = 1.96: (0.1812, 0.5671).
+        let (lo, hi) = wilson_interval(7, 20, 1.96).unwrap();
+        assert!((lo - 0.1812).abs() < 1e-4 && (hi - 0.5671).abs() < 1e-4, "{lo} {hi}");
+        assert_eq!(trials_to_show_rate(0.95, 0.95), Some(59));
+        assert_eq!(trials_to_show_rate(0.99, 0.95), Some(299));
+    }
+
+    #[test]
+    fn quantile_bounds_hold_at_their_confidence() {
+        // p95 from 30 samples cannot be bounded above at 95 %; from 59 the
+        // maximum does it.
+        let thirty: Vec<f64> = (0..30).map(f64::from).collect();
+        assert!(quantile_bounds(&thirty, 0.95, 0.95).unwrap().upper.is_none());
+        let sixty: Vec<f64> = (0..59).map(f64::from).collect();
+        assert_eq!(quantile_bounds(&sixty, 0.95, 0.95).unwrap().upper, Some(58.0));
+        assert_eq!(samples_to_bound_quantile(0.95, 0.95), Some(59));
+        // The median of 100: the upper bound is x_(59) (scipy binom: P(B <= 58) >= 0.95 first at 58).
+        let hundred: Vec<f64> = (1..=100).map(f64::from).collect();
+        let b = quantile_bounds(&hundred, 0.5, 0.95).unwrap();
+        assert_eq!(b.upper, Some(59.0));
+        assert_eq!(b.lower, Some(42.0));
+        // Coverage by simulation: uniform samples, true p90 = 0.9.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let (mut above, mut below, rounds) = (0, 0, 2000);
+        for _ in 0..rounds {
+            let mut v: Vec<f64> = (0..80).map(|_| rng.random::<f64>()).collect();
+            v.sort_by(f64::total_cmp);
+            let b = quantile_bounds(&v, 0.9, 0.95).unwrap();
+            above += usize::from(b.upper.unwrap() >= 0.9);
+            below += usize::from(b.lower.unwrap() <= 0.9);
+        }
+        // Each holds in at least 95 % of rounds (order statistics are
+        // conservative; 2000 rounds leave about 0.5 % of noise).
+        assert!(above as f64 / rounds as f64 > 0.94 && below as f64 / rounds as f64 > 0.94, "{above} {below}");
+    }
+
+    #[test]
+    fn two_sample_tests_match_r_and_keep_their_false_alarm_rate() {
+        // scipy mannwhitneyu([2.1, 3.4, 4.4, 5.0, 6.2], [1.0, 1.5, 2.0, 2.2, 3.0],
+        //   alternative='greater', method='asymptotic'): U = 23, p = 0.018357
+        let t = mann_whitney_greater(&[1.0, 1.5, 2.0, 2.2, 3.0], &[2.1, 3.4, 4.4, 5.0, 6.2]).unwrap();
+        assert!((t.p_value - 0.018357).abs() < 1e-5, "{t:?}");
+        assert!((t.effect - 23.0 / 25.0).abs() < 1e-12);
+        // scipy fisher_exact([[18, 2], [11, 9]], alternative='greater')
+        // (before 18 of 20, after 11 of 20): p = 0.015475
+        let p = fisher_rate_fell(18, 20, 11, 20).unwrap();
+        assert!((p - 0.015475).abs() < 1e-5, "{p}");
+        assert!(fisher_rate_fell(20, 20, 20, 20).unwrap() > 0.99);
+        // Same distribution: flagged at 5 % in about 5 % of comparisons.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let rounds = 1000;
+        let flagged = (0..rounds)
+            .filter(|_| {
+                let a: Vec<f64> = (0..30).map(|_| rng.random::<f64>().powi(2)).collect();
+                let b: Vec<f64> = (0..30).map(|_| rng.random::<f64>().powi(2)).collect();
+                mann_whitney_greater(&a, &b).unwrap().p_value < 0.05
+            })
+            .count();
+        assert!((25..=80).contains(&flagged), "{flagged} of {rounds}");
     }
 }

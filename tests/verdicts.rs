@@ -1,0 +1,85 @@
+//! Issue 20, statistics with confidence: `expect_rate` and
+//! `expect_quantile` decide only what the trials show.
+
+use crate::util::*;
+
+/// A free gripper servoed from a noisy start (the noise makes the grasp
+/// figures random); `n` trials.
+fn trials_script(n: usize, tail: &str) -> String {
+    format!(
+        r#"
+let cam = camera(#{{ fx: 1500.0, fy: 1000.0, noise_px: 0.3 }});
+let h = 0.05;
+let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
+let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
+let target = setpoint(cam, grip, goal);
+let t = trials({n}, |seed| servo(free_gripper(grip, goal.translated([0, 0, 0.3])), cam, target, #{{ until_px: 1.5 }}));
+{tail}
+"#
+    )
+}
+
+#[test]
+fn expect_quantile_refuses_a_p95_claim_on_30_trials_and_decides_on_60() {
+    let dir = scratch("verdicts_quantile");
+    let thirty =
+        script(&dir, "thirty.rhai", &trials_script(30, r#"t.expect_quantile("position_error_mm", 0.95, 50.0);"#));
+    let o = vgrasp(&["run", &thirty]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains(
+            "30 trials cannot bound the 95 % quantile of position_error_mm at 95 % confidence; that needs at least 59"
+        ),
+        "{e}"
+    );
+    // 60 trials: the maximum bounds p95; the error (about 9 mm) is far
+    // below 50 mm, so the claim is shown.
+    let sixty = script(
+        &dir,
+        "sixty.rhai",
+        &trials_script(
+            60,
+            r#"let v = t.expect_quantile("position_error_mm", 0.95, 50.0); assert(v.verdict == "shown", `${v}`);"#,
+        ),
+    );
+    let o = vgrasp(&["run", &sixty]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // And a bound the data refute fails, naming the lower bound.
+    let low = script(&dir, "low.rhai", &trials_script(60, r#"t.expect_quantile("position_error_mm", 0.5, 0.001);"#));
+    let o = vgrasp(&["run", &low]);
+    assert!(!o.status.success() && stderr(&o).contains("is at least"), "{}", stderr(&o));
+}
+
+#[test]
+fn expect_rate_fails_only_on_what_the_trials_show() {
+    let dir = scratch("verdicts_rate");
+    // Every trial converges: 20 of 20 neither refutes 99 % nor shows it.
+    let s = script(
+        &dir,
+        "undecided.rhai",
+        &trials_script(
+            20,
+            r#"let v = t.expect_rate(|r| r.converged, 0.99);
+assert(v.verdict == "undecided" && v.successes == 20.0, `${v}`);
+print(v.note);"#,
+        ),
+    );
+    let o = vgrasp(&["run", &s]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("299 trials would show it"), "{}", stderr(&o));
+    // A predicate no trial meets refutes any target above about 14 %.
+    let s =
+        script(&dir, "refuted.rhai", &trials_script(20, "t.expect_rate(|r| r.steps < 2, 0.5, #{ confidence: 0.99 });"));
+    let o = vgrasp(&["run", &s]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("0 of 20 trials (0.0 %): the rate is below 50.0 % at 99.0 % confidence"),
+        "{}",
+        stderr(&o)
+    );
+    // Bad confidence is refused.
+    let s = script(&dir, "bad.rhai", &trials_script(3, "t.expect_rate(|r| r.converged, 0.9, #{ confidence: 1.5 });"));
+    let o = vgrasp(&["run", &s]);
+    assert!(!o.status.success() && stderr(&o).contains("confidence 1.5 must be in (0.5, 1)"), "{}", stderr(&o));
+}
