@@ -23,6 +23,9 @@ let cam = camera(#{ fx: 900.0, fy: 900.0, cx: 320.0, cy: 240.0, width: 640, heig
 // The markers are tracked (filtered) at runtime: servo on noise-free images.
 let out = task::run(s.arm, s, cam, cam.with_noise(0.0), params.bias_px ?? 0.0);
 print(`placed ${out.placed.name} ${out.off_mm} mm from its place`);
+// The task's own figure (the runs measure the gripper, not the part): in the
+// JSON, `vgrasp sweep`'s statistics and the golden file.
+metric("placement_error_mm", out.off_mm, "mm");
 
 // One runtime camera: depth along its optical axis is the weak direction.
 // Over seeds 0-29 on the Panda, the UR5e and the iiwa every task succeeded

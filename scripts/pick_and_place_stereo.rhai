@@ -17,6 +17,9 @@ let rig = stereo_rig(
 let tracked = stereo_rig(rig.left.with_noise(0.0), rig.right.with_noise(0.0));
 let out = task::run(s.arm, s, rig, tracked, params.bias_px ?? 0.0);
 print(`placed ${out.placed.name} ${out.off_mm} mm from its place`);
+// The task's own figure (the runs measure the gripper, not the part): in the
+// JSON, `vgrasp sweep`'s statistics and the golden file.
+metric("placement_error_mm", out.off_mm, "mm");
 
 // Two runtime cameras: over seeds 0-29 on the Panda, the UR5e and the iiwa
 // every task succeeded and the part ended at most 1.8 mm from its place

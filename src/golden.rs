@@ -8,8 +8,9 @@
 //!
 //! Default tolerances (absolute), stored in the file and editable there:
 //! `steps` 0 (the simulation is deterministic), `final_error_px` 1e-6,
-//! `position_error_mm` 1e-6, `rotation_error_deg` 1e-6; `converged` and the
-//! run labels must match exactly.
+//! `position_error_mm` 1e-6, `rotation_error_deg` 1e-6, the script's
+//! metrics (`metric(...)`) 1e-6; `converged`, the run labels and the metric
+//! names must match exactly.
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -21,12 +22,32 @@ pub struct Tolerances {
     pub final_error_px: f64,
     pub position_error_mm: f64,
     pub rotation_error_deg: f64,
+    /// Every metric's value (absolute).
+    #[serde(default = "metric_tolerance")]
+    pub metric: f64,
+}
+
+fn metric_tolerance() -> f64 {
+    1e-6
 }
 
 impl Default for Tolerances {
     fn default() -> Self {
-        Tolerances { steps: 0.0, final_error_px: 1e-6, position_error_mm: 1e-6, rotation_error_deg: 1e-6 }
+        Tolerances {
+            steps: 0.0,
+            final_error_px: 1e-6,
+            position_error_mm: 1e-6,
+            rotation_error_deg: 1e-6,
+            metric: metric_tolerance(),
+        }
     }
+}
+
+/// A metric's name and value, as recorded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricFigure {
+    pub name: String,
+    pub value: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,6 +68,8 @@ pub struct Golden {
     #[serde(default)]
     pub tolerances: Tolerances,
     pub runs: Vec<RunFigures>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub metrics: Vec<MetricFigure>,
 }
 
 /// JSON writes NaN as `null`; read it back as NaN.
@@ -71,12 +94,16 @@ pub fn figures(runs: &[ServoRun]) -> Vec<RunFigures> {
         .collect()
 }
 
+fn metric_figures(metrics: &[vgrasp_stdlib::Metric]) -> Vec<MetricFigure> {
+    metrics.iter().map(|m| MetricFigure { name: m.name.clone(), value: m.value }).collect()
+}
+
 /// Writes the golden file of `script` (keeping the tolerances of an
 /// existing one).
-pub fn update(script: &Path, seed: u64, runs: &[ServoRun]) -> Result<(), String> {
+pub fn update(script: &Path, seed: u64, runs: &[ServoRun], metrics: &[vgrasp_stdlib::Metric]) -> Result<(), String> {
     let path = path_for(script);
     let tolerances = read(&path).ok().flatten().map(|g| g.tolerances).unwrap_or_default();
-    let golden = Golden { seed, tolerances, runs: figures(runs) };
+    let golden = Golden { seed, tolerances, runs: figures(runs), metrics: metric_figures(metrics) };
     let text = serde_json::to_string_pretty(&golden).map_err(|e| e.to_string())? + "\n";
     vgrasp_stdlib::atomic::write(&path, text.as_bytes()).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
@@ -103,7 +130,7 @@ fn show(x: Option<f64>) -> String {
 }
 
 /// `None` if every figure is within tolerance, else a table of what moved.
-pub fn compare(golden: &Golden, runs: &[ServoRun]) -> Option<String> {
+pub fn compare(golden: &Golden, runs: &[ServoRun], metrics: &[vgrasp_stdlib::Metric]) -> Option<String> {
     let now = figures(runs);
     let t = &golden.tolerances;
     let mut rows = Vec::new();
@@ -130,6 +157,15 @@ pub fn compare(golden: &Golden, runs: &[ServoRun]) -> Option<String> {
         }
         if moved(g.rotation_error_deg, n.rotation_error_deg, t.rotation_error_deg) {
             row("rotation_error_deg", show(g.rotation_error_deg), show(n.rotation_error_deg));
+        }
+    }
+    let now = metric_figures(metrics);
+    if now.len() != golden.metrics.len() {
+        rows.push(format!("  metrics: {} in the golden file, {} now", golden.metrics.len(), now.len()));
+    }
+    for (g, n) in golden.metrics.iter().zip(&now) {
+        if g.name != n.name || moved(Some(g.value), Some(n.value), t.metric) {
+            rows.push(format!("  metric {}: {} -> {} {}", g.name, show(Some(g.value)), n.name, show(Some(n.value))));
         }
     }
     (!rows.is_empty()).then(|| format!("figures moved against the golden file:\n{}", rows.join("\n")))

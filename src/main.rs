@@ -181,6 +181,13 @@ enum Command {
         /// Run only the trials k with k mod n == i - 1.
         #[arg(long, value_name = "i/n", value_parser = testrun::parse_shard)]
         shard: Option<(usize, usize)>,
+        /// Test this sweep against an earlier one (its `--json` report):
+        /// exit 1 only on a significant regression (docs/ci.md).
+        #[arg(long, value_name = "BASE.json")]
+        baseline: Option<PathBuf>,
+        /// The comparison's false-alarm level, over all its tests (Holm).
+        #[arg(long, default_value_t = 0.05)]
+        alpha: f64,
     },
     /// Run every .rhai script under the paths (default: scripts/).
     Test {
@@ -232,8 +239,10 @@ fn main() -> ExitCode {
             let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
             0
         }
-        Command::Sweep { args, flags, trials, jobs, json, plot, shard } => {
-            if args[0].as_os_str() == "merge" {
+        Command::Sweep { args, flags, trials, jobs, json, plot, shard, baseline, alpha } => {
+            if !(alpha > 0.0 && alpha < 0.5) {
+                usage(format!("vgrasp sweep: --alpha {alpha} must be in (0, 0.5)"))
+            } else if args[0].as_os_str() == "merge" {
                 sweep::merge(&args[1..], json, plot.as_deref())
             } else if args.len() > 1 {
                 usage("vgrasp sweep: one script at a time (or `merge` and sweep JSON files)".into())
@@ -248,6 +257,8 @@ fn main() -> ExitCode {
                         json,
                         plot: plot.as_deref(),
                         shard,
+                        baseline: baseline.as_deref(),
+                        alpha,
                     }),
                 }
             }

@@ -8,7 +8,9 @@
 //! * **1** (issue 17): the first versioned report. Every run has the fields
 //!   of its kind and no other: a move has no image figures (no
 //!   `final_error_px`, `jacobian`, `error_norm_px`, ...), and no field
-//!   promised as a number is ever `null`.
+//!   promised as a number is ever `null`. Later additions keep the
+//!   version: `metrics` (issue 20), `[{"name", "value", "unit", "t_s"}]`
+//!   in the order the script recorded them.
 
 use serde::Serialize;
 use vgrasp_engine::servo::JacobianMode;
@@ -18,7 +20,7 @@ use vgrasp_stdlib::Outcome;
 /// Version of the run report's JSON contract (module doc).
 pub const SCHEMA: u32 = 1;
 
-/// `{"schema", "script", "ok", "seed", ["error",] "runs": [...], "events": [...]}`
+/// `{"schema", "script", "ok", "seed", ["error",] "runs": [...], "events": [...], "metrics": [...]}`
 /// (ARCHITECTURE.md).
 #[derive(Serialize)]
 struct Report<'a> {
@@ -30,6 +32,7 @@ struct Report<'a> {
     error: Option<String>,
     runs: Vec<RunReport<'a>>,
     events: &'a [vgrasp_stdlib::Event],
+    metrics: &'a [vgrasp_stdlib::Metric],
 }
 
 /// One servo run or move: the fields every run has, those of its kind
@@ -175,6 +178,7 @@ pub fn json(script: &str, seed: u64, outcome: &Outcome) -> String {
         error: outcome.error.as_ref().map(|e| e.render(script)),
         runs: outcome.runs.iter().map(RunReport::new).collect(),
         events: &outcome.events,
+        metrics: &outcome.metrics,
     };
     serde_json::to_string(&report).expect("reports serialise")
 }

@@ -89,6 +89,35 @@ impl Samples {
     }
 }
 
+/// Every value of one metric (`metric(name, value)` in the script), in
+/// seed order.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct MetricSamples {
+    #[serde(default)]
+    pub unit: String,
+    pub seeds: Vec<u64>,
+    pub values: Vec<f64>,
+}
+
+impl MetricSamples {
+    fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "unit": self.unit,
+            "samples": self.values.len(),
+            "median": quantile(&self.values, 0.5),
+            "p90": quantile(&self.values, 0.9),
+            "p99": quantile(&self.values, 0.99),
+        })
+    }
+
+    fn in_seed_order(&mut self) {
+        let mut order: Vec<usize> = (0..self.seeds.len()).collect();
+        order.sort_by_key(|&i| self.seeds[i]);
+        self.seeds = order.iter().map(|&i| self.seeds[i]).collect();
+        self.values = order.iter().map(|&i| self.values[i]).collect();
+    }
+}
+
 /// Values per run label, in the order the script first ran each label:
 /// a JSON object whose keys keep that order.
 #[derive(Debug, Clone, Default)]
@@ -151,11 +180,18 @@ pub struct SweepReport {
     #[serde(default, skip_deserializing)]
     labels: Labelled<serde_json::Value>,
     pub samples: Labelled<Samples>,
+    /// The scripts' metrics, by name in first-recorded order: their
+    /// summaries, and every sample.
+    #[serde(default, skip_deserializing)]
+    metric_summary: Labelled<serde_json::Value>,
+    #[serde(default)]
+    pub metrics: Labelled<MetricSamples>,
 }
 
 impl SweepReport {
     fn summarise(&mut self) {
         self.labels = Labelled(self.samples.0.iter().map(|(label, s)| (label.clone(), s.summary())).collect());
+        self.metric_summary = Labelled(self.metrics.0.iter().map(|(name, m)| (name.clone(), m.summary())).collect());
     }
 
     fn table(&self) -> String {
@@ -180,6 +216,10 @@ impl SweepReport {
                 three(&v.position_error_mm, 8, 2),
                 quantile(&v.steps, 0.5),
             );
+        }
+        for (name, m) in &self.metrics.0 {
+            s +=
+                &format!("metric {name:<26} {:>7} samples {:>26} {}\n", m.values.len(), three(&m.values, 8, 3), m.unit);
         }
         if !self.failed_seeds.is_empty() {
             let shown: Vec<String> = self.failed_seeds.iter().take(10).map(|s| s.to_string()).collect();
@@ -206,6 +246,10 @@ pub struct SweepOptions<'a> {
     pub json: bool,
     pub plot: Option<&'a Path>,
     pub shard: Option<(usize, usize)>,
+    /// An earlier sweep to test this one against ([`compare`]).
+    pub baseline: Option<&'a Path>,
+    /// The comparison's family-wise false-alarm level.
+    pub alpha: f64,
 }
 
 /// The `vgrasp run` command that reruns one trial of this sweep, without
@@ -231,11 +275,16 @@ pub fn rerun_command(script: &Path, config: &RunConfig) -> String {
     cmd
 }
 
-/// One trial: whether the script passed, and its runs.
-fn sample(source: &str, base: &RunConfig, dir: Option<PathBuf>, seed: u64) -> (bool, Vec<ServoRun>) {
+/// One trial: whether the script passed, its runs and its metrics.
+fn sample(
+    source: &str,
+    base: &RunConfig,
+    dir: Option<PathBuf>,
+    seed: u64,
+) -> (bool, Vec<ServoRun>, Vec<vgrasp_stdlib::Metric>) {
     let config = RunConfig { seed, search_dir: dir, quiet: true, ..base.clone() };
     let outcome = vgrasp_stdlib::run(source, &config);
-    (outcome.error.is_none(), outcome.runs)
+    (outcome.error.is_none(), outcome.runs, outcome.metrics)
 }
 
 pub fn sweep(o: &SweepOptions<'_>) -> u8 {
@@ -266,19 +315,29 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         rerun: rerun_command(o.script, &o.config),
         labels: Labelled::default(),
         samples: Labelled::default(),
+        metric_summary: Labelled::default(),
+        metrics: Labelled::default(),
     };
     // Each trial is reduced to its samples at once (traces dropped), and
     // the samples are folded in seed order, whatever order trials finish in.
     let trial = |&seed: &u64| {
-        let (ok, runs) = sample(&source, &o.config, dir.clone(), seed);
+        let (ok, runs, metrics) = sample(&source, &o.config, dir.clone(), seed);
         let mut mine: Labelled<Samples> = Labelled::default();
         for r in &runs {
             mine.entry(&r.label).push(seed, r);
         }
+        let mut measured: Labelled<MetricSamples> = Labelled::default();
+        for m in &metrics {
+            let e = measured.entry(&m.name);
+            e.unit.clone_from(&m.unit);
+            e.seeds.push(seed);
+            e.values.push(m.value);
+        }
         bar.inc(1);
-        (seed, ok, mine)
+        (seed, ok, mine, measured)
     };
-    let results: Vec<(u64, bool, Labelled<Samples>)> = match crate::pool(o.jobs, seeds.len()) {
+    type Trial = (u64, bool, Labelled<Samples>, Labelled<MetricSamples>);
+    let results: Vec<Trial> = match crate::pool(o.jobs, seeds.len()) {
         Ok(pool) => pool.install(|| seeds.par_iter().map(trial).collect()),
         Err(e) => {
             eprintln!("vgrasp sweep: {e}");
@@ -286,7 +345,7 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         }
     };
     bar.finish_and_clear();
-    for (seed, ok, mine) in results {
+    for (seed, ok, mine, measured) in results {
         if !ok {
             report.failed_scripts += 1;
             report.failed_seeds.push(seed);
@@ -294,8 +353,169 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         for (label, s) in &mine.0 {
             report.samples.entry(label).extend(s);
         }
+        for (name, m) in &measured.0 {
+            let e = report.metrics.entry(name);
+            e.unit.clone_from(&m.unit);
+            e.seeds.extend(&m.seeds);
+            e.values.extend(&m.values);
+        }
     }
-    finish(report, o.json, o.plot)
+    let baseline = match o.baseline.map(read_report).transpose() {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("vgrasp sweep --baseline: {e}");
+            return 2;
+        }
+    };
+    let comparison = baseline.map(|b| compare(&b, &report, o.alpha));
+    let code = finish(report, o.json, o.plot);
+    match comparison {
+        None => code,
+        Some(c) => {
+            eprint!("{}", c.table());
+            if c.regressions() > 0 {
+                1
+            } else {
+                code
+            }
+        }
+    }
+}
+
+fn read_report(path: &Path) -> Result<SweepReport, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let r: SweepReport =
+        serde_json::from_str(&text).map_err(|e| format!("{}: not a sweep report: {e}", path.display()))?;
+    if r.schema != SCHEMA {
+        return Err(format!("{}: sweep schema {}, this vgrasp reads {SCHEMA}", path.display(), r.schema));
+    }
+    Ok(r)
+}
+
+/// One test of a comparison: a figure of a label (or a metric), and
+/// whether it got worse.
+#[derive(Debug, Clone)]
+pub struct Check {
+    /// `LABEL figure`, `LABEL converged`, `script failures` or `metric NAME`.
+    pub what: String,
+    /// Before and after: a median, or a rate.
+    pub before: f64,
+    pub after: f64,
+    /// One-sided p-value of "worse" (larger figure, lower rate).
+    pub p_value: f64,
+    /// Whether Holm's step-down rejects it at the comparison's level.
+    pub regression: bool,
+}
+
+/// Every check of a sweep against its baseline.
+#[derive(Debug, Clone)]
+pub struct Comparison {
+    pub alpha: f64,
+    pub checks: Vec<Check>,
+}
+
+impl Comparison {
+    pub fn regressions(&self) -> usize {
+        self.checks.iter().filter(|c| c.regression).count()
+    }
+
+    fn table(&self) -> String {
+        let mut s = format!(
+            "against the baseline ({} checks, family-wise false alarm {} %, Holm):\n{:<40} {:>12} {:>12} {:>10}\n",
+            self.checks.len(),
+            self.alpha * 100.0,
+            "check",
+            "before",
+            "after",
+            "p (worse)"
+        );
+        for c in &self.checks {
+            s += &format!(
+                "{:<40} {:>12.4} {:>12.4} {:>10.4}{}\n",
+                c.what,
+                c.before,
+                c.after,
+                c.p_value,
+                if c.regression { "  REGRESSION" } else { "" }
+            );
+        }
+        s += &match self.regressions() {
+            0 => "no significant regression\n".to_string(),
+            n => format!("{n} significant regression(s)\n"),
+        };
+        s
+    }
+}
+
+/// Tests, per label and metric present in both, whether `after` is worse
+/// than `before`: each rate (converged, script passed) by Fisher's exact
+/// test (one-sided: fell), each figure and metric by the Mann-Whitney test
+/// (one-sided: larger is worse), all at a family-wise level `alpha` by
+/// Holm's step-down (the chance that a comparison of two sweeps of the same
+/// code flags anything is at most `alpha`).
+pub fn compare(before: &SweepReport, after: &SweepReport, alpha: f64) -> Comparison {
+    use vgrasp_engine::stats::{fisher_rate_fell, mann_whitney_greater};
+    let mut checks = Vec::new();
+    let passed = |r: &SweepReport| (r.trials - r.failed_scripts) as u64;
+    if let Some(p) = fisher_rate_fell(passed(before), before.trials as u64, passed(after), after.trials as u64) {
+        let rate = |r: &SweepReport| passed(r) as f64 / r.trials.max(1) as f64;
+        checks.push(Check {
+            what: "script passed".into(),
+            before: rate(before),
+            after: rate(after),
+            p_value: p,
+            regression: false,
+        });
+    }
+    for (label, a) in &after.samples.0 {
+        let Some((_, b)) = before.samples.0.iter().find(|(l, _)| l == label) else { continue };
+        let count = |s: &Samples| s.converged.iter().filter(|c| **c).count() as u64;
+        if let Some(p) = fisher_rate_fell(count(b), b.seeds.len() as u64, count(a), a.seeds.len() as u64) {
+            checks.push(Check {
+                what: format!("{label} converged"),
+                before: count(b) as f64 / b.seeds.len().max(1) as f64,
+                after: count(a) as f64 / a.seeds.len().max(1) as f64,
+                p_value: p,
+                regression: false,
+            });
+        }
+        for f in FIGURES.iter().chain(&["steps"]) {
+            if let Some(t) = mann_whitney_greater(b.figure(f), a.figure(f)) {
+                checks.push(Check {
+                    what: format!("{label} {f} (median)"),
+                    before: quantile(b.figure(f), 0.5),
+                    after: quantile(a.figure(f), 0.5),
+                    p_value: t.p_value,
+                    regression: false,
+                });
+            }
+        }
+    }
+    for (name, a) in &after.metrics.0 {
+        let Some((_, b)) = before.metrics.0.iter().find(|(n, _)| n == name) else { continue };
+        if let Some(t) = mann_whitney_greater(&b.values, &a.values) {
+            checks.push(Check {
+                what: format!("metric {name} (median)"),
+                before: quantile(&b.values, 0.5),
+                after: quantile(&a.values, 0.5),
+                p_value: t.p_value,
+                regression: false,
+            });
+        }
+    }
+    // Holm: sorted p-values, the k-th (0-based) against alpha / (m - k),
+    // rejecting until the first that passes.
+    let m = checks.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&i, &j| checks[i].p_value.total_cmp(&checks[j].p_value));
+    for (k, &i) in order.iter().enumerate() {
+        if checks[i].p_value <= alpha / (m - k) as f64 {
+            checks[i].regression = true;
+        } else {
+            break;
+        }
+    }
+    Comparison { alpha, checks }
 }
 
 /// Prints the report (JSON or a table) and draws the plot.
@@ -357,6 +577,12 @@ pub fn merge(files: &[PathBuf], json: bool, plot: Option<&Path>) -> u8 {
                 for (label, s) in &report.samples.0 {
                     m.samples.entry(label).extend(s);
                 }
+                for (name, x) in &report.metrics.0 {
+                    let e = m.metrics.entry(name);
+                    e.unit.clone_from(&x.unit);
+                    e.seeds.extend(&x.seeds);
+                    e.values.extend(&x.values);
+                }
             }
         }
     }
@@ -365,6 +591,9 @@ pub fn merge(files: &[PathBuf], json: bool, plot: Option<&Path>) -> u8 {
             m.failed_seeds.sort_unstable();
             for (_, s) in &mut m.samples.0 {
                 *s = in_seed_order(s);
+            }
+            for (_, x) in &mut m.metrics.0 {
+                x.in_seed_order();
             }
             finish(m, json, plot)
         }
@@ -408,6 +637,55 @@ mod tests {
         let names: Vec<&str> = back.0.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(names, ["pregrasp", "grasp", "lift", "approach"]);
         assert_eq!(back.0[1].1.seeds, [1, 1]);
+    }
+
+    fn report(seed: u64, shift: f64, trials: usize) -> SweepReport {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut samples: Labelled<Samples> = Labelled::default();
+        for label in ["approach", "grasp"] {
+            let s = samples.entry(label);
+            for k in 0..trials {
+                s.seeds.push(k as u64);
+                s.converged.push(rng.random::<f64>() < 0.9);
+                s.steps.push((50.0 + 10.0 * rng.random::<f64>()).round());
+                s.final_error_px.push(rng.random::<f64>());
+                s.position_error_mm.push(shift + rng.random::<f64>().powi(2) * 5.0);
+            }
+        }
+        SweepReport {
+            schema: SCHEMA,
+            script: "s.rhai".into(),
+            trials,
+            failed_scripts: 0,
+            failed_seeds: Vec::new(),
+            rerun: String::new(),
+            labels: Labelled::default(),
+            samples,
+            metric_summary: Labelled::default(),
+            metrics: Labelled::default(),
+        }
+    }
+
+    /// Two sweeps of the same distribution flag a regression in at most
+    /// `alpha` of comparisons (Holm over about 10 checks makes it
+    /// conservative); a 1 mm shift of the grasp error over 60 trials is
+    /// flagged nearly always.
+    #[test]
+    fn comparisons_keep_their_false_alarm_level_and_catch_a_shift() {
+        let rounds = 200;
+        let false_alarms = (0..rounds)
+            .filter(|&k| compare(&report(2 * k, 0.0, 60), &report(2 * k + 1, 0.0, 60), 0.05).regressions() > 0)
+            .count();
+        assert!(false_alarms <= 20, "{false_alarms} of {rounds}");
+        let caught = (0..50)
+            .filter(|&k| {
+                compare(&report(1000 + 2 * k, 0.0, 60), &report(1001 + 2 * k, 1.0, 60), 0.05).regressions() > 0
+            })
+            .count();
+        assert!(caught >= 45, "{caught} of 50");
+        // Better is never a regression.
+        assert_eq!(compare(&report(7, 1.0, 60), &report(8, 0.0, 60), 0.05).regressions(), 0);
     }
 
     #[test]

@@ -55,6 +55,9 @@ struct Case {
     /// Each `trials(...)` call's summary table.
     #[serde(skip)]
     trial_sets: Vec<String>,
+    /// The script's metrics (JUnit properties).
+    #[serde(skip)]
+    metrics: Vec<vgrasp_stdlib::Metric>,
 }
 
 /// `i/n` with `1 <= i <= n`.
@@ -116,34 +119,49 @@ fn is_helper(path: &Path, imports: &[String]) -> bool {
 fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
-    let (mut error, runs, output, trial_sets) = match std::fs::read_to_string(path) {
-        Err(e) => (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new()),
+    let (mut error, runs, output, trial_sets, metrics) = match std::fs::read_to_string(path) {
+        Err(e) => (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new(), Vec::new()),
         Ok(source) => {
             let config = RunConfig { search_dir: crate::paths::search_dir(path), quiet: true, ..opts.config.clone() };
-            let outcome = vgrasp_stdlib::run(&source, &config);
-            (outcome.error.map(|e| e.render(&name)), outcome.runs, outcome.output, outcome.trial_sets)
+            let o = vgrasp_stdlib::run(&source, &config);
+            (o.error.map(|e| e.render(&name)), o.runs, o.output, o.trial_sets, o.metrics)
         }
     };
     if error.is_none() {
-        error = golden_check(path, opts, &runs).err();
+        error = golden_check(path, opts, &runs, &metrics).err();
     }
     let seconds = start.elapsed().as_secs_f64();
-    Case { path: path.to_path_buf(), ok: error.is_none(), error, runs: runs.len(), seconds, output, trial_sets }
+    Case {
+        path: path.to_path_buf(),
+        ok: error.is_none(),
+        error,
+        runs: runs.len(),
+        seconds,
+        output,
+        trial_sets,
+        metrics,
+    }
 }
 
 /// Writes or checks the script's golden summary (module doc of
 /// [`crate::golden`]).
-fn golden_check(path: &Path, opts: &TestOptions<'_>, runs: &[vgrasp_engine::sim::ServoRun]) -> Result<(), String> {
+fn golden_check(
+    path: &Path,
+    opts: &TestOptions<'_>,
+    runs: &[vgrasp_engine::sim::ServoRun],
+    metrics: &[vgrasp_stdlib::Metric],
+) -> Result<(), String> {
     let name = path.display().to_string();
     if opts.update_golden {
-        return crate::golden::update(path, opts.config.seed, runs).map_err(|e| format!("{name}: {e}"));
+        return crate::golden::update(path, opts.config.seed, runs, metrics).map_err(|e| format!("{name}: {e}"));
     }
     match crate::golden::read(&crate::golden::path_for(path)).map_err(|e| format!("{name}: {e}"))? {
-        Some(g) if g.seed == opts.config.seed && golden_applies(&opts.config) => match crate::golden::compare(&g, runs)
-        {
-            None => Ok(()),
-            Some(table) => Err(format!("{name}: {table}")),
-        },
+        Some(g) if g.seed == opts.config.seed && golden_applies(&opts.config) => {
+            match crate::golden::compare(&g, runs, metrics) {
+                None => Ok(()),
+                Some(table) => Err(format!("{name}: {table}")),
+            }
+        }
         _ => Ok(()),
     }
 }
@@ -177,6 +195,10 @@ fn junit(cases: &[Case]) -> String {
         case.set_classname(folder.clone()).set_time(std::time::Duration::from_secs_f64(c.seconds));
         if !c.output.is_empty() {
             case.set_system_out(c.output.as_str());
+        }
+        for m in &c.metrics {
+            let unit = if m.unit.is_empty() { String::new() } else { format!(" {}", m.unit) };
+            case.add_property((format!("metric.{}", m.name), format!("{}{unit}", m.value)));
         }
         suite.add_test_case(case);
         for (k, table) in c.trial_sets.iter().enumerate() {

@@ -83,3 +83,75 @@ print(v.note);"#,
     let o = vgrasp(&["run", &s]);
     assert!(!o.status.success() && stderr(&o).contains("confidence 1.5 must be in (0.5, 1)"), "{}", stderr(&o));
 }
+
+/// `metric(...)` lands in the JSON; the pick and place records where the
+/// part ended.
+#[test]
+fn the_pick_and_place_records_its_placement_error_as_a_metric() {
+    let o = vgrasp(&["run", "scripts/pick_and_place.rhai", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let metrics = v["metrics"].as_array().unwrap();
+    assert_eq!(metrics.len(), 1);
+    assert_eq!(metrics[0]["name"], "placement_error_mm");
+    assert_eq!(metrics[0]["unit"], "mm");
+    let mm = metrics[0]["value"].as_f64().unwrap();
+    assert!(mm > 0.0 && mm < 25.0, "{mm}");
+    // Bad metrics are refused with the reason.
+    let dir = scratch("verdicts_metric");
+    for (body, why) in [
+        ("metric(\"a b\", 1.0);", "must be letters"),
+        ("metric(\"x\", 0.0 / 0.0);", "metric 'x'"),
+        ("metric(\"x\", \"three\");", "metric 'x'"),
+    ] {
+        let s = script(&dir, "bad.rhai", body);
+        let o = vgrasp(&["run", &s]);
+        assert!(!o.status.success() && stderr(&o).contains(why), "{body}: {}", stderr(&o));
+    }
+}
+
+/// A servo whose grasp error grows with `params.noise`, recorded as a metric.
+const NOISY: &str = r#"
+let cam = camera(#{ fx: 1500.0, fy: 1000.0, noise_px: params.noise ?? 0.3 });
+let h = 0.05;
+let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
+let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
+let run = servo(free_gripper(grip, goal.translated([0, 0, 0.3])), cam, setpoint(cam, grip, goal), #{ until_px: 1.5, label: "grasp" });
+metric("grasp_mm", run.position_error_mm, "mm");
+"#;
+
+/// `sweep --baseline`: the same script over other seeds is no regression;
+/// three times the pixel noise is, and says where.
+#[test]
+fn sweep_baseline_flags_a_worse_variant_and_not_a_reseeded_one() {
+    let dir = scratch("verdicts_baseline");
+    let s = script(&dir, "noisy.rhai", NOISY);
+    let base = vgrasp(&["sweep", &s, "--trials", "40", "--json"]);
+    assert!(base.status.success(), "{}", stderr(&base));
+    let base_json = dir.join("base.json");
+    std::fs::write(&base_json, stdout(&base)).unwrap();
+    let v = json(&base);
+    assert_eq!(v["metrics"]["grasp_mm"]["values"].as_array().unwrap().len(), 40);
+    assert!(v["metric_summary"]["grasp_mm"]["median"].as_f64().unwrap() > 0.0);
+    let same = vgrasp(&["sweep", &s, "--trials", "40", "--seed", "1000", "--baseline", base_json.to_str().unwrap()]);
+    assert_eq!(same.status.code(), Some(0), "{}", stderr(&same));
+    assert!(stderr(&same).contains("no significant regression"), "{}", stderr(&same));
+    let worse = vgrasp(&[
+        "sweep",
+        &s,
+        "--trials",
+        "40",
+        "--seed",
+        "2000",
+        "--set",
+        "noise=0.9",
+        "--baseline",
+        base_json.to_str().unwrap(),
+    ]);
+    assert_eq!(worse.status.code(), Some(1), "{}", stderr(&worse));
+    let e = stderr(&worse);
+    assert!(e.contains("metric grasp_mm (median)") && e.contains("REGRESSION"), "{e}");
+    // A bad level is refused.
+    let o = vgrasp(&["sweep", &s, "--trials", "2", "--alpha", "0.7"]);
+    assert_eq!(o.status.code(), Some(2));
+}

@@ -40,6 +40,18 @@ pub struct Event {
     pub t_s: f64,
 }
 
+/// A task's own figure (`metric(name, value[, unit])`): where the part
+/// ended, a count, anything the runs do not measure themselves.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Metric {
+    pub name: String,
+    pub value: f64,
+    /// Free text, `""` when not given (`"mm"`, `"deg"`, ...).
+    pub unit: String,
+    /// Simulated seconds since the script started.
+    pub t_s: f64,
+}
+
 /// Script-wide state: the seeded random streams the noisy primitives draw
 /// from (one per purpose, [`vgrasp_engine::random`]), and the servo runs
 /// recorded in call order.
@@ -51,6 +63,8 @@ pub struct SessionState {
     pub runs: Vec<ServoRun>,
     /// Gripper events, in order.
     pub events: Vec<Event>,
+    /// The script's metrics, in order.
+    pub metrics: Vec<Metric>,
     /// Simulated time so far, s.
     pub clock_s: f64,
     /// `vgrasp run --robot PATH [--tip LINK] [--home q,...]`: every
@@ -145,6 +159,7 @@ fn fresh_state(seed: u64) -> SessionState {
         only_trial: None,
         runs: Vec::new(),
         events: Vec::new(),
+        metrics: Vec::new(),
         clock_s: 0.0,
         robot_override: None,
         search_dir: None,
@@ -288,7 +303,37 @@ pub fn engine(session: &Session, limits: Limits) -> Engine {
     robot::register(&mut engine, session);
     servo::register(&mut engine, session);
     trials::register(&mut engine, session);
+    register_metric(&mut engine, session);
     engine
+}
+
+/// Most metrics one script may record (a runaway guard).
+pub const MAX_METRICS: usize = 100_000;
+
+fn record_metric(session: &Session, name: &str, value: &rhai::Dynamic, unit: &str) -> convert::Fallible<()> {
+    let value = convert::finite(value, &format!("metric '{name}'"))?;
+    let ok_name = !name.is_empty() && name.chars().all(|c| c.is_alphanumeric() || "_-.".contains(c));
+    if !ok_name {
+        return Err(convert::error(format!(
+            "metric: name '{name}' must be letters, digits, '_', '-' or '.' (it keys the JSON and the sweep)"
+        )));
+    }
+    let mut s = session.borrow_mut();
+    if s.metrics.len() >= MAX_METRICS {
+        return Err(convert::error(format!("metric: more than {MAX_METRICS} metrics recorded")));
+    }
+    let t_s = s.clock_s;
+    s.metrics.push(Metric { name: name.into(), value, unit: unit.into(), t_s });
+    Ok(())
+}
+
+fn register_metric(engine: &mut Engine, session: &Session) {
+    let s = session.clone();
+    engine.register_fn("metric", move |name: &str, value: rhai::Dynamic| record_metric(&s, name, &value, ""));
+    let s = session.clone();
+    engine.register_fn("metric", move |name: &str, value: rhai::Dynamic, unit: &str| {
+        record_metric(&s, name, &value, unit)
+    });
 }
 
 /// `assert_near(a, b, tol[, msg])`: numbers, or arrays of numbers
@@ -469,6 +514,8 @@ pub struct Outcome {
     pub runs: Vec<ServoRun>,
     /// Gripper events, in order.
     pub events: Vec<Event>,
+    /// `metric(...)` records, in order.
+    pub metrics: Vec<Metric>,
     pub error: Option<ScriptError>,
     /// The script's `print` and `debug` lines, when [`RunConfig::quiet`].
     pub output: String,
@@ -520,10 +567,11 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
     };
     let runs = std::mem::take(&mut session.borrow_mut().runs);
     let events = std::mem::take(&mut session.borrow_mut().events);
+    let metrics = std::mem::take(&mut session.borrow_mut().metrics);
     let output = session.borrow_mut().output.take().unwrap_or_default();
     let trial_sets = std::mem::take(&mut session.borrow_mut().trial_sets);
     CACHED.with(|c| *c.borrow_mut() = Some((engine, session)));
-    Outcome { runs, events, error, output, trial_sets }
+    Outcome { runs, events, metrics, error, output, trial_sets }
 }
 
 #[cfg(test)]

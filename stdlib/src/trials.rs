@@ -165,15 +165,16 @@ fn run_trials(session: &Session, ctx: &NativeCallContext, n: i64, f: &FnPtr) -> 
     }
     // Everything a trial may change, put back after each trial and at the
     // end (on an error too): the streams, the runs, the events, the clock.
-    let (seed, only, saved_streams, recorded, events, clock_s) = {
+    let (seed, only, saved_streams, recorded, events, metrics, clock_s) = {
         let s = session.borrow();
-        (s.seed, s.only_trial, s.streams.clone(), s.runs.len(), s.events.len(), s.clock_s)
+        (s.seed, s.only_trial, s.streams.clone(), s.runs.len(), s.events.len(), s.metrics.len(), s.clock_s)
     };
     let restore = |streams: Streams| {
         let mut s = session.borrow_mut();
         s.streams = streams;
         s.runs.truncate(recorded);
         s.events.truncate(events);
+        s.metrics.truncate(metrics);
         s.clock_s = clock_s;
     };
     let indices: Vec<u64> = match only {
