@@ -72,7 +72,15 @@ impl Samples {
     fn summary(&self) -> serde_json::Value {
         let mut m = serde_json::Map::new();
         m.insert("trials".into(), self.seeds.len().into());
-        m.insert("converged".into(), self.converged.iter().filter(|c| **c).count().into());
+        let k = self.converged.iter().filter(|c| **c).count();
+        m.insert("converged".into(), k.into());
+        // The convergence rate's exact one-sided 95 % bounds.
+        if let Some(b) = vgrasp_engine::stats::rate_bounds(k as u64, self.seeds.len() as u64, 0.95) {
+            m.insert(
+                "converged_rate".into(),
+                serde_json::json!({ "rate": b.rate, "lower_95": b.lower, "upper_95": b.upper }),
+            );
+        }
         for f in FIGURES.iter().chain(&["steps"]) {
             let v = self.figure(f);
             if v.is_empty() {
@@ -174,6 +182,9 @@ pub struct SweepReport {
     pub failed_scripts: usize,
     #[serde(default)]
     pub failed_seeds: Vec<u64>,
+    /// Each failed trial's seed and the first line of its error.
+    #[serde(default)]
+    pub failures: Vec<Failure>,
     /// How to rerun one seed alone: this with `--seed N` appended.
     #[serde(default)]
     pub rerun: String,
@@ -197,8 +208,8 @@ impl SweepReport {
     fn table(&self) -> String {
         let mut s = format!("{}: {} trials, {} failed\n", self.script, self.trials, self.failed_scripts);
         s += &format!(
-            "{:<18} {:>7} {:>10} {:>26} {:>26} {:>12}\n",
-            "label", "trials", "converged", "final px med/p90/p99", "position mm med/p90/p99", "steps med"
+            "{:<18} {:>7} {:>18} {:>26} {:>26} {:>12}\n",
+            "label", "trials", "converged (>=95%)", "final px med/p90/p99", "position mm med/p90/p99", "steps med"
         );
         let three = |v: &[f64], width: usize, digits: usize| {
             if v.is_empty() {
@@ -208,10 +219,13 @@ impl SweepReport {
             format!("{}/{}/{}", q(0.5), q(0.9), q(0.99))
         };
         for (label, v) in &self.samples.0 {
+            let k = v.converged.iter().filter(|c| **c).count();
+            let lower = vgrasp_engine::stats::rate_bounds(k as u64, v.seeds.len() as u64, 0.95)
+                .map_or(String::new(), |b| format!(" ({:.1}%)", 100.0 * b.lower));
             s += &format!(
-                "{label:<18} {:>7} {:>10} {:>26} {:>26} {:>12.0}\n",
+                "{label:<18} {:>7} {:>18} {:>26} {:>26} {:>12.0}\n",
                 v.seeds.len(),
-                v.converged.iter().filter(|c| **c).count(),
+                format!("{k}{lower}"),
                 three(&v.final_error_px, 8, 3),
                 three(&v.position_error_mm, 8, 2),
                 quantile(&v.steps, 0.5),
@@ -220,6 +234,9 @@ impl SweepReport {
         for (name, m) in &self.metrics.0 {
             s +=
                 &format!("metric {name:<26} {:>7} samples {:>26} {}\n", m.values.len(), three(&m.values, 8, 3), m.unit);
+        }
+        for f in self.failures.iter().take(10) {
+            s += &format!("failed seed {}: {}\n  rerun: {} --seed {}\n", f.seed, f.reason, self.rerun, f.seed);
         }
         if !self.failed_seeds.is_empty() {
             let shown: Vec<String> = self.failed_seeds.iter().take(10).map(|s| s.to_string()).collect();
@@ -275,16 +292,26 @@ pub fn rerun_command(script: &Path, config: &RunConfig) -> String {
     cmd
 }
 
+/// A trial whose script failed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Failure {
+    pub seed: u64,
+    /// The first line of the error (`file:line:column: ...`).
+    pub reason: String,
+}
+
 /// One trial: whether the script passed, its runs and its metrics.
 fn sample(
     source: &str,
+    name: &str,
     base: &RunConfig,
     dir: Option<PathBuf>,
     seed: u64,
-) -> (bool, Vec<ServoRun>, Vec<vgrasp_stdlib::Metric>) {
+) -> (Option<String>, Vec<ServoRun>, Vec<vgrasp_stdlib::Metric>) {
     let config = RunConfig { seed, search_dir: dir, quiet: true, ..base.clone() };
     let outcome = vgrasp_stdlib::run(source, &config);
-    (outcome.error.is_none(), outcome.runs, outcome.metrics)
+    let reason = outcome.error.map(|e| e.render(name).lines().next().unwrap_or_default().to_string());
+    (reason, outcome.runs, outcome.metrics)
 }
 
 pub fn sweep(o: &SweepOptions<'_>) -> u8 {
@@ -312,6 +339,7 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         trials: seeds.len(),
         failed_scripts: 0,
         failed_seeds: Vec::new(),
+        failures: Vec::new(),
         rerun: rerun_command(o.script, &o.config),
         labels: Labelled::default(),
         samples: Labelled::default(),
@@ -321,7 +349,7 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     // Each trial is reduced to its samples at once (traces dropped), and
     // the samples are folded in seed order, whatever order trials finish in.
     let trial = |&seed: &u64| {
-        let (ok, runs, metrics) = sample(&source, &o.config, dir.clone(), seed);
+        let (failed, runs, metrics) = sample(&source, &report.script, &o.config, dir.clone(), seed);
         let mut mine: Labelled<Samples> = Labelled::default();
         for r in &runs {
             mine.entry(&r.label).push(seed, r);
@@ -334,9 +362,9 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
             e.values.push(m.value);
         }
         bar.inc(1);
-        (seed, ok, mine, measured)
+        (seed, failed, mine, measured)
     };
-    type Trial = (u64, bool, Labelled<Samples>, Labelled<MetricSamples>);
+    type Trial = (u64, Option<String>, Labelled<Samples>, Labelled<MetricSamples>);
     let results: Vec<Trial> = match crate::pool(o.jobs, seeds.len()) {
         Ok(pool) => pool.install(|| seeds.par_iter().map(trial).collect()),
         Err(e) => {
@@ -345,10 +373,11 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         }
     };
     bar.finish_and_clear();
-    for (seed, ok, mine, measured) in results {
-        if !ok {
+    for (seed, failed, mine, measured) in results {
+        if let Some(reason) = failed {
             report.failed_scripts += 1;
             report.failed_seeds.push(seed);
+            report.failures.push(Failure { seed, reason });
         }
         for (label, s) in &mine.0 {
             report.samples.entry(label).extend(s);
@@ -574,6 +603,7 @@ pub fn merge(files: &[PathBuf], json: bool, plot: Option<&Path>) -> u8 {
                 m.trials += report.trials;
                 m.failed_scripts += report.failed_scripts;
                 m.failed_seeds.extend(&report.failed_seeds);
+                m.failures.extend(report.failures.iter().cloned());
                 for (label, s) in &report.samples.0 {
                     m.samples.entry(label).extend(s);
                 }
@@ -589,6 +619,7 @@ pub fn merge(files: &[PathBuf], json: bool, plot: Option<&Path>) -> u8 {
     match merged {
         Some(mut m) => {
             m.failed_seeds.sort_unstable();
+            m.failures.sort_by_key(|f| f.seed);
             for (_, s) in &mut m.samples.0 {
                 *s = in_seed_order(s);
             }
@@ -659,6 +690,7 @@ mod tests {
             trials,
             failed_scripts: 0,
             failed_seeds: Vec::new(),
+            failures: Vec::new(),
             rerun: String::new(),
             labels: Labelled::default(),
             samples,

@@ -155,3 +155,23 @@ fn sweep_baseline_flags_a_worse_variant_and_not_a_reseeded_one() {
     let o = vgrasp(&["sweep", &s, "--trials", "2", "--alpha", "0.7"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// A sweep lists each failed seed with its reason and the command that
+/// reruns it, and gives the convergence rate its exact bound.
+#[test]
+fn sweep_failures_carry_their_seeds_reasons_and_reruns() {
+    let dir = scratch("verdicts_failures");
+    let s = script(&dir, "odd.rhai", &format!("{NOISY}\nassert(params.fail != true, \"told to fail\");"));
+    let o = vgrasp(&["sweep", &s, "--trials", "4", "--set", "fail=true", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let failures = v["failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 4);
+    assert_eq!(failures[0]["seed"], 0);
+    assert!(failures[0]["reason"].as_str().unwrap().contains("odd.rhai:9:1: assertion failed: told to fail"), "{v}");
+    let rate = &v["labels"]["grasp"]["converged_rate"];
+    assert!(rate["lower_95"].as_f64().unwrap() > 0.47 && rate["upper_95"] == 1.0, "{rate}");
+    let o = vgrasp(&["sweep", &s, "--trials", "2", "--set", "fail=true"]);
+    let t = stdout(&o);
+    assert!(t.contains("failed seed 1: ") && t.contains("--set fail=true --seed 1"), "{t}");
+}
