@@ -12,7 +12,7 @@
 //   vgrasp run scripts/pick_and_place.rhai --json                       Panda
 //   vgrasp run scripts/pick_and_place.rhai --robot robots/ur5e.urdf     UR5e
 //   vgrasp run scripts/pick_and_place.rhai --set bias_px=30             a biased
-//       grasp set-point: the grasp misses, the arm backs off and retries once
+//       grasp set-point: the grasp misses, the phase rewinds to the pre-grasp and looks again
 
 import "lib/pick_and_place" as task;
 

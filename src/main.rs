@@ -304,7 +304,12 @@ fn check(script: &std::path::Path) -> u8 {
     let Ok(source) = read(script) else { return 2 };
     let problems = vgrasp_stdlib::check_all(&source);
     if problems.is_empty() {
-        println!("{}: ok", script.display());
+        let phases = vgrasp_stdlib::phases::declared(&source);
+        if phases.is_empty() {
+            println!("{}: ok", script.display());
+        } else {
+            println!("{}: ok; phases: {}", script.display(), phases.join(", "));
+        }
         return 0;
     }
     for e in &problems {
@@ -339,6 +344,9 @@ fn run(
     } else {
         for r in &outcome.runs {
             println!("{}", report::line(r));
+        }
+        for p in &outcome.phases {
+            println!("{}", report::phase_line(p));
         }
     }
     if let Some(path) = trace {

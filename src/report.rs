@@ -10,7 +10,9 @@
 //!   `final_error_px`, `jacobian`, `error_norm_px`, ...), and no field
 //!   promised as a number is ever `null`. Later additions keep the
 //!   version: `metrics` (issue 20), `[{"name", "value", "unit", "t_s"}]`
-//!   in the order the script recorded them.
+//!   in the order the script recorded them; `phases` (issue 20), `[{"name",
+//!   "status", "reason", "attempts", "start_s", "end_s", "runs", "events",
+//!   "replay"}]` in the order they ran.
 
 use serde::Serialize;
 use vgrasp_engine::servo::JacobianMode;
@@ -33,6 +35,7 @@ struct Report<'a> {
     runs: Vec<RunReport<'a>>,
     events: &'a [vgrasp_stdlib::Event],
     metrics: &'a [vgrasp_stdlib::Metric],
+    phases: &'a [vgrasp_stdlib::phases::PhaseRecord],
 }
 
 /// One servo run or move: the fields every run has, those of its kind
@@ -179,12 +182,28 @@ pub fn json(script: &str, seed: u64, outcome: &Outcome) -> String {
         runs: outcome.runs.iter().map(RunReport::new).collect(),
         events: &outcome.events,
         metrics: &outcome.metrics,
+        phases: &outcome.phases,
     };
     serde_json::to_string(&report).expect("reports serialise")
 }
 
 fn mm(x: Option<f64>) -> String {
     x.map_or("-".into(), |v| format!("{v:.2}"))
+}
+
+/// One line per phase run for people.
+pub fn phase_line(p: &vgrasp_stdlib::phases::PhaseRecord) -> String {
+    let why = p.reason.as_deref().map_or(String::new(), |r| format!(": {r}"));
+    let replay = if p.replay { " (replayed)" } else { "" };
+    format!(
+        "phase {:<12} {:<6} {} attempt(s), {:>6.1}-{:.1} s, {} run(s){replay}{why}",
+        p.name,
+        p.status,
+        p.attempts,
+        p.start_s,
+        p.end_s,
+        p.runs.len()
+    )
 }
 
 /// One line per run for people: a servo leg prints its image error, a move

@@ -58,6 +58,9 @@ struct Case {
     /// The script's metrics (JUnit properties).
     #[serde(skip)]
     metrics: Vec<vgrasp_stdlib::Metric>,
+    /// The script's phase runs (a JUnit testcase each).
+    #[serde(skip)]
+    phases: Vec<vgrasp_stdlib::phases::PhaseRecord>,
 }
 
 /// `i/n` with `1 <= i <= n`.
@@ -119,12 +122,14 @@ fn is_helper(path: &Path, imports: &[String]) -> bool {
 fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
-    let (mut error, runs, output, trial_sets, metrics) = match std::fs::read_to_string(path) {
-        Err(e) => (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new(), Vec::new()),
+    let (mut error, runs, output, trial_sets, metrics, phases) = match std::fs::read_to_string(path) {
+        Err(e) => {
+            (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new(), Vec::new(), Vec::new())
+        }
         Ok(source) => {
             let config = RunConfig { search_dir: crate::paths::search_dir(path), quiet: true, ..opts.config.clone() };
             let o = vgrasp_stdlib::run(&source, &config);
-            (o.error.map(|e| e.render(&name)), o.runs, o.output, o.trial_sets, o.metrics)
+            (o.error.map(|e| e.render(&name)), o.runs, o.output, o.trial_sets, o.metrics, o.phases)
         }
     };
     if error.is_none() {
@@ -140,6 +145,7 @@ fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
         output,
         trial_sets,
         metrics,
+        phases,
     }
 }
 
@@ -201,6 +207,26 @@ fn junit(cases: &[Case]) -> String {
             case.add_property((format!("metric.{}", m.name), format!("{}{unit}", m.value)));
         }
         suite.add_test_case(case);
+        // The phases in the order they ran. A failed phase is a failure
+        // when it ended the script; one a rewind recovered from passes, its
+        // reason in `<system-out>`.
+        for (k, p) in c.phases.iter().enumerate() {
+            let ended_it = c.error.is_some() && k + 1 == c.phases.len();
+            let status = match &p.reason {
+                Some(why) if ended_it => {
+                    let mut s = TestCaseStatus::non_success(NonSuccessKind::Failure);
+                    s.set_message(why.as_str());
+                    s
+                }
+                _ => TestCaseStatus::success(),
+            };
+            let mut case = TestCase::new(format!("{name}: phase {} {}", k + 1, p.name), status);
+            case.set_classname(folder.clone());
+            if let (Some(why), false) = (&p.reason, ended_it) {
+                case.set_system_out(format!("failed after {} attempt(s), then recovered: {why}", p.attempts));
+            }
+            suite.add_test_case(case);
+        }
         for (k, table) in c.trial_sets.iter().enumerate() {
             let mut set = TestCase::new(format!("{name}: trials {}", k + 1), status());
             set.set_classname(folder.clone()).set_system_out(table.as_str());

@@ -175,3 +175,83 @@ fn sweep_failures_carry_their_seeds_reasons_and_reruns() {
     let t = stdout(&o);
     assert!(t.contains("failed seed 1: ") && t.contains("--set fail=true --seed 1"), "{t}");
 }
+
+/// The pick and place's phases come out in order with their statuses; a
+/// biased grasp misses, the phase rewinds to the pre-grasp, and the second
+/// look succeeds. `vgrasp check` lists the phases.
+#[test]
+fn phases_report_in_order_and_a_missed_grasp_rewinds_to_the_pre_grasp() {
+    let o = vgrasp(&["run", "scripts/pick_and_place.rhai", "--json", "--set", "bias_px=40"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let phases: Vec<(String, String, bool)> = v["phases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p["name"].as_str().unwrap().into(), p["status"].as_str().unwrap().into(), p["replay"] == true))
+        .collect();
+    let names: Vec<&str> = phases.iter().map(|p| p.0.as_str()).collect();
+    assert_eq!(names, ["pre-grasp", "grasp", "pre-grasp", "grasp", "lift", "pre-place", "place", "retreat"]);
+    assert_eq!(phases[1].1, "failed");
+    assert!(v["phases"][1]["reason"].as_str().unwrap().starts_with("missed grasp: object"), "{}", v["phases"][1]);
+    assert!(phases[2].2 && phases[3].2 && phases[3].1 == "ok", "{phases:?}");
+    assert!(phases[4..].iter().all(|p| p.1 == "ok" && !p.2));
+    // Each phase names its runs: the failed grasp's run is run 1.
+    assert_eq!(v["phases"][1]["runs"], serde_json::json!([1]));
+    let o = vgrasp(&["check", "scripts/lib/pick_and_place.rhai"]);
+    assert!(stdout(&o).contains("phases: pre-grasp, grasp, lift, pre-place, place, retreat"), "{}", stdout(&o));
+}
+
+/// Retries restore the state the phase started in; budgets and bad
+/// options fail with the phase's name and reason.
+#[test]
+fn phase_retries_budgets_and_misuse() {
+    let dir = scratch("verdicts_phases");
+    let base = r#"
+let cam = camera(#{ fx: 1500.0, fy: 1000.0 });
+let h = 0.05;
+let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
+let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
+let hand = free_gripper(grip, goal.translated([0, 0, 0.3]));
+let target = setpoint(cam, grip, goal);
+"#;
+    // The first attempt is cut short (max_steps 5: not converged), the
+    // retry starts from the same place and converges.
+    let tries = script(
+        &dir,
+        "retry.rhai",
+        &format!(
+            "{base}
+let start = hand.pose;
+let n = 0;
+let run = phase(\"reach\", #{{ retries: 1 }}, || {{
+    assert_near(hand.pose.translation, start.translation, 1e-12, \"each attempt starts where the phase did\");
+    n += 1;
+    servo(hand, cam, target, #{{ max_steps: if n == 1 {{ 5 }} else {{ 2000 }} }})
+}});
+assert(run.converged && n == 2);"
+        ),
+    );
+    let o = vgrasp(&["run", &tries, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    assert_eq!(v["phases"][0]["attempts"], 2);
+    assert_eq!(v["phases"][0]["status"], "ok");
+    for (body, why) in [
+        (
+            "phase(\"reach\", || servo(hand, cam, target, #{ max_steps: 5 }));",
+            "phase 'reach' failed after 1 attempt(s): run 'exact' stopped max_steps",
+        ),
+        ("phase(\"reach\", #{ max_sim_s: 0.5 }, || servo(hand, cam, target));", "over its budget of 0.5 s"),
+        (
+            "phase(\"reach\", #{ on_fail: \"nowhere\" }, || { throw \"no\"; });",
+            "on_fail names 'nowhere', which is not an earlier phase",
+        ),
+        ("phase(\"reach\", #{ retries: -1 }, || 1);", "`retries` -1 must be 0 to 100"),
+        ("phase(\"reach\", #{ retry: 1 }, || 1);", "did you mean `retries`?"),
+    ] {
+        let s = script(&dir, "bad.rhai", &format!("{base}\n{body}"));
+        let o = vgrasp(&["run", &s]);
+        assert!(!o.status.success() && stderr(&o).contains(why), "{body}: {}", stderr(&o));
+    }
+}

@@ -63,29 +63,33 @@ fn run(arm, s, runtime, tracked, bias_px) {
     let pick = s.grasp.setpoints(runtime, s.part, opts);
     let drop = s.place.setpoints(runtime, s.fixture, opts);
 
-    arm = leg(arm, tracked, pick.approach, "pre-grasp");
-    // A grasp set-point may be biased on purpose: the grasp then misses and
-    // the arm backs off to the pre-grasp, looks again and retries once.
-    let target = if bias_px == 0.0 { pick.grasp } else { shift(pick.grasp, bias_px) };
-    arm = leg(arm, tracked, target, "grasp");
-    let caught = arm.close_gripper(s.part);
-    print(`grasp: ${caught.grasped} (${caught.detail})`);
-    if !caught.grasped {
-        arm = leg(arm, tracked, pick.approach, "pre-grasp");
-        let again = s.grasp.setpoints(runtime, s.part, opts);
-        arm = leg(arm, tracked, again.grasp, "grasp");
-        caught = arm.close_gripper(s.part);
-        print(`retry: ${caught.grasped} (${caught.detail})`);
-    }
-    if !caught.grasped {
-        throw "the part was not caught: " + caught.detail;
-    }
+    // The task's phases (`vgrasp check` lists them; the JSON reports each
+    // with its status and attempts). A grasp set-point may be biased on
+    // purpose: the grasp then misses, and the phase rewinds to the
+    // pre-grasp (the state there restored), looks again (a fresh set-point
+    // from new runtime frames) and retries, up to three times.
+    phase("pre-grasp", || leg(arm, tracked, pick.approach, "pre-grasp"));
+    let looks = 0;
+    let caught = phase("grasp", #{ on_fail: "pre-grasp", rewinds: 3 }, || {
+        let target = if looks > 0 {
+            s.grasp.setpoints(runtime, s.part, opts).grasp
+        } else if bias_px == 0.0 {
+            pick.grasp
+        } else {
+            shift(pick.grasp, bias_px)
+        };
+        looks += 1;
+        leg(arm, tracked, target, "grasp");
+        let c = arm.close_gripper(s.part);
+        print(`${if looks > 1 { "retry" } else { "grasp" }}: ${c.grasped} (${c.detail})`);
+        c
+    });
 
-    arm.move_by(pose([0.0, 0.0, 0.10]), #{ label: "lift" });
-    arm = leg(arm, tracked, drop.approach, "pre-place");
-    arm = leg(arm, tracked, drop.grasp, "place");
+    phase("lift", || arm.move_by(pose([0.0, 0.0, 0.10]), #{ label: "lift" }));
+    phase("pre-place", || leg(arm, tracked, drop.approach, "pre-place"));
+    phase("place", || leg(arm, tracked, drop.grasp, "place"));
     let placed = arm.open_gripper();
-    arm.move_by(pose([0.0, 0.0, 0.10]), #{ label: "retreat" });
+    phase("retreat", || arm.move_by(pose([0.0, 0.0, 0.10]), #{ label: "retreat" }));
     // Where the part should be: on the fixture as in the demonstration (the
     // truth, read only to score the task).
     let wanted = s.fixture.pose * s.fixture_T_part;

@@ -80,6 +80,7 @@ pub const FUNCTIONS: &[(&str, &str, &str, &str)] = &[
     ("Trials", "label", "only the runs with this label", "let grasps = t.label(\"grasp\");"),
     ("Trials", "expect_rate", "fails only if the trials show the rate below a target at a confidence (exact one-sided bounds); #{ rate, lower, upper, verdict, ... }", "let v = t.expect_rate(|r| r.converged, 0.9, #{ confidence: 0.95 });"),
     ("Trials", "expect_quantile", "fails if the trials show a quantile at or above a bound (order statistics); refuses when too few trials can bound it (p95 needs 59)", "let v = t.expect_quantile(\"steps\", 0.5, 500.0);"),
+    ("Phases", "phase", "a named step with a status and attempts (options retries, on_fail: an earlier phase to rewind to, rewinds, max_sim_s, timeout_s); fails on a throw, a run that did not converge, a missed grasp", "let run = phase(\"reach\", #{ retries: 1 }, || servo(hand, cam, target));"),
     ("Metrics", "metric", "records a task's own figure (name, value[, unit]): in the JSON, the sweep statistics and the golden file", "metric(\"placement_error_mm\", run.position_error_mm, \"mm\");"),
     ("Assertions", "assert", "fails the script (with a message) unless true", "assert(run.converged, run.stop_reason);"),
     ("Assertions", "assert_near", "fails unless numbers (or arrays of numbers) are within a tolerance", "assert_near(run.final_pose.translation, goal.translation, 0.005, \"grasp\");"),

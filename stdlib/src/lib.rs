@@ -18,6 +18,7 @@ pub mod convert;
 pub mod docs;
 pub mod geometry;
 pub mod grasp;
+pub mod phases;
 pub mod robot;
 pub mod servo;
 pub mod trials;
@@ -65,6 +66,10 @@ pub struct SessionState {
     pub events: Vec<Event>,
     /// The script's metrics, in order.
     pub metrics: Vec<Metric>,
+    /// Every phase run, in order ([`phases`]).
+    pub phases: Vec<phases::PhaseRecord>,
+    /// The phases that ran, for `on_fail` rewinds.
+    pub executed: Vec<phases::Executed>,
     /// Simulated time so far, s.
     pub clock_s: f64,
     /// `vgrasp run --robot PATH [--tip LINK] [--home q,...]`: every
@@ -160,6 +165,8 @@ fn fresh_state(seed: u64) -> SessionState {
         runs: Vec::new(),
         events: Vec::new(),
         metrics: Vec::new(),
+        phases: Vec::new(),
+        executed: Vec::new(),
         clock_s: 0.0,
         robot_override: None,
         search_dir: None,
@@ -304,6 +311,7 @@ pub fn engine(session: &Session, limits: Limits) -> Engine {
     servo::register(&mut engine, session);
     trials::register(&mut engine, session);
     register_metric(&mut engine, session);
+    phases::register(&mut engine, session);
     engine
 }
 
@@ -516,6 +524,8 @@ pub struct Outcome {
     pub events: Vec<Event>,
     /// `metric(...)` records, in order.
     pub metrics: Vec<Metric>,
+    /// Every phase run, in order.
+    pub phases: Vec<phases::PhaseRecord>,
     pub error: Option<ScriptError>,
     /// The script's `print` and `debug` lines, when [`RunConfig::quiet`].
     pub output: String,
@@ -537,6 +547,7 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
         (engine(&session, Limits::default()), session)
     });
     // A fresh session: nothing of an earlier run survives.
+    phases::clear_live();
     *session.borrow_mut() = SessionState {
         robot_override: config.robot.clone(),
         search_dir: config.search_dir.clone(),
@@ -568,10 +579,13 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
     let runs = std::mem::take(&mut session.borrow_mut().runs);
     let events = std::mem::take(&mut session.borrow_mut().events);
     let metrics = std::mem::take(&mut session.borrow_mut().metrics);
+    let phases = std::mem::take(&mut session.borrow_mut().phases);
+    session.borrow_mut().executed.clear();
+    phases::clear_live();
     let output = session.borrow_mut().output.take().unwrap_or_default();
     let trial_sets = std::mem::take(&mut session.borrow_mut().trial_sets);
     CACHED.with(|c| *c.borrow_mut() = Some((engine, session)));
-    Outcome { runs, events, metrics, error, output, trial_sets }
+    Outcome { runs, events, metrics, phases, error, output, trial_sets }
 }
 
 #[cfg(test)]
@@ -588,6 +602,7 @@ mod tests {
             ("robot.rs", include_str!("robot.rs")),
             ("grasp.rs", include_str!("grasp.rs")),
             ("trials.rs", include_str!("trials.rs")),
+            ("phases.rs", include_str!("phases.rs")),
         ];
         let mut count = 0;
         for (file, text) in sources {
@@ -615,7 +630,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(count, 6);
+        assert_eq!(count, 7);
     }
 
     #[test]

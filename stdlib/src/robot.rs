@@ -55,7 +55,9 @@ pub struct ArmSnapshot {
 
 impl ScriptArm {
     pub fn new(state: Arm) -> Self {
-        ScriptArm(Rc::new(RefCell::new(state)))
+        let arm = Rc::new(RefCell::new(state));
+        crate::phases::live_arm(&arm);
+        ScriptArm(arm)
     }
 
     /// The arm's state, to read.

@@ -28,7 +28,9 @@ pub struct ScriptGripper(std::rc::Rc<std::cell::RefCell<FreeHand>>);
 
 impl ScriptGripper {
     pub fn new(markers: MarkerModel, world_T_grip: nalgebra::Isometry3<f64>) -> Self {
-        ScriptGripper(std::rc::Rc::new(std::cell::RefCell::new(FreeHand { markers, world_T_grip })))
+        let hand = std::rc::Rc::new(std::cell::RefCell::new(FreeHand { markers, world_T_grip }));
+        crate::phases::live_hand(&hand);
+        ScriptGripper(hand)
     }
 
     /// The gripper's state, to read.

@@ -165,9 +165,10 @@ fn run_trials(session: &Session, ctx: &NativeCallContext, n: i64, f: &FnPtr) -> 
     }
     // Everything a trial may change, put back after each trial and at the
     // end (on an error too): the streams, the runs, the events, the clock.
-    let (seed, only, saved_streams, recorded, events, metrics, clock_s) = {
+    let (seed, only, saved_streams, recorded, events, metrics, phases, clock_s) = {
         let s = session.borrow();
-        (s.seed, s.only_trial, s.streams.clone(), s.runs.len(), s.events.len(), s.metrics.len(), s.clock_s)
+        let counts = (s.runs.len(), s.events.len(), s.metrics.len(), (s.phases.len(), s.executed.len()));
+        (s.seed, s.only_trial, s.streams.clone(), counts.0, counts.1, counts.2, counts.3, s.clock_s)
     };
     let restore = |streams: Streams| {
         let mut s = session.borrow_mut();
@@ -175,6 +176,8 @@ fn run_trials(session: &Session, ctx: &NativeCallContext, n: i64, f: &FnPtr) -> 
         s.runs.truncate(recorded);
         s.events.truncate(events);
         s.metrics.truncate(metrics);
+        s.phases.truncate(phases.0);
+        s.executed.truncate(phases.1);
         s.clock_s = clock_s;
     };
     let indices: Vec<u64> = match only {
