@@ -118,14 +118,20 @@ struct CellResult {
     converged: usize,
     /// RMS per coordinate of the set-point's pixel error (one runtime camera).
     setpoint_sigma: f64,
-    /// Decoupled Cramer-Rao bound on depth (mm, one sigma) for that noise.
+    /// Cramer-Rao bound on depth (mm, one sigma) for that noise with the
+    /// other five pose parameters known (decoupled).
     crb_depth_mm: f64,
+    /// The same with all six pose parameters unknown.
+    crb6_depth_mm: f64,
 }
 
 /// One trial of the calibration-free pipeline: plan, transfer, servo a
 /// free gripper; the grasp error (mm), whether it converged, the set-point's
-/// squared pixel errors and count, and the CRB's depth information.
-fn precision_trial(cell: &Cell, seed: u64) -> Result<(f64, bool, f64, usize, f64), String> {
+/// squared pixel errors and count, the CRB's depth information with the
+/// other five pose parameters known, and the depth variance factor with
+/// all six unknown (`(F^-1)_zz` at unit pixel noise).
+#[allow(clippy::type_complexity)]
+fn precision_trial(cell: &Cell, seed: u64) -> Result<(f64, bool, f64, usize, f64, f64), String> {
     let mut rng = Rng64::seed_from_u64(seed);
     let s = cell.noise;
     let at = Vector3::new(0.6, 0.0, 0.17);
@@ -159,13 +165,33 @@ fn precision_trial(cell: &Cell, seed: u64) -> Result<(f64, bool, f64, usize, f64
     // at the goal in the first runtime camera.
     let (mut sq, mut count, mut info) = (0.0, 0usize, 0.0);
     let k = cams[0].truth.camera.intrinsics;
+    let cam_T_world = cams[0].truth.camera.world_T_cam.inverse();
+    // Fisher information of the pixels on the gripper pose (translation of
+    // its origin in camera axes, rotation about that origin): per marker
+    // `J = P [I | -[p - c]x]`, `P` the 2x3 pinhole Jacobian at `p`.
+    let c = cam_T_world * Point3::from(goal.translation.vector);
+    let mut fisher = vgrasp_engine::nalgebra::Matrix6::<f64>::zeros();
     for (px, m) in setpoints[0].pixels.iter().zip(markers.points()) {
-        let p = cams[0].truth.camera.world_T_cam.inverse() * (goal * m);
+        let p = cam_T_world * (goal * m);
         let truth = k.project(&p).map_err(|e| e.to_string())?;
         sq += (px - truth).norm_squared();
         count += 2;
         info += (k.fx * p.x).powi(2) / p.z.powi(4) + (k.fy * p.y).powi(2) / p.z.powi(4);
+        let pinhole = vgrasp_engine::nalgebra::Matrix2x3::new(
+            k.fx / p.z,
+            0.0,
+            -k.fx * p.x / (p.z * p.z),
+            0.0,
+            k.fy / p.z,
+            -k.fy * p.y / (p.z * p.z),
+        );
+        let mut motion = vgrasp_engine::nalgebra::Matrix3x6::<f64>::zeros();
+        motion.fixed_view_mut::<3, 3>(0, 0).copy_from(&vgrasp_engine::nalgebra::Matrix3::identity());
+        motion.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-(p - c).cross_matrix()));
+        let j = pinhole * motion;
+        fisher += j.transpose() * j;
     }
+    let depth_variance = fisher.try_inverse().map_or(f64::NAN, |inv| inv[(2, 2)]);
     let start = goal
         .rotated_by_axis(&Vector3::new(0.0, 1.0, 1.0), 25f64.to_radians())
         .translated(Vector3::new(0.12, -0.1, 0.12));
@@ -174,7 +200,7 @@ fn precision_trial(cell: &Cell, seed: u64) -> Result<(f64, bool, f64, usize, f64
     let run = hand
         .servo(&cams, vec![], &setpoints, &settings, RunContext { rng: &mut rng, deadline: None })
         .map_err(|e| e.to_string())?;
-    Ok((run.position_error_mm.unwrap_or(f64::NAN), run.converged, sq, count, info))
+    Ok((run.position_error_mm.unwrap_or(f64::NAN), run.converged, sq, count, info, depth_variance))
 }
 
 trait PoseOps {
@@ -225,6 +251,8 @@ enum ErrorKind {
     Intrinsics,
     CameraToRobot,
     Latency,
+    /// Each camera's own pose error, about its own centre.
+    CameraPose,
 }
 
 impl ErrorKind {
@@ -234,6 +262,7 @@ impl ErrorKind {
             ErrorKind::Intrinsics => "intrinsics",
             ErrorKind::CameraToRobot => "camera-to-robot",
             ErrorKind::Latency => "latency",
+            ErrorKind::CameraPose => "camera pose (each, about the camera)",
         }
     }
 
@@ -248,6 +277,9 @@ impl ErrorKind {
             (ErrorKind::CameraToRobot, 0) => "1 mm, 0.1 deg",
             (ErrorKind::CameraToRobot, 1) => "5 mm, 0.5 deg",
             (ErrorKind::CameraToRobot, _) => "10 mm, 1 deg",
+            (ErrorKind::CameraPose, 0) => "1 mm, 0.1 deg",
+            (ErrorKind::CameraPose, 1) => "5 mm, 0.5 deg",
+            (ErrorKind::CameraPose, _) => "10 mm, 1 deg",
             (ErrorKind::Latency, 0) => "1 cycle",
             (ErrorKind::Latency, 1) => "2 cycles",
             (ErrorKind::Latency, _) => "3 cycles",
@@ -302,6 +334,7 @@ fn robustness_trial(
         }
         (ErrorKind::CameraToRobot, l) => rig_error = ([0.001, 0.005, 0.010][l], [0.1, 0.5, 1.0][l]),
         (ErrorKind::Latency, l) => latency = l + 1,
+        (ErrorKind::CameraPose, l) => rig_error = ([0.001, 0.005, 0.010][l], [0.1, 0.5, 1.0][l]),
     }
     let truth = Arc::new(model.with_kinematic_error(&kin, &mut rng).map_err(|e| e.to_string())?);
     let start = truth.fk(home).map_err(|e| e.to_string())? * mount;
@@ -319,7 +352,8 @@ fn robustness_trial(
     ];
     let told: Vec<Intrinsics> =
         rig.iter().map(|s| perturbed_intrinsics(&s.camera.intrinsics, focal, centre, &mut rng)).collect();
-    // Camera-to-robot error: one rigid error of the whole rig.
+    // Camera-to-robot error: one rigid error of the whole rig, about the
+    // robot base's origin (the world origin).
     let (mm, deg) = rig_error;
     let rig_off = Isometry3::from_parts(
         (direction(&mut rng) * mm).into(),
@@ -328,6 +362,24 @@ fn robustness_trial(
             deg.to_radians(),
         ),
     );
+    // A camera's own pose error: one per camera, applied about its centre
+    // (drawn only for that kind, so every other kind's draws are as before).
+    let about_camera = matches!(kind, ErrorKind::CameraPose);
+    let own: Vec<Isometry3<f64>> = if about_camera {
+        (0..2)
+            .map(|_| {
+                Isometry3::from_parts(
+                    (direction(&mut rng) * mm).into(),
+                    UnitQuaternion::from_axis_angle(
+                        &vgrasp_engine::nalgebra::Unit::new_normalize(direction(&mut rng)),
+                        deg.to_radians(),
+                    ),
+                )
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let seen = world(&world_T_obj, &object);
     let pixels = StereoPoints {
         left: grasp::observe(&rig[0], "left", "object", &seen, 10, &mut rng).map_err(|e| e.to_string())?,
@@ -346,7 +398,11 @@ fn robustness_trial(
     let believed: Vec<Camera> = rig
         .iter()
         .zip(&told)
-        .map(|(s, k)| Camera { intrinsics: *k, world_T_cam: rig_off * s.camera.world_T_cam })
+        .enumerate()
+        .map(|(i, (s, k))| {
+            let world_T_cam = if about_camera { s.camera.world_T_cam * own[i] } else { rig_off * s.camera.world_T_cam };
+            Camera { intrinsics: *k, world_T_cam }
+        })
         .collect();
     let ltm = match baseline::locate_object([&believed[0], &believed[1]], &pixels, &object) {
         Ok(found) => {
@@ -448,7 +504,14 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
     let precision_trials = o.trials.unwrap_or(if o.quick { 100 } else { 1000 });
     let robust_trials = o.trials.unwrap_or(if o.quick { 20 } else { 200 });
     let cells = precision_cells();
-    let kinds = [ErrorKind::Kinematic, ErrorKind::Intrinsics, ErrorKind::CameraToRobot, ErrorKind::Latency];
+    // New kinds go last: each cell's seeds follow its index.
+    let kinds = [
+        ErrorKind::Kinematic,
+        ErrorKind::Intrinsics,
+        ErrorKind::CameraToRobot,
+        ErrorKind::Latency,
+        ErrorKind::CameraPose,
+    ];
     let total = 2 + 1 + cells.len() * precision_trials + kinds.len() * 3 * robust_trials;
     let bar = indicatif::ProgressBar::new(total as u64);
     bar.set_style(
@@ -531,18 +594,26 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         let (sq, n): (f64, usize) = ok.iter().fold((0.0, 0), |(a, b), t| (a + t.2, b + t.3));
         let sigma = (sq / n.max(1) as f64).sqrt();
         let info = median(&ok.iter().map(|t| t.4).collect::<Vec<_>>());
-        results.push(CellResult { errors, converged, setpoint_sigma: sigma, crb_depth_mm: sigma / info.sqrt() * 1e3 });
+        let variance6 = median(&ok.iter().map(|t| t.5).collect::<Vec<_>>());
+        results.push(CellResult {
+            errors,
+            converged,
+            setpoint_sigma: sigma,
+            crb_depth_mm: sigma / info.sqrt() * 1e3,
+            crb6_depth_mm: sigma * variance6.sqrt() * 1e3,
+        });
     }
     let _ = writeln!(
         doc,
-        "## 3. Precision of the calibration-free grasp\n\nThe whole pipeline per seed: a lab rig (two uncalibrated cameras) sees the object (m points in a 20 cm cube) and the gripper's markers at the grasp, averaged over K frames with the given noise; the object moves and turns 25 deg; a runtime camera (or rig) sees it over K frames; the ML set-point; a free gripper servoed onto it from 20 cm and 25 deg away (markers tracked noise-free). Grasp error: distance of the final gripper origin from the true grasp, 1 m from the camera. One factor at a time around the baseline.\n\n| configuration | trials | converged | median mm | p95 mm | p95 <= 0.5 mm | set-point px (rms) | CRB depth p95 mm |\n|---|---|---|---|---|---|---|---|"
+        "## 3. Precision of the calibration-free grasp\n\nThe whole pipeline per seed: a lab rig (two uncalibrated cameras) sees the object (m points in a 20 cm cube) and the gripper's markers at the grasp, averaged over K frames with the given noise; the object moves and turns 25 deg; a runtime camera (or rig) sees it over K frames; the ML set-point; a free gripper servoed onto it from 20 cm and 25 deg away (markers tracked noise-free). Grasp error: distance of the final gripper origin from the true grasp, 1 m from the camera. One factor at a time around the baseline.\n\n| configuration | trials | converged | median mm | p95 mm | p95 <= 0.5 mm | set-point px (rms) | CRB depth p95 mm, depth alone | the same, six parameters |\n|---|---|---|---|---|---|---|---|---|"
     );
     for (cell, r) in cells.iter().zip(&results) {
         let p95 = quantile(&r.errors, 0.95);
         let crb = if cell.stereo { "-".to_string() } else { format!("{:.2}", 1.96 * r.crb_depth_mm) };
+        let crb6 = if cell.stereo { "-".to_string() } else { format!("{:.2}", 1.96 * r.crb6_depth_mm) };
         let _ = writeln!(
             doc,
-            "| {} | {} | {:.0} % | {:.2} | {:.2} | {} | {:.3} | {crb} |",
+            "| {} | {} | {:.0} % | {:.2} | {:.2} | {} | {:.3} | {crb} | {crb6} |",
             cell.label,
             r.errors.len(),
             100.0 * r.converged as f64 / r.errors.len().max(1) as f64,
@@ -554,7 +625,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
     }
     let _ = writeln!(
         doc,
-        "\nThe CRB column bounds one camera's depth error from below: with the set-point's own pixel noise sigma (measured, per coordinate) on the markers at the goal `(x_j, y_j, z_j)`, the Fisher information on depth alone is `sum_j (f_x^2 x_j^2 + f_y^2 y_j^2) / z_j^4 / sigma^2` (coupling with the other five pose parameters only lowers it), so 95 % of depth errors exceed no less than `1.96 / sqrt(I)`. Where that bound is above 0.5 mm, no estimator can place one camera's grasp to 0.5 mm at p95; a second camera sees that depth as a lateral offset.\n\n![grasp error CDF](reproduction_precision.svg)\n"
+        "\nThe CRB column bounds one camera's depth error from below: with the set-point's own pixel noise sigma (measured, per coordinate) on the markers at the goal `(x_j, y_j, z_j)`, the Fisher information on depth alone (the other five pose parameters taken as known) is `sum_j (f_x^2 x_j^2 + f_y^2 y_j^2) / z_j^4 / sigma^2`, and 95 % of depth errors are then no smaller than `1.96 / sqrt(I)` in a Gaussian approximation: that is the first CRB column. The second is the bound with all six pose parameters unknown, `1.96 sigma sqrt((F^-1)_zz)` with `F = sum_j J_j^T J_j`, `J_j = P_j [I | -[p_j - c]x]` (the pinhole Jacobian `P_j` at marker `j`, `c` the gripper origin, translation in camera axes and rotation about that origin): coupling with the other parameters only raises it, so it is the one to read. Where it is above 0.5 mm, no unbiased estimator places one camera's grasp to 0.5 mm at p95; a second camera sees that depth as a lateral offset.\n\n![grasp error CDF](reproduction_precision.svg)\n"
     );
     let mut samples = BTreeMap::new();
     for (cell, r) in cells.iter().zip(&results) {
@@ -571,7 +642,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
     let home = [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0];
     let _ = writeln!(
         doc,
-        "## 4. Closing the loop against calibrated look-then-move\n\nA UR5e at home grasps an object (20 points in a 16 cm cube) 10-15 cm away, seen by a stereo rig 1.1 m off (0.5 px, 10 frames). **Closed loop** (the paper): an uncalibrated lab rig plans the grasp, the ML set-point is transferred into the rig, the arm servos on both cameras with the nominal intrinsics; nothing else is calibrated. **Look-then-move**: the rig, calibrated, triangulates the object, the grasp goes into the base frame through the nominal camera-to-robot transform, and the arm moves there open-loop on its nominal kinematics. A trial succeeds when the run ends (converged) within 5 mm of the true grasp.\n\n| error | level | closed loop: success | median mm | look-then-move: success | median mm |\n|---|---|---|---|---|---|"
+        "## 4. Closing the loop against calibrated look-then-move\n\nA UR5e at home grasps an object (20 points in a 16 cm cube) 10-15 cm away, seen by a stereo rig 1.1 m off (0.5 px, 10 frames). **Closed loop** (the paper): an uncalibrated lab rig plans the grasp, the ML set-point is transferred into the rig, the arm servos on both cameras with the nominal intrinsics; nothing else is calibrated. **Look-then-move**: the rig, calibrated, triangulates the object, the grasp goes into the base frame through the nominal camera-to-robot transform, and the arm moves there open-loop on its nominal kinematics. A trial succeeds when the run ends (converged) within 5 mm of the true grasp. The camera-to-robot rows err the whole rig by one rigid transform about the robot base's origin (the rig moved as a block); the camera-pose rows give each camera its own error about its own centre, the usual meaning of a camera's extrinsic error, and the harsher one for triangulation (a degree about a camera 1.1 m away moves the rays by about 19 mm there).\n\n| error | level | closed loop: success | median mm | look-then-move: success | median mm |\n|---|---|---|---|---|---|"
     );
     let mut ltm_samples = Vec::new();
     let mut closed_samples = Vec::new();
@@ -586,7 +657,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
             let n = ok.len().max(1) as f64;
             let rate = |m: usize| 100.0 * ok.iter().filter(|t| t[m].1).count() as f64 / n;
             let med = |m: usize| median(&ok.iter().map(|t| t[m].0).collect::<Vec<_>>());
-            if level == 2 {
+            if level == 2 && !matches!(kind, ErrorKind::CameraPose) {
                 closed_samples.extend(ok.iter().map(|t| t[0].0));
                 ltm_samples.extend(ok.iter().map(|t| t[1].0));
             }
