@@ -37,8 +37,36 @@ pub fn median(xs: &[f64]) -> f64 {
 
 /// `ln C(n, k)`, exact enough for every `n` vgrasp counts (sums of logs).
 fn ln_choose(n: u64, k: u64) -> f64 {
+    if k > n {
+        return f64::NEG_INFINITY;
+    }
     let k = k.min(n - k);
     (0..k).map(|i| ((n - i) as f64).ln() - ((i + 1) as f64).ln()).sum()
+}
+
+/// `P(X <= i)` for `i = 0..=upto` and `X ~ Binomial(n, p)`: the terms
+/// `C(n, i) p^i (1 - p)^(n - i)` summed in log space, in one pass.
+fn binomial_cdf_table(upto: u64, n: u64, p: f64) -> Vec<f64> {
+    let upto = upto.min(n);
+    if p <= 0.0 || p >= 1.0 {
+        // All the mass at 0 (p = 0) or at n (p = 1).
+        return (0..=upto).map(|i| if p <= 0.0 || i == n { 1.0 } else { 0.0 }).collect();
+    }
+    let (lp, lq) = (p.ln(), (-p).ln_1p());
+    let (mut ln_c, mut total) = (0.0, 0.0); // ln C(n, 0)
+    (0..=upto)
+        .map(|i| {
+            if i > 0 {
+                ln_c += ((n - i + 1) as f64).ln() - (i as f64).ln();
+            }
+            total += (ln_c + i as f64 * lp + (n - i) as f64 * lq).exp();
+            if i == n {
+                1.0
+            } else {
+                total.min(1.0)
+            }
+        })
+        .collect()
 }
 
 /// `P(X <= k)` for `X ~ Binomial(n, p)`, summed in log space.
@@ -46,22 +74,7 @@ pub fn binomial_cdf(k: u64, n: u64, p: f64) -> f64 {
     if k >= n {
         return 1.0;
     }
-    if p <= 0.0 {
-        return 1.0;
-    }
-    if p >= 1.0 {
-        return 0.0;
-    }
-    let (lp, lq) = (p.ln(), (-p).ln_1p());
-    let mut ln_c = 0.0; // ln C(n, 0)
-    let mut total = 0.0;
-    for i in 0..=k {
-        if i > 0 {
-            ln_c += ((n - i + 1) as f64).ln() - (i as f64).ln();
-        }
-        total += (ln_c + i as f64 * lp + (n - i) as f64 * lq).exp();
-    }
-    total.min(1.0)
+    binomial_cdf_table(k, n, p)[k as usize]
 }
 
 /// The `p` in `[0, 1]` where the decreasing function `f` crosses `target`.
@@ -158,10 +171,11 @@ pub fn quantile_bounds(sorted: &[f64], q: f64, confidence: f64) -> Option<Quanti
     if n == 0 || !(0.0..=1.0).contains(&q) || !(confidence > 0.0 && confidence < 1.0) {
         return None;
     }
-    let upper = (1..=n).find(|&u| binomial_cdf(u - 1, n, q) >= confidence).map(|u| sorted[(u - 1) as usize]);
+    // cdf[i] = P(B <= i), in one pass rather than one sum per candidate.
+    let cdf = binomial_cdf_table(n, n, q);
+    let upper = (1..=n).find(|&u| cdf[(u - 1) as usize] >= confidence).map(|u| sorted[(u - 1) as usize]);
     // P(B >= l) = 1 - P(B <= l - 1), decreasing in l.
-    let lower =
-        (1..=n).rev().find(|&l| 1.0 - binomial_cdf(l - 1, n, q) >= confidence).map(|l| sorted[(l - 1) as usize]);
+    let lower = (1..=n).rev().find(|&l| 1.0 - cdf[(l - 1) as usize] >= confidence).map(|l| sorted[(l - 1) as usize]);
     Some(QuantileBounds { estimate: sorted_quantile(sorted, q), lower, upper })
 }
 
