@@ -68,9 +68,13 @@ print(t);
 print(`  grasp error over 50 trials: median ${t.median("position_error_mm")} mm, p90 ${t.quantile("position_error_mm", 0.9)} mm, max ${t.max("position_error_mm")} mm`);
 // Over CLI seeds 0-25 (each also draws other object points): every trial
 // converged in each set of 50, the median grasp error was 1.6-4.6 mm and
-// the 90th percentile 5.4-10.4 mm (over seeds 0-199 one set, seed 120, has
-// its p90 at 16.3 mm: a one-seed bound cannot hold for every seed, which
-// issue 20's statistical verdicts address). Asserted with margin:
-assert(t.rate(|r| r.converged) >= 0.9, "fewer than 90% of the trials converged");
-assert(t.median("position_error_mm") < 8.0, "median grasp error " + t.median("position_error_mm") + " mm");
-assert(t.quantile("position_error_mm", 0.9) < 16.0, "90th percentile " + t.quantile("position_error_mm", 0.9) + " mm");
+// the 90th percentile 5.4-10.4 mm; over seeds 0-199 one set (seed 120) has
+// its p90 at 16.3 mm, so no bound on one set's p90 holds for every seed.
+// What the 50 trials can show at 95 % confidence is asserted instead: each
+// check fails only when the trials show the claim false (the rate's exact
+// upper bound below 90 %, the quantile's order-statistic lower bound at or
+// above its threshold), which a healthy pipeline does at well under 5 % of
+// seeds, and a broken one at once.
+t.expect_rate(|r| r.converged, 0.9);
+t.expect_quantile("position_error_mm", 0.5, 8.0);
+t.expect_quantile("position_error_mm", 0.9, 16.0);
