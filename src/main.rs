@@ -188,6 +188,10 @@ enum Command {
         /// The comparison's false-alarm level, over all its tests (Holm).
         #[arg(long, default_value_t = 0.05)]
         alpha: f64,
+        /// With --baseline: up to this many batches of --trials, each a look
+        /// at alpha / batches, stopping at the first that decides.
+        #[arg(long, default_value_t = 1)]
+        batches: usize,
     },
     /// Run every .rhai script under the paths (default: scripts/).
     Test {
@@ -239,7 +243,7 @@ fn main() -> ExitCode {
             let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
             0
         }
-        Command::Sweep { args, flags, trials, jobs, json, plot, shard, baseline, alpha } => {
+        Command::Sweep { args, flags, trials, jobs, json, plot, shard, baseline, alpha, batches } => {
             if !(alpha > 0.0 && alpha < 0.5) {
                 usage(format!("vgrasp sweep: --alpha {alpha} must be in (0, 0.5)"))
             } else if args[0].as_os_str() == "merge" {
@@ -259,6 +263,7 @@ fn main() -> ExitCode {
                         shard,
                         baseline: baseline.as_deref(),
                         alpha,
+                        batches,
                     }),
                 }
             }

@@ -267,6 +267,9 @@ pub struct SweepOptions<'a> {
     pub baseline: Option<&'a Path>,
     /// The comparison's family-wise false-alarm level.
     pub alpha: f64,
+    /// Up to this many batches of `trials` against the baseline, stopping
+    /// at the first that decides.
+    pub batches: usize,
 }
 
 /// The `vgrasp run` command that reruns one trial of this sweep, without
@@ -326,7 +329,20 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         eprintln!("vgrasp sweep: --trials must be between 1 and 10000000");
         return 2;
     }
-    let seeds: Vec<u64> = (0..o.trials as u64)
+    if o.batches == 0 || o.batches > 1000 || (o.batches > 1 && o.baseline.is_none()) {
+        eprintln!("vgrasp sweep: --batches must be 1 to 1000, and above 1 only with --baseline");
+        return 2;
+    }
+    // Read the baseline first: a bad file stops the sweep before it runs.
+    let baseline = match o.baseline.map(read_report).transpose() {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("vgrasp sweep --baseline: {e}");
+            return 2;
+        }
+    };
+    let total = o.trials as u64 * o.batches as u64;
+    let seeds: Vec<u64> = (0..total)
         .filter(|k| o.shard.is_none_or(|(i, n)| k % n as u64 == (i - 1) as u64))
         .map(|k| o.config.seed.wrapping_add(k))
         .collect();
@@ -336,7 +352,7 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     let mut report = SweepReport {
         schema: SCHEMA,
         script: o.script.display().to_string(),
-        trials: seeds.len(),
+        trials: 0,
         failed_scripts: 0,
         failed_seeds: Vec::new(),
         failures: Vec::new(),
@@ -346,10 +362,18 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         metric_summary: Labelled::default(),
         metrics: Labelled::default(),
     };
+    let pool = match crate::pool(o.jobs, seeds.len()) {
+        Ok(pool) => pool,
+        Err(e) => {
+            eprintln!("vgrasp sweep: {e}");
+            return 2;
+        }
+    };
     // Each trial is reduced to its samples at once (traces dropped), and
     // the samples are folded in seed order, whatever order trials finish in.
+    let script = report.script.clone();
     let trial = |&seed: &u64| {
-        let (failed, runs, metrics) = sample(&source, &report.script, &o.config, dir.clone(), seed);
+        let (failed, runs, metrics) = sample(&source, &script, &o.config, dir.clone(), seed);
         let mut mine: Labelled<Samples> = Labelled::default();
         for r in &runs {
             mine.entry(&r.label).push(seed, r);
@@ -364,39 +388,61 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
         bar.inc(1);
         (seed, failed, mine, measured)
     };
-    type Trial = (u64, Option<String>, Labelled<Samples>, Labelled<MetricSamples>);
-    let results: Vec<Trial> = match crate::pool(o.jobs, seeds.len()) {
-        Ok(pool) => pool.install(|| seeds.par_iter().map(trial).collect()),
-        Err(e) => {
-            eprintln!("vgrasp sweep: {e}");
-            return 2;
+    // Batches: with several, each look at the baseline is held at
+    // alpha / batches (Bonferroni over looks, so the whole sequence keeps
+    // the family-wise level), and the sweep stops at the first look that
+    // finds a regression, or where no check points to worse at all (every
+    // one-sided p-value above 0.5), which only lowers false alarms.
+    let per_batch = seeds.len().div_ceil(o.batches);
+    let level = o.alpha / o.batches as f64;
+    let mut comparison = None;
+    for (b, batch) in seeds.chunks(per_batch.max(1)).enumerate() {
+        type Trial = (u64, Option<String>, Labelled<Samples>, Labelled<MetricSamples>);
+        let results: Vec<Trial> = pool.install(|| batch.par_iter().map(trial).collect());
+        report.trials += batch.len();
+        for (seed, failed, mine, measured) in results {
+            if let Some(reason) = failed {
+                report.failed_scripts += 1;
+                report.failed_seeds.push(seed);
+                report.failures.push(Failure { seed, reason });
+            }
+            for (label, s) in &mine.0 {
+                report.samples.entry(label).extend(s);
+            }
+            for (name, m) in &measured.0 {
+                let e = report.metrics.entry(name);
+                e.unit.clone_from(&m.unit);
+                e.seeds.extend(&m.seeds);
+                e.values.extend(&m.values);
+            }
         }
-    };
-    bar.finish_and_clear();
-    for (seed, failed, mine, measured) in results {
-        if let Some(reason) = failed {
-            report.failed_scripts += 1;
-            report.failed_seeds.push(seed);
-            report.failures.push(Failure { seed, reason });
-        }
-        for (label, s) in &mine.0 {
-            report.samples.entry(label).extend(s);
-        }
-        for (name, m) in &measured.0 {
-            let e = report.metrics.entry(name);
-            e.unit.clone_from(&m.unit);
-            e.seeds.extend(&m.seeds);
-            e.values.extend(&m.values);
+        if let Some(base) = &baseline {
+            let c = compare(base, &report, level);
+            let futile = c.checks.iter().all(|k| k.p_value > 0.5);
+            let last = (b + 1) * per_batch >= seeds.len();
+            let decided = c.regressions() > 0 || futile;
+            if o.batches > 1 && (decided || last) {
+                eprintln!(
+                    "vgrasp sweep: stopped after batch {} of {} ({} trials): {}",
+                    b + 1,
+                    o.batches,
+                    report.trials,
+                    if c.regressions() > 0 {
+                        "a regression"
+                    } else if futile {
+                        "nothing points to worse"
+                    } else {
+                        "the last batch"
+                    }
+                );
+            }
+            comparison = Some(c);
+            if decided {
+                break;
+            }
         }
     }
-    let baseline = match o.baseline.map(read_report).transpose() {
-        Ok(b) => b,
-        Err(e) => {
-            eprintln!("vgrasp sweep --baseline: {e}");
-            return 2;
-        }
-    };
-    let comparison = baseline.map(|b| compare(&b, &report, o.alpha));
+    bar.finish_and_clear();
     let code = finish(report, o.json, o.plot);
     match comparison {
         None => code,

@@ -151,9 +151,25 @@ fn sweep_baseline_flags_a_worse_variant_and_not_a_reseeded_one() {
     assert_eq!(worse.status.code(), Some(1), "{}", stderr(&worse));
     let e = stderr(&worse);
     assert!(e.contains("metric grasp_mm (median)") && e.contains("REGRESSION"), "{e}");
-    // A bad level is refused.
+    // In batches of 15 (each look at alpha / 4), the worse variant is
+    // decided at the first look, and the reseeded one runs all four.
+    let base = base_json.to_str().unwrap();
+    let batched = |seed: &str, extra: &[&str]| {
+        let mut args = vec!["sweep", &s, "--trials", "15", "--batches", "4", "--seed", seed, "--baseline", base];
+        args.extend_from_slice(extra);
+        vgrasp(&args)
+    };
+    let worse = batched("3000", &["--set", "noise=0.9"]);
+    assert_eq!(worse.status.code(), Some(1), "{}", stderr(&worse));
+    assert!(stderr(&worse).contains("stopped after batch 1 of 4 (15 trials): a regression"), "{}", stderr(&worse));
+    let same = batched("4000", &[]);
+    assert_eq!(same.status.code(), Some(0), "{}", stderr(&same));
+    // A bad level, and batches without a baseline, are refused.
     let o = vgrasp(&["sweep", &s, "--trials", "2", "--alpha", "0.7"]);
     assert_eq!(o.status.code(), Some(2));
+    let o = vgrasp(&["sweep", &s, "--trials", "2", "--batches", "3"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("above 1 only with --baseline"), "{}", stderr(&o));
 }
 
 /// A sweep lists each failed seed with its reason and the command that
