@@ -6,6 +6,12 @@
 //! A golden file holds the seed it was written with; runs under another
 //! `--seed` are not compared (noise moves the figures by design).
 //!
+//! With `--update-golden --golden-trials N` it also keeps a distribution:
+//! every sample of N runs of the script (seeds `seed..seed + N`), and a
+//! later `vgrasp test` runs them again and fails only on a significant
+//! regression ([`crate::sweep::compare`], Holm at the file's `alpha`). A
+//! later `--update-golden` keeps the file's N.
+//!
 //! Default tolerances (absolute), stored in the file and editable there:
 //! `steps` 0 (the simulation is deterministic), `final_error_px` 1e-6,
 //! `position_error_mm` 1e-6, `rotation_error_deg` 1e-6, the script's
@@ -62,7 +68,23 @@ pub struct RunFigures {
     pub rotation_error_deg: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// A distribution kept in a golden file: the samples of `trials` runs of
+/// the script over seeds `seed..seed + trials`, compared by
+/// [`crate::sweep::compare`] at family-wise level `alpha` instead of one
+/// seed at 1e-6 (robust to another platform's floating point).
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Distribution {
+    pub trials: usize,
+    #[serde(default = "default_alpha")]
+    pub alpha: f64,
+    pub sweep: crate::sweep::SweepReport,
+}
+
+fn default_alpha() -> f64 {
+    0.05
+}
+
+#[derive(Debug, Serialize, Deserialize)]
 pub struct Golden {
     pub seed: u64,
     #[serde(default)]
@@ -70,6 +92,8 @@ pub struct Golden {
     pub runs: Vec<RunFigures>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub metrics: Vec<MetricFigure>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distribution: Option<Distribution>,
 }
 
 /// JSON writes NaN as `null`; read it back as NaN.
@@ -100,10 +124,16 @@ fn metric_figures(metrics: &[vgrasp_stdlib::Metric]) -> Vec<MetricFigure> {
 
 /// Writes the golden file of `script` (keeping the tolerances of an
 /// existing one).
-pub fn update(script: &Path, seed: u64, runs: &[ServoRun], metrics: &[vgrasp_stdlib::Metric]) -> Result<(), String> {
+pub fn update(
+    script: &Path,
+    seed: u64,
+    runs: &[ServoRun],
+    metrics: &[vgrasp_stdlib::Metric],
+    distribution: Option<Distribution>,
+) -> Result<(), String> {
     let path = path_for(script);
     let tolerances = read(&path).ok().flatten().map(|g| g.tolerances).unwrap_or_default();
-    let golden = Golden { seed, tolerances, runs: figures(runs), metrics: metric_figures(metrics) };
+    let golden = Golden { seed, tolerances, runs: figures(runs), metrics: metric_figures(metrics), distribution };
     let text = serde_json::to_string_pretty(&golden).map_err(|e| e.to_string())? + "\n";
     vgrasp_stdlib::atomic::write(&path, text.as_bytes()).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

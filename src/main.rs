@@ -215,6 +215,10 @@ enum Command {
         /// later runs are compared against).
         #[arg(long)]
         update_golden: bool,
+        /// With --update-golden: also keep the distribution of N runs
+        /// (seeds S..S+N-1), compared by rank tests later.
+        #[arg(long, value_name = "N", default_value_t = 0, requires = "update_golden")]
+        golden_trials: usize,
     },
 }
 
@@ -269,7 +273,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Study { which } => study::run(which),
-        Command::Test { paths, flags, junit, jobs, json, shard, update_golden } => {
+        Command::Test { paths, flags, junit, jobs, json, shard, update_golden, golden_trials } => {
             match flags.config("test", Some(testrun::DEFAULT_TIMEOUT_S)) {
                 Err(e) => usage(e),
                 Ok(config) => testrun::test(&testrun::TestOptions {
@@ -280,6 +284,7 @@ fn main() -> ExitCode {
                     jobs,
                     shard,
                     update_golden,
+                    golden_trials,
                 }),
             }
         }

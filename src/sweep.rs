@@ -303,6 +303,74 @@ pub struct Failure {
     pub reason: String,
 }
 
+/// One trial reduced to its samples (traces dropped): its seed, why it
+/// failed, its runs' samples per label and its metrics.
+type Trial = (u64, Option<String>, Labelled<Samples>, Labelled<MetricSamples>);
+
+fn trial(source: &str, script: &str, config: &RunConfig, dir: Option<PathBuf>, seed: u64) -> Trial {
+    let (failed, runs, metrics) = sample(source, script, config, dir, seed);
+    let mut mine: Labelled<Samples> = Labelled::default();
+    for r in &runs {
+        mine.entry(&r.label).push(seed, r);
+    }
+    let mut measured: Labelled<MetricSamples> = Labelled::default();
+    for m in &metrics {
+        let e = measured.entry(&m.name);
+        e.unit.clone_from(&m.unit);
+        e.seeds.push(seed);
+        e.values.push(m.value);
+    }
+    (seed, failed, mine, measured)
+}
+
+/// Folds trials into `report`, in the order given (seed order: the results
+/// of a parallel map keep their input's order).
+fn fold(report: &mut SweepReport, results: Vec<Trial>) {
+    report.trials += results.len();
+    for (seed, failed, mine, measured) in results {
+        if let Some(reason) = failed {
+            report.failed_scripts += 1;
+            report.failed_seeds.push(seed);
+            report.failures.push(Failure { seed, reason });
+        }
+        for (label, s) in &mine.0 {
+            report.samples.entry(label).extend(s);
+        }
+        for (name, m) in &measured.0 {
+            let e = report.metrics.entry(name);
+            e.unit.clone_from(&m.unit);
+            e.seeds.extend(&m.seeds);
+            e.values.extend(&m.values);
+        }
+    }
+}
+
+/// The samples of `trials` runs of `script` over seeds `config.seed..`,
+/// in this thread (the caller's work queue runs scripts side by side): a
+/// golden file's distribution ([`crate::golden`]).
+pub fn collect(script: &Path, source: &str, config: &RunConfig, trials: usize) -> SweepReport {
+    let mut report = SweepReport {
+        schema: SCHEMA,
+        script: script.display().to_string(),
+        trials: 0,
+        failed_scripts: 0,
+        failed_seeds: Vec::new(),
+        failures: Vec::new(),
+        rerun: rerun_command(script, config),
+        labels: Labelled::default(),
+        samples: Labelled::default(),
+        metric_summary: Labelled::default(),
+        metrics: Labelled::default(),
+    };
+    let dir = crate::paths::search_dir(script);
+    let name = report.script.clone();
+    let results =
+        (0..trials as u64).map(|k| trial(source, &name, config, dir.clone(), config.seed.wrapping_add(k))).collect();
+    fold(&mut report, results);
+    report.summarise();
+    report
+}
+
 /// One trial: whether the script passed, its runs and its metrics.
 fn sample(
     source: &str,
@@ -369,24 +437,11 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
             return 2;
         }
     };
-    // Each trial is reduced to its samples at once (traces dropped), and
-    // the samples are folded in seed order, whatever order trials finish in.
     let script = report.script.clone();
     let trial = |&seed: &u64| {
-        let (failed, runs, metrics) = sample(&source, &script, &o.config, dir.clone(), seed);
-        let mut mine: Labelled<Samples> = Labelled::default();
-        for r in &runs {
-            mine.entry(&r.label).push(seed, r);
-        }
-        let mut measured: Labelled<MetricSamples> = Labelled::default();
-        for m in &metrics {
-            let e = measured.entry(&m.name);
-            e.unit.clone_from(&m.unit);
-            e.seeds.push(seed);
-            e.values.push(m.value);
-        }
+        let t = trial(&source, &script, &o.config, dir.clone(), seed);
         bar.inc(1);
-        (seed, failed, mine, measured)
+        t
     };
     // Batches: with several, each look at the baseline is held at
     // alpha / batches (Bonferroni over looks, so the whole sequence keeps
@@ -397,25 +452,8 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     let level = o.alpha / o.batches as f64;
     let mut comparison = None;
     for (b, batch) in seeds.chunks(per_batch.max(1)).enumerate() {
-        type Trial = (u64, Option<String>, Labelled<Samples>, Labelled<MetricSamples>);
         let results: Vec<Trial> = pool.install(|| batch.par_iter().map(trial).collect());
-        report.trials += batch.len();
-        for (seed, failed, mine, measured) in results {
-            if let Some(reason) = failed {
-                report.failed_scripts += 1;
-                report.failed_seeds.push(seed);
-                report.failures.push(Failure { seed, reason });
-            }
-            for (label, s) in &mine.0 {
-                report.samples.entry(label).extend(s);
-            }
-            for (name, m) in &measured.0 {
-                let e = report.metrics.entry(name);
-                e.unit.clone_from(&m.unit);
-                e.seeds.extend(&m.seeds);
-                e.values.extend(&m.values);
-            }
-        }
+        fold(&mut report, results);
         if let Some(base) = &baseline {
             let c = compare(base, &report, level);
             let futile = c.checks.iter().all(|k| k.p_value > 0.5);
@@ -494,7 +532,7 @@ impl Comparison {
         self.checks.iter().filter(|c| c.regression).count()
     }
 
-    fn table(&self) -> String {
+    pub fn table(&self) -> String {
         let mut s = format!(
             "against the baseline ({} checks, family-wise false alarm {} %, Holm):\n{:<40} {:>12} {:>12} {:>10}\n",
             self.checks.len(),

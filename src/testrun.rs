@@ -40,6 +40,9 @@ pub struct TestOptions<'a> {
     /// Write `SCRIPT.golden.json` beside each passing script instead of
     /// comparing against it.
     pub update_golden: bool,
+    /// With `update_golden`: also keep N runs' distribution (0: none, or
+    /// the existing file's N).
+    pub golden_trials: usize,
 }
 
 #[derive(Serialize)]
@@ -158,15 +161,41 @@ fn golden_check(
     metrics: &[vgrasp_stdlib::Metric],
 ) -> Result<(), String> {
     let name = path.display().to_string();
+    let existing = crate::golden::read(&crate::golden::path_for(path)).map_err(|e| format!("{name}: {e}"))?;
+    let config = RunConfig { quiet: true, ..opts.config.clone() };
+    let sweep = |trials: usize| -> Result<crate::sweep::SweepReport, String> {
+        let source = std::fs::read_to_string(path).map_err(|e| format!("{name}: cannot read: {e}"))?;
+        Ok(crate::sweep::collect(path, &source, &config, trials))
+    };
     if opts.update_golden {
-        return crate::golden::update(path, opts.config.seed, runs, metrics).map_err(|e| format!("{name}: {e}"));
-    }
-    match crate::golden::read(&crate::golden::path_for(path)).map_err(|e| format!("{name}: {e}"))? {
-        Some(g) if g.seed == opts.config.seed && golden_applies(&opts.config) => {
-            match crate::golden::compare(&g, runs, metrics) {
-                None => Ok(()),
-                Some(table) => Err(format!("{name}: {table}")),
+        let keep = existing.as_ref().and_then(|g| g.distribution.as_ref());
+        let trials = if opts.golden_trials > 0 { opts.golden_trials } else { keep.map_or(0, |d| d.trials) };
+        let distribution = match trials {
+            0 => None,
+            n => {
+                Some(crate::golden::Distribution { trials: n, alpha: keep.map_or(0.05, |d| d.alpha), sweep: sweep(n)? })
             }
+        };
+        return crate::golden::update(path, opts.config.seed, runs, metrics, distribution)
+            .map_err(|e| format!("{name}: {e}"));
+    }
+    match existing {
+        Some(g) if g.seed == opts.config.seed && golden_applies(&opts.config) => {
+            if let Some(table) = crate::golden::compare(&g, runs, metrics) {
+                return Err(format!("{name}: {table}"));
+            }
+            if let Some(d) = &g.distribution {
+                let now = sweep(d.trials)?;
+                let c = crate::sweep::compare(&d.sweep, &now, d.alpha);
+                if c.regressions() > 0 {
+                    return Err(format!(
+                        "{name}: a significant regression against the golden distribution ({} trials)\n{}",
+                        d.trials,
+                        c.table()
+                    ));
+                }
+            }
+            Ok(())
         }
         _ => Ok(()),
     }

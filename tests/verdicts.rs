@@ -271,3 +271,42 @@ assert(run.converged && n == 2);"
         assert!(!o.status.success() && stderr(&o).contains(why), "{body}: {}", stderr(&o));
     }
 }
+
+/// A golden file may keep a distribution (`--golden-trials N`): a later
+/// `vgrasp test` reruns the N seeds and fails only on a significant
+/// regression, naming it.
+#[test]
+fn golden_distributions_catch_a_regression_by_rank_test() {
+    let dir = scratch("verdicts_golden");
+    let s = script(&dir, "noisy.rhai", NOISY);
+    let o = vgrasp(&["test", &s, "--update-golden", "--golden-trials", "30"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let golden: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("noisy.golden.json")).unwrap()).unwrap();
+    assert_eq!(golden["distribution"]["trials"], 30);
+    assert_eq!(golden["distribution"]["sweep"]["metrics"]["grasp_mm"]["values"].as_array().unwrap().len(), 30);
+    // The same script: the same 30 seeds, no regression.
+    let o = vgrasp(&["test", &s]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Three times the pixel noise (and the single-seed figures loosened so
+    // that only the distribution speaks): flagged.
+    let text = std::fs::read_to_string(dir.join("noisy.golden.json")).unwrap();
+    let loose = text
+        .replace("\"final_error_px\": 1e-6", "\"final_error_px\": 1e9")
+        .replace("\"position_error_mm\": 1e-6", "\"position_error_mm\": 1e9")
+        .replace("\"rotation_error_deg\": 1e-6", "\"rotation_error_deg\": 1e9")
+        .replace("\"metric\": 1e-6", "\"metric\": 1e9")
+        .replace("\"steps\": 0.0", "\"steps\": 1e9");
+    std::fs::write(dir.join("noisy.golden.json"), loose).unwrap();
+    std::fs::write(&s, NOISY.replace("params.noise ?? 0.3", "params.noise ?? 0.9")).unwrap();
+    let o = vgrasp(&["test", &s]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("a significant regression against the golden distribution (30 trials)") && e.contains("REGRESSION"),
+        "{e}"
+    );
+    // --golden-trials needs --update-golden.
+    let o = vgrasp(&["test", &s, "--golden-trials", "5"]);
+    assert_eq!(o.status.code(), Some(2));
+}
