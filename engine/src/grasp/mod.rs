@@ -405,7 +405,8 @@ mod tests {
     use nalgebra::{UnitQuaternion, Vector3};
     use rand::{Rng, SeedableRng};
 
-    fn sensor(fx: f64, fy: f64, cx: f64, cy: f64, eye: [f64; 3], at: [f64; 3], sigma: f64) -> Sensor {
+    /// A 640x480 camera at `eye` looking at `at` (also the plan file's tests').
+    pub(super) fn sensor(fx: f64, fy: f64, cx: f64, cy: f64, eye: [f64; 3], at: [f64; 3], sigma: f64) -> Sensor {
         let k = Intrinsics::new(fx, fy, cx, cy, 640.0, 480.0).unwrap();
         let camera = Camera::look_at(k, &eye.into(), &at.into(), &Vector3::z()).unwrap();
         Sensor::new(camera, PixelNoise::new(sigma).unwrap())

@@ -307,14 +307,11 @@ fn from_pixels(p: &StereoPixels, what: &str) -> Result<StereoPoints, GraspError>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::{Camera, Intrinsics, PixelNoise};
     use crate::grasp::Estimator;
     use rand::SeedableRng;
 
     fn sensor(fx: f64, eye: [f64; 3]) -> Sensor {
-        let k = Intrinsics::new(fx, fx, 320.0, 240.0, 640.0, 480.0).unwrap();
-        let cam = Camera::look_at(k, &eye.into(), &Point3::new(0.6, 0.0, 0.1), &Vector3::z()).unwrap();
-        Sensor::new(cam, PixelNoise::new(0.3).unwrap())
+        crate::grasp::tests::sensor(fx, fx, 320.0, 240.0, eye, [0.6, 0.0, 0.1], 0.3)
     }
 
     fn scene() -> (Object, Markers, Isometry3<f64>) {
