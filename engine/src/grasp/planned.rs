@@ -320,16 +320,7 @@ mod tests {
             .map(|_| Point3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1)))
             .collect();
         let part = Object { world_T_obj: Isometry3::translation(0.6, 0.0, 0.1), ..Object::new(points).unwrap() };
-        let h = 0.04;
-        let markers = Markers::new(vec![
-            Point3::new(h, h, h),
-            Point3::new(h, -h, -h),
-            Point3::new(-h, h, -h),
-            Point3::new(-h, -h, h),
-            Point3::new(h, h, -h),
-            Point3::new(-h, -h, -h),
-        ])
-        .unwrap();
+        let markers = crate::sim::tests::six_markers(0.04);
         (part, markers, Isometry3::translation(0.6, 0.0, 0.27))
     }
 

@@ -201,8 +201,7 @@ impl Arm {
         settings: &ServoSettings,
         ctx: RunContext<'_, R>,
     ) -> Result<ServoRun, SceneError> {
-        let (mut world, nominal) = Scene { cameras, carrier: Carrier::Arm(self), obstacles }.build()?;
-        let run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        let (_, run) = Scene { cameras, carrier: Carrier::Arm(self), obstacles }.servo(setpoints, settings, ctx)?;
         if let Some(q) = &run.joints {
             self.q = q.clone();
         }

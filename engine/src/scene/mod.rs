@@ -216,6 +216,22 @@ pub struct RunContext<'r, R: Rng + ?Sized> {
     pub deadline: Option<std::time::Instant>,
 }
 
+impl Scene<'_> {
+    /// Builds the scene and servos it towards `setpoints` (one per camera):
+    /// the world where the run ended, for the carrier to take its state
+    /// from, and the run.
+    pub(super) fn servo<R: Rng + ?Sized>(
+        self,
+        setpoints: &[Setpoint],
+        settings: &ServoSettings,
+        ctx: RunContext<'_, R>,
+    ) -> Result<(World, ServoRun), SceneError> {
+        let (mut world, nominal) = self.build()?;
+        let run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        Ok((world, run))
+    }
+}
+
 impl FreeHand {
     /// Servos this gripper in `cameras` towards `setpoints` (one per
     /// camera); the gripper stays where the run ended.
@@ -227,8 +243,8 @@ impl FreeHand {
         settings: &ServoSettings,
         ctx: RunContext<'_, R>,
     ) -> Result<ServoRun, SceneError> {
-        let (mut world, nominal) = Scene { cameras, carrier: Carrier::Free(self), obstacles }.build()?;
-        let run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        let scene = Scene { cameras, carrier: Carrier::Free(self), obstacles };
+        let (world, run) = scene.servo(setpoints, settings, ctx)?;
         self.world_T_grip = world.world_T_grip();
         Ok(run)
     }

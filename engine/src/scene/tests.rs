@@ -12,10 +12,7 @@ fn robots() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../robots")
 }
 
-fn cube(h: f64) -> Markers {
-    let s = [(1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1), (1, 1, -1), (-1, -1, -1)];
-    Markers::new(s.iter().map(|&(a, b, c)| Point3::new(h * a as f64, h * b as f64, h * c as f64)).collect()).unwrap()
-}
+use crate::sim::tests::six_markers as cube;
 
 fn camera_at(eye: Vector3<f64>, at: Vector3<f64>) -> CellCamera {
     let k = Intrinsics::new(1000.0, 1000.0, 320.0, 240.0, 640.0, 480.0).unwrap();

@@ -718,4 +718,4 @@ pub fn move_arm(
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -23,8 +23,9 @@ fn tetrahedron() -> Markers {
         .unwrap()
 }
 
-/// Six corners of a cube of half-side `h` (the tetrahedron and two more).
-fn six_markers(h: f64) -> Markers {
+/// Six corners of a cube of half-side `h` (the tetrahedron and two more);
+/// the scene's and the plan file's tests use it too.
+pub(crate) fn six_markers(h: f64) -> Markers {
     Markers::new(vec![
         Point3::new(h, h, h),
         Point3::new(h, -h, -h),
