@@ -1,6 +1,6 @@
-// An obstacle in the way: parry3d checks every arm link against the scene's
-// obstacles after every cycle, and a contact stops the run, naming the link
-// and the obstacle. (The same grasp as grasp_arm.rhai; swap the arm with
+// An obstacle in the way: parry3d checks every arm link, and the gripper's
+// fingers and palm (from the sidecar), against the scene's obstacles after
+// every cycle, and a contact stops the run, naming both. (The same grasp as grasp_arm.rhai; swap the arm with
 // --robot.)
 
 let arm = robot("robots/ur5e.urdf");
@@ -19,12 +19,13 @@ let cam = camera(#{ fx: 1000.0, fy: 1000.0, cx: 320.0, cy: 240.0, width: 640, he
     .look_at([at[0] + 0.9, at[1] + 0.6, at[2] + 0.5], at);
 let target = setpoint(cam, grip, goal);
 
-// A 6 cm ball on the tool flange's way (60% along, 2 cm below its straight
-// path), and a table well below.
-let s = arm.tip_pose().translation;
-let e = (goal * pose([0.0, 0.0, -0.10])).translation;
-let f = 0.6;
-let mid = [s[0] + f * (e[0] - s[0]), s[1] + f * (e[1] - s[1]), s[2] + f * (e[2] - s[2]) - 0.02];
+// A 6 cm ball on the jaws' way (90% along their straight path; the servo
+// covers most of it in the first cycles), and a table well below.
+let grip_T_jaw = pose([0.0, 0.0, 0.10]).inverse() * arm.tip_T_jaw;
+let s = arm.jaw_pose.translation;
+let e = (goal * grip_T_jaw).translation;
+let f = 0.9;
+let mid = [s[0] + f * (e[0] - s[0]), s[1] + f * (e[1] - s[1]), s[2] + f * (e[2] - s[2])];
 let ball = obstacle_sphere("ball", 0.03, pose(mid));
 let table = obstacle_box("table", [1.5, 1.5, 0.04], pose([0.0, 0.0, -0.05]));
 

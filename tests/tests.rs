@@ -314,14 +314,14 @@ fn robot_errors_are_clear() {
 }
 
 #[test]
-fn obstacles_stop_the_run_naming_link_and_obstacle() {
+fn obstacles_stop_the_run_naming_the_solid_and_the_obstacle() {
     let o = vgrasp(&["run", "scripts/arm_obstacle.rhai", "--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v = json(&o);
     let blocked = &v["runs"][0];
     assert_eq!(blocked["stop_reason"], "collision");
     let detail = blocked["stop_detail"].as_str().unwrap();
-    assert!(detail.contains("wrist_2_link") && detail.contains("'ball'"), "{detail}");
+    assert!(detail.contains("finger hit obstacle 'ball'"), "{detail}");
     assert_eq!(v["runs"][1]["converged"], true);
 }
 

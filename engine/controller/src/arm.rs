@@ -20,7 +20,7 @@
 use nalgebra::{Isometry3, Matrix3xX, Vector3, Vector6};
 use std::sync::Arc;
 use vgrasp_core::collision::{
-    check_collisions, velocity_dampers, CollisionData, CollisionModel, DamperSettings, Obstacle,
+    Attachment, check_collisions, velocity_dampers, CollisionData, CollisionModel, DamperSettings, Obstacle,
 };
 use vgrasp_core::resolve::{LinearRows, ResolveSettings, ResolveStatus, Resolver};
 use vgrasp_core::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
@@ -45,6 +45,10 @@ pub struct ArmSetup {
     pub tip_T_grip: Isometry3<f64>,
     /// The cell layout: obstacles in the robot's base frame, for dampers.
     pub base_obstacles: Vec<Obstacle>,
+    /// Solids on the tip beyond the URDF's links (the gripper's fingers and
+    /// palm, a held object), kept clear of the obstacles by the dampers
+    /// like the links.
+    pub hand: Vec<Attachment>,
 }
 
 struct Dampers {
@@ -93,7 +97,11 @@ impl ArmResolver {
         let dampers = match settings.dampers {
             Some(s) if !setup.base_obstacles.is_empty() => {
                 s.validate_for(settings.dt()).map_err(|e| format!("dampers: {e}"))?;
-                let cm = CollisionModel::new(&model).map_err(|e| e.to_string())?;
+                let mut cm = CollisionModel::new(&model).map_err(|e| e.to_string())?;
+                let tip = model.links().len() - 1;
+                for a in &setup.hand {
+                    cm.attach(&model, tip, a.clone()).map_err(|e| e.to_string())?;
+                }
                 let data = CollisionData::new(&cm, setup.base_obstacles.len());
                 let capacity = cm.shapes().len() * setup.base_obstacles.len();
                 Some(Dampers {
@@ -234,7 +242,7 @@ mod tests {
     fn resolver(q0: &[f64]) -> ArmResolver {
         let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots/ur5e.urdf");
         let model = Arc::new(RobotModel::from_urdf_file(urdf, "tool0").unwrap());
-        let setup = ArmSetup { model, tip_T_grip: Isometry3::identity(), base_obstacles: Vec::new() };
+        let setup = ArmSetup { model, tip_T_grip: Isometry3::identity(), base_obstacles: Vec::new(), hand: Vec::new() };
         ArmResolver::new(&setup, &ServoSettings::default(), q0).unwrap()
     }
 

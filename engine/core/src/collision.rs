@@ -231,6 +231,43 @@ impl ConvexShape {
         }
     }
 
+    /// A box of full side lengths `size` centred on its frame's origin.
+    ///
+    /// # Errors
+    /// [`CollisionError::InvalidShape`] for a side not finite and `> 0`.
+    pub fn cuboid(name: &str, size: &Vector3<f64>) -> Result<Self, CollisionError> {
+        if !size.iter().all(|s| s.is_finite() && *s > 0.0) {
+            return Err(CollisionError::InvalidShape {
+                what: "box",
+                name: name.to_string(),
+                why: format!("sides [{} {} {}] must be finite and > 0", size.x, size.y, size.z),
+            });
+        }
+        Ok(ConvexShape::Cuboid(Cuboid::new(size / 2.0)))
+    }
+
+    /// The convex hull of `points` (in the shape's frame).
+    ///
+    /// # Errors
+    /// [`CollisionError::InvalidShape`] for fewer than 4 points, a
+    /// non-finite one, or points with no volume (coincident, collinear,
+    /// coplanar).
+    pub fn hull(name: &str, points: &[Point3<f64>]) -> Result<Self, CollisionError> {
+        let bad = |why: String| CollisionError::InvalidShape { what: "convex hull", name: name.to_string(), why };
+        if points.len() < 4 {
+            return Err(bad(format!("{} points, a solid needs at least 4", points.len())));
+        }
+        if let Some(p) = points.iter().find(|p| !p.coords.iter().all(|c| c.is_finite())) {
+            return Err(bad(format!("non-finite point {p}")));
+        }
+        if let Some(why) = flat(points) {
+            return Err(bad(why));
+        }
+        ConvexPolyhedron::from_convex_hull(points)
+            .map(ConvexShape::Hull)
+            .ok_or_else(|| bad(format!("the convex hull of its {} points has no volume", points.len())))
+    }
+
     fn ball_radius(&self) -> Option<f64> {
         match self {
             ConvexShape::Ball(b) => Some(b.radius),
@@ -255,6 +292,38 @@ pub struct LinkShape {
     pub shape: ConvexShape,
     /// A ball about the shape frame's origin of this radius holds the shape.
     pub bounding_radius: f64,
+    /// `Some(name)` for a shape attached to the link, not from the URDF: a
+    /// gripper's finger, a held object ([`CollisionModel::attach`]).
+    pub attached: Option<String>,
+    /// Penetration (m) this shape may have into an obstacle before the pair
+    /// counts as a collision: 0 for the URDF's links (`d <= 0` collides), a
+    /// little for a held part that rests on, or slides along, a surface.
+    pub tolerance: f64,
+}
+
+impl LinkShape {
+    /// A name for reports: "link 'wrist_3_link'", or the attached shape's own
+    /// ("left finger", "held 'part'").
+    pub fn describe(&self) -> String {
+        match &self.attached {
+            Some(name) => name.clone(),
+            None => format!("link '{}'", self.link),
+        }
+    }
+}
+
+/// A convex shape to attach rigidly to a chain link ([`CollisionModel::attach`]).
+#[derive(Debug, Clone)]
+pub struct Attachment {
+    /// Its name in reports ("left finger", "held 'part'").
+    pub name: String,
+    /// The shape's frame in the link's frame.
+    pub link_T_shape: Isometry3<f64>,
+    /// The shape, in its frame (a box from [`ConvexShape::cuboid`], a hull
+    /// from [`ConvexShape::hull`]).
+    pub shape: ConvexShape,
+    /// See [`LinkShape::tolerance`].
+    pub tolerance: f64,
 }
 
 /// The convex collision shapes of a robot's chain links (see the module doc).
@@ -348,9 +417,43 @@ impl CollisionModel {
                 link_T_shape,
                 bounding_radius: shape.bounding_radius(),
                 shape,
+                attached: None,
+                tolerance: 0.0,
             });
         }
         Ok(CollisionModel { shapes, n_links: robot.links().len(), dof: robot.dof() })
+    }
+
+    /// Attaches `shape` rigidly to chain link `chain_link` (index into
+    /// [`RobotModel::links`]; the tip is the last): from then on the queries
+    /// check it like the link's own geometry, and name it by its own name.
+    ///
+    /// # Errors
+    /// [`CollisionError::UnknownLink`] for an index off the chain,
+    /// [`CollisionError::InvalidShape`] for a negative or non-finite
+    /// tolerance.
+    pub fn attach(&mut self, robot: &RobotModel, chain_link: usize, a: Attachment) -> Result<(), CollisionError> {
+        let Some(link) = robot.links().get(chain_link) else {
+            return Err(CollisionError::UnknownLink { name: format!("#{chain_link}"), known: robot.links().to_vec() });
+        };
+        if !(a.tolerance.is_finite() && a.tolerance >= 0.0) {
+            return Err(CollisionError::InvalidShape {
+                what: "attached shape",
+                name: a.name,
+                why: format!("tolerance {} must be finite and >= 0", a.tolerance),
+            });
+        }
+        self.shapes.push(LinkShape {
+            link: link.clone(),
+            chain_link,
+            link_T_geom: a.link_T_shape,
+            link_T_shape: a.link_T_shape,
+            bounding_radius: a.shape.bounding_radius(),
+            shape: a.shape,
+            attached: Some(a.name),
+            tolerance: a.tolerance,
+        });
+        Ok(())
     }
 
     /// The link shapes, in URDF order (root side first).
@@ -506,7 +609,16 @@ impl Obstacle {
         Ok(Obstacle { world_T_obstacle: world_T_obj * centre, shape: ObstacleShape::Box { size }, name })
     }
 
-    /// The parry shape and its frame in the world; validates dimensions.
+    /// The convex shape and its frame in the world (a cylinder's frame turned
+    /// so that its axis is parry's y); validates dimensions.
+    ///
+    /// # Errors
+    /// [`CollisionError::InvalidShape`] for a negative or non-finite
+    /// dimension.
+    pub fn convex(&self) -> Result<(ConvexShape, Isometry3<f64>), CollisionError> {
+        self.parry()
+    }
+
     fn parry(&self) -> Result<(ConvexShape, Isometry3<f64>), CollisionError> {
         let name = || self.name.clone();
         let check = |dims: &[f64]| {
@@ -645,8 +757,9 @@ pub struct PairDistance {
 /// The outcome of one [`check_collisions`] call.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CollisionReport {
-    /// The first pair with `d <= 0`, shapes in model order then obstacles in
-    /// slice order; `None` if nothing touches.
+    /// The first pair with `d <= -tolerance` (the shape's
+    /// [`LinkShape::tolerance`], 0 for links), shapes in model order then
+    /// obstacles in slice order; `None` if nothing touches.
     pub first_collision: Option<PairDistance>,
     /// The pair of smallest signed distance; `None` with no shape or no
     /// obstacle.
@@ -763,7 +876,7 @@ pub fn check_collisions(
                 point_on_obstacle,
                 normal,
             };
-            if distance <= 0.0 && report.first_collision.is_none() {
+            if distance <= -ls.tolerance && report.first_collision.is_none() {
                 report.first_collision = Some(pair);
             }
             if report.closest.is_none_or(|c| distance < c.distance) {

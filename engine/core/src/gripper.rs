@@ -16,6 +16,20 @@
 //!         and a <= angle_tolerance
 //! held:   the jaws centre the handle on the closing axis (d_y -> 0)
 //! ```
+//!
+//! ## Its solids, for contacts
+//!
+//! Two fingers and a palm, boxes in the jaw frame ([`ParallelJaw::solids`]),
+//! with the jaws open by `gap` (the opening, or the held object's width):
+//!
+//! ```text
+//! finger:  pad_width x finger_thickness x finger_length,
+//!          centre (0, +-(gap + finger_thickness) / 2, (jaw_depth - finger_length) / 2)
+//!          (the pads' tips at z = jaw_depth / 2)
+//! palm:    palm_width x (opening + 2 finger_thickness) x L, from the fingers'
+//!          root back to the tip frame's origin (L = its depth there; none
+//!          when the tip frame is not behind the fingers)
+//! ```
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
@@ -54,6 +68,24 @@ pub struct ParallelJaw {
     pub jaw_offset: [f64; 3],
     /// ... and roll, pitch, yaw (radians). Default: the tip frame itself.
     pub jaw_rpy: [f64; 3],
+    /// Thickness of each finger across the closing axis. Default 0.01.
+    pub finger_thickness: f64,
+    /// Length of each finger along the approach axis, from the pads' tips
+    /// back. Default 0.05.
+    pub finger_length: f64,
+    /// Width of the palm along the pads. Default 0.05.
+    pub palm_width: f64,
+}
+
+/// One solid of a gripper ([`ParallelJaw::solids`]): a box.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JawSolid {
+    /// "left finger", "right finger" or "palm".
+    pub name: &'static str,
+    /// The box's centre frame in the arm's tip frame.
+    pub tip_T_box: Isometry3<f64>,
+    /// Full side lengths, m.
+    pub size: Vector3<f64>,
 }
 
 impl Default for ParallelJaw {
@@ -65,6 +97,9 @@ impl Default for ParallelJaw {
             angle_tolerance_deg: 10.0,
             jaw_offset: [0.0; 3],
             jaw_rpy: [0.0; 3],
+            finger_thickness: 0.01,
+            finger_length: 0.05,
+            palm_width: 0.05,
         }
     }
 }
@@ -98,6 +133,9 @@ impl ParallelJaw {
             ("jaw_depth", self.jaw_depth),
             ("pad_width", self.pad_width),
             ("angle_tolerance_deg", self.angle_tolerance_deg),
+            ("finger_thickness", self.finger_thickness),
+            ("finger_length", self.finger_length),
+            ("palm_width", self.palm_width),
         ];
         for (name, value) in positive {
             if !(value.is_finite() && value > 0.0) {
@@ -117,6 +155,32 @@ impl ParallelJaw {
         let [x, y, z] = self.jaw_offset;
         let [r, p, w] = self.jaw_rpy;
         Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, w))
+    }
+
+    /// The fingers and the palm with the jaws `gap` apart (module doc), in
+    /// the tip frame: what is checked for contacts with the cell.
+    pub fn solids(&self, gap: f64) -> Vec<JawSolid> {
+        let tip_T_jaw = self.tip_T_jaw();
+        let (t, len) = (self.finger_thickness, self.finger_length);
+        let z_finger = (self.jaw_depth - len) / 2.0;
+        let finger = |name, side: f64| JawSolid {
+            name,
+            tip_T_box: tip_T_jaw * Translation3::new(0.0, side * (gap + t) / 2.0, z_finger),
+            size: Vector3::new(self.pad_width, t, len),
+        };
+        let mut out = vec![finger("left finger", 1.0), finger("right finger", -1.0)];
+        // The palm: from the fingers' root back to the tip frame's origin.
+        let root = self.jaw_depth / 2.0 - len;
+        let tip_in_jaw = tip_T_jaw.inverse().translation.vector.z;
+        let palm = root - tip_in_jaw;
+        if palm > 1e-3 {
+            out.push(JawSolid {
+                name: "palm",
+                tip_T_box: tip_T_jaw * Translation3::new(0.0, 0.0, root - palm / 2.0),
+                size: Vector3::new(self.palm_width, self.opening + 2.0 * t, palm),
+            });
+        }
+        out
     }
 
     /// Closes the jaws at `world_T_jaw` on a handle at `world_T_handle`
@@ -221,6 +285,29 @@ mod tests {
         assert!(!wide.grasped && wide.detail.contains("90.0 mm wide"), "{}", wide.detail);
         // The half-turn about the approach axis is the same grasp.
         assert!(g.catch(&jaw, &(jaw * at(0.0, 0.0, 0.0, 178.0)), 0.04).grasped);
+    }
+
+    #[test]
+    fn solids_straddle_the_gap_and_reach_back_to_the_tip() {
+        let g = ParallelJaw { jaw_offset: [0.0, 0.0, 0.15], ..ParallelJaw::default() };
+        let s = g.solids(0.04);
+        assert_eq!(s.iter().map(|s| s.name).collect::<Vec<_>>(), ["left finger", "right finger", "palm"]);
+        let tip_T_jaw = g.tip_T_jaw();
+        // Inner faces 20 mm either side of the jaw centre; pads' tips at
+        // half the jaw depth beyond it.
+        for (solid, side) in s[..2].iter().zip([1.0, -1.0]) {
+            let c = tip_T_jaw.inverse() * solid.tip_T_box;
+            let inner = c.translation.vector.y - side * solid.size.y / 2.0;
+            assert!((inner - side * 0.02).abs() < 1e-12, "{inner}");
+            assert!((c.translation.vector.z + solid.size.z / 2.0 - g.jaw_depth / 2.0).abs() < 1e-12);
+        }
+        // The palm ends at the tip frame's origin and meets the fingers' root.
+        let palm = &s[2];
+        assert!((palm.tip_T_box.translation.vector.z - palm.size.z / 2.0).abs() < 1e-12);
+        let root = tip_T_jaw * nalgebra::Point3::new(0.0, 0.0, g.jaw_depth / 2.0 - g.finger_length);
+        assert!((palm.tip_T_box.translation.vector.z + palm.size.z / 2.0 - root.z).abs() < 1e-12);
+        // A jaw frame at the tip (the Panda's TCP): fingers only.
+        assert_eq!(ParallelJaw::default().solids(0.08).len(), 2);
     }
 
     #[test]

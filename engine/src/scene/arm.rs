@@ -8,7 +8,7 @@
 //! the robot needs nothing else ([`Arm::from_urdf`]).
 
 use super::{Carrier, CellCamera, MarkerModel, Object, RunContext, Scene, SceneError};
-use crate::collision::Obstacle;
+use crate::collision::{Attachment, ConvexShape, Obstacle};
 use crate::gripper::{Catch, ParallelJaw};
 use crate::markers::Markers;
 use crate::robot::{RobotError, RobotModel};
@@ -18,6 +18,11 @@ use nalgebra::{Isometry3, Point3};
 use serde::Deserialize;
 use std::path::Path;
 use std::sync::Arc;
+
+/// How far (m) the gripper's solids and a held object may press into a
+/// surface before it is a collision: a part lifted from the table it rests
+/// on starts touching it.
+pub const TOUCH: f64 = 2e-3;
 
 /// An arm in a cell.
 #[derive(Debug, Clone)]
@@ -162,15 +167,16 @@ impl Arm {
         Ok(())
     }
 
-    /// What the controller is given: the URDF, the markers' frame, and the
-    /// cell layout (`obstacles` in the base frame).
-    pub fn setup(&self, obstacles: &[Obstacle]) -> ArmSetup {
+    /// What the controller is given: the URDF, the markers' frame, the
+    /// cell layout (`obstacles` in the base frame) and the solids on the tip
+    /// ([`Self::hand_solids`]).
+    pub fn setup(&self, obstacles: &[Obstacle]) -> Result<ArmSetup, SceneError> {
         let base_T_world = self.world_T_base.inverse();
         let base_obstacles = obstacles
             .iter()
             .map(|o| Obstacle { world_T_obstacle: base_T_world * o.world_T_obstacle, ..o.clone() })
             .collect();
-        ArmSetup { model: self.model.clone(), tip_T_grip: self.tip_T_grip, base_obstacles }
+        Ok(ArmSetup { model: self.model.clone(), tip_T_grip: self.tip_T_grip, base_obstacles, hand: self.hand_solids()? })
     }
 
     /// The world of this arm (true kinematics, lag, joints, base) with the
@@ -181,7 +187,8 @@ impl Arm {
         markers: Markers,
         obstacles: Vec<Obstacle>,
     ) -> Result<World, SceneError> {
-        let true_arm = WorldArm::new(self.truth.clone(), &self.q, self.world_T_base, self.tip_T_grip, self.lag_s)?;
+        let true_arm = WorldArm::new(self.truth.clone(), &self.q, self.world_T_base, self.tip_T_grip, self.lag_s)?
+            .with_hand(self.hand_solids()?);
         let mut world = World::new(sensors, Body::Arm(Box::new(true_arm)), markers, obstacles)?;
         if let Some(obj) = self.held_object()? {
             let shape = obj.obstacle(obj.name.clone(), 0.0)?;
@@ -189,6 +196,31 @@ impl Arm {
             world.carry(shape, grip_T_shape);
         }
         Ok(world)
+    }
+
+    /// What the world checks on the tip beyond the URDF's links: the
+    /// gripper's fingers and palm (closed on the held object's width, else
+    /// open) and the held object's solid, each allowed to touch a surface
+    /// by [`TOUCH`] (a part resting on the table it is lifted from).
+    pub fn hand_solids(&self) -> Result<Vec<Attachment>, SceneError> {
+        let gap = self.held.as_ref().map_or(self.gripper.opening, |h| h.object.width.min(self.gripper.opening));
+        let solid = |name: String, tip_T_box: Isometry3<f64>, size: &nalgebra::Vector3<f64>| {
+            Ok::<_, SceneError>(Attachment {
+                shape: ConvexShape::cuboid(&name, size).map_err(|e| SceneError::Object(e.to_string()))?,
+                name,
+                link_T_shape: tip_T_box,
+                tolerance: TOUCH,
+            })
+        };
+        let mut out = Vec::new();
+        for s in self.gripper.solids(gap) {
+            out.push(solid(s.name.to_string(), s.tip_T_box, &s.size)?);
+        }
+        if let Some(h) = &self.held {
+            let (obj_T_box, size) = h.object.solid()?;
+            out.push(solid(format!("held '{}'", h.object.name), self.tip_T_grip * h.grip_T_obj * obj_T_box, &size)?);
+        }
+        Ok(out)
     }
 
     /// Servos the arm in `cameras` towards `setpoints` (one per camera); the
@@ -247,7 +279,7 @@ impl Arm {
         settings: &MoveSettings,
         deadline: Option<std::time::Instant>,
     ) -> Result<ServoRun, SceneError> {
-        let setup = self.setup(&obstacles);
+        let setup = self.setup(&obstacles)?;
         // Without markers the world gets a stand-in set it never renders (it
         // has no camera).
         let markers = match &self.markers {

@@ -29,7 +29,7 @@ mod arm;
 mod camera;
 mod object;
 
-pub use arm::{Arm, Grasped, Held, MoveRequest};
+pub use arm::{Arm, Grasped, Held, MoveRequest, TOUCH};
 pub use camera::{CameraSpec, CellCamera};
 pub use object::Object;
 
@@ -200,7 +200,7 @@ impl Scene<'_> {
             }
             Carrier::Arm(arm) => {
                 let markers = arm.markers.as_ref().ok_or(SceneError::NoMarkers)?;
-                let setup = arm.setup(&self.obstacles);
+                let setup = arm.setup(&self.obstacles)?;
                 let world = arm.world(sensors, markers.truth.clone(), self.obstacles)?;
                 Ok((world, Nominal { markers: markers.nominal.clone(), intrinsics, arm: Some(setup) }))
             }

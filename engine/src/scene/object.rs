@@ -1,8 +1,8 @@
 //! Objects a task sees and grasps.
 
 use super::SceneError;
-use crate::collision::Obstacle;
-use nalgebra::{Isometry3, Point3};
+use crate::collision::{Obstacle, ObstacleShape};
+use nalgebra::{Isometry3, Point3, Vector3};
 
 /// An object: feature points in its own frame, where it is, and how a
 /// parallel-jaw gripper holds it: the handle frame (where the jaw frame
@@ -19,6 +19,12 @@ pub struct Object {
     pub obj_T_handle: Isometry3<f64>,
     /// Width across the jaws at the handle, m (0: thin).
     pub width: f64,
+    /// Its solid: a box of these full sides centred on the object frame
+    /// (`None`: the box around its points).
+    pub size: Option<Vector3<f64>>,
+    /// Its mass, kg: an object with a mass is a free rigid body, which falls
+    /// and settles once released (`None`: it stays where it is released).
+    pub mass: Option<f64>,
 }
 
 impl Object {
@@ -34,7 +40,23 @@ impl Object {
             world_T_obj: Isometry3::identity(),
             obj_T_handle: Isometry3::identity(),
             width: 0.0,
+            size: None,
+            mass: None,
         })
+    }
+
+    /// Its solid: the box's centre frame in the object frame and its full
+    /// sides (the given `size`, else the box around its points).
+    pub fn solid(&self) -> Result<(Isometry3<f64>, Vector3<f64>), SceneError> {
+        if let Some(size) = self.size {
+            return Ok((Isometry3::identity(), size));
+        }
+        let b = Obstacle::bounding_box(self.name.clone(), &Isometry3::identity(), &self.points, 0.0)
+            .map_err(|e| SceneError::Object(e.to_string()))?;
+        match b.shape {
+            ObstacleShape::Box { size } => Ok((b.world_T_obstacle, size)),
+            _ => unreachable!("a bounding box is a box"),
+        }
     }
 
     /// The feature points in the world.
@@ -47,10 +69,15 @@ impl Object {
         self.world_T_obj * self.obj_T_handle
     }
 
-    /// Its shape for lines of sight and contacts: the box around its points,
+    /// Its shape for lines of sight and contacts: its solid ([`Self::solid`]),
     /// grown by `padding` (m).
     pub fn obstacle(&self, name: impl Into<String>, padding: f64) -> Result<Obstacle, SceneError> {
-        Obstacle::bounding_box(name.into(), &self.world_T_obj, &self.points, padding)
-            .map_err(|e| SceneError::Object(e.to_string()))
+        let name = name.into();
+        if !(padding.is_finite() && padding >= 0.0) {
+            return Err(SceneError::Object(format!("'{name}': padding {padding} must be finite and >= 0")));
+        }
+        let (obj_T_box, size) = self.solid()?;
+        let size = size.add_scalar(2.0 * padding);
+        Ok(Obstacle::new(name, self.world_T_obj * obj_T_box, ObstacleShape::Box { size }))
     }
 }

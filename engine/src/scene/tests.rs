@@ -157,3 +157,73 @@ fn camera_info_reads_ros_files_and_names_what_is_wrong() {
     let spec = CameraSpec { latency_cycles: 1000, ..CameraSpec::new(500.0, 500.0) };
     assert!(matches!(CellCamera::new(&spec), Err(SceneError::Latency { cycles: 1000, .. })));
 }
+
+/// A table whose top is `below` m under the jaw frame's pads' tips (the
+/// approach axis of the home pose points down).
+fn table_under_the_jaws(arm: &Arm, below: f64) -> Obstacle {
+    let world_T_jaw = arm.world_T_tip().unwrap() * arm.tip_T_jaw();
+    let tips = world_T_jaw * Point3::new(0.0, 0.0, arm.gripper.jaw_depth / 2.0);
+    assert!((world_T_jaw.rotation * Vector3::z()).z < -0.99, "the jaws look down at home");
+    Obstacle::new(
+        "table",
+        Isometry3::translation(tips.x, tips.y, tips.z - below - 0.01),
+        crate::collision::ObstacleShape::Box { size: Vector3::new(0.2, 0.2, 0.02) },
+    )
+}
+
+fn move_by(arm: &mut Arm, by: Vector3<f64>, obstacles: Vec<Obstacle>) -> Result<crate::sim::ServoRun, SceneError> {
+    let (target, goal) = arm.move_goal(&MoveRequest::By(Isometry3::from(by)), MoveFrame::Base)?;
+    arm.move_to(target, Some(goal), obstacles, &MoveSettings::default(), None)
+}
+
+#[test]
+fn jaws_driven_into_the_table_stop_as_a_collision_naming_the_finger_and_the_table() {
+    let mut arm = ur5e();
+    // 2 cm above the table, driven 5 cm down: the fingers (15 cm beyond the
+    // flange, no URDF link there) meet it first.
+    let table = table_under_the_jaws(&arm, 0.02);
+    let run = move_by(&mut arm, Vector3::new(0.0, 0.0, -0.05), vec![table]).unwrap();
+    assert_eq!(run.stop_reason, StopReason::Collision);
+    let detail = run.stop_detail.unwrap();
+    assert!(detail.contains("finger hit obstacle 'table'"), "{detail}");
+    // Stopped near first contact: the jaws went about 2 cm down, not 5.
+    let moved = run.final_pose.position[2] - run.trace[0].world_p_grip[2];
+    assert!((-0.03..-0.015).contains(&moved), "{moved}");
+    // A start already in contact is refused, naming both.
+    let mut arm = ur5e();
+    let table = table_under_the_jaws(&arm, -0.01);
+    let err = move_by(&mut arm, Vector3::new(0.0, 0.0, 0.05), vec![table]).unwrap_err();
+    assert!(err.to_string().contains("at the start") && err.to_string().contains("finger hit obstacle 'table'"), "{err}");
+}
+
+#[test]
+fn a_held_part_swept_through_a_wall_stops_naming_the_part_and_the_wall() {
+    let mut arm = ur5e();
+    let world_T_jaw = arm.world_T_tip().unwrap() * arm.tip_T_jaw();
+    let part = Object {
+        name: "part".into(),
+        world_T_obj: world_T_jaw,
+        width: 0.04,
+        size: Some(Vector3::new(0.04, 0.04, 0.04)),
+        ..Object::new(vec![Point3::origin()]).unwrap()
+    };
+    assert!(arm.close_gripper(&[part]).unwrap().catch.grasped);
+    // A wall 4.5 cm along the pads, reaching no higher than the part: the
+    // part (2 cm either side) meets it before the fingers (1.1 cm) or the
+    // palm (above the wall).
+    let wall = Obstacle::new(
+        "wall",
+        world_T_jaw * Isometry3::translation(0.05, 0.0, 0.05),
+        crate::collision::ObstacleShape::Box { size: Vector3::new(0.01, 0.5, 0.14) },
+    );
+    let along = world_T_jaw.rotation * Vector3::x() * 0.06;
+    let run = move_by(&mut arm, along, vec![wall.clone()]).unwrap();
+    assert_eq!(run.stop_reason, StopReason::Collision);
+    let detail = run.stop_detail.unwrap();
+    assert!(detail.contains("held 'part' hit obstacle 'wall'"), "{detail}");
+    // Released, the part no longer rides along: the same sweep stops on a
+    // finger.
+    let mut arm = ur5e();
+    let run = move_by(&mut arm, along, vec![wall]).unwrap();
+    assert!(run.stop_detail.unwrap_or_default().contains("finger hit obstacle 'wall'"));
+}

@@ -476,7 +476,7 @@ mod arm {
 
     pub(super) fn nominal(world: &World, model: &Arc<RobotModel>) -> Nominal {
         Nominal {
-            arm: Some(ArmSetup { model: model.clone(), tip_T_grip: mount(), base_obstacles: vec![] }),
+            arm: Some(ArmSetup { model: model.clone(), tip_T_grip: mount(), base_obstacles: vec![], hand: vec![] }),
             ..Nominal::exact(world)
         }
     }
@@ -579,7 +579,7 @@ mod arm {
     }
 
     fn ur5e_setup() -> ArmSetup {
-        ArmSetup { model: load("ur5e.urdf", "tool0"), tip_T_grip: mount(), base_obstacles: vec![] }
+        ArmSetup { model: load("ur5e.urdf", "tool0"), tip_T_grip: mount(), base_obstacles: vec![], hand: vec![] }
     }
 
     /// An open-loop lift of 10 cm: the nominal kinematics reach their goal

@@ -10,7 +10,7 @@
 
 use nalgebra::Isometry3;
 use std::sync::Arc;
-use vgrasp_core::collision::{check_collisions, place_shapes, CollisionData, CollisionModel, Obstacle};
+use vgrasp_core::collision::{check_collisions, place_shapes, Attachment, CollisionData, CollisionModel, Obstacle};
 use vgrasp_core::robot::{forward_kinematics, KinematicsData, RobotError, RobotModel};
 use vgrasp_core::signals::{Stop, StopReason};
 
@@ -37,6 +37,9 @@ pub struct WorldArm {
     world_T_shapes: Vec<Isometry3<f64>>,
     /// Chain links from this index on are rigidly attached to the tip.
     hand_link: usize,
+    /// Shapes on the tip beyond the URDF's: the gripper's fingers and palm,
+    /// a held object ([`WorldArm::with_hand`]).
+    hand: Vec<Attachment>,
     limit_violations: usize,
 }
 
@@ -71,6 +74,7 @@ impl WorldArm {
             let d = CollisionData::new(&m, 0);
             (m, d)
         });
+        let hand = Vec::new();
         let mut arm = WorldArm {
             q: q.to_vec(),
             qd: vec![0.0; model.dof()],
@@ -81,6 +85,7 @@ impl WorldArm {
             shapes,
             world_T_shapes: Vec::new(),
             hand_link: last_actuated + 1,
+            hand,
             limit_violations: 0,
             model,
         };
@@ -97,14 +102,26 @@ impl WorldArm {
         }
     }
 
+    /// Shapes rigidly on the tip link, checked against the obstacles like
+    /// the links (the gripper's solids, a held object), each named by its
+    /// own name in a collision.
+    pub fn with_hand(mut self, hand: Vec<Attachment>) -> Self {
+        self.hand = hand;
+        self
+    }
+
     /// Prepares contact checks against `obstacles`: errors if the link
-    /// shapes cannot be built (naming the mesh) or the arm already touches
-    /// one (naming the link and the obstacle).
+    /// shapes cannot be built (naming the mesh) or the arm, its gripper or
+    /// what it holds already touches one (naming both).
     pub fn with_obstacles(mut self, obstacles: &[Obstacle]) -> Result<Self, String> {
         if obstacles.is_empty() {
             return Ok(self);
         }
-        let model = CollisionModel::new(&self.model).map_err(|e| e.to_string())?;
+        let mut model = CollisionModel::new(&self.model).map_err(|e| e.to_string())?;
+        let tip = self.model.links().len() - 1;
+        for a in &self.hand {
+            model.attach(&self.model, tip, a.clone()).map_err(|e| e.to_string())?;
+        }
         let data = CollisionData::new(&model, obstacles.len());
         self.shapes = Some((model, data));
         self.place_shapes();
@@ -159,7 +176,8 @@ impl WorldArm {
         })
     }
 
-    /// "wrist_3_link hit obstacle 'shelf' (3.1 mm deep)", if anything touches.
+    /// "link 'wrist_3_link' hit obstacle 'shelf' (3.1 mm deep)", "left finger
+    /// hit obstacle 'table' (...)", if anything touches.
     pub(super) fn first_contact(&mut self, obstacles: &[Obstacle]) -> Result<Option<String>, String> {
         let Some((model, data)) = self.shapes.as_mut() else { return Ok(None) };
         if obstacles.is_empty() {
@@ -170,7 +188,7 @@ impl WorldArm {
         Ok(report.first_collision.map(|p| {
             format!(
                 "{} hit obstacle '{}' ({:.1} mm deep)",
-                self.model.links()[p.chain_link],
+                model.shapes()[p.shape].describe(),
                 obstacles[p.obstacle].name,
                 -p.distance * 1e3
             )
