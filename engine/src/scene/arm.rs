@@ -332,6 +332,16 @@ impl Arm {
         Ok(object)
     }
 
+    /// Opens the jaws over the cell's `obstacles`: the held object, if any,
+    /// falls from where it was let go and settles ([`super::settle`]; one
+    /// without a mass stays there).
+    pub fn release(&mut self, obstacles: &[Obstacle]) -> Result<Option<super::Rest>, SceneError> {
+        match self.open_gripper()? {
+            None => Ok(None),
+            Some(object) => super::settle(&object, obstacles).map(Some),
+        }
+    }
+
     /// The marker frame's pose that puts the jaw frame on `object`'s handle.
     pub fn gripper_at(&self, object: &Object) -> Isometry3<f64> {
         object.world_T_handle() * self.tip_T_jaw().inverse() * self.tip_T_grip

@@ -27,10 +27,12 @@
 
 mod arm;
 mod camera;
+mod cell;
 mod object;
 
 pub use arm::{Arm, Grasped, Held, MoveRequest, TOUCH};
 pub use camera::{CameraSpec, CellCamera};
+pub use cell::{settle, table, Bin, Region, Rest, SETTLE_S};
 pub use object::Object;
 
 use crate::camera::{CameraError, Intrinsics};

@@ -33,6 +33,7 @@
 #![warn(missing_docs)]
 
 mod arm;
+pub mod physics;
 
 pub use arm::WorldArm;
 
