@@ -215,7 +215,7 @@ fn arm_scene(file: &str, tip: &str, bound: bool) -> Result<(World, Nominal, Setp
         .map_err(|e| e.to_string())?;
     let cameras = [CellCamera::exact(Sensor::new(cam, PixelNoise::none()))];
     let sp = Setpoint::from_goal(&cameras[0].truth, &markers, goal).map_err(|e| e.to_string())?;
-    let (world, nominal) = Scene { cameras: &cameras, carrier: Carrier::Arm(&arm), obstacles: vec![] }
+    let (world, nominal) = Scene { cameras: &cameras, carrier: Carrier::Arm(&arm), obstacles: vec![], free: vec![] }
         .build()
         .map_err(|e| e.to_string())?;
     Ok((world, nominal, sp))

@@ -216,3 +216,42 @@ fn bench_and_reproduce_write_their_reports() {
         assert!(dir.join(svg).is_file(), "{svg}");
     }
 }
+
+/// Issue 21: a part released over the bin lands inside it; one released
+/// over the bin's wall falls outside (or tips), and the script sees it in the
+/// release's outcome and the JSON's event.
+#[test]
+fn a_release_over_the_bins_edge_ends_outside_and_the_event_says_so() {
+    let dir = scratch("release_edge");
+    let src = r#"
+        let arm = robot("robots/panda.urdf");
+        let j0 = arm.jaw_pose;
+        let top = j0.translation[2] - 0.20;
+        let table = table([1.0, 1.0, 0.04], pose([j0.translation[0] + 0.2, 0.0, top]));
+        let part = object([[0.0, 0.0, 0.0]], #{ name: "part", width: 0.04, size: [0.04, 0.04, 0.06], mass: 0.1 });
+        let at = |dx| bin([0.16, 0.16, 0.06], 0.01, pose([j0.translation[0] + dx, j0.translation[1], top + 0.01]));
+        let release = |the_bin| {
+            arm.close_gripper(part.placed(j0));
+            arm.open_gripper(#{ obstacles: [table, the_bin], into: the_bin })
+        };
+        let inside = release.call(at.call(0.0));
+        print(inside.detail);
+        assert(inside.inside && inside.at_rest, inside.detail);
+        // The +x wall (8.5 cm off the bin's centre) 1.2 cm on the jaws' -x side:
+        // the part's centre is over the wall's outer half.
+        let edge = release.call(at.call(-0.097));
+        print(edge.detail);
+        assert(!edge.inside || edge.tilt_deg > 30.0, edge.detail);
+        metric("edge_inside", if edge.inside { 1.0 } else { 0.0 });
+    "#;
+    let s = script(&dir, "edge.rhai", src);
+    let o = vgrasp(&["run", &s, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let events: Vec<_> = v["events"].as_array().unwrap().iter().filter(|e| e["kind"] == "release").collect();
+    assert_eq!(events.len(), 2, "{events:?}");
+    assert_eq!(events[0]["ok"], true);
+    assert!(events[0]["detail"].as_str().unwrap().contains("inside 'bin'"), "{}", events[0]["detail"]);
+    assert_eq!(events[1]["ok"], false, "{}", events[1]["detail"]);
+    assert!(events[1]["detail"].as_str().unwrap().contains("outside 'bin'"), "{}", events[1]["detail"]);
+}

@@ -33,7 +33,7 @@ pub struct Rig {
     pub right: CellCamera,
 }
 
-/// `object(points, #{ name, width, handle })`.
+/// `object(points, #{ name, width, handle, size, mass })`.
 fn object_with(points: &Array, m: &Map) -> Fallible<Object> {
     let mut o = Object::new(points3(points, "object")?).map_err(engine_error("object"))?;
     for (key, value) in m {
@@ -57,7 +57,27 @@ fn object_with(points: &Array, m: &Map) -> Fallible<Object> {
                     .ok_or_else(|| error(format!("object: `handle`: expected a pose, got {}", value.type_name())))?
                     .0
             }
-            other => return Err(crate::convert::unknown_key("object", other, &["name", "width", "handle"])),
+            "size" => {
+                let list = value
+                    .clone()
+                    .try_cast::<Array>()
+                    .ok_or_else(|| error(format!("object: `size`: expected [x, y, z], got {}", value.type_name())))?;
+                let size = crate::convert::vec3(&list, "object: `size`")?;
+                if !size.iter().all(|x| *x > 0.0) {
+                    return Err(error(format!("object: `size` sides must be > 0, got {size:?}")));
+                }
+                o.size = Some(size);
+            }
+            "mass" => {
+                let mass = crate::convert::finite(value, "object: `mass`")?;
+                if mass <= 0.0 {
+                    return Err(error(format!("object: `mass` must be > 0 kg, got {mass}")));
+                }
+                o.mass = Some(mass);
+            }
+            other => {
+                return Err(crate::convert::unknown_key("object", other, &["name", "width", "handle", "size", "mass"]))
+            }
         }
     }
     Ok(o)

@@ -14,6 +14,7 @@
 pub mod atomic;
 pub mod camera;
 pub mod catalog;
+pub mod cell;
 pub mod convert;
 pub mod docs;
 pub mod geometry;
@@ -32,7 +33,7 @@ use vgrasp_engine::sim::ServoRun;
 /// outcome, at the task's simulated time.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Event {
-    /// `"grasp"` or `"release"`.
+    /// `"grasp"`, `"release"` or `"contact"` (a link pushed a free object).
     pub kind: &'static str,
     pub object: String,
     pub ok: bool,
@@ -128,8 +129,27 @@ impl SessionState {
         }
     }
 
-    /// Records a run and advances the task's clock by its duration.
+    /// Records a run and advances the task's clock by its duration; each
+    /// link that touched (pushed) a free object becomes a `contact` event at
+    /// its time.
     pub fn record_run(&mut self, run: ServoRun) {
+        for c in &run.contacts {
+            let moved = run.free_objects.iter().find(|o| o.name == c.object).map(|o| o.world_T_obj.translation.vector);
+            let detail = match moved {
+                Some(t) => format!(
+                    "link '{}' pushed it ({:.1} s into '{}'); it ended at ({:.4}, {:.4}, {:.4}) m",
+                    c.link, c.t_s, run.label, t.x, t.y, t.z
+                ),
+                None => format!("link '{}' pushed it ({:.1} s into '{}')", c.link, c.t_s, run.label),
+            };
+            self.events.push(Event {
+                kind: "contact",
+                object: c.object.clone(),
+                ok: false,
+                detail,
+                t_s: self.clock_s + c.t_s,
+            });
+        }
         self.clock_s += run.sim_time_s;
         self.runs.push(run);
     }
@@ -307,6 +327,7 @@ pub fn engine(session: &Session, limits: Limits) -> Engine {
     geometry::register(&mut engine);
     camera::register(&mut engine, session);
     grasp::register(&mut engine, session);
+    cell::register(&mut engine);
     robot::register(&mut engine, session);
     servo::register(&mut engine, session);
     trials::register(&mut engine, session);
@@ -603,6 +624,7 @@ mod tests {
             ("grasp.rs", include_str!("grasp.rs")),
             ("trials.rs", include_str!("trials.rs")),
             ("phases.rs", include_str!("phases.rs")),
+            ("cell.rs", include_str!("cell.rs")),
         ];
         let mut count = 0;
         for (file, text) in sources {
@@ -630,7 +652,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(count, 7);
+        assert_eq!(count, 8);
     }
 
     #[test]

@@ -287,6 +287,10 @@ pub fn register(engine: &mut Engine, session: &Session) {
     let s = session.clone();
     engine.register_fn("open_gripper", move |a: &mut ScriptArm| open_gripper(&s, &mut *a.state_mut()?));
     let s = session.clone();
+    engine.register_fn("open_gripper", move |a: &mut ScriptArm, m: Map| {
+        crate::cell::open_gripper_onto(&s, &mut *a.state_mut()?, &m)
+    });
+    let s = session.clone();
     engine.register_fn("with_errors", move |a: &mut ScriptArm, m: Map| -> Fallible<ScriptArm> {
         let e: ArmErrors = options(&m, "with_errors")?;
         if !(e.lag_s.is_finite() && e.lag_s >= 0.0) {

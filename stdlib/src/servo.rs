@@ -18,7 +18,7 @@ use crate::Session;
 use rhai::{Array, Dynamic, Engine, Map};
 use vgrasp_engine::collision::Obstacle;
 use vgrasp_engine::random::Purpose;
-use vgrasp_engine::scene::{CellCamera, FreeHand, MarkerModel, RunContext, SceneError};
+use vgrasp_engine::scene::{Cell, CellCamera, FreeHand, MarkerModel, Object, RunContext, SceneError};
 use vgrasp_engine::sim::{self, Markers, ServoRun, ServoSettings, Setpoint};
 
 /// A free-flying gripper in a script (type `Gripper`): a handle, as an arm
@@ -78,24 +78,56 @@ fn record(
     Ok(Run(run))
 }
 
-/// Splits `obstacles: [...]` (script objects, not serde data) off an option
-/// map: the rest, and the obstacles.
-pub(crate) fn split_obstacles(m: &Map, what: &str) -> Fallible<(Map, Vec<Obstacle>)> {
+/// Splits `obstacles: [...]` and `objects: [...]` (script objects, not
+/// serde data) off an option map: the rest, and the cell (a bin in the
+/// obstacles stands for its floor and walls; the objects are free bodies
+/// resting in the cell, each with a mass).
+pub(crate) fn split_obstacles(m: &Map, what: &str) -> Fallible<(Map, Cell)> {
     let mut rest = m.clone();
     let obstacles = match rest.remove("obstacles") {
+        None => Vec::new(),
+        Some(list) => obstacle_list(list, what)?,
+    };
+    let free = match rest.remove("objects") {
         None => Vec::new(),
         Some(list) => {
             let list = list
                 .try_cast::<Array>()
-                .ok_or_else(|| error(format!("{what}: obstacles must be an array of obstacles")))?;
-            crate::convert::typed_list::<Obstacle>(list, what, "obstacles", "an obstacle")?
+                .ok_or_else(|| error(format!("{what}: objects must be an array of objects")))?;
+            let free: Vec<Object> = crate::convert::typed_list(list, what, "objects", "an object")?;
+            if let Some(o) = free.iter().find(|o| o.mass.is_none()) {
+                return Err(error(format!(
+                    "{what}: objects: '{}' has no mass; give it one (object(points, #{{ mass: 0.2 }})) to make it a free body",
+                    o.name
+                )));
+            }
+            free
         }
     };
-    Ok((rest, obstacles))
+    Ok((rest, Cell { obstacles, free }))
+}
+
+/// Obstacles from a script array of obstacles and bins.
+pub(crate) fn obstacle_list(list: Dynamic, what: &str) -> Fallible<Vec<Obstacle>> {
+    let list =
+        list.try_cast::<Array>().ok_or_else(|| error(format!("{what}: obstacles must be an array of obstacles")))?;
+    let mut out = Vec::new();
+    for (i, o) in list.into_iter().enumerate() {
+        let name = o.type_name();
+        if let Some(bin) = o.clone().try_cast::<vgrasp_engine::scene::Bin>() {
+            out.extend(bin.obstacles);
+        } else {
+            out.push(
+                o.try_cast::<Obstacle>()
+                    .ok_or_else(|| error(format!("{what}: obstacles[{i}] is a {name}, not an obstacle or a bin")))?,
+            );
+        }
+    }
+    Ok(out)
 }
 
 /// The servo's settings and obstacles from its option map.
-fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Vec<Obstacle>)> {
+fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Cell)> {
     let (rest, obstacles) = split_obstacles(m, "servo")?;
     Ok((options(&rest, "servo")?, obstacles))
 }
@@ -176,6 +208,21 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("stop_reason", |r: &mut Run| r.0.stop_reason.as_str().to_string())
         .register_get("error_norm_px", |r: &mut Run| float_array(r.0.error_norm_px.iter().copied()))
         .register_get("final_pose", |r: &mut Run| Pose(r.0.world_T_grip_final))
+        .register_get("contacts", |r: &mut Run| -> Array {
+            r.0.contacts
+                .iter()
+                .map(|c| {
+                    let mut m = Map::new();
+                    m.insert("object".into(), Dynamic::from(c.object.clone()));
+                    m.insert("link".into(), Dynamic::from(c.link.clone()));
+                    m.insert("t_s".into(), Dynamic::from_float(c.t_s));
+                    Dynamic::from_map(m)
+                })
+                .collect()
+        })
+        .register_get("objects", |r: &mut Run| -> Array {
+            r.0.free_objects.iter().cloned().map(Dynamic::from).collect()
+        })
         .register_get("camera_final_error_px", |r: &mut Run| {
             r.0.camera_final_error_px
                 .as_ref()

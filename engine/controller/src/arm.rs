@@ -20,7 +20,7 @@
 use nalgebra::{Isometry3, Matrix3xX, Vector3, Vector6};
 use std::sync::Arc;
 use vgrasp_core::collision::{
-    Attachment, check_collisions, velocity_dampers, CollisionData, CollisionModel, DamperSettings, Obstacle,
+    check_collisions, velocity_dampers, Attachment, CollisionData, CollisionModel, DamperSettings, Obstacle,
 };
 use vgrasp_core::resolve::{LinearRows, ResolveSettings, ResolveStatus, Resolver};
 use vgrasp_core::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};

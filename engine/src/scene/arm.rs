@@ -7,7 +7,7 @@
 //! `{"tip": "tool0", "home": [...], "gripper": {...}}`, so that swapping
 //! the robot needs nothing else ([`Arm::from_urdf`]).
 
-use super::{Carrier, CellCamera, MarkerModel, Object, RunContext, Scene, SceneError};
+use super::{Carrier, Cell, CellCamera, MarkerModel, Object, RunContext, Scene, SceneError};
 use crate::collision::{Attachment, ConvexShape, Obstacle};
 use crate::gripper::{Catch, ParallelJaw};
 use crate::markers::Markers;
@@ -176,7 +176,12 @@ impl Arm {
             .iter()
             .map(|o| Obstacle { world_T_obstacle: base_T_world * o.world_T_obstacle, ..o.clone() })
             .collect();
-        Ok(ArmSetup { model: self.model.clone(), tip_T_grip: self.tip_T_grip, base_obstacles, hand: self.hand_solids()? })
+        Ok(ArmSetup {
+            model: self.model.clone(),
+            tip_T_grip: self.tip_T_grip,
+            base_obstacles,
+            hand: self.hand_solids()?,
+        })
     }
 
     /// The world of this arm (true kinematics, lag, joints, base) with the
@@ -228,12 +233,14 @@ impl Arm {
     pub fn servo<R: rand::Rng + ?Sized>(
         &mut self,
         cameras: &[CellCamera],
-        obstacles: Vec<Obstacle>,
+        cell: impl Into<Cell>,
         setpoints: &[Setpoint],
         settings: &ServoSettings,
         ctx: RunContext<'_, R>,
     ) -> Result<ServoRun, SceneError> {
-        let (_, run) = Scene { cameras, carrier: Carrier::Arm(self), obstacles }.servo(setpoints, settings, ctx)?;
+        let Cell { obstacles, free } = cell.into();
+        let (_, run) =
+            Scene { cameras, carrier: Carrier::Arm(self), obstacles, free }.servo(setpoints, settings, ctx)?;
         if let Some(q) = &run.joints {
             self.q = q.clone();
         }
@@ -275,10 +282,11 @@ impl Arm {
         &mut self,
         target: MoveTarget,
         world_T_goal: Option<Isometry3<f64>>,
-        obstacles: Vec<Obstacle>,
+        cell: impl Into<Cell>,
         settings: &MoveSettings,
         deadline: Option<std::time::Instant>,
     ) -> Result<ServoRun, SceneError> {
+        let Cell { obstacles, free } = cell.into();
         let setup = self.setup(&obstacles)?;
         // Without markers the world gets a stand-in set it never renders (it
         // has no camera).
@@ -291,8 +299,9 @@ impl Arm {
                 Point3::origin(),
             ])?,
         };
-        let mut world = self.world(Vec::new(), markers, obstacles)?;
-        let run = sim::move_arm(&mut world, &setup, target, settings, world_T_goal, deadline)?;
+        let mut world = self.world(Vec::new(), markers, obstacles)?.with_free_objects(&super::free_solids(&free)?)?;
+        let mut run = sim::move_arm(&mut world, &setup, target, settings, world_T_goal, deadline)?;
+        super::report_free(&world, &free, &mut run);
         if let Some(q) = &run.joints {
             self.q = q.clone();
         }

@@ -40,6 +40,7 @@ use crate::collision::Obstacle;
 use crate::markers::{MarkerError, Markers};
 use crate::robot::RobotError;
 use crate::sim::{self, Body, FreeGripper, Nominal, ServoRun, ServoSettings, Setpoint, SimError, World};
+use crate::world::physics::FreeSolid;
 use crate::world::WorldError;
 use nalgebra::Isometry3;
 use rand::Rng;
@@ -179,6 +180,49 @@ pub struct Scene<'a> {
     pub carrier: Carrier<'a>,
     /// The fixed obstacles, in the world frame.
     pub obstacles: Vec<Obstacle>,
+    /// Objects with a mass resting in the cell: free bodies the arm's links
+    /// push (the run reports each contact and where they ended).
+    pub free: Vec<Object>,
+}
+
+/// What a run moves among: the fixed obstacles and the free objects
+/// resting in the cell. A list of obstacles is a cell without free objects.
+#[derive(Debug, Clone, Default)]
+pub struct Cell {
+    /// The fixed obstacles, world frame.
+    pub obstacles: Vec<Obstacle>,
+    /// The free objects (each needs a mass).
+    pub free: Vec<Object>,
+}
+
+impl From<Vec<Obstacle>> for Cell {
+    fn from(obstacles: Vec<Obstacle>) -> Self {
+        Cell { obstacles, free: Vec::new() }
+    }
+}
+
+/// The free objects as rigid bodies.
+fn free_solids(free: &[Object]) -> Result<Vec<FreeSolid>, SceneError> {
+    free.iter()
+        .map(|o| {
+            let mass = o
+                .mass
+                .ok_or_else(|| SceneError::Object(format!("'{}' is given as a free object but has no mass", o.name)))?;
+            let (obj_T_box, size) = o.solid()?;
+            Ok(FreeSolid { name: o.name.clone(), world_T_obj: o.world_T_obj, obj_T_box, size, mass })
+        })
+        .collect()
+}
+
+/// The run's contacts and where the free objects ended, from its world.
+pub(crate) fn report_free(world: &World, free: &[Object], run: &mut ServoRun) {
+    run.contacts = world.contacts().to_vec();
+    run.free_objects = world
+        .free_objects()
+        .into_iter()
+        .zip(free)
+        .map(|((_, pose), o)| Object { world_T_obj: pose, ..o.clone() })
+        .collect();
 }
 
 impl Scene<'_> {
@@ -197,13 +241,16 @@ impl Scene<'_> {
                     Body::Free(FreeGripper::new(hand.world_T_grip)),
                     hand.markers.truth.clone(),
                     self.obstacles,
-                )?;
+                )?
+                .with_free_objects(&free_solids(&self.free)?)?;
                 Ok((world, Nominal { markers: hand.markers.nominal.clone(), intrinsics, arm: None }))
             }
             Carrier::Arm(arm) => {
                 let markers = arm.markers.as_ref().ok_or(SceneError::NoMarkers)?;
                 let setup = arm.setup(&self.obstacles)?;
-                let world = arm.world(sensors, markers.truth.clone(), self.obstacles)?;
+                let world = arm
+                    .world(sensors, markers.truth.clone(), self.obstacles)?
+                    .with_free_objects(&free_solids(&self.free)?)?;
                 Ok((world, Nominal { markers: markers.nominal.clone(), intrinsics, arm: Some(setup) }))
             }
         }
@@ -228,8 +275,10 @@ impl Scene<'_> {
         settings: &ServoSettings,
         ctx: RunContext<'_, R>,
     ) -> Result<(World, ServoRun), SceneError> {
+        let free = self.free.clone();
         let (mut world, nominal) = self.build()?;
-        let run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        let mut run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        report_free(&world, &free, &mut run);
         Ok((world, run))
     }
 }
@@ -240,12 +289,13 @@ impl FreeHand {
     pub fn servo<R: Rng + ?Sized>(
         &mut self,
         cameras: &[CellCamera],
-        obstacles: Vec<Obstacle>,
+        cell: impl Into<Cell>,
         setpoints: &[Setpoint],
         settings: &ServoSettings,
         ctx: RunContext<'_, R>,
     ) -> Result<ServoRun, SceneError> {
-        let scene = Scene { cameras, carrier: Carrier::Free(self), obstacles };
+        let Cell { obstacles, free } = cell.into();
+        let scene = Scene { cameras, carrier: Carrier::Free(self), obstacles, free };
         let (world, run) = scene.servo(setpoints, settings, ctx)?;
         self.world_T_grip = world.world_T_grip();
         Ok(run)

@@ -44,7 +44,9 @@ fn build_gives_the_world_the_truth_and_the_controller_what_it_is_told() {
     );
     let cams = [cam];
     let (world, nominal) =
-        Scene { cameras: &cams, carrier: Carrier::Arm(&arm), obstacles: vec![table.clone()] }.build().unwrap();
+        Scene { cameras: &cams, carrier: Carrier::Arm(&arm), obstacles: vec![table.clone()], free: vec![] }
+            .build()
+            .unwrap();
     // World: true markers, true camera; controller: nominal markers, told intrinsics.
     let m = arm.markers.as_ref().unwrap();
     assert_eq!(world.markers().points(), m.truth.points());
@@ -61,7 +63,8 @@ fn build_gives_the_world_the_truth_and_the_controller_what_it_is_told() {
     assert!(d.norm() < 1e-12);
     // No markers, no scene.
     let bare = Arm { markers: None, ..arm.clone() };
-    let err = Scene { cameras: &cams, carrier: Carrier::Arm(&bare), obstacles: vec![] }.build().unwrap_err();
+    let err =
+        Scene { cameras: &cams, carrier: Carrier::Arm(&bare), obstacles: vec![], free: vec![] }.build().unwrap_err();
     assert_eq!(err, SceneError::NoMarkers);
 }
 
@@ -193,7 +196,10 @@ fn jaws_driven_into_the_table_stop_as_a_collision_naming_the_finger_and_the_tabl
     let mut arm = ur5e();
     let table = table_under_the_jaws(&arm, -0.01);
     let err = move_by(&mut arm, Vector3::new(0.0, 0.0, 0.05), vec![table]).unwrap_err();
-    assert!(err.to_string().contains("at the start") && err.to_string().contains("finger hit obstacle 'table'"), "{err}");
+    assert!(
+        err.to_string().contains("at the start") && err.to_string().contains("finger hit obstacle 'table'"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -226,4 +232,44 @@ fn a_held_part_swept_through_a_wall_stops_naming_the_part_and_the_wall() {
     let mut arm = ur5e();
     let run = move_by(&mut arm, along, vec![wall]).unwrap();
     assert!(run.stop_detail.unwrap_or_default().contains("finger hit obstacle 'wall'"));
+}
+
+#[test]
+fn a_link_sweeping_a_resting_part_moves_it_and_the_run_reports_the_contact() {
+    use crate::robot::{forward_kinematics, KinematicsData};
+    let mut arm = ur5e();
+    // Where the forearm's middle is once the base has turned 20 degrees: a
+    // 20 cm tall part rests there on a post (its top 10 cm below the
+    // forearm's axis, clear of the link); the move turns the base 40 degrees.
+    let mut q = arm.q.clone();
+    q[0] += 20f64.to_radians();
+    let mut kin = KinematicsData::new(&arm.model);
+    forward_kinematics(&arm.model, &mut kin, &q).unwrap();
+    let links = arm.model.links();
+    let (elbow, wrist) = (
+        links.iter().position(|l| l == "forearm_link").unwrap(),
+        links.iter().position(|l| l == "wrist_1_link").unwrap(),
+    );
+    let mid = (kin.base_T_link[elbow].translation.vector + kin.base_T_link[wrist].translation.vector) / 2.0;
+    let post_top = mid.z - 0.10;
+    let post = Obstacle::new(
+        "post",
+        Isometry3::translation(mid.x, mid.y, post_top / 2.0),
+        crate::collision::ObstacleShape::Box { size: Vector3::new(0.03, 0.03, post_top) },
+    );
+    let part = Object {
+        name: "part".into(),
+        world_T_obj: Isometry3::translation(mid.x, mid.y, post_top + 0.10),
+        size: Some(Vector3::new(0.06, 0.06, 0.20)),
+        mass: Some(0.1),
+        ..Object::new(vec![Point3::origin()]).unwrap()
+    };
+    let mut goal = arm.q.clone();
+    goal[0] += 40f64.to_radians();
+    let cell = Cell { obstacles: vec![post], free: vec![part.clone()] };
+    let run = arm.move_to(crate::sim::MoveTarget::Joints(goal), None, cell, &MoveSettings::default(), None).unwrap();
+    assert!(run.stop_reason != StopReason::Collision, "{:?}", run.stop_detail);
+    assert!(run.contacts.iter().any(|c| c.object == "part"), "{:?}", run.contacts);
+    let moved = (run.free_objects[0].world_T_obj.translation.vector - part.world_T_obj.translation.vector).norm();
+    assert!(moved > 0.02, "the part moved {moved} m");
 }

@@ -309,6 +309,11 @@ pub struct ServoRun {
     pub trace_q: Vec<f64>,
     /// The gripper's true final pose in the world (as `final_pose`).
     pub world_T_grip_final: Isometry3<f64>,
+    /// Arms among free objects: each link that touched (pushed) one, first
+    /// touch only.
+    pub contacts: Vec<crate::world::Contact>,
+    /// The free objects of the run where they ended (filled by the scene).
+    pub free_objects: Vec<crate::scene::Object>,
 }
 
 impl ServoRun {
@@ -602,6 +607,8 @@ fn report<C: Cell>(
         trace,
         trace_q,
         world_T_grip_final: world_T_final,
+        contacts: Vec::new(),
+        free_objects: Vec::new(),
     }
 }
 
@@ -714,6 +721,8 @@ pub fn move_arm(
         trace,
         trace_q,
         world_T_grip_final: world_T_final,
+        contacts: Vec::new(),
+        free_objects: Vec::new(),
     })
 }
 

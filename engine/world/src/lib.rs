@@ -36,6 +36,7 @@ mod arm;
 pub mod physics;
 
 pub use arm::WorldArm;
+use physics::{FreeSolid, Physics};
 
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};
 use rand::Rng;
@@ -181,6 +182,22 @@ pub struct World {
     taken_world_T_grip: Vec<Isometry3<f64>>,
     step: usize,
     dt: f64,
+    /// Free objects resting in the cell, which the arm's links push
+    /// ([`World::with_free_objects`]).
+    free: Option<Physics>,
+    /// Every (object, link) contact of the current run, first touch only.
+    contacts: Vec<Contact>,
+}
+
+/// A link of the arm touched a free object (it pushes it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Contact {
+    /// The free object's name.
+    pub object: String,
+    /// The link's name.
+    pub link: String,
+    /// Simulated time of the run's first touch, s.
+    pub t_s: f64,
 }
 
 impl World {
@@ -220,7 +237,33 @@ impl World {
             taken_world_T_grip,
             step: 0,
             dt: 0.1,
+            free: None,
+            contacts: Vec::new(),
         })
+    }
+
+    /// Free objects resting in the cell (rigid bodies among the fixed
+    /// obstacles, [`physics`]): an arm's links push them, and the run
+    /// reports each contact ([`World::contacts`]). They do not hide markers.
+    pub fn with_free_objects(mut self, free: &[FreeSolid]) -> Result<Self, WorldError> {
+        if !free.is_empty() {
+            let p = Physics::new(&self.obstacles[..self.fixed_obstacles], free)
+                .map_err(|e| WorldError::Start(e.to_string()))?;
+            self.free = Some(p);
+        }
+        Ok(self)
+    }
+
+    /// The links' contacts with free objects in the current run.
+    pub fn contacts(&self) -> &[Contact] {
+        &self.contacts
+    }
+
+    /// Each free object's name and pose now.
+    pub fn free_objects(&self) -> Vec<(String, Isometry3<f64>)> {
+        self.free
+            .as_ref()
+            .map_or(Vec::new(), |p| (0..p.len()).map(|i| (p.name(i).to_string(), p.world_T_obj(i))).collect())
     }
 
     /// The gripper carries `obstacle` (a held object) at `grip_T_obstacle`:
@@ -279,6 +322,7 @@ impl World {
     pub fn begin(&mut self, dt: f64) {
         self.step = 0;
         self.dt = dt;
+        self.contacts.clear();
         match &mut self.body {
             Body::Free(g) => g.begin(),
             Body::Arm(a) => a.begin(),
@@ -387,7 +431,21 @@ impl World {
                 Ok(Ok(()))
             }
             (Body::Arm(a), Command::JointRates(qd)) => {
-                Ok(a.apply_rates(qd, dt, &self.obstacles[..self.fixed_obstacles]))
+                let applied = a.apply_rates(qd, dt, &self.obstacles[..self.fixed_obstacles]);
+                if let (Some(free), Some((model, poses, _))) = (self.free.as_mut(), a.sight_model()) {
+                    // The URDF's link shapes push; the gripper's solids (which
+                    // reach round the part they grasp) do not.
+                    let links: Vec<_> = model.shapes().iter().filter(|s| s.attached.is_none()).collect();
+                    let shapes: Vec<_> = links.iter().map(|s| (&s.shape, s.bounding_radius)).collect();
+                    let t_s = self.step as f64 * self.dt;
+                    for push in free.advance(&shapes, &poses[..links.len()], dt) {
+                        let (object, link) = (free.name(push.body).to_string(), links[push.link].link.clone());
+                        if !self.contacts.iter().any(|c| c.object == object && c.link == link) {
+                            self.contacts.push(Contact { object, link, t_s });
+                        }
+                    }
+                }
+                Ok(applied)
             }
             (Body::Free(_), Command::JointRates(_)) => Err(WorldError::Command("a free gripper takes a screw")),
             (Body::Arm(_), Command::Screw { .. }) => Err(WorldError::Command("an arm takes joint rates")),

@@ -294,9 +294,10 @@ impl Physics {
             self.free.iter().any(|f| {
                 let aabb = self.colliders[f.collider].compute_aabb();
                 let (centre, radius) = (aabb.center(), aabb.half_extents().norm());
-                shapes.iter().zip(world_T_shapes).any(|((_, r), p)| {
-                    (Point3::from(p.translation.vector) - centre).norm() < r + radius + 0.02
-                })
+                shapes
+                    .iter()
+                    .zip(world_T_shapes)
+                    .any(|((_, r), p)| (Point3::from(p.translation.vector) - centre).norm() < r + radius + 0.02)
             })
         };
         if self.resting && !near() {
@@ -344,7 +345,11 @@ mod tests {
 
     fn table() -> Obstacle {
         // Top face at z = 0.
-        Obstacle::new("table", Isometry3::translation(0.0, 0.0, -0.02), ObstacleShape::Box { size: Vector3::new(1.0, 1.0, 0.04) })
+        Obstacle::new(
+            "table",
+            Isometry3::translation(0.0, 0.0, -0.02),
+            ObstacleShape::Box { size: Vector3::new(1.0, 1.0, 0.04) },
+        )
     }
 
     fn part(at: Isometry3<f64>) -> FreeSolid {
