@@ -25,7 +25,7 @@ use vgrasp_engine::nalgebra::{Isometry3, Point3, UnitQuaternion, Vector2, Vector
 use vgrasp_engine::pose::{PoseEstimator, PoseSettings};
 use vgrasp_engine::resolve::{ResolveSettings, Resolver};
 use vgrasp_engine::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
-use vgrasp_engine::scene::{Arm, Carrier, CellCamera, MarkerModel, Scene};
+use vgrasp_engine::scene::{settle, table, Arm, Carrier, Cell, CellCamera, MarkerModel, Object, Scene};
 use vgrasp_engine::servo::{control_screw, CameraCycle, CameraTask, JacobianMode};
 use vgrasp_engine::sim::{self, Nominal, Sensor, ServoSettings, Setpoint, World};
 
@@ -183,7 +183,7 @@ fn ml_stage() -> Result<f64, String> {
 /// A world of `file`'s arm at home, eight markers 10 cm beyond the tip, a
 /// camera 1.1 m from a goal 8 cm and 14 deg away, the controller told the
 /// truth; velocity limits cut to 0.01 rad/s when `bound`.
-fn arm_scene(file: &str, tip: &str, bound: bool) -> Result<(World, Nominal, Setpoint), String> {
+fn arm_scene(file: &str, tip: &str, bound: bool, cell: Cell) -> Result<(World, Nominal, Setpoint), String> {
     let mut model = load(file, tip)?;
     if bound {
         model.set_velocity_limits(&vec![0.01; model.dof()]).map_err(|e| e.to_string())?;
@@ -215,18 +215,63 @@ fn arm_scene(file: &str, tip: &str, bound: bool) -> Result<(World, Nominal, Setp
         .map_err(|e| e.to_string())?;
     let cameras = [CellCamera::exact(Sensor::new(cam, PixelNoise::none()))];
     let sp = Setpoint::from_goal(&cameras[0].truth, &markers, goal).map_err(|e| e.to_string())?;
-    let (world, nominal) = Scene { cameras: &cameras, carrier: Carrier::Arm(&arm), obstacles: vec![], free: vec![] }
-        .build()
-        .map_err(|e| e.to_string())?;
+    let Cell { obstacles, free } = cell;
+    let (world, nominal) =
+        Scene { cameras: &cameras, carrier: Carrier::Arm(&arm), obstacles, free }.build().map_err(|e| e.to_string())?;
     Ok((world, nominal, sp))
 }
 
 /// Per-cycle time of a 500-cycle servo run in the simulator.
 fn cycle_stage(file: &str, tip: &str, bound: bool) -> Result<f64, String> {
+    cycle_stage_in(file, tip, bound, &Cell::default())
+}
+
+/// A side table 1 m behind the arm (clear of it), and on it, with `part`,
+/// a 0.2 kg part at rest: the cycle's cost with the physics idle.
+fn side_table(part: bool) -> Result<Cell, String> {
+    let top = Isometry3::translation(-1.0, 0.0, 0.2);
+    let table = table("side table", Vector3::new(0.4, 0.4, 0.04), &top).map_err(|e| e.to_string())?;
+    let mut free = Vec::new();
+    if part {
+        let p = Object {
+            name: "part".into(),
+            world_T_obj: Isometry3::translation(-1.0, 0.0, 0.231),
+            size: Some(Vector3::new(0.06, 0.06, 0.06)),
+            mass: Some(0.2),
+            ..Object::new(vec![Point3::origin()]).map_err(|e| e.to_string())?
+        };
+        free.push(settle(&p, std::slice::from_ref(&table)).map_err(|e| e.to_string())?.object);
+    }
+    Ok(Cell { obstacles: vec![table], free })
+}
+
+/// Settling a released part: a 0.2 kg, 6 cm box let go 5 cm above a table
+/// (rapier, from building its world to rest).
+fn settle_stage() -> Result<f64, String> {
+    let top = Isometry3::translation(0.5, 0.0, 0.0);
+    let table = table("table", Vector3::new(1.0, 1.0, 0.04), &top).map_err(|e| e.to_string())?;
+    let part = Object {
+        name: "part".into(),
+        world_T_obj: Isometry3::translation(0.5, 0.0, 0.03 + 0.05),
+        size: Some(Vector3::new(0.06, 0.06, 0.06)),
+        mass: Some(0.2),
+        ..Object::new(vec![Point3::origin()]).map_err(|e| e.to_string())?
+    };
+    let obstacles = [table];
+    let rest = settle(&part, &obstacles).map_err(|e| e.to_string())?;
+    if !rest.at_rest {
+        return Err("the bench's part did not come to rest".into());
+    }
+    Ok(time(|| {
+        black_box(settle(black_box(&part), &obstacles).map(|r| r.t_s).unwrap_or(f64::NAN));
+    }))
+}
+
+fn cycle_stage_in(file: &str, tip: &str, bound: bool, cell: &Cell) -> Result<f64, String> {
     let settings = ServoSettings { until_px: 1e-9, max_steps: 500, settle_cycles: 100_000, ..ServoSettings::default() };
     let mut per_cycle = Vec::new();
     for _ in 0..7 {
-        let (mut world, nominal, sp) = arm_scene(file, tip, bound)?;
+        let (mut world, nominal, sp) = arm_scene(file, tip, bound, cell.clone())?;
         let mut rng = rand::rngs::StdRng::seed_from_u64(0);
         let t = Instant::now();
         let run = sim::servo(&mut world, &nominal, std::slice::from_ref(&sp), &settings, &mut rng)
@@ -267,7 +312,7 @@ let run = servo(arm, cam, setpoint(cam, grip, goal), #{{ until_px: 1e-9, max_ste
         }
         script.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let (mut world, nominal, sp) = arm_scene("ur5e.urdf", "tool0", false)?;
+        let (mut world, nominal, sp) = arm_scene("ur5e.urdf", "tool0", false, Cell::default())?;
         let mut rng = rand::rngs::StdRng::seed_from_u64(0);
         black_box(sim::servo(&mut world, &nominal, &[sp], &settings, &mut rng).map_err(|e| e.to_string())?);
         native.push(t.elapsed().as_secs_f64());
@@ -302,6 +347,12 @@ fn stage_list() -> Vec<Stage> {
         ("full_cycle_ur5e_bound", Box::new(|| cycle_stage("ur5e.urdf", "tool0", true))),
         ("full_cycle_panda_unbound", Box::new(|| cycle_stage("panda.urdf", "panda_hand_tcp", false))),
         ("full_cycle_panda_bound", Box::new(|| cycle_stage("panda.urdf", "panda_hand_tcp", true))),
+        ("full_cycle_ur5e_side_table", Box::new(|| cycle_stage_in("ur5e.urdf", "tool0", false, &side_table(false)?))),
+        (
+            "full_cycle_ur5e_side_table_resting_part",
+            Box::new(|| cycle_stage_in("ur5e.urdf", "tool0", false, &side_table(true)?)),
+        ),
+        ("settle_release_5cm", Box::new(settle_stage)),
     ];
     stages
 }

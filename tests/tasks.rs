@@ -255,3 +255,27 @@ fn a_release_over_the_bins_edge_ends_outside_and_the_event_says_so() {
     assert_eq!(events[1]["ok"], false, "{}", events[1]["detail"]);
     assert!(events[1]["detail"].as_str().unwrap().contains("outside 'bin'"), "{}", events[1]["detail"]);
 }
+
+/// Issue 21's bin picking: the phases in order, the grasp and a release
+/// inside the bin as events, the task's metrics, and the same bytes for the
+/// same seed (rapier's enhanced determinism).
+#[test]
+fn bin_picking_lands_the_part_in_the_bin_and_repeats_bit_for_bit() {
+    let a = vgrasp(&["run", "scripts/bin_picking.rhai", "--json", "--seed", "5"]);
+    assert!(a.status.success(), "{}", stderr(&a));
+    let v = json(&a);
+    let phases: Vec<&str> = v["phases"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(phases, ["pre-grasp", "grasp", "lift", "over the bin", "lower", "release", "retreat"]);
+    let events = v["events"].as_array().unwrap();
+    let release = events.iter().find(|e| e["kind"] == "release").expect("a release event");
+    assert_eq!(release["ok"], true, "{}", release["detail"]);
+    let detail = release["detail"].as_str().unwrap();
+    assert!(detail.contains("on 'bin floor'") && detail.contains("inside 'bin'"), "{detail}");
+    let metric = |name: &str| {
+        v["metrics"].as_array().unwrap().iter().find(|m| m["name"] == name).unwrap()["value"].as_f64().unwrap()
+    };
+    assert_eq!(metric("in_bin"), 1.0);
+    assert!(metric("rest_error_mm") < 25.0 && metric("tilt_deg") < 5.0);
+    let b = vgrasp(&["run", "scripts/bin_picking.rhai", "--json", "--seed", "5"]);
+    assert_eq!(a.stdout, b.stdout);
+}

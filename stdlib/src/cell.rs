@@ -1,6 +1,7 @@
 //! What cells contain, for scripts: `table`, `bin` (script type `Bin`, its
-//! inside a `Region`), `settle` (drop a part to rest), and the release of
-//! `arm.open_gripper(#{ obstacles, into })`.
+//! inside a `Region`), `region` (a box to score a placement in: on a
+//! fixture, a tray's cell), `settle` (drop a part to rest), and the release
+//! of `arm.open_gripper(#{ obstacles, into })`.
 //!
 //! ```rhai
 //! let table = table([1.2, 0.8, 0.04], pose([0.5, 0.0, 0.0]));
@@ -152,6 +153,13 @@ pub fn register(engine: &mut Engine) {
         })
         .register_fn("to_string", |b: &mut Bin| bin_string(b))
         .register_fn("to_debug", |b: &mut Bin| bin_string(b))
+        .register_fn("region", |name: &str, size: Array, centre: Pose| -> Fallible<Region> {
+            let size = crate::convert::vec3(&size, "region size")?;
+            if !size.iter().all(|x| *x > 0.0) {
+                return Err(error(format!("region '{name}': sizes must be > 0, got {size:?}")));
+            }
+            Ok(Region { name: name.to_string(), world_T_region: centre.0, size })
+        })
         .register_get("name", |r: &mut Region| r.name.clone())
         .register_get("pose", |r: &mut Region| Pose(r.world_T_region))
         .register_fn("contains", |r: &mut Region, v: Dynamic| -> Fallible<bool> {

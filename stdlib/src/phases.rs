@@ -18,8 +18,9 @@
 //! An attempt **fails** when the closure throws (an assertion, an error,
 //! the phase's own `timeout_s` passing), returns a run that did not
 //! converge (its stop reason), returns a `close_gripper` outcome that did
-//! not grasp (a missed grasp), or spends more than `max_sim_s` of simulated
-//! time. A failed attempt is retried `retries` times, each from the state
+//! not grasp (a missed grasp), returns an `open_gripper(#{ into })` outcome
+//! whose part came to rest outside that bin or region, or spends more than
+//! `max_sim_s` of simulated time. A failed attempt is retried `retries` times, each from the state
 //! the phase started in: every arm and free gripper of the script is put
 //! back (the random streams are not: a retry looks again). When the
 //! attempts are spent, `on_fail: "NAME"` rewinds to that earlier phase: the
@@ -207,6 +208,10 @@ fn judged(value: &Dynamic) -> Option<String> {
         if m.get("grasped").and_then(|g| g.as_bool().ok()) == Some(false) {
             let detail = m.get("detail").map(|d| d.to_string()).unwrap_or_default();
             return Some(format!("missed grasp: {detail}"));
+        }
+        if m.get("inside").and_then(|g| g.as_bool().ok()) == Some(false) {
+            let detail = m.get("detail").map(|d| d.to_string()).unwrap_or_default();
+            return Some(format!("released outside: {detail}"));
         }
     }
     None

@@ -201,8 +201,14 @@ impl From<Vec<Obstacle>> for Cell {
     }
 }
 
-/// The free objects as rigid bodies.
-fn free_solids(free: &[Object]) -> Result<Vec<FreeSolid>, SceneError> {
+/// The free objects as rigid bodies; none may be the one `held`.
+fn free_solids(free: &[Object], held: Option<&Held>) -> Result<Vec<FreeSolid>, SceneError> {
+    if let Some(h) = held.filter(|h| free.iter().any(|o| o.name == h.object.name)) {
+        return Err(SceneError::Object(format!(
+            "'{}' is held by the gripper; it cannot also rest in the cell",
+            h.object.name
+        )));
+    }
     free.iter()
         .map(|o| {
             let mass = o
@@ -242,7 +248,7 @@ impl Scene<'_> {
                     hand.markers.truth.clone(),
                     self.obstacles,
                 )?
-                .with_free_objects(&free_solids(&self.free)?)?;
+                .with_free_objects(&free_solids(&self.free, None)?)?;
                 Ok((world, Nominal { markers: hand.markers.nominal.clone(), intrinsics, arm: None }))
             }
             Carrier::Arm(arm) => {
@@ -250,7 +256,7 @@ impl Scene<'_> {
                 let setup = arm.setup(&self.obstacles)?;
                 let world = arm
                     .world(sensors, markers.truth.clone(), self.obstacles)?
-                    .with_free_objects(&free_solids(&self.free)?)?;
+                    .with_free_objects(&free_solids(&self.free, arm.held.as_ref())?)?;
                 Ok((world, Nominal { markers: markers.nominal.clone(), intrinsics, arm: Some(setup) }))
             }
         }

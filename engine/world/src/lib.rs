@@ -21,6 +21,13 @@
 //!                                                   what hid it: hidden_by)
 //! ```
 //!
+//! ## Free objects
+//!
+//! Objects with a mass resting in the cell ([`World::with_free_objects`])
+//! are rigid bodies ([`physics`]): after each command the arm's URDF link
+//! shapes, moved to their new poses, push them, and each (object, link)
+//! contact is kept for the run's report ([`World::contacts`]).
+//!
 //! ## Latency
 //!
 //! A camera with `latency_cycles = L` delivers, at cycle `k`, the image it
@@ -187,6 +194,8 @@ pub struct World {
     free: Option<Physics>,
     /// Every (object, link) contact of the current run, first touch only.
     contacts: Vec<Contact>,
+    /// Commands executed in the current run (the contacts' clock).
+    commands: usize,
 }
 
 /// A link of the arm touched a free object (it pushes it).
@@ -239,6 +248,7 @@ impl World {
             dt: 0.1,
             free: None,
             contacts: Vec::new(),
+            commands: 0,
         })
     }
 
@@ -323,6 +333,7 @@ impl World {
         self.step = 0;
         self.dt = dt;
         self.contacts.clear();
+        self.commands = 0;
         match &mut self.body {
             Body::Free(g) => g.begin(),
             Body::Arm(a) => a.begin(),
@@ -425,6 +436,7 @@ impl World {
     /// Executes a command for one cycle. A free gripper takes a screw, an
     /// arm joint rates.
     pub fn apply(&mut self, command: Command<'_>, dt: f64) -> Result<Result<(), Stop>, WorldError> {
+        self.commands += 1;
         match (&mut self.body, command) {
             (Body::Free(g), Command::Screw { screw, frame }) => {
                 g.apply(&screw, frame, dt);
@@ -435,10 +447,11 @@ impl World {
                 if let (Some(free), Some((model, poses, _))) = (self.free.as_mut(), a.sight_model()) {
                     // The URDF's link shapes push; the gripper's solids (which
                     // reach round the part they grasp) do not.
-                    let links: Vec<_> = model.shapes().iter().filter(|s| s.attached.is_none()).collect();
-                    let shapes: Vec<_> = links.iter().map(|s| (&s.shape, s.bounding_radius)).collect();
-                    let t_s = self.step as f64 * self.dt;
-                    for push in free.advance(&shapes, &poses[..links.len()], dt) {
+                    // (Attached shapes come after the URDF's.)
+                    let n = model.shapes().iter().take_while(|s| s.attached.is_none()).count().min(poses.len());
+                    let links = &model.shapes()[..n];
+                    let t_s = self.commands as f64 * dt;
+                    for push in free.advance(links, &poses[..n], dt) {
                         let (object, link) = (free.name(push.body).to_string(), links[push.link].link.clone());
                         if !self.contacts.iter().any(|c| c.object == object && c.link == link) {
                             self.contacts.push(Contact { object, link, t_s });

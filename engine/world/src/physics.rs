@@ -30,7 +30,7 @@ use rapier3d_f64::prelude::{
     IslandManager, MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder, RigidBodyHandle, RigidBodySet,
     SharedShape,
 };
-use vgrasp_core::collision::{ConvexShape, Obstacle};
+use vgrasp_core::collision::{ConvexShape, LinkShape, Obstacle};
 
 /// Gravity in the world frame, m/s^2.
 pub const GRAVITY: f64 = 9.81;
@@ -41,6 +41,9 @@ pub const STEP_S: f64 = 1.0 / 240.0;
 const STILL_LINEAR: f64 = 2e-3;
 const STILL_ANGULAR: f64 = 2e-2;
 const REST_S: f64 = 0.1;
+/// A link's bounding ball this close (m) to a resting part's wakes the
+/// physics.
+const REACH: f64 = 0.02;
 
 /// Errors of the physics world.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -115,9 +118,13 @@ pub struct Physics {
     fixed: Vec<(ColliderHandle, String)>,
     free: Vec<Free>,
     links: Vec<(RigidBodyHandle, ColliderHandle)>,
+    /// The link shapes' poses after the last [`Physics::advance`].
+    link_poses: Vec<Isometry3<f64>>,
     /// Whether every free body is at rest (no step needed until a link
     /// comes near).
     resting: bool,
+    /// With every body at rest: each one's bounding ball (centre, radius).
+    resting_bounds: Vec<(Point3<f64>, f64)>,
 }
 
 impl std::fmt::Debug for Physics {
@@ -168,7 +175,9 @@ impl Physics {
             fixed: Vec::new(),
             free: Vec::new(),
             links: Vec::new(),
+            link_poses: Vec::new(),
             resting: false,
+            resting_bounds: Vec::new(),
         };
         for o in obstacles {
             let (shape, world_T_shape) = o.convex().map_err(|e| PhysicsError::Obstacle(e.to_string()))?;
@@ -262,6 +271,13 @@ impl Physics {
             all &= f.still_s >= REST_S;
         }
         self.resting = all;
+        self.resting_bounds.clear();
+        if all {
+            for f in &self.free {
+                let aabb = self.colliders[f.collider].compute_aabb();
+                self.resting_bounds.push((aabb.center(), aabb.half_extents().norm()));
+            }
+        }
     }
 
     /// Steps until every free body is at rest, or `max_s` of simulated time.
@@ -275,43 +291,43 @@ impl Physics {
         Settled { at_rest: self.resting, t_s }
     }
 
-    /// Moves the arm's link shapes to `world_T_shapes` (one kinematic body
-    /// per shape, made on the first call) and advances `dt` seconds. Steps
-    /// only while a free body moves or a link's bounding ball comes within
-    /// reach of one (a cycle with every part at rest and the arm away costs
-    /// a few distance tests). Returns the links that touched a free body.
-    pub fn advance(&mut self, shapes: &[(&ConvexShape, f64)], world_T_shapes: &[Isometry3<f64>], dt: f64) -> Vec<Push> {
+    /// Moves the arm's link shapes (`shapes`, posed at `world_T_shapes`: one
+    /// kinematic body each, made on the first call) and advances `dt`
+    /// seconds. Steps only while a free body moves or a link's bounding ball
+    /// comes within reach of one: a cycle with every part at rest and the
+    /// arm away costs a distance test per (link, part) pair and no
+    /// allocation. Returns the links that touched a free body.
+    pub fn advance(&mut self, shapes: &[LinkShape], world_T_shapes: &[Isometry3<f64>], dt: f64) -> Vec<Push> {
+        let n = shapes.len().min(world_T_shapes.len());
         if self.links.is_empty() {
-            for ((shape, _), pose) in shapes.iter().zip(world_T_shapes) {
+            for (shape, pose) in shapes.iter().zip(world_T_shapes).take(n) {
                 let rb = RigidBodyBuilder::kinematic_position_based().pose(*pose).build();
                 let body = self.bodies.insert(rb);
-                let c = ColliderBuilder::new(shared(shape)).friction(0.5).build();
+                let c = ColliderBuilder::new(shared(&shape.shape)).friction(0.5).build();
                 let collider = self.colliders.insert_with_parent(c, body, &mut self.bodies);
                 self.links.push((body, collider));
             }
+            self.link_poses = world_T_shapes[..n].to_vec();
         }
-        let near = || {
-            self.free.iter().any(|f| {
-                let aabb = self.colliders[f.collider].compute_aabb();
-                let (centre, radius) = (aabb.center(), aabb.half_extents().norm());
-                shapes
-                    .iter()
-                    .zip(world_T_shapes)
-                    .any(|((_, r), p)| (Point3::from(p.translation.vector) - centre).norm() < r + radius + 0.02)
+        let near = self.resting_bounds.iter().any(|(centre, radius)| {
+            shapes.iter().zip(world_T_shapes).any(|(s, p)| {
+                (Point3::from(p.translation.vector) - centre).norm() < s.bounding_radius + radius + REACH
             })
-        };
-        if self.resting && !near() {
-            for ((body, _), pose) in self.links.iter().zip(world_T_shapes) {
-                self.bodies[*body].set_position(*pose, false);
-            }
+        });
+        if self.resting && !near {
+            // The links' bodies stay where they were; they are put at the
+            // last poses before the next step.
+            self.link_poses.copy_from_slice(&world_T_shapes[..n]);
             return Vec::new();
         }
+        for ((body, _), pose) in self.links.iter().zip(&self.link_poses) {
+            self.bodies[*body].set_position(*pose, false);
+        }
         let steps = (dt / STEP_S).round().max(1.0) as usize;
-        let start: Vec<Isometry3<f64>> = self.links.iter().map(|(b, _)| *self.bodies[*b].position()).collect();
         let mut pushes = Vec::new();
         for k in 1..=steps {
             let s = k as f64 / steps as f64;
-            for (((body, _), from), to) in self.links.iter().zip(&start).zip(world_T_shapes) {
+            for (((body, _), from), to) in self.links.iter().zip(&self.link_poses).zip(world_T_shapes) {
                 self.bodies[*body].set_next_kinematic_position(from.lerp_slerp(to, s));
             }
             self.step();
@@ -325,6 +341,7 @@ impl Physics {
                 }
             }
         }
+        self.link_poses.copy_from_slice(&world_T_shapes[..n]);
         pushes
     }
 }
@@ -403,8 +420,17 @@ mod tests {
         let mut p = Physics::new(&[table()], &[part(at)]).unwrap();
         assert!(p.settle(2.0).at_rest);
         let rest = p.world_T_obj(0);
-        let link = ConvexShape::cuboid("link", &Vector3::new(0.05, 0.05, 0.05)).unwrap();
-        let shapes = [(&link, 0.05)];
+        let shape = ConvexShape::cuboid("link", &Vector3::new(0.05, 0.05, 0.05)).unwrap();
+        let shapes = [LinkShape {
+            link: "link".into(),
+            chain_link: 0,
+            link_T_geom: Isometry3::identity(),
+            link_T_shape: Isometry3::identity(),
+            bounding_radius: 0.05,
+            shape,
+            attached: None,
+            tolerance: 0.0,
+        }];
         // Far away: nothing steps, nothing moves.
         let far = Isometry3::translation(-0.3, 0.0, 0.03);
         assert!(p.advance(&shapes, &[far], 0.1).is_empty());
