@@ -68,7 +68,7 @@ pub fn numbers(a: &Array, what: &str) -> Fallible<Vec<f64>> {
 }
 
 /// Every element of `list` as a `T` (script type `type_name`), or an error
-/// naming the first that is not: "`what`: `key`[i] is a string, not an obstacle".
+/// naming the first that is not: "`what`: `key`\[i\] is a string, not an obstacle".
 pub fn typed_list<T: Clone + 'static>(list: Array, what: &str, key: &str, type_name: &str) -> Fallible<Vec<T>> {
     list.into_iter()
         .enumerate()

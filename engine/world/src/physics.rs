@@ -91,7 +91,7 @@ pub struct Settled {
 pub struct Push {
     /// The free body's index.
     pub body: usize,
-    /// The link shape's index (in the order given to [`Physics::move_links`]).
+    /// The link shape's index (in the order given to [`Physics::advance`]).
     pub link: usize,
 }
 
