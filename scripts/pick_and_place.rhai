@@ -28,7 +28,8 @@ print(`placed ${out.placed.name} ${out.off_mm} mm from its place`);
 metric("placement_error_mm", out.off_mm, "mm");
 
 // One runtime camera: depth along its optical axis is the weak direction.
-// Over seeds 0-29 on the Panda, the UR5e and the iiwa every task succeeded
-// and the part ended at most 13.7 mm from its place (median 4.1-6.6 mm per
-// arm). The place tolerance:
+// Over seeds 0-399 on the Panda every task succeeded (the part at most 16.4
+// mm from its place, median 3.8 mm, p90 9.2 mm); over seeds 0-29 on the
+// UR5e, the iiwa, the Gen3 and the xArm too (median 2.4-4.5 mm per arm, at
+// most 13.7 mm). The place tolerance:
 assert(out.off_mm < 25.0, "the part ended " + out.off_mm + " mm from its place");

@@ -21,8 +21,8 @@ print(`placed ${out.placed.name} ${out.off_mm} mm from its place`);
 // JSON, `vgrasp sweep`'s statistics and the golden file.
 metric("placement_error_mm", out.off_mm, "mm");
 
-// Two runtime cameras: over seeds 0-29 on the Panda, the UR5e and the iiwa
-// every task succeeded and the part ended at most 1.8 mm from its place
-// (median 0.57-0.87 mm per arm), against up to 13.7 mm with one runtime
-// camera.
+// Two runtime cameras: over seeds 0-399 on the Panda every task succeeded
+// (the part 0.63 mm from its place at the median); over seeds 0-29 on five
+// arms at most 1.8 mm (median 0.54-0.68 mm per arm), against up to 13.7 mm
+// with one runtime camera.
 assert(out.off_mm < 5.0, "the part ended " + out.off_mm + " mm from its place");

@@ -18,9 +18,9 @@ fn layout(arm, frames) {
     let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h], [h, h, -h], [-h, -h, -h]]);
     arm.attach(grip, arm.tip_T_jaw * pose([0.0, -0.11, -0.08]));
 
-    // The part: 24 feature points over a 10 cm block, held across a 4 cm
+    // The part: 60 feature points over a 10 cm block, held across a 4 cm
     // handle at its centre. The fixture: 40 points over a 16 cm block.
-    let part = object(cube_points(24, 0.10), #{ name: "part", width: 0.04 });
+    let part = object(cube_points(60, 0.10), #{ name: "part", width: 0.04 });
     let fixture = object(cube_points(40, 0.16), #{ name: "fixture" });
 
     // The lab: an uncalibrated rig, 0.5 px noise, `frames` frames averaged.
