@@ -99,12 +99,16 @@ fn px(x: Option<f64>) -> String {
 /// One row per cell: median / 90th percentile per estimator.
 fn markdown(r: &StudyReport) -> String {
     let mut s = format!(
-        "Set-point error (px), median / 90th percentile over {} trials per cell, seed {}, {} gripper points.\n\n\
+        "Set-point error (px), median / 90th percentile over {} trials per cell, seed {}, {} gripper points; \
+         in brackets, each one's 95 % upper confidence bound (an order statistic of the trials: distribution-free).\n\n\
          | configuration | m | sigma | K | linear | H-refined | ML | lab-noise floor |\n|---|---|---|---|---|---|---|---|\n",
         r.trials, r.seed, r.gripper_points
     );
     for c in &r.cells {
-        let cell = |e: &vgrasp_engine::projective::EstimatorStats| format!("{} / {}", px(e.median_px), px(e.p90_px));
+        let cell = |e: &vgrasp_engine::projective::EstimatorStats| {
+            let bound = |b: Option<f64>| b.map_or(String::new(), |v| format!(" (<= {v:.2})"));
+            format!("{}{} / {}{}", px(e.median_px), bound(e.median_upper_px), px(e.p90_px), bound(e.p90_upper_px))
+        };
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} |",

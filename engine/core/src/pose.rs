@@ -1023,8 +1023,14 @@ pub struct PoseStudy {
     pub failures: usize,
     /// ML (LM, cold start): median `|t_est - t_true|` in mm.
     pub median_position_mm: f64,
+    /// A distribution-free 95 % interval on that median: the order
+    /// statistics that bound it from below and from above at 97.5 % each
+    /// ([`crate::stats::quantile_bounds`]), mm.
+    pub median_position_interval_mm: Option<[f64; 2]>,
     /// ML: median rotation angle of `R_est R_true^T` in degrees.
     pub median_rotation_deg: f64,
+    /// Its 95 % interval (as for the position), degrees.
+    pub median_rotation_interval_deg: Option<[f64; 2]>,
     /// ML: median RMS reprojection error, pixels.
     pub median_rms_px: f64,
     /// Reference method alone: median position error, mm.
@@ -1111,11 +1117,21 @@ pub fn accuracy_study(trials: usize, seed: u64) -> PoseStudy {
         trials,
         failures,
         median_position_mm: crate::stats::median(&pos),
+        median_position_interval_mm: median_interval(&pos),
         median_rotation_deg: crate::stats::median(&rot),
+        median_rotation_interval_deg: median_interval(&rot),
         median_rms_px: crate::stats::median(&rms),
         reference_median_position_mm: crate::stats::median(&rpos),
         reference_median_rotation_deg: crate::stats::median(&rrot),
     }
+}
+
+/// A two-sided 95 % order-statistic interval on the median of `x`.
+fn median_interval(x: &[f64]) -> Option<[f64; 2]> {
+    let mut sorted = x.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let b = crate::stats::quantile_bounds(&sorted, 0.5, 0.975)?;
+    Some([b.lower?, b.upper?])
 }
 
 /// A uniformly distributed rotation (Shoemake's method).

@@ -88,6 +88,11 @@ pub struct EstimatorStats {
     pub median_px: Option<f64>,
     /// 90th percentile over trials of the same, px.
     pub p90_px: Option<f64>,
+    /// One-sided 95 % upper confidence bounds on the median and on the 90th
+    /// percentile (order statistics, [`crate::stats::quantile_bounds`]), px.
+    pub median_upper_px: Option<f64>,
+    /// See [`Self::median_upper_px`].
+    pub p90_upper_px: Option<f64>,
     /// Median over all transferred points of all trials (pooled), px.
     pub median_point_px: Option<f64>,
     /// Trials that produced a set-point.
@@ -249,9 +254,12 @@ fn stats(mut e: Vec<f64>, mut points: Vec<f64>, failures: usize, note: Option<&'
     e.sort_by(f64::total_cmp);
     points.sort_by(f64::total_cmp);
     let q = |e: &[f64], p: f64| (!e.is_empty()).then(|| crate::stats::sorted_quantile(e, p));
+    let upper = |p: f64| crate::stats::quantile_bounds(&e, p, 0.95).and_then(|b| b.upper);
     EstimatorStats {
         median_px: q(&e, 0.5),
         p90_px: q(&e, 0.9),
+        median_upper_px: upper(0.5),
+        p90_upper_px: upper(0.9),
         median_point_px: q(&points, 0.5),
         trials: e.len(),
         failures,
