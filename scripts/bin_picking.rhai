@@ -13,6 +13,8 @@
 //   vgrasp run scripts/bin_picking.rhai --json
 //   vgrasp run scripts/bin_picking.rhai --robot robots/ur5e.urdf
 //   vgrasp sweep scripts/bin_picking.rhai --trials 30     the in-bin rate
+//   vgrasp run scripts/bin_picking.rhai --set n=24 --set width=0.04
+//       a thinner part with fewer feature points: the plan, and the grasp, worse
 
 let arm = robot("robots/panda.urdf");
 let j0 = arm.jaw_pose;                 // the jaws at home (approach axis down)

@@ -192,6 +192,18 @@ enum Command {
         /// at alpha / batches, stopping at the first that decides.
         #[arg(long, default_value_t = 1)]
         batches: usize,
+        /// With --baseline: Wald's sequential test per check after every
+        /// batch (up to --batches of --trials), stopping once every check
+        /// says "no change" or one finds a regression (docs/ci.md).
+        #[arg(long)]
+        sequential: bool,
+        /// --sequential: the rise of a failure rate to detect.
+        #[arg(long, default_value_t = 0.10)]
+        rate_effect: f64,
+        /// --sequential: the rise, from 1/2, of the chance that a sample
+        /// lands above the baseline's median, to detect.
+        #[arg(long, default_value_t = 0.15)]
+        shift_effect: f64,
     },
     /// Run every .rhai script under the paths (default: scripts/).
     Test {
@@ -247,9 +259,29 @@ fn main() -> ExitCode {
             let _ = std::io::Write::write_all(&mut std::io::stdout(), text.as_bytes());
             0
         }
-        Command::Sweep { args, flags, trials, jobs, json, plot, shard, baseline, alpha, batches } => {
+        Command::Sweep {
+            args,
+            flags,
+            trials,
+            jobs,
+            json,
+            plot,
+            shard,
+            baseline,
+            alpha,
+            batches,
+            sequential,
+            rate_effect,
+            shift_effect,
+        } => {
             if !(alpha > 0.0 && alpha < 0.5) {
                 usage(format!("vgrasp sweep: --alpha {alpha} must be in (0, 0.5)"))
+            } else if sequential && baseline.is_none() {
+                usage("vgrasp sweep: --sequential needs --baseline".into())
+            } else if !(rate_effect > 0.0 && rate_effect < 0.5 && shift_effect > 0.0 && shift_effect < 0.5) {
+                usage(format!(
+                    "vgrasp sweep: --rate-effect {rate_effect} and --shift-effect {shift_effect} must be in (0, 0.5)"
+                ))
             } else if args[0].as_os_str() == "merge" {
                 sweep::merge(&args[1..], json, plot.as_deref())
             } else if args.len() > 1 {
@@ -268,6 +300,7 @@ fn main() -> ExitCode {
                         baseline: baseline.as_deref(),
                         alpha,
                         batches,
+                        sequential: sequential.then_some((rate_effect, shift_effect)),
                     }),
                 }
             }

@@ -173,7 +173,7 @@ impl<'de, T: Deserialize<'de>> Deserialize<'de> for Labelled<T> {
 /// `{"schema", "script", "trials", "failed_scripts", "failed_seeds",
 /// "labels": {LABEL: {"trials", "converged", FIGURE: {"median", "p90",
 /// "p99"}, ...}}, "samples": {...}}`.
-#[derive(Debug, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SweepReport {
     pub schema: u32,
     pub script: String,
@@ -270,6 +270,9 @@ pub struct SweepOptions<'a> {
     /// Up to this many batches of `trials` against the baseline, stopping
     /// at the first that decides.
     pub batches: usize,
+    /// Wald's SPRT per check after every batch ([`sequential`]) instead of
+    /// Holm at `alpha / batches`: `Some((rate_effect, shift_effect))`.
+    pub sequential: Option<(f64, f64)>,
 }
 
 /// The `vgrasp run` command that reruns one trial of this sweep, without
@@ -451,9 +454,36 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     let per_batch = seeds.len().div_ceil(o.batches);
     let level = o.alpha / o.batches as f64;
     let mut comparison = None;
+    let mut sequential_outcome = None;
     for (b, batch) in seeds.chunks(per_batch.max(1)).enumerate() {
         let results: Vec<Trial> = pool.install(|| batch.par_iter().map(trial).collect());
         fold(&mut report, results);
+        if let (Some(base), Some((rate_effect, shift_effect))) = (&baseline, o.sequential) {
+            let mut q = sequential(base, &report, o.alpha, SPRT_BETA, rate_effect, shift_effect);
+            if let Some(earlier) = &sequential_outcome {
+                q.keep_decisions(earlier);
+            }
+            let last = (b + 1) * per_batch >= seeds.len();
+            if q.worse() > 0 || q.undecided() == 0 || last {
+                eprintln!(
+                    "vgrasp sweep: SPRT stopped after batch {} of {} ({} trials): {}",
+                    b + 1,
+                    o.batches,
+                    report.trials,
+                    if q.worse() > 0 {
+                        "a regression"
+                    } else if q.undecided() == 0 {
+                        "every check says no change"
+                    } else {
+                        "the last batch, some checks undecided"
+                    }
+                );
+                sequential_outcome = Some(q);
+                break;
+            }
+            sequential_outcome = Some(q);
+            continue;
+        }
         if let Some(base) = &baseline {
             let c = compare(base, &report, level);
             let futile = c.checks.iter().all(|k| k.p_value > 0.5);
@@ -482,6 +512,10 @@ pub fn sweep(o: &SweepOptions<'_>) -> u8 {
     }
     bar.finish_and_clear();
     let code = finish(report, o.json, o.plot);
+    if let Some(q) = sequential_outcome {
+        eprint!("{}", q.table());
+        return if q.worse() > 0 { 1 } else { code };
+    }
     match comparison {
         None => code,
         Some(c) => {
@@ -629,6 +663,174 @@ pub fn compare(before: &SweepReport, after: &SweepReport, alpha: f64) -> Compari
         }
     }
     Comparison { alpha, checks }
+}
+
+/// The miss rate of every sequential check ([`sequential`]).
+pub const SPRT_BETA: f64 = 0.2;
+
+/// One sequential check: a bad-event rate tested by Wald's SPRT.
+#[derive(Debug, Clone)]
+pub struct SeqCheck {
+    /// As [`Check::what`].
+    pub what: String,
+    /// Bad events and trials so far.
+    pub bad: u64,
+    pub trials: u64,
+    /// The test (its `p0`, `p1`, `alpha`, `beta`).
+    pub test: vgrasp_engine::stats::BernoulliSprt,
+    pub decision: vgrasp_engine::stats::SprtDecision,
+}
+
+/// Every sequential check of a sweep against its baseline.
+#[derive(Debug, Clone)]
+pub struct Sequential {
+    pub alpha: f64,
+    pub checks: Vec<SeqCheck>,
+}
+
+impl Sequential {
+    /// Checks that found "worse".
+    pub fn worse(&self) -> usize {
+        self.checks.iter().filter(|c| c.decision == vgrasp_engine::stats::SprtDecision::Worse).count()
+    }
+
+    /// Keeps every decision `earlier` looks reached: a check stops at its
+    /// first boundary crossing (Wald), whatever later trials show.
+    pub fn keep_decisions(&mut self, earlier: &Sequential) {
+        use vgrasp_engine::stats::SprtDecision;
+        for c in &mut self.checks {
+            if let Some(e) = earlier.checks.iter().find(|e| e.what == c.what && e.decision != SprtDecision::Continue) {
+                *c = e.clone();
+            }
+        }
+    }
+
+    /// Checks still undecided.
+    pub fn undecided(&self) -> usize {
+        self.checks.iter().filter(|c| c.decision == vgrasp_engine::stats::SprtDecision::Continue).count()
+    }
+
+    pub fn table(&self) -> String {
+        use vgrasp_engine::stats::SprtDecision;
+        let mut s = format!(
+            "against the baseline, sequentially ({} checks, Wald's SPRT each at false alarm {:.4} (family {} %, \
+             Bonferroni), miss {} %):\n{:<44} {:>9} {:>9} {:>12} {:>10}\n",
+            self.checks.len(),
+            self.alpha / self.checks.len().max(1) as f64,
+            self.alpha * 100.0,
+            SPRT_BETA * 100.0,
+            "check",
+            "p0",
+            "p1",
+            "bad / n",
+            "decision"
+        );
+        for c in &self.checks {
+            let d = match c.decision {
+                SprtDecision::Continue => "undecided",
+                SprtDecision::NoChange => "no change",
+                SprtDecision::Worse => "REGRESSION",
+            };
+            s += &format!(
+                "{:<44} {:>9.4} {:>9.4} {:>12} {:>10}\n",
+                c.what,
+                c.test.p0,
+                c.test.p1,
+                format!("{} / {}", c.bad, c.trials),
+                d
+            );
+        }
+        s += &match (self.worse(), self.undecided()) {
+            (0, 0) => "no regression: every check decided no change\n".to_string(),
+            (0, n) => format!("no regression found; {n} check(s) undecided (more trials would decide)\n"),
+            (n, _) => format!("{n} regression(s)\n"),
+        };
+        s
+    }
+}
+
+/// Sequential checks of `after` against `before` (`vgrasp sweep
+/// --sequential`): each check is a bad-event rate under Wald's SPRT
+/// ([`vgrasp_engine::stats::BernoulliSprt`]) at `alpha / checks`
+/// (Bonferroni: the family's false alarm stays under `alpha`) and miss
+/// `beta`:
+///
+/// ```text
+/// rates    bad = a script failure / a run that did not converge
+///          p0  = the baseline's bad rate, its exact 95 % upper bound
+///          p1  = p0 + rate_effect
+/// figures  bad = a sample above the baseline's median (its 95 % upper
+///          order-statistic bound), figure or metric
+///          p0  = 1/2, p1 = 1/2 + shift_effect
+/// ```
+///
+/// Taking the baselines' upper bounds makes `H0` "no worse than the
+/// baseline can be", which keeps the false alarms at or under the level
+/// despite the baseline's own sampling error.
+pub fn sequential(
+    before: &SweepReport,
+    after: &SweepReport,
+    alpha: f64,
+    beta: f64,
+    rate_effect: f64,
+    shift_effect: f64,
+) -> Sequential {
+    use vgrasp_engine::stats::{quantile_bounds, rate_bounds, BernoulliSprt, SprtDecision};
+    // (what, p0, p1, bad, n)
+    let mut raw: Vec<(String, f64, f64, u64, u64)> = Vec::new();
+    let mut rate = |what: String, bad0: u64, n0: u64, bad: u64, n: u64| {
+        if let Some(b) = rate_bounds(bad0, n0, 0.95) {
+            let p0 = b.upper.clamp(1e-4, 0.9);
+            raw.push((what, p0, (p0 + rate_effect).min(0.999), bad, n));
+        }
+    };
+    rate(
+        "script failures".into(),
+        before.failed_scripts as u64,
+        before.trials as u64,
+        after.failed_scripts as u64,
+        after.trials as u64,
+    );
+    let not_converged = |s: &Samples| s.converged.iter().filter(|c| !**c).count() as u64;
+    for (label, a) in &after.samples.0 {
+        let Some((_, b)) = before.samples.0.iter().find(|(l, _)| l == label) else { continue };
+        rate(
+            format!("{label} not converged"),
+            not_converged(b),
+            b.seeds.len() as u64,
+            not_converged(a),
+            a.seeds.len() as u64,
+        );
+    }
+    let mut shift = |what: String, base: &[f64], now: &[f64]| {
+        let mut sorted: Vec<f64> = base.iter().copied().filter(|x| !x.is_nan()).collect();
+        sorted.sort_by(f64::total_cmp);
+        let Some(threshold) = quantile_bounds(&sorted, 0.5, 0.95).and_then(|q| q.upper) else { return };
+        let bad = now.iter().filter(|x| **x > threshold).count() as u64;
+        raw.push((what, 0.5, 0.5 + shift_effect, bad, now.len() as u64));
+    };
+    for (label, a) in &after.samples.0 {
+        let Some((_, b)) = before.samples.0.iter().find(|(l, _)| l == label) else { continue };
+        for f in FIGURES.iter().chain(&["steps"]) {
+            if !a.figure(f).is_empty() {
+                shift(format!("{label} {f} (above median)"), b.figure(f), a.figure(f));
+            }
+        }
+    }
+    for (name, a) in &after.metrics.0 {
+        let Some((_, b)) = before.metrics.0.iter().find(|(n, _)| n == name) else { continue };
+        shift(format!("metric {name} (above median)"), &b.values, &a.values);
+    }
+    let each = alpha / raw.len().max(1) as f64;
+    let checks = raw
+        .into_iter()
+        .filter_map(|(what, p0, p1, bad, trials)| {
+            let test = BernoulliSprt::new(p0, p1, each, beta)?;
+            let decision = if trials == 0 { SprtDecision::Continue } else { test.decide(bad, trials) };
+            Some(SeqCheck { what, bad, trials, test, decision })
+        })
+        .collect();
+    Sequential { alpha, checks }
 }
 
 /// Prints the report (JSON or a table) and draws the plot.
@@ -781,6 +983,68 @@ mod tests {
             metric_summary: Labelled::default(),
             metrics: Labelled::default(),
         }
+    }
+
+    /// The first `n` trials of a synthetic report (a sequential sweep's
+    /// look after `n` trials).
+    fn first(r: &SweepReport, n: usize) -> SweepReport {
+        let mut out = r.clone();
+        out.trials = n;
+        for (_, s) in &mut out.samples.0 {
+            s.seeds.truncate(n);
+            s.converged.truncate(n);
+            s.steps.truncate(n);
+            s.final_error_px.truncate(n);
+            s.position_error_mm.truncate(n);
+            s.rotation_error_deg.truncate(n);
+        }
+        out
+    }
+
+    /// `--sequential`, looked at every 10 trials up to 300: against a
+    /// 200-trial baseline of the same distribution it flags a regression in
+    /// at most about 5 % of sweeps (Bonferroni over the checks and the
+    /// baselines' upper bounds make it conservative), and most stop early
+    /// with every check at "no change"; a 2 mm shift of the grasp error is
+    /// flagged every time, after a few dozen trials (a 1 mm one, about the
+    /// test's effect size against the baseline median's upper bound, is
+    /// missed by a check about 20 % of the time: its beta).
+    #[test]
+    fn sequential_sweeps_keep_their_false_alarms_and_stop_early() {
+        let look = |base: &SweepReport, after: &SweepReport| {
+            let mut before: Option<Sequential> = None;
+            for n in (10..=300).step_by(10) {
+                let mut q = sequential(base, &first(after, n), 0.05, SPRT_BETA, 0.10, 0.15);
+                if let Some(b) = &before {
+                    q.keep_decisions(b);
+                }
+                before = Some(q.clone());
+                if q.worse() > 0 || q.undecided() == 0 || n == 300 {
+                    return (q.worse() > 0, q.undecided() == 0, n);
+                }
+            }
+            unreachable!()
+        };
+        let rounds = 100;
+        let (mut alarms, mut settled, mut spent) = (0, 0, 0);
+        for k in 0..rounds {
+            let (worse, all_decided, n) = look(&report(2 * k, 0.0, 200), &report(2 * k + 1, 0.0, 300));
+            alarms += usize::from(worse);
+            settled += usize::from(all_decided && !worse);
+            spent += n;
+        }
+        assert!(alarms <= 8, "{alarms} false alarms in {rounds}");
+        assert!(settled >= 60, "only {settled} of {rounds} settled on no change");
+        let mut caught = 0;
+        let mut spent_caught = 0;
+        for k in 0..50 {
+            let (worse, _, n) = look(&report(5000 + 2 * k, 0.0, 200), &report(5001 + 2 * k, 2.0, 300));
+            caught += usize::from(worse);
+            spent_caught += n;
+        }
+        assert_eq!(caught, 50);
+        assert!(spent_caught / 50 <= 60, "{} trials on average to find the shift", spent_caught / 50);
+        assert!(spent / rounds as usize <= 250, "{} trials on average under no change", spent / rounds as usize);
     }
 
     /// Two sweeps of the same distribution flag a regression in at most

@@ -170,6 +170,23 @@ fn sweep_baseline_flags_a_worse_variant_and_not_a_reseeded_one() {
     let o = vgrasp(&["sweep", &s, "--trials", "2", "--batches", "3"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("above 1 only with --baseline"), "{}", stderr(&o));
+    // Sequentially (Wald's SPRT per check, looks every 10 trials): three
+    // times the noise puts nearly every grasp error above the baseline's
+    // median, a regression after a few looks; the test needs a baseline.
+    let seq = |seed: &str, extra: &[&str]| {
+        let mut args =
+            vec!["sweep", &s, "--trials", "10", "--batches", "10", "--seed", seed, "--baseline", base, "--sequential"];
+        args.extend_from_slice(extra);
+        vgrasp(&args)
+    };
+    let worse = seq("5000", &["--set", "noise=0.9"]);
+    assert_eq!(worse.status.code(), Some(1), "{}", stderr(&worse));
+    let e = stderr(&worse);
+    assert!(e.contains("SPRT stopped after batch") && e.contains("a regression"), "{e}");
+    assert!(e.contains("metric grasp_mm (above median)") && e.contains("REGRESSION"), "{e}");
+    let o = vgrasp(&["sweep", &s, "--trials", "2", "--sequential"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--sequential needs --baseline"), "{}", stderr(&o));
 }
 
 /// A sweep lists each failed seed with its reason and the command that

@@ -272,8 +272,129 @@ pub fn fisher_rate_fell(k0: u64, n0: u64, k1: u64, n1: u64) -> Option<f64> {
     Some(p.min(1.0))
 }
 
+/// What a sequential test says after the data so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SprtDecision {
+    /// Neither boundary crossed: more trials.
+    Continue,
+    /// The data favour `H0` (no change) at the test's error rates.
+    NoChange,
+    /// The data favour `H1` (the bad event's rate went up).
+    Worse,
+}
+
+/// Wald's sequential probability ratio test for a Bernoulli rate: `H0`
+/// the bad event (a failure, a figure above the baseline's median) has
+/// probability `p0`, `H1` it has `p1 > p0`. After `n` trials with `k` bad,
+///
+/// ```text
+/// L = k ln(p1 / p0) + (n - k) ln((1 - p1) / (1 - p0))
+/// L >= ln((1 - beta) / alpha)  ->  Worse       (false alarm <= alpha, about)
+/// L <= ln(beta / (1 - alpha))  ->  NoChange    (miss <= beta, about)
+/// ```
+///
+/// (Wald 1945; the bounds hold up to the overshoot of the last batch, which
+/// makes the test slightly conservative when it is looked at every few
+/// trials.)
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BernoulliSprt {
+    /// Probability of the bad event under `H0`.
+    pub p0: f64,
+    /// ... under `H1`.
+    pub p1: f64,
+    /// Largest false-alarm rate (deciding `Worse` under `H0`).
+    pub alpha: f64,
+    /// Largest miss rate (deciding `NoChange` under `H1`).
+    pub beta: f64,
+}
+
+impl BernoulliSprt {
+    /// A test, or `None` unless `0 < p0 < p1 < 1` and `alpha`, `beta` are
+    /// in `(0, 0.5)`.
+    pub fn new(p0: f64, p1: f64, alpha: f64, beta: f64) -> Option<Self> {
+        let ok = 0.0 < p0 && p0 < p1 && p1 < 1.0 && (0.0..0.5).contains(&alpha) && alpha > 0.0;
+        (ok && beta > 0.0 && beta < 0.5).then_some(BernoulliSprt { p0, p1, alpha, beta })
+    }
+
+    /// The log-likelihood ratio of `k` bad events in `n` trials.
+    pub fn log_ratio(&self, k: u64, n: u64) -> f64 {
+        let (k, bad_free) = (k as f64, n.saturating_sub(k) as f64);
+        k * (self.p1 / self.p0).ln() + bad_free * ((1.0 - self.p1) / (1.0 - self.p0)).ln()
+    }
+
+    /// The decision after `k` bad events in `n` trials.
+    pub fn decide(&self, k: u64, n: u64) -> SprtDecision {
+        let l = self.log_ratio(k, n);
+        if l >= ((1.0 - self.beta) / self.alpha).ln() {
+            SprtDecision::Worse
+        } else if l <= (self.beta / (1.0 - self.alpha)).ln() {
+            SprtDecision::NoChange
+        } else {
+            SprtDecision::Continue
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    /// Wald's SPRT on simulated Bernoulli trials: under H0 it decides
+    /// "worse" at most about alpha of the time, under H1 it finds it at
+    /// least about 1 - beta of the time, and on average it stops well
+    /// before a fixed-size test of the same errors would.
+    #[test]
+    fn sprt_keeps_its_error_rates_and_stops_early() {
+        use rand::{Rng, SeedableRng};
+        let t = BernoulliSprt::new(0.1, 0.25, 0.05, 0.2).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let run = |p: f64, rng: &mut rand::rngs::StdRng| {
+            let (mut k, mut n) = (0u64, 0u64);
+            loop {
+                // Looked at every 5 trials, as a sweep's batches do.
+                for _ in 0..5 {
+                    k += u64::from(rng.random::<f64>() < p);
+                    n += 1;
+                }
+                match t.decide(k, n) {
+                    SprtDecision::Continue if n < 2000 => {}
+                    d => return (d, n),
+                }
+            }
+        };
+        let sims = 2000;
+        let (mut alarms, mut n0) = (0, 0);
+        for _ in 0..sims {
+            let (d, n) = run(0.1, &mut rng);
+            alarms += usize::from(d == SprtDecision::Worse);
+            n0 += n;
+        }
+        let (mut found, mut n1) = (0, 0);
+        for _ in 0..sims {
+            let (d, n) = run(0.25, &mut rng);
+            found += usize::from(d == SprtDecision::Worse);
+            n1 += n;
+        }
+        let (fa, power) = (alarms as f64 / sims as f64, found as f64 / sims as f64);
+        // Wald: alpha' <= alpha / (1 - beta) = 0.0625, 1 - beta' >= 0.8 less
+        // the sampling error of 2000 simulations (about 0.01).
+        assert!(fa <= 0.07, "false alarms {fa}");
+        assert!(power >= 0.78, "power {power}");
+        // The fixed-size exact test with the same errors: the fewest n whose
+        // one-sided binomial test of 0.1 at 5 % has 80 % power at 0.25
+        // (40 trials, reject at 8 or more bad); the SPRT, looked at every 5
+        // trials, stops sooner on average either way (about 25 and 31).
+        let fixed = (5..200u64)
+            .find(|&n| {
+                // The least critical count c with P(B >= c | 0.1) <= 5 %.
+                let c = (1..=n).find(|&c| 1.0 - binomial_cdf(c - 1, n, 0.1) <= 0.05);
+                c.is_some_and(|c| 1.0 - binomial_cdf(c - 1, n, 0.25) >= 0.8)
+            })
+            .unwrap();
+        assert_eq!(fixed, 40);
+        let (asn0, asn1) = (n0 as f64 / sims as f64, n1 as f64 / sims as f64);
+        assert!(asn0 < fixed as f64 && asn1 < fixed as f64, "average trials {asn0} {asn1}");
+        assert!(BernoulliSprt::new(0.3, 0.2, 0.05, 0.2).is_none());
+    }
+
     use super::*;
 
     #[test]

@@ -299,7 +299,9 @@ impl Arm {
                 Point3::origin(),
             ])?,
         };
-        let mut world = self.world(Vec::new(), markers, obstacles)?.with_free_objects(&super::free_solids(&free, self.held.as_ref())?)?;
+        let mut world = self
+            .world(Vec::new(), markers, obstacles)?
+            .with_free_objects(&super::free_solids(&free, self.held.as_ref())?)?;
         let mut run = sim::move_arm(&mut world, &setup, target, settings, world_T_goal, deadline)?;
         super::report_free(&world, &free, &mut run);
         if let Some(q) = &run.joints {

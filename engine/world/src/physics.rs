@@ -310,9 +310,10 @@ impl Physics {
             self.link_poses = world_T_shapes[..n].to_vec();
         }
         let near = self.resting_bounds.iter().any(|(centre, radius)| {
-            shapes.iter().zip(world_T_shapes).any(|(s, p)| {
-                (Point3::from(p.translation.vector) - centre).norm() < s.bounding_radius + radius + REACH
-            })
+            shapes
+                .iter()
+                .zip(world_T_shapes)
+                .any(|(s, p)| (Point3::from(p.translation.vector) - centre).norm() < s.bounding_radius + radius + REACH)
         });
         if self.resting && !near {
             // The links' bodies stay where they were; they are put at the
