@@ -279,3 +279,29 @@ fn bin_picking_lands_the_part_in_the_bin_and_repeats_bit_for_bit() {
     let b = vgrasp(&["run", "scripts/bin_picking.rhai", "--json", "--seed", "5"]);
     assert_eq!(a.stdout, b.stdout);
 }
+
+/// A part released onto one already at rest in the bin lands on it: an
+/// object in an obstacle list stands as its solid.
+#[test]
+fn a_released_part_lands_on_a_part_already_in_the_bin() {
+    let dir = scratch("release_stack");
+    let src = r#"
+        let arm = robot("robots/panda.urdf");
+        let j0 = arm.jaw_pose;
+        let top = j0.translation[2] - 0.20;
+        let table = table([1.0, 1.0, 0.04], pose([j0.translation[0] + 0.2, 0.0, top]));
+        let the_bin = bin([0.16, 0.16, 0.10], 0.01, pose([j0.translation[0], j0.translation[1], top + 0.01]));
+        let part = object([[0.0, 0.0, 0.0]], #{ name: "part", width: 0.04, size: [0.04, 0.04, 0.04], mass: 0.1 });
+        arm.close_gripper(part.placed(j0));
+        let first = arm.open_gripper(#{ obstacles: [table, the_bin], into: the_bin });
+        arm.close_gripper(object([[0.0, 0.0, 0.0]], #{ name: "second", width: 0.04, size: [0.04, 0.04, 0.04], mass: 0.1 }).placed(j0));
+        let second = arm.open_gripper(#{ obstacles: [table, the_bin, first.object], into: the_bin });
+        print(second.detail);
+        let dz = second.pose.translation[2] - first.pose.translation[2];
+        assert(second.inside && second.on.contains("part"), second.detail);
+        assert(dz > 0.039 && dz < 0.041, `stacked ${dz} m above the first`);
+    "#;
+    let s = script(&dir, "stack.rhai", src);
+    let o = vgrasp(&["run", &s]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

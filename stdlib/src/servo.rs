@@ -107,7 +107,9 @@ pub(crate) fn split_obstacles(m: &Map, what: &str) -> Fallible<(Map, Cell)> {
     Ok((rest, Cell { obstacles, free }))
 }
 
-/// Obstacles from a script array of obstacles and bins.
+/// Obstacles from a script array of obstacles, bins (their floor and
+/// walls) and objects (their solids, fixed: a part already in the bin that
+/// a released one lands on).
 pub(crate) fn obstacle_list(list: Dynamic, what: &str) -> Fallible<Vec<Obstacle>> {
     let list =
         list.try_cast::<Array>().ok_or_else(|| error(format!("{what}: obstacles must be an array of obstacles")))?;
@@ -116,11 +118,13 @@ pub(crate) fn obstacle_list(list: Dynamic, what: &str) -> Fallible<Vec<Obstacle>
         let name = o.type_name();
         if let Some(bin) = o.clone().try_cast::<vgrasp_engine::scene::Bin>() {
             out.extend(bin.obstacles);
+        } else if let Some(part) = o.clone().try_cast::<Object>() {
+            // A part at rest stands as a fixed obstacle: its solid.
+            out.push(part.obstacle(part.name.clone(), 0.0).map_err(engine_error(what))?);
         } else {
-            out.push(
-                o.try_cast::<Obstacle>()
-                    .ok_or_else(|| error(format!("{what}: obstacles[{i}] is a {name}, not an obstacle or a bin")))?,
-            );
+            out.push(o.try_cast::<Obstacle>().ok_or_else(|| {
+                error(format!("{what}: obstacles[{i}] is a {name}, not an obstacle, a bin or an object"))
+            })?);
         }
     }
     Ok(out)

@@ -11,9 +11,10 @@
 //! scripting layer, `vgrasp reproduce`, `vgrasp bench`) assembles a world.
 //!
 //! ```text
-//! Scene { cameras, carrier (arm | free gripper), obstacles }
+//! Scene { cameras, carrier (arm | free gripper), obstacles, free objects }
 //!   build -> World   { sensors = cameras.truth, body = carrier.truth,
-//!                      markers.truth, obstacles (+ the held object, carried) }
+//!                      markers.truth, obstacles (+ the held object, carried),
+//!                      free objects as rigid bodies (physics) }
 //!            Nominal { cameras.told, markers.nominal,
 //!                      arm: URDF + tip_T_grip + obstacles in the base frame }
 //! ```
@@ -21,6 +22,8 @@
 //! The objects a task grasps ([`Object`]), the arm's grasp / hold / release
 //! bookkeeping ([`Arm::close_gripper`], [`Arm::open_gripper`]) and its moves
 //! ([`Arm::move_to`]) live here too: they are the cell's state between runs.
+//! So do what cells contain ([`table`], [`Bin`], [`Region`]) and a part's
+//! fall to rest ([`settle`], [`Arm::release`]).
 
 // Frame names keep their capital T (`world_T_grip`), as Drake keeps `X_WE`.
 #![allow(non_snake_case)]
