@@ -115,6 +115,10 @@ enum Command {
         /// Plot ||s* - s|| (px) against time for every run as SVG.
         #[arg(long, value_name = "FILE.svg")]
         plot: Option<PathBuf>,
+        /// Draw each servo run's image plane per camera: every marker's path,
+        /// start, end and set-point (SVG).
+        #[arg(long, value_name = "FILE.svg")]
+        plot_image: Option<PathBuf>,
     },
     /// Parse a task script without running it; report calls to functions
     /// that do not exist.
@@ -243,9 +247,9 @@ fn usage(message: String) -> u8 {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Run { script, flags, json, trace, plot } => match flags.config("run", None) {
+        Command::Run { script, flags, json, trace, plot, plot_image } => match flags.config("run", None) {
             Err(e) => usage(e),
-            Ok(config) => run(&script, json, config, trace, plot),
+            Ok(config) => run(&script, json, config, trace, plot, plot_image),
         },
         Command::Check { script } => check(&script),
         Command::Bench { json } => bench::run(json),
@@ -367,6 +371,7 @@ fn run(
     mut config: RunConfig,
     trace: Option<PathBuf>,
     plot: Option<PathBuf>,
+    plot_image: Option<PathBuf>,
 ) -> u8 {
     let Ok(source) = read(script) else { return 2 };
     let name = script.display().to_string();
@@ -404,6 +409,12 @@ fn run(
     if let Some(path) = plot {
         if let Err(e) = atomic::with_temporary(&path, |tmp| plot::error_norms(tmp, &name, &outcome.runs)) {
             eprintln!("vgrasp: cannot plot to {}: {e}", path.display());
+            code = code.max(2);
+        }
+    }
+    if let Some(path) = plot_image {
+        if let Err(e) = atomic::with_temporary(&path, |tmp| plot::image_planes(tmp, &name, &outcome.runs)) {
+            eprintln!("vgrasp: cannot plot the image planes to {}: {e}", path.display());
             code = code.max(2);
         }
     }

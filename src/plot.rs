@@ -95,3 +95,54 @@ pub fn cdf(path: &Path, script: &str, samples: &[(&str, &[f64])]) -> Result<(), 
     root.present()?;
     Ok(())
 }
+
+/// `vgrasp run --plot-image`: each servo run's image plane per camera, as
+/// ViSP's `vpServoDisplay` and the paper's set-point figure show it: the
+/// image rectangle (v down), every marker's path over the run, its first
+/// observation (open circle), its last (filled circle) and its set-point
+/// (square). One row per servo run, one column per camera.
+pub fn image_planes(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), Box<dyn std::error::Error>> {
+    let servo: Vec<&ServoRun> = runs.iter().filter(|r| !r.images.is_empty()).collect();
+    if servo.is_empty() {
+        return Err("no servo run: nothing seen in an image".into());
+    }
+    let cols = servo.iter().map(|r| r.images.len()).max().unwrap_or(1);
+    let (panel_w, panel_h) = (420u32, 340u32);
+    let root = SVGBackend::new(path, (panel_w * cols as u32, panel_h * servo.len() as u32 + 30)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let title = Path::new(script).file_name().map_or(script.into(), |f| f.to_string_lossy().into_owned());
+    let (top, body) = root.split_vertically(30);
+    top.titled(&format!("{title}: image-plane paths (open: start, filled: end, square: set-point)"), ("sans-serif", 16))?;
+    let panels = body.split_evenly((servo.len(), cols));
+    for (i, run) in servo.iter().enumerate() {
+        for (c, image) in run.images.iter().enumerate() {
+            let area = &panels[i * cols + c];
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{} - camera {c}", run.label), ("sans-serif", 14))
+                .margin(8)
+                .x_label_area_size(28)
+                .y_label_area_size(40)
+                // v grows downwards, as in the image.
+                .build_cartesian_2d(0.0..image.width, image.height..0.0)?;
+            chart.configure_mesh().disable_mesh().x_desc("u (px)").y_desc("v (px)").draw()?;
+            let rows = image.pixels.len() / image.markers().max(1);
+            for j in 0..image.markers() {
+                let color = Palette99::pick(j).to_rgba();
+                let seen: Vec<(f64, f64)> = (0..rows)
+                    .filter_map(|k| image.pixel(k, j))
+                    .filter(|p| p[0].is_finite() && p[1].is_finite())
+                    .map(|p| (p[0], p[1]))
+                    .collect();
+                chart.draw_series(LineSeries::new(seen.iter().copied(), color.stroke_width(1)))?;
+                if let (Some(first), Some(last)) = (seen.first(), seen.last()) {
+                    chart.draw_series([Circle::new(*first, 4, color.stroke_width(1))])?;
+                    chart.draw_series([Circle::new(*last, 3, color.filled())])?;
+                }
+                let s = image.setpoint[j];
+                chart.draw_series([Rectangle::new([(s[0] - 4.0, s[1] - 4.0), (s[0] + 4.0, s[1] + 4.0)], color.stroke_width(1))])?;
+            }
+        }
+    }
+    root.present()?;
+    Ok(())
+}

@@ -259,6 +259,14 @@ pub fn trace_csv(runs: &[ServoRun]) -> Result<Vec<u8>, csv::Error> {
     .map(String::from)
     .to_vec();
     header.extend((0..dof).map(|j| format!("q{j}")));
+    // Each camera's marker pixels and set-point pixels (servo runs).
+    let cams = runs.iter().map(|r| r.images.len()).max().unwrap_or(0);
+    let markers = runs.iter().flat_map(|r| r.images.iter().map(|i| i.markers())).max().unwrap_or(0);
+    for c in 0..cams {
+        for j in 0..markers {
+            header.extend(["u", "v", "target_u", "target_v"].map(|x| format!("cam{c}_m{j}_{x}")));
+        }
+    }
     w.write_record(&header)?;
     let mut record: Vec<String> = Vec::with_capacity(header.len());
     for (i, r) in runs.iter().enumerate() {
@@ -276,6 +284,17 @@ pub fn trace_csv(runs: &[ServoRun]) -> Result<Vec<u8>, csv::Error> {
             record.extend(p.iter().chain(&q).chain(&s).map(|x| x.to_string()));
             let joints = r.trace_joints(k).unwrap_or(&[]);
             record.extend((0..dof).map(|j| joints.get(j).map_or(String::new(), |x| x.to_string())));
+            let num = |x: f64| if x.is_finite() { x.to_string() } else { String::new() };
+            for c in 0..cams {
+                for j in 0..markers {
+                    let image = r.images.get(c);
+                    let px = image.and_then(|i| (j < i.markers()).then(|| i.pixel(k, j)).flatten());
+                    let sp = image.and_then(|i| i.setpoint.get(j));
+                    record.extend([px.map(|p| p[0]), px.map(|p| p[1]), sp.map(|p| p[0]), sp.map(|p| p[1])].map(
+                        |x| x.map_or(String::new(), num),
+                    ));
+                }
+            }
             w.write_record(&record)?;
         }
     }

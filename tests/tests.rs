@@ -215,6 +215,50 @@ fn plot_and_trace_are_written() {
     assert_eq!(trace.lines().count(), rows + 1);
 }
 
+/// Issue 19's image-plane view: `--plot-image` draws one panel per servo run
+/// and camera with every marker's path, and the trace gains each marker's
+/// pixel and set-point pixel; a script without a servo run has no image.
+#[test]
+fn image_plane_plot_and_trace_pixels_are_written() {
+    let dir = scratch("plot_image");
+    let svg = dir.join("rig.svg");
+    let csv = dir.join("rig.csv");
+    let o = vgrasp(&[
+        "run",
+        "scripts/pick_and_place_stereo.rhai",
+        "--plot-image",
+        svg.to_str().unwrap(),
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.trim_start().starts_with("<svg") && text.trim_end().ends_with("</svg>"));
+    // Four servo legs, two cameras each.
+    for leg in ["pre-grasp", "grasp", "pre-place", "place"] {
+        for c in 0..2 {
+            assert!(text.contains(&format!("{leg} - camera {c}")), "no panel for {leg}, camera {c}");
+        }
+    }
+    let trace = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let (u, target_u) = (col("cam1_m5_u"), col("cam1_m5_target_u"));
+    // The pre-grasp leg's last row: the marker sits on its set-point (the
+    // run converged below 0.8 px overall).
+    let rows: Vec<Vec<&str>> = trace.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let last = rows.iter().filter(|r| r[1] == "pre-grasp").last().unwrap();
+    let (now, goal): (f64, f64) = (last[u].parse().unwrap(), last[target_u].parse().unwrap());
+    assert!((now - goal).abs() < 1.0, "{now} vs {goal}");
+    // A move has no image pixels.
+    let lift = rows.iter().find(|r| r[1] == "lift").unwrap();
+    assert!(lift[u].is_empty());
+    let bare = script(&dir, "moves.rhai", "let arm = robot(\"robots/ur5e.urdf\");\narm.move_by(pose([0.0, 0.0, 0.02]));\n");
+    let o = vgrasp(&["run", &bare, "--plot-image", dir.join("none.svg").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no servo run"), "{}", stderr(&o));
+}
+
 /// Every script in `scripts/` passes through `vgrasp test`, with JUnit.
 #[test]
 fn every_script_passes_vgrasp_test() {

@@ -32,7 +32,7 @@ use crate::camera::{CameraError, Intrinsics};
 use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup, MoveController, PoseOracle};
 use crate::se3;
 use crate::servo::JacobianMode;
-use crate::signals::{Observation, Plant, Sensor as ImageSensor, Stop};
+use crate::signals::{Observation, Plant, Sensor as ImageSensor, Stop, Visibility};
 use crate::world::WorldError;
 
 mod replay;
@@ -314,6 +314,36 @@ pub struct ServoRun {
     pub contacts: Vec<crate::world::Contact>,
     /// The free objects of the run where they ended (filled by the scene).
     pub free_objects: Vec<crate::scene::Object>,
+    /// Servo runs: each camera's image plane over the run (what the
+    /// controller saw and aimed at), for image-plane plots and the trace.
+    pub images: Vec<ImageTrace>,
+}
+
+/// One camera's image plane over a servo run: its size, the set-point and
+/// every cycle's observed marker pixels (as delivered: noise, latency and
+/// all; NaN for a marker not observed that cycle).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageTrace {
+    /// Image size, px (the camera's nominal intrinsics).
+    pub width: f64,
+    /// See [`Self::width`].
+    pub height: f64,
+    /// `s*`, one pixel per marker.
+    pub setpoint: Vec<[f64; 2]>,
+    /// Row-major `[trace row][marker]`, as many rows as the run's trace.
+    pub pixels: Vec<[f64; 2]>,
+}
+
+impl ImageTrace {
+    /// Markers per row.
+    pub fn markers(&self) -> usize {
+        self.setpoint.len()
+    }
+
+    /// Marker `j`'s pixel at trace row `i` (NaN when not observed).
+    pub fn pixel(&self, i: usize, j: usize) -> Option<[f64; 2]> {
+        self.pixels.get(i * self.markers() + j).copied()
+    }
 }
 
 impl ServoRun {
@@ -479,6 +509,14 @@ where
     let mut trace = Vec::with_capacity(capacity);
     let mut trace_q = Vec::with_capacity(capacity * world.encoders().map_or(0, |q| q.len()));
     let (mut min_visible, mut occluded_cycles) = (usize::MAX, 0usize);
+    let mut images_trace: Vec<ImageTrace> = (0..cams)
+        .map(|c| ImageTrace {
+            width: nominal.intrinsics[c].width,
+            height: nominal.intrinsics[c].height,
+            setpoint: setpoints[c].pixels.iter().map(|p| [p.x, p.y]).collect(),
+            pixels: Vec::with_capacity(capacity * setpoints[c].pixels.len()),
+        })
+        .collect();
     let mut steps = 0usize;
     let stop = loop {
         if steps > 0 {
@@ -491,6 +529,15 @@ where
         let images = &images[..cams];
         let (err, assessed) = controller.assess(steps, images, world.encoders());
         let visible = images.iter().map(|o| o.visible_count()).min().unwrap_or(0);
+        for (record, image) in images_trace.iter_mut().zip(images) {
+            record.pixels.extend(image.pixels.iter().zip(&image.visibility).map(|(p, v)| {
+                if *v == Visibility::Visible {
+                    [p.x, p.y]
+                } else {
+                    [f64::NAN; 2]
+                }
+            }));
+        }
         min_visible = min_visible.min(visible);
         occluded_cycles += usize::from(visible < nominal.markers.len());
         let mut row = TraceRow::at(&world.world_T_grip(), steps, dt, err, visible);
@@ -517,7 +564,7 @@ where
         }
         steps += 1;
     };
-    Ok(report(
+    let mut run = report(
         world,
         &controller,
         setpoints,
@@ -526,7 +573,9 @@ where
         steps,
         (error_norm_px, trace, trace_q),
         (min_visible, occluded_cycles),
-    ))
+    );
+    run.images = images_trace;
+    Ok(run)
 }
 
 /// What the controller is given: `nominal` and the set-points' pixels.
@@ -609,6 +658,7 @@ fn report<C: Cell>(
         world_T_grip_final: world_T_final,
         contacts: Vec::new(),
         free_objects: Vec::new(),
+        images: Vec::new(),
     }
 }
 
@@ -723,6 +773,7 @@ pub fn move_arm(
         world_T_grip_final: world_T_final,
         contacts: Vec::new(),
         free_objects: Vec::new(),
+        images: Vec::new(),
     })
 }
 
