@@ -309,6 +309,10 @@ impl Physics {
             }
             self.link_poses = world_T_shapes[..n].to_vec();
         }
+        if n != self.links.len() {
+            // Not the shapes the bodies were made for: nothing to move.
+            return Vec::new();
+        }
         let near = self.resting_bounds.iter().any(|(centre, radius)| {
             shapes
                 .iter()
