@@ -112,7 +112,10 @@ pub fn image_planes(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), 
     root.fill(&WHITE)?;
     let title = Path::new(script).file_name().map_or(script.into(), |f| f.to_string_lossy().into_owned());
     let (top, body) = root.split_vertically(30);
-    top.titled(&format!("{title}: image-plane paths (open: start, filled: end, square: set-point)"), ("sans-serif", 16))?;
+    top.titled(
+        &format!("{title}: image-plane paths (open: start, filled: end, square: set-point)"),
+        ("sans-serif", 16),
+    )?;
     let panels = body.split_evenly((servo.len(), cols));
     for (i, run) in servo.iter().enumerate() {
         for (c, image) in run.images.iter().enumerate() {
@@ -139,7 +142,10 @@ pub fn image_planes(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), 
                     chart.draw_series([Circle::new(*last, 3, color.filled())])?;
                 }
                 let s = image.setpoint[j];
-                chart.draw_series([Rectangle::new([(s[0] - 4.0, s[1] - 4.0), (s[0] + 4.0, s[1] + 4.0)], color.stroke_width(1))])?;
+                chart.draw_series([Rectangle::new(
+                    [(s[0] - 4.0, s[1] - 4.0), (s[0] + 4.0, s[1] + 4.0)],
+                    color.stroke_width(1),
+                )])?;
             }
         }
     }

@@ -290,9 +290,10 @@ pub fn trace_csv(runs: &[ServoRun]) -> Result<Vec<u8>, csv::Error> {
                     let image = r.images.get(c);
                     let px = image.and_then(|i| (j < i.markers()).then(|| i.pixel(k, j)).flatten());
                     let sp = image.and_then(|i| i.setpoint.get(j));
-                    record.extend([px.map(|p| p[0]), px.map(|p| p[1]), sp.map(|p| p[0]), sp.map(|p| p[1])].map(
-                        |x| x.map_or(String::new(), num),
-                    ));
+                    record.extend(
+                        [px.map(|p| p[0]), px.map(|p| p[1]), sp.map(|p| p[0]), sp.map(|p| p[1])]
+                            .map(|x| x.map_or(String::new(), num)),
+                    );
                 }
             }
             w.write_record(&record)?;

@@ -253,7 +253,8 @@ fn image_plane_plot_and_trace_pixels_are_written() {
     // A move has no image pixels.
     let lift = rows.iter().find(|r| r[1] == "lift").unwrap();
     assert!(lift[u].is_empty());
-    let bare = script(&dir, "moves.rhai", "let arm = robot(\"robots/ur5e.urdf\");\narm.move_by(pose([0.0, 0.0, 0.02]));\n");
+    let bare =
+        script(&dir, "moves.rhai", "let arm = robot(\"robots/ur5e.urdf\");\narm.move_by(pose([0.0, 0.0, 0.02]));\n");
     let o = vgrasp(&["run", &bare, "--plot-image", dir.join("none.svg").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("no servo run"), "{}", stderr(&o));
