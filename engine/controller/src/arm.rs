@@ -97,11 +97,7 @@ impl ArmResolver {
         let dampers = match settings.dampers {
             Some(s) if !setup.base_obstacles.is_empty() => {
                 s.validate_for(settings.dt()).map_err(|e| format!("dampers: {e}"))?;
-                let mut cm = CollisionModel::new(&model).map_err(|e| e.to_string())?;
-                let tip = model.links().len() - 1;
-                for a in &setup.hand {
-                    cm.attach(&model, tip, a.clone()).map_err(|e| e.to_string())?;
-                }
+                let cm = CollisionModel::with_hand(&model, &setup.hand).map_err(|e| e.to_string())?;
                 let data = CollisionData::new(&cm, setup.base_obstacles.len());
                 let capacity = cm.shapes().len() * setup.base_obstacles.len();
                 Some(Dampers {

@@ -424,6 +424,20 @@ impl CollisionModel {
         Ok(CollisionModel { shapes, n_links: robot.links().len(), dof: robot.dof() })
     }
 
+    /// [`Self::new`] with `hand` attached to the tip link (the chain's
+    /// last): a gripper's solids and what it holds.
+    ///
+    /// # Errors
+    /// Those of [`Self::new`] and [`Self::attach`].
+    pub fn with_hand(robot: &RobotModel, hand: &[Attachment]) -> Result<Self, CollisionError> {
+        let mut model = Self::new(robot)?;
+        let tip = robot.links().len().saturating_sub(1);
+        for a in hand {
+            model.attach(robot, tip, a.clone())?;
+        }
+        Ok(model)
+    }
+
     /// Attaches `shape` rigidly to chain link `chain_link` (index into
     /// [`RobotModel::links`]; the tip is the last): from then on the queries
     /// check it like the link's own geometry, and name it by its own name.

@@ -74,7 +74,6 @@ impl WorldArm {
             let d = CollisionData::new(&m, 0);
             (m, d)
         });
-        let hand = Vec::new();
         let mut arm = WorldArm {
             q: q.to_vec(),
             qd: vec![0.0; model.dof()],
@@ -85,7 +84,7 @@ impl WorldArm {
             shapes,
             world_T_shapes: Vec::new(),
             hand_link: last_actuated + 1,
-            hand,
+            hand: Vec::new(),
             limit_violations: 0,
             model,
         };
@@ -117,11 +116,7 @@ impl WorldArm {
         if obstacles.is_empty() {
             return Ok(self);
         }
-        let mut model = CollisionModel::new(&self.model).map_err(|e| e.to_string())?;
-        let tip = self.model.links().len() - 1;
-        for a in &self.hand {
-            model.attach(&self.model, tip, a.clone()).map_err(|e| e.to_string())?;
-        }
+        let model = CollisionModel::with_hand(&self.model, &self.hand).map_err(|e| e.to_string())?;
         let data = CollisionData::new(&model, obstacles.len());
         self.shapes = Some((model, data));
         self.place_shapes();
