@@ -26,8 +26,7 @@ fn where_is(v: &Dynamic, what: &str) -> Fallible<Point3<f64>> {
         return Ok(Point3::from(p.0.translation.vector));
     }
     if let Some(o) = v.clone().try_cast::<Object>() {
-        let (obj_T_box, _) = o.solid().map_err(engine_error(what))?;
-        return Ok(Point3::from((o.world_T_obj * obj_T_box).translation.vector));
+        return o.centre().map_err(engine_error(what));
     }
     if let Some(a) = v.clone().try_cast::<Array>() {
         return Ok(Point3::from(crate::convert::vec3(&a, what)?));
@@ -65,8 +64,7 @@ fn release_detail(rest: &Rest, into: Option<&Region>) -> (bool, String) {
         detail += &format!(", on {}", rest.on.iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(", "));
     }
     let Some(region) = into else { return (rest.at_rest, detail) };
-    let (obj_T_box, _) = rest.object.solid().unwrap_or_default();
-    let centre = Point3::from((rest.object.world_T_obj * obj_T_box).translation.vector);
+    let centre = rest.centre;
     let inside = rest.at_rest && region.contains(&centre);
     detail += &if inside {
         format!("; inside '{}', its centre {:.1} mm inside the walls", region.name, region.margin(&centre) * 1e3)

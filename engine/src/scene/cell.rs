@@ -16,7 +16,7 @@
 
 use super::{Object, SceneError};
 use crate::collision::{Obstacle, ObstacleShape};
-use crate::world::physics::{self, FreeSolid, Physics};
+use crate::world::physics::{self, Physics};
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
 /// Simulated time a release or a drop may take to come to rest, s.
@@ -113,23 +113,33 @@ pub struct Rest {
     pub tilt_deg: f64,
     /// The obstacles it rests on, by name.
     pub on: Vec<String>,
+    /// Its solid's centre where it came to rest, world frame.
+    pub centre: Point3<f64>,
 }
 
 /// Drops `object` from where it is among `obstacles` until it is at rest:
 /// a released part, or a part placed above the table at the start. An
 /// object without a mass stays where it is (at rest, nothing fell).
 pub fn settle(object: &Object, obstacles: &[Obstacle]) -> Result<Rest, SceneError> {
-    let Some(mass) = object.mass else {
-        return Ok(Rest { object: object.clone(), at_rest: true, t_s: 0.0, fell_m: 0.0, tilt_deg: 0.0, on: vec![] });
-    };
-    let (obj_T_box, size) = object.solid()?;
-    let solid = FreeSolid { name: object.name.clone(), world_T_obj: object.world_T_obj, obj_T_box, size, mass };
-    let mut world = Physics::new(obstacles, &[solid]).map_err(|e| SceneError::Object(e.to_string()))?;
+    if object.mass.is_none() {
+        let centre = object.centre()?;
+        return Ok(Rest {
+            object: object.clone(),
+            at_rest: true,
+            t_s: 0.0,
+            fell_m: 0.0,
+            tilt_deg: 0.0,
+            on: vec![],
+            centre,
+        });
+    }
+    let mut world = Physics::new(obstacles, &[object.free_solid()?]).map_err(|e| SceneError::Object(e.to_string()))?;
     let start = world.centre(0);
     let s = world.settle(SETTLE_S);
-    let world_T_obj = world.world_T_obj(0);
+    let (world_T_obj, centre) = (world.world_T_obj(0), world.centre(0));
     Ok(Rest {
-        fell_m: start.z - world.centre(0).z,
+        fell_m: start.z - centre.z,
+        centre,
         tilt_deg: physics::tilt_deg(&object.world_T_obj, &world_T_obj),
         on: world.touching(0),
         object: Object { world_T_obj, ..object.clone() },

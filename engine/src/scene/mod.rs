@@ -212,15 +212,7 @@ fn free_solids(free: &[Object], held: Option<&Held>) -> Result<Vec<FreeSolid>, S
             h.object.name
         )));
     }
-    free.iter()
-        .map(|o| {
-            let mass = o
-                .mass
-                .ok_or_else(|| SceneError::Object(format!("'{}' is given as a free object but has no mass", o.name)))?;
-            let (obj_T_box, size) = o.solid()?;
-            Ok(FreeSolid { name: o.name.clone(), world_T_obj: o.world_T_obj, obj_T_box, size, mass })
-        })
-        .collect()
+    free.iter().map(Object::free_solid).collect()
 }
 
 /// The run's contacts and where the free objects ended, from its world.

@@ -2,6 +2,7 @@
 
 use super::SceneError;
 use crate::collision::{Obstacle, ObstacleShape};
+use crate::world::physics::FreeSolid;
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// An object: feature points in its own frame, where it is, and how a
@@ -67,6 +68,21 @@ impl Object {
     /// The handle frame in the world.
     pub fn world_T_handle(&self) -> Isometry3<f64> {
         self.world_T_obj * self.obj_T_handle
+    }
+
+    /// Its solid's centre in the world.
+    pub fn centre(&self) -> Result<Point3<f64>, SceneError> {
+        let (obj_T_box, _) = self.solid()?;
+        Ok(Point3::from((self.world_T_obj * obj_T_box).translation.vector))
+    }
+
+    /// It as a free rigid body where it is; errors without a mass.
+    pub fn free_solid(&self) -> Result<FreeSolid, SceneError> {
+        let mass = self
+            .mass
+            .ok_or_else(|| SceneError::Object(format!("'{}' is given as a free object but has no mass", self.name)))?;
+        let (obj_T_box, size) = self.solid()?;
+        Ok(FreeSolid { name: self.name.clone(), world_T_obj: self.world_T_obj, obj_T_box, size, mass })
     }
 
     /// Its shape for lines of sight and contacts: its solid ([`Self::solid`]),
