@@ -8,7 +8,8 @@
 //! active), the ML set-point (one runtime camera), the full cycle (observe,
 //! assess, pose, law, joint rates, world step; 8 markers, UR5e and Panda,
 //! unbound and bound) and a script-driven 500-cycle run against the same run
-//! native (`script_overhead_ratio`).
+//! native (`script_overhead_ratio`), and what `--record` adds to
+//! `scripts/pick_and_place.rhai` (`recording_overhead_ratio`).
 
 #![allow(non_snake_case)] // frame names: cam_T_grip
 
@@ -33,6 +34,8 @@ use vgrasp_engine::sim::{self, Nominal, Sensor, ServoSettings, Setpoint, World};
 struct Report {
     stages: BTreeMap<String, f64>,
     script_overhead_ratio: f64,
+    /// `(run + record) / run - 1` on `scripts/pick_and_place.rhai`.
+    recording_overhead_ratio: f64,
 }
 
 /// The median time of one call of `f`, microseconds.
@@ -322,6 +325,33 @@ let run = servo(arm, cam, setpoint(cam, grip, goal), #{{ until_px: 1e-9, max_ste
     Ok(script[3] / native[3])
 }
 
+/// What `--record` adds to `scripts/pick_and_place.rhai` (points in the
+/// loop): the medians of 15 runs with and 15 without, alternated, as
+/// `with / without - 1`.
+fn recording_overhead() -> Result<f64, String> {
+    let scripts = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts");
+    let source = std::fs::read_to_string(scripts.join("pick_and_place.rhai")).map_err(|e| e.to_string())?;
+    let config = vgrasp_stdlib::RunConfig { quiet: true, search_dir: Some(scripts), ..Default::default() };
+    let file = std::env::temp_dir().join(format!("vgrasp-bench-{}.mcap", std::process::id()));
+    let (mut plain, mut recorded) = (Vec::new(), Vec::new());
+    for _ in 0..15 {
+        let t = Instant::now();
+        let outcome = vgrasp_stdlib::run(&source, &config);
+        if let Some(e) = outcome.error {
+            return Err(e.message);
+        }
+        plain.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let outcome = vgrasp_stdlib::run(&source, &config);
+        crate::record::write(&file, &outcome).map_err(|e| e.to_string())?;
+        recorded.push(t.elapsed().as_secs_f64());
+    }
+    let _ = std::fs::remove_file(&file);
+    plain.sort_by(f64::total_cmp);
+    recorded.sort_by(f64::total_cmp);
+    Ok(recorded[7] / plain[7] - 1.0)
+}
+
 type Stage = (&'static str, Box<dyn Fn() -> Result<f64, String>>);
 
 /// Every stage's median, microseconds.
@@ -360,7 +390,8 @@ fn stage_list() -> Vec<Stage> {
 pub fn run(json: bool) -> u8 {
     let stages = stage_list();
     let bar = indicatif::ProgressBar::new(stages.len() as u64 + 1);
-    let mut report = Report { stages: BTreeMap::new(), script_overhead_ratio: f64::NAN };
+    let mut report =
+        Report { stages: BTreeMap::new(), script_overhead_ratio: f64::NAN, recording_overhead_ratio: f64::NAN };
     for (name, f) in &stages {
         bar.set_message(*name);
         match f() {
@@ -383,6 +414,14 @@ pub fn run(json: bool) -> u8 {
             return 1;
         }
     }
+    match recording_overhead() {
+        Ok(r) => report.recording_overhead_ratio = r,
+        Err(e) => {
+            bar.finish_and_clear();
+            eprintln!("vgrasp bench: recording overhead: {e}");
+            return 1;
+        }
+    }
     bar.finish_and_clear();
     if json {
         println!("{}", serde_json::to_string(&report).unwrap_or_default());
@@ -391,6 +430,7 @@ pub fn run(json: bool) -> u8 {
             println!("{name:<28} {us:>10.2} us");
         }
         println!("{:<28} {:>10.3}", "script_overhead_ratio", report.script_overhead_ratio);
+        println!("{:<28} {:>10.3}", "recording_overhead_ratio", report.recording_overhead_ratio);
     }
     0
 }

@@ -5,9 +5,12 @@
 //! syntax).
 
 mod bench;
+mod frames;
 mod golden;
+mod html;
 mod paths;
 mod plot;
+mod record;
 mod report;
 mod reproduce;
 mod study;
@@ -119,6 +122,20 @@ enum Command {
         /// start, end and set-point (SVG).
         #[arg(long, value_name = "FILE.svg")]
         plot_image: Option<PathBuf>,
+        /// Record the run as MCAP (Foxglove's schemas): frames, scene,
+        /// camera images and annotations, servo signals, the log
+        /// (docs/recording.md).
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+        /// Write a self-contained HTML report of the run: phases, error
+        /// plot, image planes with a cycle slider, a 3-D view of the cell.
+        #[arg(long, value_name = "FILE.html")]
+        html: Option<PathBuf>,
+        /// Save what each camera sees at the start and end of every servo
+        /// run (PNG): obstacles, objects, set-point and markers drawn, to
+        /// place a camera by looking.
+        #[arg(long, value_name = "DIR")]
+        frames: Option<PathBuf>,
     },
     /// Parse a task script without running it; report calls to functions
     /// that do not exist.
@@ -235,6 +252,12 @@ enum Command {
         /// (seeds S..S+N-1), compared by rank tests later.
         #[arg(long, value_name = "N", default_value_t = 0, requires = "update_golden")]
         golden_trials: usize,
+        /// Record each script as DIR/NAME.mcap (as `run --record`).
+        #[arg(long, value_name = "DIR")]
+        record: Option<PathBuf>,
+        /// Write one self-contained HTML report of every script.
+        #[arg(long, value_name = "FILE.html")]
+        html: Option<PathBuf>,
     },
 }
 
@@ -247,10 +270,12 @@ fn usage(message: String) -> u8 {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let code = match cli.command {
-        Command::Run { script, flags, json, trace, plot, plot_image } => match flags.config("run", None) {
-            Err(e) => usage(e),
-            Ok(config) => run(&script, json, config, trace, plot, plot_image),
-        },
+        Command::Run { script, flags, json, trace, plot, plot_image, record, html, frames } => {
+            match flags.config("run", None) {
+                Err(e) => usage(e),
+                Ok(config) => run(&script, config, &RunOutputs { json, trace, plot, plot_image, record, html, frames }),
+            }
+        }
         Command::Check { script } => check(&script),
         Command::Bench { json } => bench::run(json),
         Command::Reproduce { quick, out, trials, jobs, seed } => {
@@ -310,7 +335,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Study { which } => study::run(which),
-        Command::Test { paths, flags, junit, jobs, json, shard, update_golden, golden_trials } => {
+        Command::Test { paths, flags, junit, jobs, json, shard, update_golden, golden_trials, record, html } => {
             match flags.config("test", Some(testrun::DEFAULT_TIMEOUT_S)) {
                 Err(e) => usage(e),
                 Ok(config) => testrun::test(&testrun::TestOptions {
@@ -322,6 +347,8 @@ fn main() -> ExitCode {
                     shard,
                     update_golden,
                     golden_trials,
+                    record: record.as_deref(),
+                    html: html.as_deref(),
                 }),
             }
         }
@@ -365,14 +392,18 @@ fn check(script: &std::path::Path) -> u8 {
     2
 }
 
-fn run(
-    script: &std::path::Path,
+/// What `vgrasp run` writes besides its lines.
+struct RunOutputs {
     json: bool,
-    mut config: RunConfig,
     trace: Option<PathBuf>,
     plot: Option<PathBuf>,
     plot_image: Option<PathBuf>,
-) -> u8 {
+    record: Option<PathBuf>,
+    html: Option<PathBuf>,
+    frames: Option<PathBuf>,
+}
+
+fn run(script: &std::path::Path, mut config: RunConfig, out: &RunOutputs) -> u8 {
     let Ok(source) = read(script) else { return 2 };
     let name = script.display().to_string();
     config.search_dir = paths::search_dir(script);
@@ -387,7 +418,7 @@ fn run(
             }
         }
     };
-    if json {
+    if out.json {
         println!("{}", report::json(&name, config.seed, &outcome));
     } else {
         for r in &outcome.runs {
@@ -397,28 +428,81 @@ fn run(
             println!("{}", report::phase_line(p));
         }
     }
-    if let Some(path) = trace {
+    if let Some(path) = &out.trace {
         let written = report::trace_csv(&outcome.runs)
             .map_err(|e| e.to_string())
-            .and_then(|bytes| atomic::write(&path, &bytes).map_err(|e| e.to_string()));
+            .and_then(|bytes| atomic::write(path, &bytes).map_err(|e| e.to_string()));
         if let Err(e) = written {
             eprintln!("vgrasp: cannot write {}: {e}", path.display());
             code = code.max(2);
         }
     }
-    if let Some(path) = plot {
-        if let Err(e) = atomic::with_temporary(&path, |tmp| plot::error_norms(tmp, &name, &outcome.runs)) {
+    if let Some(path) = &out.plot {
+        if let Err(e) = atomic::with_temporary(path, |tmp| plot::error_norms(tmp, &name, &outcome.runs)) {
             eprintln!("vgrasp: cannot plot to {}: {e}", path.display());
             code = code.max(2);
         }
     }
-    if let Some(path) = plot_image {
-        if let Err(e) = atomic::with_temporary(&path, |tmp| plot::image_planes(tmp, &name, &outcome.runs)) {
+    if let Some(path) = &out.plot_image {
+        if let Err(e) = atomic::with_temporary(path, |tmp| plot::image_planes(tmp, &name, &outcome.runs)) {
             eprintln!("vgrasp: cannot plot the image planes to {}: {e}", path.display());
             code = code.max(2);
         }
     }
+    if let Some(path) = &out.record {
+        if let Err(e) = record::write(path, &outcome) {
+            eprintln!("vgrasp: cannot record to {}: {e}", path.display());
+            code = code.max(2);
+        }
+    }
+    if let Some(dir) = &out.frames {
+        if let Err(e) = frames::write(dir, &outcome.runs) {
+            eprintln!("vgrasp: cannot save the camera frames to {}: {e}", dir.display());
+            code = code.max(2);
+        }
+    }
+    if let Some(path) = &out.html {
+        let error = outcome.error.as_ref().map(|e| e.render(&name));
+        let section = html::ScriptPage {
+            path: &name,
+            ok: outcome.error.is_none(),
+            error: error.as_deref(),
+            rerun: rerun_command(script, &config),
+            runs: &outcome.runs,
+            phases: &outcome.phases,
+            events: &outcome.events,
+            metrics: &outcome.metrics,
+            trial_sets: &outcome.trial_sets,
+        };
+        let page = html::page(&format!("vgrasp run {name}"), &[section]);
+        if let Err(e) = atomic::write(path, page.as_bytes()) {
+            eprintln!("vgrasp: cannot write {}: {e}", path.display());
+            code = code.max(2);
+        }
+    }
     code
+}
+
+/// The `vgrasp run` command that reruns `script` as `config` ran it.
+pub(crate) fn rerun_command(script: &std::path::Path, config: &RunConfig) -> String {
+    let mut cmd = format!("vgrasp run {} --seed {}", script.display(), config.seed);
+    for (k, v) in &config.params {
+        cmd.push_str(&format!(" --set {k}={v}"));
+    }
+    if let Some(r) = &config.robot {
+        cmd.push_str(&format!(" --robot {}", r.path.display()));
+        if let Some(t) = &r.tip {
+            cmd.push_str(&format!(" --tip {t}"));
+        }
+        if let Some(h) = &r.home {
+            let h: Vec<String> = h.iter().map(|x| x.to_string()).collect();
+            cmd.push_str(&format!(" --home {}", h.join(",")));
+        }
+    }
+    if let Some(k) = config.only_trial {
+        cmd.push_str(&format!(" --trial {k}"));
+    }
+    cmd
 }
 
 /// A work queue of `jobs` threads (default: the number of cores), never

@@ -8,6 +8,28 @@ use vgrasp_engine::servo::JacobianMode;
 use vgrasp_engine::sim::ServoRun;
 
 pub fn error_norms(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), Box<dyn std::error::Error>> {
+    draw_error_norms(SVGBackend::new(path, (800, 500)).into_drawing_area(), script, runs)
+}
+
+/// [`error_norms`] as SVG text (the HTML report inlines it).
+pub fn error_norms_svg(
+    script: &str,
+    runs: &[ServoRun],
+    size: (u32, u32),
+) -> Result<String, Box<dyn std::error::Error>> {
+    let mut svg = String::new();
+    draw_error_norms(SVGBackend::with_string(&mut svg, size).into_drawing_area(), script, runs)?;
+    Ok(svg)
+}
+
+fn draw_error_norms<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    script: &str,
+    runs: &[ServoRun],
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    DB::ErrorType: 'static,
+{
     let title = Path::new(script).file_name().map_or(script.into(), |f| f.to_string_lossy().into_owned());
     let t_max = runs.iter().map(|r| r.sim_time_s).fold(0.0, f64::max).max(0.1);
     let e_max = runs
@@ -17,7 +39,6 @@ pub fn error_norms(path: &Path, script: &str, runs: &[ServoRun]) -> Result<(), B
         .fold(0.0, f64::max)
         .max(1.0)
         * 1.05;
-    let root = SVGBackend::new(path, (800, 500)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title.as_str(), ("sans-serif", 18))

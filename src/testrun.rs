@@ -43,6 +43,10 @@ pub struct TestOptions<'a> {
     /// With `update_golden`: also keep N runs' distribution (0: none, or
     /// the existing file's N).
     pub golden_trials: usize,
+    /// Record each script as `DIR/NAME.mcap`.
+    pub record: Option<&'a Path>,
+    /// Write one HTML report of every script here.
+    pub html: Option<&'a Path>,
 }
 
 #[derive(Serialize)]
@@ -64,6 +68,9 @@ struct Case {
     /// The script's phase runs (a JUnit testcase each).
     #[serde(skip)]
     phases: Vec<vgrasp_stdlib::phases::PhaseRecord>,
+    /// With `--html`: the runs and events, for the report.
+    #[serde(skip)]
+    kept: Option<(Vec<vgrasp_engine::sim::ServoRun>, Vec<vgrasp_stdlib::Event>)>,
 }
 
 /// `i/n` with `1 <= i <= n`.
@@ -125,6 +132,7 @@ fn is_helper(path: &Path, imports: &[String]) -> bool {
 fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
+    let mut events = Vec::new();
     let (mut error, runs, output, trial_sets, metrics, phases) = match std::fs::read_to_string(path) {
         Err(e) => {
             (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new(), Vec::new(), Vec::new())
@@ -132,6 +140,13 @@ fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
         Ok(source) => {
             let config = RunConfig { search_dir: crate::paths::search_dir(path), quiet: true, ..opts.config.clone() };
             let o = vgrasp_stdlib::run(&source, &config);
+            if let Some(dir) = opts.record {
+                let file = dir.join(recording_name(path));
+                if let Err(e) = crate::record::write(&file, &o) {
+                    eprintln!("vgrasp test: cannot record to {}: {e}", file.display());
+                }
+            }
+            events = o.events;
             (o.error.map(|e| e.render(&name)), o.runs, o.output, o.trial_sets, o.metrics, o.phases)
         }
     };
@@ -139,17 +154,55 @@ fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
         error = golden_check(path, opts, &runs, &metrics).err();
     }
     let seconds = start.elapsed().as_secs_f64();
+    let count = runs.len();
     Case {
         path: path.to_path_buf(),
         ok: error.is_none(),
         error,
-        runs: runs.len(),
+        runs: count,
         seconds,
         output,
         trial_sets,
         metrics,
         phases,
+        kept: opts.html.is_some().then_some((runs, events)),
     }
+}
+
+/// `scripts/paper/large.rhai` records as `scripts_paper_large.mcap`: one
+/// flat folder, no two scripts on one file.
+fn recording_name(path: &Path) -> String {
+    let stem = path.with_extension("");
+    let parts: Vec<String> = stem
+        .components()
+        .filter_map(|c| match c {
+            std::path::Component::Normal(s) => Some(s.to_string_lossy().into_owned()),
+            _ => None,
+        })
+        .collect();
+    format!("{}.mcap", parts.join("_"))
+}
+
+/// The HTML report of every case (`--html`).
+fn html_report(cases: &[Case], opts: &TestOptions<'_>) -> String {
+    let sections: Vec<crate::html::ScriptPage<'_>> = cases
+        .iter()
+        .map(|c| {
+            let (runs, events) = c.kept.as_ref().map_or((&[][..], &[][..]), |(r, e)| (&r[..], &e[..]));
+            crate::html::ScriptPage {
+                path: c.path.to_str().unwrap_or("script"),
+                ok: c.ok,
+                error: c.error.as_deref(),
+                rerun: crate::rerun_command(&c.path, &opts.config),
+                runs,
+                phases: &c.phases,
+                events,
+                metrics: &c.metrics,
+                trial_sets: &c.trial_sets,
+            }
+        })
+        .collect();
+    crate::html::page(&format!("vgrasp test, seed {}", opts.config.seed), &sections)
 }
 
 /// Writes or checks the script's golden summary (module doc of
@@ -342,6 +395,12 @@ pub fn test(opts: &TestOptions<'_>) -> u8 {
     }
     if let Some(path) = opts.junit {
         if let Err(e) = vgrasp_stdlib::atomic::write(path, junit(&cases).as_bytes()) {
+            eprintln!("vgrasp test: cannot write {}: {e}", path.display());
+            return 2;
+        }
+    }
+    if let Some(path) = opts.html {
+        if let Err(e) = vgrasp_stdlib::atomic::write(path, html_report(&cases, opts).as_bytes()) {
             eprintln!("vgrasp test: cannot write {}: {e}", path.display());
             return 2;
         }

@@ -2,6 +2,7 @@
 //! scripts under `scripts/`.
 
 mod house;
+mod recording;
 mod tasks;
 mod util;
 mod verdicts;

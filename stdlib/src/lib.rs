@@ -132,7 +132,8 @@ impl SessionState {
     /// Records a run and advances the task's clock by its duration; each
     /// link that touched (pushed) a free object becomes a `contact` event at
     /// its time.
-    pub fn record_run(&mut self, run: ServoRun) {
+    pub fn record_run(&mut self, mut run: ServoRun) {
+        run.start_s = self.clock_s;
         for c in &run.contacts {
             let moved = run.free_objects.iter().find(|o| o.name == c.object).map(|o| o.world_T_obj.translation.vector);
             let detail = match moved {

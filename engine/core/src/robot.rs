@@ -46,6 +46,7 @@ use crate::se3;
 use nalgebra::{DMatrix, DVector, Isometry3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Axes shorter than this are rejected as zero.
 const MIN_AXIS_NORM: f64 = 1e-9;
@@ -305,6 +306,8 @@ pub struct RobotModel {
     velocity: Vec<f64>,
     geometry: Vec<LinkGeometry>,
     warnings: Vec<String>,
+    /// The URDF text the model was built from (recordings publish it).
+    urdf: Arc<str>,
 }
 
 impl RobotModel {
@@ -387,6 +390,7 @@ impl RobotModel {
             velocity: Vec::new(),
             geometry: Vec::new(),
             warnings: Vec::new(),
+            urdf: Arc::from(xml),
         };
         for &ji in &chain {
             model.push_joint(&robot.joints[ji], tip)?;
@@ -494,6 +498,12 @@ impl RobotModel {
         self.velocity.push(v);
         self.joint_names.push(j.name.clone());
         Ok(self.joint_names.len() - 1)
+    }
+
+    /// The URDF text the model was built from, as read (mesh names
+    /// unresolved): what a recording's `/robot_description` carries.
+    pub fn urdf(&self) -> &str {
+        &self.urdf
     }
 
     /// Number of joint variables `n` (actuated joints on the chain).

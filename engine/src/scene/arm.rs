@@ -299,11 +299,13 @@ impl Arm {
                 Point3::origin(),
             ])?,
         };
+        let view = super::CellView::of_move(self, markers.clone(), &obstacles, &free);
         let mut world = self
             .world(Vec::new(), markers, obstacles)?
             .with_free_objects(&super::free_solids(&free, self.held.as_ref())?)?;
         let mut run = sim::move_arm(&mut world, &setup, target, settings, world_T_goal, deadline)?;
         super::report_free(&world, &free, &mut run);
+        run.view = Some(Arc::new(view));
         if let Some(q) = &run.joints {
             self.q = q.clone();
         }

@@ -32,11 +32,13 @@ mod arm;
 mod camera;
 mod cell;
 mod object;
+mod view;
 
 pub use arm::{Arm, Grasped, Held, MoveRequest, TOUCH};
 pub use camera::{CameraSpec, CellCamera};
 pub use cell::{settle, table, Bin, Region, Rest, SETTLE_S};
 pub use object::Object;
+pub use view::{ArmView, CellView};
 
 use crate::camera::{CameraError, Intrinsics};
 use crate::collision::Obstacle;
@@ -277,9 +279,11 @@ impl Scene<'_> {
         ctx: RunContext<'_, R>,
     ) -> Result<(World, ServoRun), SceneError> {
         let free = self.free.clone();
+        let view = CellView::of_scene(&self, setpoints.first().and_then(|s| s.world_T_goal));
         let (mut world, nominal) = self.build()?;
         let mut run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
         report_free(&world, &free, &mut run);
+        run.view = view.map(std::sync::Arc::new);
         Ok((world, run))
     }
 }

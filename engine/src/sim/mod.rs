@@ -32,7 +32,7 @@ use crate::camera::{CameraError, Intrinsics};
 use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup, MoveController, PoseOracle};
 use crate::se3;
 use crate::servo::JacobianMode;
-use crate::signals::{Observation, Plant, Sensor as ImageSensor, Stop, Visibility};
+use crate::signals::{Command, Observation, Plant, Sensor as ImageSensor, Stop, Visibility};
 use crate::world::WorldError;
 
 mod replay;
@@ -193,6 +193,8 @@ pub struct TraceRow {
     /// The commanded screw `[v; w]` (m/s, rad/s), in `F_g^0` (or the body
     /// frame for the classic constant Jacobian).
     pub screw: [f64; 6],
+    /// Arms: whether a joint limit bound the QP's rates this cycle.
+    pub limits_bound: bool,
 }
 
 impl TraceRow {
@@ -207,6 +209,7 @@ impl TraceRow {
             world_q_grip: [q.x, q.y, q.z, q.w],
             visible,
             screw: [0.0; 6],
+            limits_bound: false,
         }
     }
 }
@@ -248,6 +251,9 @@ pub struct ServoRun {
     /// The run label (the settings' `label`, else the Jacobian mode's name,
     /// or "move").
     pub label: String,
+    /// Task time at which the run began, s (set by the scripting layer,
+    /// which keeps the task's clock; 0 for a run on its own).
+    pub start_s: f64,
     /// A servo leg or an open-loop move.
     pub kind: RunKind,
     /// The servo's Jacobian model (`None` for a move).
@@ -307,6 +313,9 @@ pub struct ServoRun {
     /// Arms: the joint positions of every trace row, row after row
     /// ([`ServoRun::trace_joints`]).
     pub trace_q: Vec<f64>,
+    /// Arms: the joint rates commanded in every trace row (zero on the
+    /// last), row after row ([`ServoRun::trace_rates`]).
+    pub trace_qdot: Vec<f64>,
     /// The gripper's true final pose in the world (as `final_pose`).
     pub world_T_grip_final: Isometry3<f64>,
     /// Arms among free objects: each link that touched (pushed) one, first
@@ -317,6 +326,9 @@ pub struct ServoRun {
     /// Servo runs: each camera's image plane over the run (what the
     /// controller saw and aimed at), for image-plane plots and the trace.
     pub images: Vec<ImageTrace>,
+    /// The cell the run ran in, for recordings and reports (filled by the
+    /// scene; `None` for a run on a bare world).
+    pub view: Option<std::sync::Arc<crate::scene::CellView>>,
 }
 
 /// One camera's image plane over a servo run: its size, the set-point and
@@ -351,6 +363,13 @@ impl ServoRun {
     pub fn trace_joints(&self, i: usize) -> Option<&[f64]> {
         let n = self.joints.as_ref()?.len();
         self.trace_q.get(i * n..(i + 1) * n)
+    }
+
+    /// The joint rates commanded at trace row `i` (arms only; zero on the
+    /// last row, which commands nothing).
+    pub fn trace_rates(&self, i: usize) -> Option<&[f64]> {
+        let n = self.joints.as_ref()?.len();
+        self.trace_qdot.get(i * n..(i + 1) * n)
     }
 }
 
@@ -508,6 +527,7 @@ where
     let mut error_norm_px = Vec::with_capacity(capacity);
     let mut trace = Vec::with_capacity(capacity);
     let mut trace_q = Vec::with_capacity(capacity * world.encoders().map_or(0, |q| q.len()));
+    let mut trace_qdot = Vec::with_capacity(trace_q.capacity());
     let (mut min_visible, mut occluded_cycles) = (usize::MAX, 0usize);
     let mut images_trace: Vec<ImageTrace> = (0..cams)
         .map(|c| ImageTrace {
@@ -548,6 +568,7 @@ where
             break stop;
         }
         let truth = oracle.then(|| WorldOracle { world, goals: &goals });
+        let bound_before = controller.bound_cycles();
         let command =
             match controller.command(images, world.encoders(), dt, truth.as_ref().map(|t| t as &dyn PoseOracle)) {
                 Ok(c) => c,
@@ -556,14 +577,19 @@ where
                     break stop;
                 }
             };
+        if let Command::JointRates(rates) = &command {
+            trace_qdot.extend_from_slice(rates);
+        }
         let applied = world.execute(command, dt)?;
         row.screw.copy_from_slice(controller.last_screw().as_slice());
+        row.limits_bound = controller.bound_cycles() > bound_before;
         trace.push(row);
         if let Err(stop) = applied {
             break stop;
         }
         steps += 1;
     };
+    trace_qdot.resize(trace_q.len(), 0.0);
     let mut run = report(
         world,
         &controller,
@@ -575,6 +601,7 @@ where
         (min_visible, occluded_cycles),
     );
     run.images = images_trace;
+    run.trace_qdot = trace_qdot;
     Ok(run)
 }
 
@@ -628,6 +655,7 @@ fn report<C: Cell>(
     let residual = controller.setpoint_residuals().map(|r| r * r).sum::<f64>().sqrt();
     ServoRun {
         label: settings.label(),
+        start_s: 0.0,
         kind: RunKind::Servo,
         jacobian: Some(settings.jacobian),
         converged: stop.reason == StopReason::Converged,
@@ -655,10 +683,12 @@ fn report<C: Cell>(
         error_norm_px,
         trace,
         trace_q,
+        trace_qdot: Vec::new(),
         world_T_grip_final: world_T_final,
         contacts: Vec::new(),
         free_objects: Vec::new(),
         images: Vec::new(),
+        view: None,
     }
 }
 
@@ -707,6 +737,7 @@ pub fn move_arm(
     world.begin(dt);
     let capacity = settings.max_steps.min(100_000) + 1;
     let (mut trace, mut trace_q) = (Vec::with_capacity(capacity), Vec::with_capacity(capacity * dof));
+    let mut trace_qdot = Vec::with_capacity(capacity * dof);
     let mut steps = 0usize;
     let stop = loop {
         if steps > 0 && steps % 64 == 0 && deadline.is_some_and(|d| std::time::Instant::now() > d) {
@@ -720,6 +751,7 @@ pub fn move_arm(
             trace.push(row);
             break stop;
         }
+        let bound_before = controller.bound_cycles();
         let command = match controller.command(world.joints().unwrap_or(&[]), dt) {
             Ok(c) => c,
             Err(stop) => {
@@ -727,14 +759,19 @@ pub fn move_arm(
                 break stop;
             }
         };
+        if let Command::JointRates(rates) = &command {
+            trace_qdot.extend_from_slice(rates);
+        }
         let applied = world.apply(command, dt)?;
         row.screw.copy_from_slice(controller.last_screw().as_slice());
+        row.limits_bound = controller.bound_cycles() > bound_before;
         trace.push(row);
         if let Err(stop) = applied {
             break stop;
         }
         steps += 1;
     };
+    trace_qdot.resize(trace_q.len(), 0.0);
     let world_T_final = world.world_T_grip();
     let (position_error_mm, rotation_error_deg) = goal_errors(&world_T_final, world_T_goal);
     let (limit_violations, joints) = match world.body() {
@@ -743,6 +780,7 @@ pub fn move_arm(
     };
     Ok(ServoRun {
         label: settings.label(),
+        start_s: 0.0,
         kind: RunKind::Move,
         jacobian: None,
         converged: stop.reason == StopReason::Converged,
@@ -770,10 +808,12 @@ pub fn move_arm(
         error_norm_px: Vec::new(),
         trace,
         trace_q,
+        trace_qdot,
         world_T_grip_final: world_T_final,
         contacts: Vec::new(),
         free_objects: Vec::new(),
         images: Vec::new(),
+        view: None,
     })
 }
 

@@ -501,6 +501,27 @@ mod arm {
         assert!(ratios.iter().all(|x| (x - 0.95).abs() < 0.03), "{ratios:?}");
     }
 
+    /// The trace's commanded joint rates are what moved the joints (the
+    /// world integrates them, Euler, no lag), zero on the last row; the rows
+    /// flagged `limits_bound` are the run's `bound_cycles`.
+    #[test]
+    fn trace_rates_are_the_rates_that_moved_the_joints() {
+        let model = load("ur5e.urdf", "tool0");
+        let (mut world, sp) = setup(&model, &UR5E_HOME, Isometry3::identity());
+        let r = go(&mut world, &model, &sp, &ServoSettings::default());
+        let rows = r.trace.len();
+        assert_eq!(r.trace_qdot.len(), r.trace_q.len());
+        for k in 0..rows - 1 {
+            let (q0, q1, qd) = (r.trace_joints(k).unwrap(), r.trace_joints(k + 1).unwrap(), r.trace_rates(k).unwrap());
+            for i in 0..6 {
+                assert!((q0[i] + qd[i] * r.dt_s - q1[i]).abs() < 1e-12, "row {k}, joint {i}");
+            }
+        }
+        assert!(r.trace_rates(rows - 1).unwrap().iter().all(|x| *x == 0.0));
+        let bound = r.trace.iter().filter(|t| t.limits_bound).count();
+        assert_eq!(Some(bound), r.bound_cycles);
+    }
+
     /// The camera-to-base transform is never given to the controller: move
     /// the robot's base and the camera together in the world and every
     /// command is the same.

@@ -1,0 +1,341 @@
+//! `--record`: the MCAP file read back with the `mcap` crate, its messages
+//! decoded with Foxglove's schemas.
+
+use crate::util::*;
+use foxglove::messages as fg;
+use foxglove::Decode;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// Every message of a recording: topic, schema name, encoding, log time, bytes.
+struct Message {
+    topic: String,
+    schema: String,
+    encoding: String,
+    log_time: u64,
+    data: Vec<u8>,
+}
+
+fn read(path: &std::path::Path) -> Vec<Message> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            Message {
+                topic: m.channel.topic.clone(),
+                schema: m.channel.schema.as_ref().map_or(String::new(), |s| s.name.clone()),
+                encoding: m.channel.message_encoding.clone(),
+                log_time: m.log_time,
+                data: m.data.into_owned(),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn pick_and_place_records_every_cycle_and_changes_no_result() {
+    let dir = scratch("record");
+    let mcap_path = dir.join("pp.mcap");
+    let plain = vgrasp(&["run", "scripts/pick_and_place.rhai", "--json"]);
+    assert!(plain.status.success(), "{}", stderr(&plain));
+    let csv = dir.join("pp.csv");
+    let recorded = vgrasp(&[
+        "run",
+        "scripts/pick_and_place.rhai",
+        "--json",
+        "--record",
+        mcap_path.to_str().unwrap(),
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(recorded.status.success(), "{}", stderr(&recorded));
+    // Recording changes no result.
+    assert_eq!(plain.stdout, recorded.stdout);
+    let report = json(&recorded);
+    let runs = report["runs"].as_array().unwrap();
+    let cycles: usize = runs.iter().map(|r| r["trace"].as_array().unwrap().len()).sum();
+    let servo_cycles: usize =
+        runs.iter().filter(|r| r["kind"] == "servo").map(|r| r["trace"].as_array().unwrap().len()).sum();
+    assert!(servo_cycles > 0 && servo_cycles < cycles, "{servo_cycles} of {cycles}");
+
+    let messages = read(&mcap_path);
+    // Channels and their schemas.
+    let schemas: BTreeMap<&str, (&str, &str)> =
+        messages.iter().map(|m| (m.topic.as_str(), (m.schema.as_str(), m.encoding.as_str()))).collect();
+    let expected = [
+        ("/robot_description", "std_msgs/String", "json"),
+        ("/tf", "foxglove.FrameTransforms", "protobuf"),
+        ("/tf_static", "foxglove.FrameTransforms", "protobuf"),
+        ("/scene", "foxglove.SceneUpdate", "protobuf"),
+        ("/camera_0/calibration", "foxglove.CameraCalibration", "protobuf"),
+        ("/camera_0/image", "foxglove.CompressedImage", "protobuf"),
+        ("/camera_0/annotations", "foxglove.ImageAnnotations", "protobuf"),
+        ("/servo", "vgrasp.ServoCycle", "json"),
+        ("/log", "foxglove.Log", "protobuf"),
+    ];
+    for (topic, schema, encoding) in expected {
+        assert_eq!(schemas.get(topic), Some(&(schema, encoding)), "{topic}: {schemas:?}");
+    }
+    assert_eq!(schemas.len(), expected.len(), "{schemas:?}");
+
+    // Time order.
+    assert!(messages.windows(2).all(|w| w[0].log_time <= w[1].log_time));
+
+    // One /tf per cycle, each with every moving link of the Panda and the
+    // gripper; /tf_static at each run's start with the base, the fixed
+    // links and the camera.
+    let tf: Vec<fg::FrameTransforms> = messages
+        .iter()
+        .filter(|m| m.topic == "/tf")
+        .map(|m| fg::FrameTransforms::decode(&m.data[..]).unwrap())
+        .collect();
+    assert_eq!(tf.len(), cycles);
+    let moving: Vec<String> = (1..=7).map(|i| format!("panda_link{i}")).chain(["gripper".to_string()]).collect();
+    for t in &tf {
+        let frames: BTreeSet<&str> = t.transforms.iter().map(|t| t.child_frame_id.as_str()).collect();
+        assert!(moving.iter().all(|f| frames.contains(f.as_str())), "{frames:?}");
+    }
+    let statics: Vec<fg::FrameTransforms> = messages
+        .iter()
+        .filter(|m| m.topic == "/tf_static")
+        .map(|m| fg::FrameTransforms::decode(&m.data[..]).unwrap())
+        .collect();
+    assert_eq!(statics.len(), runs.len());
+    let fixed: BTreeSet<&str> = statics[0].transforms.iter().map(|t| t.child_frame_id.as_str()).collect();
+    for frame in ["panda_link0", "panda_link8", "panda_hand", "panda_hand_tcp"] {
+        assert!(fixed.contains(frame), "no {frame} in {fixed:?}");
+    }
+    assert!(statics.iter().any(|t| t.transforms.iter().any(|t| t.child_frame_id == "camera_0")));
+    // The gripper frame of each /tf is the trace's pose, cycle for cycle.
+    let poses: Vec<&serde_json::Value> = runs.iter().flat_map(|r| r["trace"].as_array().unwrap()).collect();
+    for (t, row) in tf.iter().zip(&poses) {
+        let g = t.transforms.iter().find(|t| t.child_frame_id == "gripper").unwrap();
+        let p = g.translation.as_ref().unwrap();
+        let want: Vec<f64> = row["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!((p.x - want[0]).abs() < 1e-12 && (p.y - want[1]).abs() < 1e-12 && (p.z - want[2]).abs() < 1e-12);
+    }
+
+    // One image per camera per servo cycle: a PNG at the camera's size with
+    // the set-point drawn; the markers ride as annotations, cycle for cycle.
+    let images: Vec<fg::CompressedImage> = messages
+        .iter()
+        .filter(|m| m.topic == "/camera_0/image")
+        .map(|m| fg::CompressedImage::decode(&m.data[..]).unwrap())
+        .collect();
+    assert_eq!(images.len(), servo_cycles);
+    let frame = png::Decoder::new(std::io::Cursor::new(&images[0].data[..])).read_info().unwrap();
+    assert_eq!((frame.info().width, frame.info().height), (640, 480));
+    assert!(images.iter().all(|i| i.format == "png" && i.frame_id == "camera_0"));
+    let annotations: Vec<fg::ImageAnnotations> = messages
+        .iter()
+        .filter(|m| m.topic == "/camera_0/annotations")
+        .map(|m| fg::ImageAnnotations::decode(&m.data[..]).unwrap())
+        .collect();
+    assert_eq!(annotations.len(), servo_cycles);
+    // Each servo cycle's marker circles and set-point are the trace's
+    // pixels (the CSV's servo rows, in order).
+    let trace = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = trace
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .filter(|r: &Vec<&str>| !r[col("cam0_m0_u")].is_empty())
+        .collect();
+    assert_eq!(rows.len(), servo_cycles);
+    for (a, row) in annotations.iter().zip(&rows).step_by(37) {
+        assert!(a.texts[0].text.contains("|e|"), "{}", a.texts[0].text);
+        assert_eq!(a.points[0].points.len(), 6);
+        for (j, p) in a.points[0].points.iter().enumerate() {
+            let u: f64 = row[col(&format!("cam0_m{j}_u"))].parse().unwrap();
+            let v: f64 = row[col(&format!("cam0_m{j}_v"))].parse().unwrap();
+            assert!((p.x - u).abs() < 1e-9 && (p.y - v).abs() < 1e-9, "marker {j}: {p:?} vs ({u}, {v})");
+            // The error vector runs from the marker to its set-point.
+            let (from, to) = (&a.points[1].points[2 * j], &a.points[1].points[2 * j + 1]);
+            let su: f64 = row[col(&format!("cam0_m{j}_target_u"))].parse().unwrap();
+            assert!((from.x - u).abs() < 1e-9 && (to.x - su).abs() < 1e-9);
+        }
+    }
+
+    // The URDF, once.
+    let urdf: Vec<&Message> = messages.iter().filter(|m| m.topic == "/robot_description").collect();
+    assert_eq!(urdf.len(), 1);
+    let text: serde_json::Value = serde_json::from_slice(&urdf[0].data).unwrap();
+    assert!(text["data"].as_str().unwrap().contains("<robot name=\"panda\""));
+
+    // The scene names the links and the markers; the first update embeds
+    // the link geometry.
+    let scene: Vec<fg::SceneUpdate> = messages
+        .iter()
+        .filter(|m| m.topic == "/scene")
+        .map(|m| fg::SceneUpdate::decode(&m.data[..]).unwrap())
+        .collect();
+    let ids: BTreeSet<&str> = scene[0].entities.iter().map(|e| e.id.as_str()).collect();
+    assert!(ids.contains("link/panda_link3") && ids.contains("run0/markers"), "{ids:?}");
+
+    // A /log entry per phase start and end, and one per run's stop.
+    let logs: Vec<fg::Log> =
+        messages.iter().filter(|m| m.topic == "/log").map(|m| fg::Log::decode(&m.data[..]).unwrap()).collect();
+    let phases = report["phases"].as_array().unwrap();
+    assert!(!phases.is_empty());
+    for p in phases {
+        let name = p["name"].as_str().unwrap();
+        let said = logs.iter().filter(|l| l.name == "phase" && l.message.contains(&format!("'{name}'"))).count();
+        assert!(said >= 2, "phase {name}: {said} log lines");
+    }
+    assert_eq!(logs.iter().filter(|l| l.name == "run").count(), runs.len());
+
+    // /servo: one per cycle, with the trace's error.
+    let servo: Vec<serde_json::Value> =
+        messages.iter().filter(|m| m.topic == "/servo").map(|m| serde_json::from_slice(&m.data).unwrap()).collect();
+    assert_eq!(servo.len(), cycles);
+    let first_servo = runs.iter().position(|r| r["kind"] == "servo").unwrap();
+    let before: usize = runs[..first_servo].iter().map(|r| r["trace"].as_array().unwrap().len()).sum();
+    let e0 = runs[first_servo]["trace"][0]["error_px"].as_f64().unwrap();
+    assert_eq!(servo[before]["error_px"].as_f64().unwrap(), e0);
+    assert_eq!(servo[before]["joint_rates"].as_array().unwrap().len(), 7);
+}
+
+#[test]
+fn recording_errors_are_clear() {
+    let dir = scratch("record_errors");
+    // A folder where the file should go.
+    let o = vgrasp(&["run", "scripts/pick_and_place.rhai", "--record", dir.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cannot record to"), "{}", stderr(&o));
+}
+
+#[test]
+fn frames_show_each_camera_at_start_and_end() {
+    let dir = scratch("frames");
+    let frames = dir.join("frames");
+    let csv = dir.join("pp.csv");
+    let o = vgrasp(&[
+        "run",
+        "scripts/pick_and_place.rhai",
+        "--frames",
+        frames.to_str().unwrap(),
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Four servo legs, one camera, start and end.
+    let mut names: Vec<String> =
+        std::fs::read_dir(&frames).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert_eq!(names.len(), 8, "{names:?}");
+    assert!(names.contains(&"00_pre-grasp_cam0_start.png".to_string()), "{names:?}");
+    assert!(
+        stderr(&o).contains("00_pre-grasp_cam0_end.png: markers 6 of 6 in the image, set-point 6 of 6"),
+        "{}",
+        stderr(&o)
+    );
+    // At the end of the pre-grasp leg each marker disc covers its set-point
+    // pixel; at the start the set-point's centre is background.
+    let decode = |name: &str| {
+        let mut reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(frames.join(name)).unwrap()))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        reader.next_frame(&mut buf).unwrap();
+        buf
+    };
+    let (end, start) = (decode("00_pre-grasp_cam0_end.png"), decode("00_pre-grasp_cam0_start.png"));
+    assert_eq!(end.len(), 640 * 480);
+    let trace = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let row: Vec<&str> = trace.lines().nth(1).unwrap().split(',').collect();
+    for j in 0..6 {
+        let u: f64 = row[col(&format!("cam0_m{j}_target_u"))].parse().unwrap();
+        let v: f64 = row[col(&format!("cam0_m{j}_target_v"))].parse().unwrap();
+        let at = v.round() as usize * 640 + u.round() as usize;
+        assert_eq!(end[at], 255, "marker {j} not on its set-point at the end");
+        assert_ne!(start[at], 255, "marker {j} already on its set-point at the start");
+    }
+}
+
+/// Debian's chromium, if this machine has it.
+fn chromium() -> Option<&'static str> {
+    ["/usr/bin/chromium", "/usr/bin/chromium-browser", "/usr/bin/google-chrome"]
+        .into_iter()
+        .find(|p| std::path::Path::new(p).exists())
+}
+
+/// Chromium, headless, with the flags a closed network needs, on `page`.
+fn headless(browser: &str, profile: &std::path::Path, args: &[&str], page: &std::path::Path) -> std::process::Output {
+    std::process::Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--hide-scrollbars",
+            "--virtual-time-budget=10000",
+            &format!("--user-data-dir={}", profile.display()),
+        ])
+        .args(args)
+        .arg(format!("file://{}", page.display()))
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn html_report_renders_in_a_headless_browser() {
+    let dir = std::fs::canonicalize(scratch("html")).unwrap();
+    let page = dir.join("report.html");
+    let failing = script(
+        &dir,
+        "fails.rhai",
+        "let arm = robot(\"robots/ur5e.urdf\");\narm.move_by(pose([0.0, 0.0, 0.02]));\nassert(false, \"deliberately failing\");\n",
+    );
+    let o = vgrasp(&["test", "scripts/pick_and_place.rhai", &failing, "--html", page.to_str().unwrap(), "--seed", "3"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&page).unwrap();
+    assert!(text.contains(&format!("vgrasp run {failing} --seed 3")), "no rerun command");
+    assert!(text.contains("deliberately failing"));
+    // No address to fetch anything from.
+    let bare = text.replace("http://www.w3.org/2000/svg", "");
+    assert!(!bare.contains("http://") && !bare.contains("https://") && !bare.contains("src=\""));
+
+    let Some(browser) = chromium() else {
+        eprintln!("html_report_renders_in_a_headless_browser: no chromium here (apt install chromium): the browser check is skipped");
+        return;
+    };
+    let profile = dir.join("profile");
+    let dom = headless(browser, &profile, &["--dump-dom"], &page);
+    assert!(dom.status.success(), "{}", String::from_utf8_lossy(&dom.stderr));
+    let dom = String::from_utf8_lossy(&dom.stdout).into_owned();
+    // The page's script ran, and nothing was blocked (a fetch would be).
+    assert!(dom.contains("data-ready=\"1\""), "the page's script did not finish");
+    assert!(dom.contains("data-blocked=\"0\""), "the page tried to load something");
+    // Each image plane was drawn at its last cycle: the pre-grasp leg's
+    // marker 0 where the trace saw it last.
+    let csv = dir.join("pp.csv");
+    let o = vgrasp(&["run", "scripts/pick_and_place.rhai", "--seed", "3", "--trace", csv.to_str().unwrap()]);
+    assert!(o.status.success());
+    let trace = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let last =
+        trace.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()).filter(|r| r[1] == "pre-grasp").last().unwrap();
+    let u: f64 = last[col("cam0_m0_u")].parse().unwrap();
+    let plane = &dom[dom.find("id=\"plane-0-0\"").expect("no plane 0-0")..];
+    let circle = &plane[plane.find("data-marker=\"0\"").expect("no marker circle")..];
+    let cx = &circle[circle.find("cx=\"").unwrap() + 4..];
+    let cx: f64 = cx[..cx.find('"').unwrap()].parse().unwrap();
+    assert!((cx - u).abs() < 0.006, "marker drawn at u = {cx}, the trace says {u}");
+    assert!(plane.contains("data-cycle=\""), "no cycle shown");
+
+    let shot = dir.join("report.png");
+    let o =
+        headless(browser, &profile, &[&format!("--screenshot={}", shot.display()), "--window-size=1280,2400"], &page);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let info = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap())).read_info().unwrap();
+    assert_eq!((info.info().width, info.info().height), (1280, 2400));
+}
