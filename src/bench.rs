@@ -326,8 +326,8 @@ let run = servo(arm, cam, setpoint(cam, grip, goal), #{{ until_px: 1e-9, max_ste
 }
 
 /// What `--record` adds to `scripts/pick_and_place.rhai` (points in the
-/// loop): the medians of 15 runs with and 15 without, alternated, as
-/// `with / without - 1`.
+/// loop): over 15 runs, the median time of writing a run's recording over
+/// the median time of the run.
 fn recording_overhead() -> Result<f64, String> {
     let scripts = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts");
     let source = std::fs::read_to_string(scripts.join("pick_and_place.rhai")).map_err(|e| e.to_string())?;
@@ -342,14 +342,13 @@ fn recording_overhead() -> Result<f64, String> {
         }
         plain.push(t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let outcome = vgrasp_stdlib::run(&source, &config);
         crate::record::write(&file, &outcome).map_err(|e| e.to_string())?;
         recorded.push(t.elapsed().as_secs_f64());
     }
     let _ = std::fs::remove_file(&file);
     plain.sort_by(f64::total_cmp);
     recorded.sort_by(f64::total_cmp);
-    Ok(recorded[7] / plain[7] - 1.0)
+    Ok(recorded[7] / plain[7])
 }
 
 type Stage = (&'static str, Box<dyn Fn() -> Result<f64, String>>);

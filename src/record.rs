@@ -1,6 +1,6 @@
 //! `--record FILE.mcap`: a script's runs as an MCAP recording that Foxglove,
-//! Lichtblick and Rerun open, in Foxglove's protobuf schemas (written by the
-//! `foxglove` crate).
+//! Lichtblick and Rerun open, in Foxglove's protobuf schemas (the `foxglove`
+//! crate's message types, written by the `mcap` crate).
 //!
 //! | topic | schema | when |
 //! |---|---|---|
@@ -10,7 +10,7 @@
 //! | `/scene` | `foxglove.SceneUpdate` | each run's start and end: link geometry (meshes embedded, once), jaws, obstacles, objects, markers, the set-point's goal markers, camera frusta |
 //! | `/camera_C/calibration` | `foxglove.CameraCalibration` | each servo run's start |
 //! | `/camera_C/image` | `foxglove.CompressedImage` (PNG) | every servo cycle: the camera's frame with the set-point drawn |
-//! | `/camera_C/annotations` | `foxglove.ImageAnnotations` | every servo cycle: markers, set-point, error vectors, the run and `‖e‖` |
+//! | `/camera_C/annotations` | `foxglove.ImageAnnotations` | every servo cycle: markers, error vectors to the set-point, the run and `‖e‖` |
 //! | `/servo` | JSON | every cycle: error, screw, joint rates, the QP's limit status, visible markers |
 //! | `/log` | `foxglove.Log` | phases, grasp / release / contact events, each run's stop |
 //!
@@ -18,13 +18,13 @@
 //!
 //! **Why the markers are annotations, not pixels.** With points in the loop
 //! there is no rendered image; a drawn 640 x 480 `RawImage` per cycle cost
-//! 0.4 ms a frame (draw, encode, LZ4, CRC: it is 300 kB), five times
-//! `pick_and_place.rhai`'s whole run. So each run's frame (background and
-//! set-point squares, at the camera's true size) is a PNG encoded once and
-//! sent every cycle, and the markers, set-point and error vectors of each
-//! cycle are `ImageAnnotations` over it, which Foxglove and Lichtblick draw
-//! on the image panel (and the camera calibration lets them draw the 3-D
-//! scene over it too).
+//! 0.4 ms a frame (draw, encode, compress, checksum: it is 300 kB), five
+//! times `pick_and_place.rhai`'s whole run. So each run's frame (black, the
+//! set-point's squares, at the camera's true size, one bit a pixel) is a
+//! PNG encoded once and sent every cycle, and each cycle's markers and
+//! error vectors are `ImageAnnotations` over it, which Foxglove and
+//! Lichtblick draw on the image panel (and the camera calibration lets them
+//! draw the 3-D scene over it too).
 //! The recording is written after the script has run, from each run's trace
 //! and [`CellView`]; nothing of it reaches a run, so the JSON report is the
 //! same bytes with and without it. The frames are the truth (the world's),
@@ -70,7 +70,9 @@ fn record(path: &Path, outcome: &Outcome) -> Result<(), Box<dyn std::error::Erro
     let file = std::fs::File::create(path)?;
     // Uncompressed chunks: LZ4 halved the file (2 MB for pick_and_place)
     // and doubled the cost of recording it.
-    let writer = mcap::WriteOptions::new().compression(None).create(BufWriter::new(file))?;
+    // Each chunk's CRC, not the data section's too: the same bytes twice.
+    let writer =
+        mcap::WriteOptions::new().compression(None).calculate_data_section_crc(false).create(BufWriter::new(file))?;
     let mut rec = Recorder::new(Out { writer, buf: Vec::new(), sequence: 0, schemas: BTreeMap::new() })?;
     for item in timeline(outcome) {
         rec.emit(outcome, &item)?;
@@ -694,9 +696,27 @@ fn object_entity(
         size: size(&s),
         color: color(0.2, 0.5, 0.9, 0.5),
     });
+    // The feature points as one line list of 3 mm crosses (a sphere each
+    // is a pose, a size and a colour apiece: ten times the bytes).
+    let mut points = Vec::with_capacity(o.points.len() * 6);
     for p in &o.points {
-        e.spheres.push(ball(&(frame_T_obj * p), 0.003, color(0.95, 0.95, 0.2, 1.0)));
+        let p = frame_T_obj * p;
+        for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
+            for end in [p - axis * 0.0015, p + axis * 0.0015] {
+                points.push(fg::Point3 { x: end.x, y: end.y, z: end.z });
+            }
+        }
     }
+    e.lines.push(fg::LinePrimitive {
+        r#type: fg::line_primitive::Type::LineList as i32,
+        pose: pose(&Isometry3::identity()),
+        thickness: 2.0,
+        scale_invariant: true,
+        points,
+        color: color(0.95, 0.95, 0.2, 1.0),
+        colors: Vec::new(),
+        indices: Vec::new(),
+    });
     Some(e)
 }
 
@@ -722,9 +742,10 @@ fn setpoint_frame(w: usize, h: usize, setpoint: &[[f64; 2]]) -> Result<Vec<u8>, 
     let mut encoder = png::Encoder::new(&mut out, w as u32, h as u32);
     encoder.set_color(png::ColorType::Grayscale);
     encoder.set_depth(png::BitDepth::One);
-    // fdeflate's: miniz's higher levels zero 100 M instructions of tables
-    // for a 1.7 kB image.
+    // fdeflate's (miniz's higher levels zero 100 M instructions of tables
+    // for a 1 kB image), and "up": the rows repeat, so they filter to zeros.
     encoder.set_compression(png::Compression::Fast);
+    encoder.set_filter(png::Filter::Up);
     let mut writer = encoder.write_header()?;
     writer.write_image_data(&bits)?;
     writer.finish()?;
@@ -760,7 +781,6 @@ fn annotate(
         let points = |kind: fg::points_annotation::Type, c| fg::PointsAnnotation {
             r#type: kind as i32,
             outline_color: c,
-            fill_color: c,
             thickness: 8.0,
             ..Default::default()
         };
