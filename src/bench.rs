@@ -270,6 +270,32 @@ fn settle_stage() -> Result<f64, String> {
     }))
 }
 
+/// Six dots (5 mm at about 1 m: 4.5 px in radius) rendered with the
+/// default sensor model (blur, read and shot noise) and detected, one
+/// camera's cycle of perception (issue 18; not yet in the loop).
+fn dots_stage() -> Result<f64, String> {
+    use vgrasp_engine::camera::Distortion;
+    use vgrasp_engine::controller::perceive::detect_dot;
+    use vgrasp_engine::world::render::{render_dot, Dot, SensorModel};
+    let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+    let facing = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let dots: Vec<Dot> = (0..6)
+        .map(|j| {
+            let at = vgrasp_engine::nalgebra::Translation3::new(-0.1 + 0.04 * j as f64, 0.02 * (j % 2) as f64, 1.0);
+            Dot { cam_T_dot: Isometry3::from_parts(at, facing), radius: 0.005 }
+        })
+        .collect();
+    let model = SensorModel::default();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    Ok(time(|| {
+        for d in &dots {
+            if let Ok(p) = render_dot(d, &k, &Distortion::default(), &model, &mut rng) {
+                black_box(detect_dot(&p, true));
+            }
+        }
+    }))
+}
+
 fn cycle_stage_in(file: &str, tip: &str, bound: bool, cell: &Cell) -> Result<f64, String> {
     let settings = ServoSettings { until_px: 1e-9, max_steps: 500, settle_cycles: 100_000, ..ServoSettings::default() };
     let mut per_cycle = Vec::new();
@@ -382,6 +408,7 @@ fn stage_list() -> Vec<Stage> {
             Box::new(|| cycle_stage_in("ur5e.urdf", "tool0", false, &side_table(true)?)),
         ),
         ("settle_release_5cm", Box::new(settle_stage)),
+        ("render_detect_6_dots", Box::new(dots_stage)),
     ];
     stages
 }

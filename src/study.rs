@@ -37,10 +37,48 @@ pub enum Which {
         #[arg(long, value_name = "FILE.svg")]
         plot: Option<PathBuf>,
     },
+    /// Dot detector accuracy on rendered dots: RMS, bias and p95 over
+    /// blur, noise, apparent size and tilt (81 cells).
+    Detector {
+        #[arg(long, default_value_t = 1000)]
+        trials: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Write the table as Markdown.
+        #[arg(long, value_name = "FILE.md")]
+        table: Option<PathBuf>,
+    },
 }
 
 pub fn run(which: Which) -> u8 {
     match which {
+        Which::Detector { trials, seed, table } => {
+            if trials == 0 {
+                eprintln!("vgrasp study detector: --trials must be at least 1");
+                return 2;
+            }
+            use rayon::prelude::*;
+            let cells = vgrasp_engine::perception::cells();
+            let bar = ProgressBar::new(cells.len() as u64);
+            let results: Vec<_> = cells
+                .par_iter()
+                .enumerate()
+                .map(|(i, c)| {
+                    let r = vgrasp_engine::perception::study_cell(*c, trials, seed.wrapping_add(i as u64));
+                    bar.inc(1);
+                    r
+                })
+                .collect();
+            bar.finish_and_clear();
+            if let Some(path) = table {
+                if let Err(e) = vgrasp_stdlib::atomic::write(&path, detector_table(&results, trials, seed).as_bytes()) {
+                    eprintln!("vgrasp study detector: cannot write {}: {e}", path.display());
+                    return 2;
+                }
+            }
+            println!("{}", serde_json::json!({ "trials": trials, "seed": seed, "cells": results }));
+            0
+        }
         Which::Pose { trials, seed } => {
             if trials == 0 {
                 eprintln!("vgrasp study pose: --trials must be at least 1");
@@ -176,4 +214,30 @@ fn plot_medians(path: &Path, r: &StudyReport) -> Result<(), Box<dyn std::error::
     }
     root.present()?;
     Ok(())
+}
+
+/// The detector study as a Markdown table, one row per cell.
+fn detector_table(cells: &[vgrasp_engine::perception::DetectorCell], trials: usize, seed: u64) -> String {
+    let mut out = format!(
+        "<!-- vgrasp study detector --trials {trials} --seed {seed} --table docs/detector_table.md -->\n\n\
+         | blur (px) | read noise (grey) | radius (px) | tilt (deg) | detected | RMS (px) | bias (px) | p95 (px) | noise_px equivalent |\n\
+         |---|---|---|---|---|---|---|---|---|\n"
+    );
+    for c in cells {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} / {} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            c.blur_px,
+            c.read_noise,
+            c.radius_px,
+            c.tilt_deg,
+            c.detected,
+            c.trials,
+            c.rms_px,
+            c.bias_px,
+            c.p95_px,
+            c.equivalent_noise_px
+        );
+    }
+    out
 }

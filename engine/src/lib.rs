@@ -31,13 +31,14 @@
 
 pub use vgrasp_controller as controller;
 pub use vgrasp_core::{
-    camera, collision, gripper, lm, markers, nalgebra, pose, projective, random, resolve, robot, se3, servo, signals,
-    stats,
+    camera, collision, gripper, image, lm, markers, nalgebra, pose, projective, random, resolve, robot, se3, servo,
+    signals, stats,
 };
 pub use vgrasp_world as world;
 
 pub mod baseline;
 pub mod grasp;
+pub mod perception;
 pub mod scene;
 pub mod sim;
 /// The counting allocator of the core's unit tests, for the loop's.

@@ -53,6 +53,7 @@
 
 mod arm;
 mod moves;
+pub mod perceive;
 
 pub use arm::ArmSetup;
 pub use moves::{MoveController, MoveFrame, MoveSettings, MoveTarget};

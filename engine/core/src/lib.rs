@@ -38,6 +38,7 @@
 pub mod camera;
 pub mod collision;
 pub mod gripper;
+pub mod image;
 pub mod lm;
 pub mod markers;
 pub mod pose;

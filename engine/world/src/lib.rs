@@ -41,6 +41,7 @@
 
 mod arm;
 pub mod physics;
+pub mod render;
 
 pub use arm::WorldArm;
 use physics::{FreeSolid, Physics};

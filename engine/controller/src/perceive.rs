@@ -1,0 +1,143 @@
+//! Perception: a dot's sub-pixel centre from the grey levels of a window
+//! around where it is expected.
+//!
+//! ```text
+//! b  = median of the window's border            (the background)
+//! f  = the window's extreme on the dot's side   (its level)
+//! w(i, j) = clamp((I(i, j) - b) / (f - b), 0, 1) over the blob's box grown
+//!           by 3 px (the blob: pixels past b + (f - b) / 4, 4-connected to
+//!           the extreme)
+//! centre = sum w (i, j) / sum w
+//! ```
+//!
+//! With clean edges the weights are the pixels' coverage, so the centre is
+//! the centroid of the dot's image: for a disc facing the camera, the
+//! image of its centre (the round trip of [`vgrasp_core::image`]'s
+//! convention is exact to 0.01 px). A tilted disc's image is an ellipse
+//! whose centroid is not quite the image of the disc's centre (perspective);
+//! `docs/detector.md` measures that bias and the noise.
+
+use nalgebra::Vector2;
+use vgrasp_core::image::Patch;
+
+/// A detected dot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DotDetection {
+    /// Its centre, frame pixels.
+    pub pixel: Vector2<f64>,
+    /// Its area, px^2 (the sum of the weights).
+    pub area_px: f64,
+    /// Its level minus the background's, grey levels (signed).
+    pub contrast: f64,
+}
+
+/// The least contrast, grey levels, that is a dot and not noise.
+pub const MIN_CONTRAST: f64 = 12.0;
+
+/// Pixels the weighted box reaches past the blob (the rim and a blur
+/// of up to one pixel sigma).
+const GROW: usize = 3;
+
+/// The dot in `window`, if there is one: its weighted centroid (module
+/// doc). `None` when the window's extreme stands less than
+/// [`MIN_CONTRAST`] from its border, or the blob touches the border (the
+/// dot is cut by the window: not measured).
+pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
+    let (w, h) = (window.width, window.height);
+    if w < 3 || h < 3 {
+        return None;
+    }
+    let mut border: Vec<u8> = Vec::with_capacity(2 * (w + h));
+    for c in 0..w {
+        border.push(window.pixels[c]);
+        border.push(window.pixels[(h - 1) * w + c]);
+    }
+    for r in 1..h - 1 {
+        border.push(window.pixels[r * w]);
+        border.push(window.pixels[r * w + w - 1]);
+    }
+    border.sort_unstable();
+    let b = border[border.len() / 2] as f64;
+    let (peak, f) = if bright {
+        let (k, v) = window.pixels.iter().enumerate().max_by_key(|(_, v)| **v)?;
+        (k, *v as f64)
+    } else {
+        let (k, v) = window.pixels.iter().enumerate().min_by_key(|(_, v)| **v)?;
+        (k, *v as f64)
+    };
+    if (f - b).abs() < MIN_CONTRAST {
+        return None;
+    }
+    // The blob: flood from the extreme over pixels past a quarter contrast.
+    let past = |g: u8| (g as f64 - b) / (f - b) > 0.25;
+    let mut seen = vec![false; w * h];
+    let mut stack = vec![peak];
+    seen[peak] = true;
+    let (mut c0, mut c1, mut r0, mut r1) = (w, 0, h, 0);
+    while let Some(k) = stack.pop() {
+        let (c, r) = (k % w, k / w);
+        if c == 0 || r == 0 || c == w - 1 || r == h - 1 {
+            return None;
+        }
+        (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
+        for n in [k - 1, k + 1, k - w, k + w] {
+            if !seen[n] && past(window.pixels[n]) {
+                seen[n] = true;
+                stack.push(n);
+            }
+        }
+    }
+    let (c0, c1) = (c0.saturating_sub(GROW), (c1 + GROW).min(w - 1));
+    let (r0, r1) = (r0.saturating_sub(GROW), (r1 + GROW).min(h - 1));
+    let (mut sw, mut su, mut sv) = (0.0, 0.0, 0.0);
+    for r in r0..=r1 {
+        for c in c0..=c1 {
+            let weight = ((window.pixels[r * w + c] as f64 - b) / (f - b)).clamp(0.0, 1.0);
+            let (u, v) = window.centre(c, r);
+            sw += weight;
+            su += weight * u;
+            sv += weight * v;
+        }
+    }
+    (sw > 0.0).then(|| DotDetection { pixel: Vector2::new(su / sw, sv / sw), area_px: sw, contrast: f - b })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A synthetic square blob of known coverage: the centroid is its
+    /// centre, whatever the background.
+    #[test]
+    fn a_square_blob_is_found_at_its_centre() {
+        let mut p = Patch::filled(100, 50, 15, 15, 30);
+        for r in 5..9 {
+            for c in 6..10 {
+                p.pixels[r * 15 + c] = 230;
+            }
+        }
+        // A half-covered column on the right: the centre moves by 1/2 * 1/4.5 ...
+        let d = detect_dot(&p, true).unwrap();
+        assert!((d.pixel.x - 107.5).abs() < 1e-9 && (d.pixel.y - 56.5).abs() < 1e-9, "{:?}", d.pixel);
+        assert!((d.area_px - 16.0).abs() < 1e-9 && (d.contrast - 200.0).abs() < 1e-9);
+        // Dark dots too.
+        let mut q = Patch::filled(0, 0, 15, 15, 200);
+        q.pixels[7 * 15 + 7] = 20;
+        let d = detect_dot(&q, false).unwrap();
+        assert!((d.pixel.x - 7.0).abs() < 1e-9 && (d.pixel.y - 7.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn no_dot_no_detection() {
+        let flat = Patch::filled(0, 0, 12, 12, 90);
+        assert_eq!(detect_dot(&flat, true), None);
+        // A blob cut by the window's edge is not measured.
+        let mut cut = Patch::filled(0, 0, 12, 12, 30);
+        for r in 3..6 {
+            for c in 0..3 {
+                cut.pixels[r * 12 + c] = 230;
+            }
+        }
+        assert_eq!(detect_dot(&cut, true), None);
+    }
+}
