@@ -9,8 +9,15 @@
 //!
 //! ```text
 //! coverage(i, j) = area of pixel (i, j) inside the disc's image, in [0, 1]
-//!   (exact where the pixel's four corners agree, else 8 x 8 samples; each
-//!    sample's ray through the inverse lens meets the disc's plane)
+//!   pinhole: the image is a conic C (f = p^T C p < 0 inside); along the
+//!     gradient through the pixel's centre the rim is at distance t (a
+//!     quadratic's root), and the pixel's area inside is that of the line
+//!     at t, less the sliver between it and the arc, kappa L^3 / 24 (kappa
+//!     the rim's curvature, L the chord); within 2 grey levels of 32 x 32
+//!     samples per pixel
+//!   through a lens, or a disc under 4 px across: exact where the pixel's
+//!     four corners agree, else 16 x 16 samples, each sample's ray through
+//!     the inverse lens met with the disc's plane
 //! E(i, j)  = background + (foreground - background) coverage      grey levels
 //! E       <- E * G(blur_sigma_px)                                  defocus
 //! I(i, j)  = round(clamp(E + N(0, read^2 + E / gain), 0, 255))     8 bits
@@ -20,7 +27,7 @@
 //! grey levels holds `E gain` electrons, Poisson, here Gaussian); 0 turns
 //! shot noise off.
 
-use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use vgrasp_core::camera::{CameraError, Distortion, Intrinsics};
@@ -144,35 +151,80 @@ pub fn render_dot<R: Rng + ?Sized>(
     let (x0, y0) = ((lo.x - margin).floor() as i64, (lo.y - margin).floor() as i64);
     let (x1, y1) = ((hi.x + margin).ceil() as i64, (hi.y + margin).ceil() as i64);
     let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
-    let disc = DiscHit::new(dot, k, lens);
-
-    // Coverage: corners on the pixel grid's corners (i - 1/2, j - 1/2).
-    let corner = |c: usize, r: usize| disc.inside((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
-    let corners: Vec<bool> = (0..=h).flat_map(|r| (0..=w).map(move |c| (c, r))).map(|(c, r)| corner(c, r)).collect();
-    // A disc under two pixels across could fall between corners: sample all.
-    let small = (hi - lo).min() < 2.0;
-    let mut grey = vec![0.0f64; w * h];
     let contrast = model.foreground - model.background;
-    for r in 0..h {
-        for c in 0..w {
-            let at = |dc: usize, dr: usize| corners[(r + dr) * (w + 1) + c + dc];
-            let n = [at(0, 0), at(1, 0), at(0, 1), at(1, 1)].iter().filter(|b| **b).count();
-            let coverage = if !small && n == 4 {
-                1.0
-            } else if !small && n == 0 {
-                0.0
-            } else {
-                let (u0, v0) = ((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
-                let step = 1.0 / SAMPLES as f64;
-                let mut hits = 0;
-                for sv in 0..SAMPLES {
-                    for su in 0..SAMPLES {
-                        hits += usize::from(disc.inside(u0 + (su as f64 + 0.5) * step, v0 + (sv as f64 + 0.5) * step));
+    let mut grey = vec![model.background; w * h];
+    // Through a pinhole the disc's image is a conic: each pixel's coverage
+    // from its signed distance to it (module doc). Through a lens, or for a
+    // disc under 4 px across (its rim too curved for a straight edge in a
+    // pixel), the ray samples.
+    match image_conic(dot, k).filter(|_| lens.is_none() && (hi - lo).min() >= 4.0) {
+        Some(conic) => {
+            for r in 0..h {
+                for c in 0..w {
+                    let p = Vector3::new((x0 + c as i64) as f64, (y0 + r as i64) as f64, 1.0);
+                    let cp = conic * p;
+                    let (f, gu, gv) = (p.dot(&cp), 2.0 * cp.x, 2.0 * cp.y);
+                    let g = (gu * gu + gv * gv).sqrt();
+                    // Well inside or outside (over a pixel from the rim):
+                    // nothing to integrate.
+                    if g > 0.0 && f.abs() > 1.5 * g {
+                        if f < 0.0 {
+                            grey[r * w + c] += contrast;
+                        }
+                    } else if g > 0.0 {
+                        // The rim's curvature, for the arc's bulge inside the
+                        // tangent line: kappa = (f_uu f_v^2 - 2 f_uv f_u f_v
+                        // + f_vv f_u^2) / |grad f|^3.
+                        let (fuu, fvv, fuv) = (2.0 * conic[(0, 0)], 2.0 * conic[(1, 1)], 2.0 * conic[(0, 1)]);
+                        let kappa = (fuu * gv * gv - 2.0 * fuv * gu * gv + fvv * gu * gu) / (g * g * g);
+                        // Where the rim crosses the normal through the
+                        // centre: f(p + t n) = a t^2 + g t + f = 0, the root
+                        // nearest 0 (-f / g where the line misses it).
+                        let (nu, nv) = (gu / g, gv / g);
+                        let a = conic[(0, 0)] * nu * nu + 2.0 * conic[(0, 1)] * nu * nv + conic[(1, 1)] * nv * nv;
+                        let disc = g * g - 4.0 * a * f;
+                        let t = if disc >= 0.0 { -2.0 * f / (g + disc.sqrt()) } else { -f / g };
+                        grey[r * w + c] += contrast * pixel_inside(t, nu, nv, kappa);
                     }
                 }
-                hits as f64 / (SAMPLES * SAMPLES) as f64
-            };
-            grey[r * w + c] = model.background + contrast * coverage;
+            }
+        }
+        None => {
+            let disc = DiscHit::new(dot, k, lens);
+            // Corners on the pixel grid's corners (i - 1/2, j - 1/2).
+            let corner = |c: usize, r: usize| disc.inside((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
+            let corners: Vec<bool> =
+                (0..=h).flat_map(|r| (0..=w).map(move |c| (c, r))).map(|(c, r)| corner(c, r)).collect();
+            // A disc under two pixels across could fall between corners: sample all.
+            let small = (hi - lo).min() < 2.0;
+            for r in 0..h {
+                for c in 0..w {
+                    // The corners of this pixel and its neighbours: an arc
+                    // can bulge into a pixel between its own corners.
+                    let (ca, cb) = (c.saturating_sub(1), (c + 2).min(w));
+                    let (ra, rb) = (r.saturating_sub(1), (r + 2).min(h));
+                    let block = (ra..=rb).flat_map(|rr| (ca..=cb).map(move |cc| (cc, rr)));
+                    let n = block.clone().filter(|&(cc, rr)| corners[rr * (w + 1) + cc]).count();
+                    let all = block.count();
+                    let coverage = if !small && n == all {
+                        1.0
+                    } else if !small && n == 0 {
+                        0.0
+                    } else {
+                        let (u0, v0) = ((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
+                        let step = 1.0 / SAMPLES as f64;
+                        let mut hits = 0;
+                        for sv in 0..SAMPLES {
+                            for su in 0..SAMPLES {
+                                let (u, v) = (u0 + (su as f64 + 0.5) * step, v0 + (sv as f64 + 0.5) * step);
+                                hits += usize::from(disc.inside(u, v));
+                            }
+                        }
+                        hits as f64 / (SAMPLES * SAMPLES) as f64
+                    };
+                    grey[r * w + c] = model.background + contrast * coverage;
+                }
+            }
         }
     }
     if model.blur_sigma_px > 0.0 {
@@ -192,6 +244,63 @@ pub fn render_dot<R: Rng + ?Sized>(
         })
         .collect();
     Ok(Patch { x0, y0, width: w, height: h, pixels })
+}
+
+/// The disc's image through the pinhole `k` as a conic in pixels,
+/// `C = H^-T diag(1, 1, -r^2) H^-1` with `H = K [r1 r2 t]` the plane's
+/// homography: `p^T C p < 0` inside, for `p = (u, v, 1)`. `None` when the
+/// disc is seen edge-on (`H` singular).
+fn image_conic(dot: &Dot, k: &Intrinsics) -> Option<Matrix3<f64>> {
+    let rot = dot.cam_T_dot.rotation.to_rotation_matrix();
+    let t = dot.cam_T_dot.translation.vector;
+    let plane = Matrix3::from_columns(&[rot.matrix().column(0).into_owned(), rot.matrix().column(1).into_owned(), t]);
+    let h_inv = (k.matrix() * plane).try_inverse()?;
+    let q = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -dot.radius * dot.radius));
+    Some(h_inv.transpose() * q * h_inv)
+}
+
+/// The area of the unit pixel centred on the origin where `n . x <= s`
+/// (`n = (nx, ny)` a unit vector): the distribution function of `n . x`
+/// for `x` uniform on the pixel, a trapezoid's integral,
+///
+/// ```text
+/// a >= b the sorted |nx|, |ny|;  e = (a + b) / 2,  m = (a - b) / 2
+/// s <= -e: 0   -e..-m: (s + e)^2 / (2ab)   -m..m: 1/2 + s / a
+/// m..e: 1 - (e - s)^2 / (2ab)   s >= e: 1
+/// ```
+fn square_below(s: f64, nx: f64, ny: f64) -> f64 {
+    let (a, b) = if nx.abs() >= ny.abs() { (nx.abs(), ny.abs()) } else { (ny.abs(), nx.abs()) };
+    let (e, m) = ((a + b) / 2.0, (a - b) / 2.0);
+    if s <= -e {
+        0.0
+    } else if s >= e {
+        1.0
+    } else if b < 1e-9 || (-m..=m).contains(&s) {
+        (0.5 + s / a).clamp(0.0, 1.0)
+    } else if s < -m {
+        (s + e) * (s + e) / (2.0 * a * b)
+    } else {
+        1.0 - (e - s) * (e - s) / (2.0 * a * b)
+    }
+}
+
+/// The area of the unit pixel inside a curve crossing its centre's normal
+/// at `s` (outward normal `n`) with curvature `kappa` (px^-1, > 0 for a
+/// convex inside): the half-plane `n . x <= s`'s area less the sliver
+/// between the tangent line and the arc, `int kappa x^2 / 2 dx` over the
+/// chord, `kappa L^3 / 24` (`L` the chord's length, the density of `n . x`
+/// at `s`).
+fn pixel_inside(s: f64, nx: f64, ny: f64, kappa: f64) -> f64 {
+    let (a, b) = if nx.abs() >= ny.abs() { (nx.abs(), ny.abs()) } else { (ny.abs(), nx.abs()) };
+    let (e, m) = ((a + b) / 2.0, (a - b) / 2.0);
+    let chord = if s <= -e || s >= e {
+        0.0
+    } else if b < 1e-9 || (-m..=m).contains(&s) {
+        1.0 / a
+    } else {
+        (e - s.abs()) / (a * b)
+    };
+    (square_below(s, nx, ny) - kappa * chord * chord * chord / 24.0).clamp(0.0, 1.0)
 }
 
 /// Whether the ray through a pixel position meets the disc: the inverse
@@ -322,6 +431,64 @@ mod tests {
         };
         assert_eq!(draw(3), draw(3));
         assert_ne!(draw(3), draw(4));
+    }
+
+    /// The conic's coverage against each pixel's area sampled 32 x 32 by
+    /// rays, for discs facing the camera and tilted; and the sampled path
+    /// (a lens of k1 = 1e-12) against the same.
+    #[test]
+    fn the_conic_and_the_samples_draw_the_same_dot() {
+        let rng = &mut rand::rngs::StdRng::seed_from_u64(0);
+        let almost = Distortion::new(1e-12, 0.0).unwrap();
+        let k = camera();
+        for (tilt, r) in [(0.0, 0.004), (0.6, 0.005), (1.1, 0.008)] {
+            let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::y_axis(), tilt);
+            let dot =
+                Dot { cam_T_dot: Isometry3::from_parts(nalgebra::Translation3::new(0.03, -0.02, 0.9), rot), radius: r };
+            let m = SensorModel::ideal();
+            let hit = DiscHit::new(&dot, &k, &Distortion::default());
+            for lens in [Distortion::default(), almost] {
+                let p = render_dot(&dot, &k, &lens, &m, rng).unwrap();
+                let mut worst = 0.0f64;
+                for row in 0..p.height {
+                    for col in 0..p.width {
+                        let (u, v) = p.centre(col, row);
+                        let n = 32;
+                        let mut hits = 0;
+                        for i in 0..n {
+                            for j in 0..n {
+                                let (du, dv) = ((i as f64 + 0.5) / n as f64 - 0.5, (j as f64 + 0.5) / n as f64 - 0.5);
+                                hits += usize::from(hit.inside(u + du, v + dv));
+                            }
+                        }
+                        let want = m.background + (m.foreground - m.background) * hits as f64 / (n * n) as f64;
+                        worst = worst.max((p.pixels[row * p.width + col] as f64 - want).abs());
+                    }
+                }
+                // The samples place an edge along their rows to 1/32 px:
+                // a little more than the conic's error.
+                let bound = if lens.is_none() { 2.0 } else { 3.0 };
+                assert!(worst <= bound, "tilt {tilt}, lens {lens:?}: {worst:.1} grey levels off");
+            }
+        }
+    }
+
+    /// The pixel's area below a line, against 400 x 400 samples.
+    #[test]
+    fn square_coverage_is_the_sampled_area() {
+        for (s, angle) in [(0.0, 0.3), (0.2, 0.3), (-0.45, 1.0), (0.6, 0.7), (0.1, 0.0), (-0.3, 1.5707963)] {
+            let (nx, ny) = (f64::cos(angle), f64::sin(angle));
+            let n = 400;
+            let mut hits = 0;
+            for i in 0..n {
+                for j in 0..n {
+                    let (x, y) = ((i as f64 + 0.5) / n as f64 - 0.5, (j as f64 + 0.5) / n as f64 - 0.5);
+                    hits += usize::from(nx * x + ny * y <= s);
+                }
+            }
+            let sampled = hits as f64 / (n * n) as f64;
+            assert!((square_below(s, nx, ny) - sampled).abs() < 3e-3, "s {s} angle {angle}");
+        }
     }
 
     #[test]
