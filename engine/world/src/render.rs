@@ -138,15 +138,41 @@ pub fn render_dot<R: Rng + ?Sized>(
     if !(dot.radius.is_finite() && dot.radius > 0.0) {
         return Err(RenderError::Invalid { what: "radius", value: dot.radius, why: "finite and > 0" });
     }
-    // The window: the rim's image, grown.
-    let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
-    for k_rim in 0..64 {
-        let a = k_rim as f64 * std::f64::consts::TAU / 64.0;
-        let p = dot.cam_T_dot * Point3::new(dot.radius * a.cos(), dot.radius * a.sin(), 0.0);
-        let px = lens.project(k, &p)?;
-        lo = lo.inf(&px);
-        hi = hi.sup(&px);
+    // The rim's nearest point to the camera plane must be in front of it.
+    let (axes, centre) = (dot.cam_T_dot.rotation.to_rotation_matrix(), dot.cam_T_dot.translation.vector);
+    let z_min = centre.z - dot.radius * axes[(2, 0)].hypot(axes[(2, 1)]);
+    if !(z_min > vgrasp_core::camera::MIN_DEPTH) {
+        return Err(CameraError::BehindCamera { z: z_min }.into());
     }
+    // The window: the rim's image, grown. Through a pinhole, the conic's
+    // tangents u = const and v = const (its dual, C* = C^-1: l^T C* l = 0
+    // for l = (1, 0, -u)); through a lens, 64 points of the rim.
+    let conic = image_conic(dot, k).filter(|_| lens.is_none());
+    let extent = conic.and_then(|c| {
+        let d = c.try_inverse()?;
+        let span = |a: f64, b: f64, c: f64| {
+            let root = (b * b - a * c).sqrt();
+            ((b - root) / c, (b + root) / c)
+        };
+        let (u0, u1) = span(d[(0, 0)], d[(0, 2)], d[(2, 2)]);
+        let (v0, v1) = span(d[(1, 1)], d[(1, 2)], d[(2, 2)]);
+        let (lo, hi) = (Vector2::new(u0.min(u1), v0.min(v1)), Vector2::new(u0.max(u1), v0.max(v1)));
+        (lo.iter().chain(hi.iter()).all(|x| x.is_finite())).then_some((lo, hi))
+    });
+    let (lo, hi) = match extent {
+        Some(e) => e,
+        None => {
+            let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+            for k_rim in 0..64 {
+                let a = k_rim as f64 * std::f64::consts::TAU / 64.0;
+                let p = dot.cam_T_dot * Point3::new(dot.radius * a.cos(), dot.radius * a.sin(), 0.0);
+                let px = lens.project(k, &p)?;
+                lo = lo.inf(&px);
+                hi = hi.sup(&px);
+            }
+            (lo, hi)
+        }
+    };
     let margin = (3.0 * model.blur_sigma_px).ceil() + 2.0;
     let (x0, y0) = ((lo.x - margin).floor() as i64, (lo.y - margin).floor() as i64);
     let (x1, y1) = ((hi.x + margin).ceil() as i64, (hi.y + margin).ceil() as i64);
@@ -157,7 +183,7 @@ pub fn render_dot<R: Rng + ?Sized>(
     // from its signed distance to it (module doc). Through a lens, or for a
     // disc under 4 px across (its rim too curved for a straight edge in a
     // pixel), the ray samples.
-    match image_conic(dot, k).filter(|_| lens.is_none() && (hi - lo).min() >= 4.0) {
+    match conic.filter(|_| (hi - lo).min() >= 4.0) {
         Some(conic) => {
             for r in 0..h {
                 for c in 0..w {
@@ -470,6 +496,24 @@ mod tests {
                 let bound = if lens.is_none() { 2.0 } else { 3.0 };
                 assert!(worst <= bound, "tilt {tilt}, lens {lens:?}: {worst:.1} grey levels off");
             }
+        }
+    }
+
+    /// The window from the conic's tangents is the one 64 rim points give
+    /// (the lens path), to the pixel.
+    #[test]
+    fn the_conic_window_is_the_rim_window() {
+        let rng = &mut rand::rngs::StdRng::seed_from_u64(0);
+        let almost = Distortion::new(1e-12, 0.0).unwrap();
+        for tilt in [0.0, 0.5, 1.2] {
+            let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt);
+            let dot = Dot {
+                cam_T_dot: Isometry3::from_parts(nalgebra::Translation3::new(-0.1, 0.07, 1.1), rot),
+                radius: 0.01,
+            };
+            let a = render_dot(&dot, &camera(), &Distortion::default(), &SensorModel::ideal(), rng).unwrap();
+            let b = render_dot(&dot, &camera(), &almost, &SensorModel::ideal(), rng).unwrap();
+            assert_eq!((a.x0, a.y0, a.width, a.height), (b.x0, b.y0, b.width, b.height), "tilt {tilt}");
         }
     }
 
