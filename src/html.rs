@@ -150,7 +150,7 @@ fn section(out: &mut String, i: usize, s: &ScriptPage<'_>) {
         out.push_str("\n<h3>Image planes</h3>\n<div class=\"row\">\n");
         for (k, run) in s.runs.iter().enumerate().filter(|(_, r)| !r.images.is_empty()) {
             for (c, image) in run.images.iter().enumerate() {
-                plane(out, k, run, c, image);
+                plane(out, (i, k), run, c, image);
             }
         }
         out.push_str("</div>\n");
@@ -261,7 +261,8 @@ fn timeline(phases: &[PhaseRecord], events: &[Event], runs: &[ServoRun]) -> Stri
 }
 
 /// One camera's image plane over a run: the data the page's script draws.
-fn plane(out: &mut String, k: usize, run: &ServoRun, c: usize, image: &vgrasp_engine::sim::ImageTrace) {
+/// `(i, k)`: script `i` of the page, its run `k`.
+fn plane(out: &mut String, (i, k): (usize, usize), run: &ServoRun, c: usize, image: &vgrasp_engine::sim::ImageTrace) {
     let r2 = |x: f64| (x * 100.0).round() / 100.0;
     let rows = run.trace.len();
     let pixels: Vec<Vec<Option<[f64; 2]>>> = (0..rows)
@@ -289,7 +290,7 @@ fn plane(out: &mut String, k: usize, run: &ServoRun, c: usize, image: &vgrasp_en
     let data = data.to_string().replace("</", "<\\/");
     let _ = write!(
         out,
-        "<div class=\"plane\" id=\"plane-{k}-{c}\" data-run=\"{k}\" data-camera=\"{c}\">\
+        "<div class=\"plane\" id=\"plane-{i}-{k}-{c}\" data-run=\"{k}\" data-camera=\"{c}\">\
          <div><b>{}</b>, camera {c}</div><input type=\"range\" min=\"0\" step=\"1\" style=\"width:360px\">\
          <div class=\"cycle\"></div><script type=\"application/json\">{data}</script></div>\n",
         esc(&run.label)

@@ -308,9 +308,12 @@ impl Recorder {
     fn start(&mut self, index: usize, run: &ServoRun) -> Result<(), Box<dyn std::error::Error>> {
         let Some(view) = run.view.as_deref() else { return Ok(()) };
         let mut update = fg::SceneUpdate::default();
+        // Foxglove deletes the matching entities older than the deletion's
+        // timestamp: now.
+        let now = self.stamp();
         for id in self.run_entities.drain(..) {
             update.deletions.push(fg::SceneEntityDeletion {
-                timestamp: None,
+                timestamp: now,
                 r#type: fg::scene_entity_deletion::Type::MatchingId as i32,
                 id,
             });
@@ -329,7 +332,8 @@ impl Recorder {
             let links = arm.model.links();
             tf.transforms.push(transform(WORLD, &links[0], &arm.world_T_base, self.stamp()));
             for (i, joint) in arm.model.joints().iter().enumerate().filter(|(_, j)| j.q_index.is_none()) {
-                // Mimic followers move: they stay on /tf (none on a chain today).
+                // No variable: a fixed joint (mimic followers share their
+                // leader's variable and stay on /tf).
                 tf.transforms.push(transform(
                     &links[i],
                     &links[i + 1],

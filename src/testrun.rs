@@ -71,6 +71,9 @@ struct Case {
     /// With `--html`: the runs and events, for the report.
     #[serde(skip)]
     kept: Option<(Vec<vgrasp_engine::sim::ServoRun>, Vec<vgrasp_stdlib::Event>)>,
+    /// With `--record`: the recording could not be written.
+    #[serde(skip)]
+    unrecorded: bool,
 }
 
 /// `i/n` with `1 <= i <= n`.
@@ -133,6 +136,7 @@ fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
     let start = Instant::now();
     let name = path.display().to_string();
     let mut events = Vec::new();
+    let mut unrecorded = false;
     let (mut error, runs, output, trial_sets, metrics, phases) = match std::fs::read_to_string(path) {
         Err(e) => {
             (Some(format!("{name}: cannot read: {e}")), Vec::new(), String::new(), Vec::new(), Vec::new(), Vec::new())
@@ -144,6 +148,7 @@ fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
                 let file = dir.join(recording_name(path));
                 if let Err(e) = crate::record::write(&file, &o) {
                     eprintln!("vgrasp test: cannot record to {}: {e}", file.display());
+                    unrecorded = true;
                 }
             }
             events = o.events;
@@ -166,6 +171,7 @@ fn run_one(path: &Path, opts: &TestOptions<'_>) -> Case {
         metrics,
         phases,
         kept: opts.html.is_some().then_some((runs, events)),
+        unrecorded,
     }
 }
 
@@ -404,6 +410,9 @@ pub fn test(opts: &TestOptions<'_>) -> u8 {
             eprintln!("vgrasp test: cannot write {}: {e}", path.display());
             return 2;
         }
+    }
+    if cases.iter().any(|c| c.unrecorded) {
+        return 2;
     }
     u8::from(failed > 0)
 }

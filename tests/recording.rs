@@ -204,6 +204,21 @@ fn recording_errors_are_clear() {
     let o = vgrasp(&["run", "scripts/pick_and_place.rhai", "--record", dir.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("cannot record to"), "{}", stderr(&o));
+    // `test --record DIR`: one file per script, named by its path; a DIR
+    // that is a file is an I/O error (exit 2), the scripts still run.
+    let out = dir.join("recordings");
+    let o = vgrasp(&["test", "scripts/occlusion.rhai", "scripts/paper", "--record", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut names: Vec<String> =
+        std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert!(names.contains(&"scripts_occlusion.mcap".to_string()), "{names:?}");
+    assert!(names.iter().any(|n| n.starts_with("scripts_paper_")), "{names:?}");
+    let file = dir.join("a_file");
+    std::fs::write(&file, "x").unwrap();
+    let o = vgrasp(&["test", "scripts/occlusion.rhai", "--record", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stdout(&o).contains("1 passed"), "{}", stdout(&o));
 }
 
 #[test]
@@ -325,7 +340,7 @@ fn html_report_renders_in_a_headless_browser() {
     let last =
         trace.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()).filter(|r| r[1] == "pre-grasp").last().unwrap();
     let u: f64 = last[col("cam0_m0_u")].parse().unwrap();
-    let plane = &dom[dom.find("id=\"plane-0-0\"").expect("no plane 0-0")..];
+    let plane = &dom[dom.find("id=\"plane-0-0-0\"").expect("no plane 0-0-0")..];
     let circle = &plane[plane.find("data-marker=\"0\"").expect("no marker circle")..];
     let cx = &circle[circle.find("cx=\"").unwrap() + 4..];
     let cx: f64 = cx[..cx.find('"').unwrap()].parse().unwrap();
