@@ -296,6 +296,38 @@ fn dots_stage() -> Result<f64, String> {
     }))
 }
 
+/// A full 640 x 480 frame with the six dots of [`dots_stage`], rendered
+/// (noise on every pixel) and searched whole (first acquisition), split
+/// into the two halves: `(render, find)`.
+fn full_frame_stage(find: bool) -> Result<f64, String> {
+    use vgrasp_engine::camera::Distortion;
+    use vgrasp_engine::controller::perceive::find_dots;
+    use vgrasp_engine::world::render::{render_frame, Dot, SensorModel};
+    let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+    let facing = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let dots: Vec<Dot> = (0..6)
+        .map(|j| {
+            let at = vgrasp_engine::nalgebra::Translation3::new(-0.1 + 0.04 * j as f64, 0.02 * (j % 2) as f64, 1.0);
+            Dot { cam_T_dot: Isometry3::from_parts(at, facing), radius: 0.005 }
+        })
+        .collect();
+    let model = SensorModel::default();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let frame = render_frame(&dots, &k, &Distortion::default(), &model, &mut rng).map_err(|e| e.to_string())?;
+    if find_dots(&frame, true).len() != 6 {
+        return Err("the bench's frame does not hold six dots".into());
+    }
+    Ok(if find {
+        time(|| {
+            black_box(find_dots(black_box(&frame), true));
+        })
+    } else {
+        time(|| {
+            black_box(render_frame(&dots, &k, &Distortion::default(), &model, &mut rng).map(|f| f.pixels.len()).ok());
+        })
+    })
+}
+
 fn cycle_stage_in(file: &str, tip: &str, bound: bool, cell: &Cell) -> Result<f64, String> {
     let settings = ServoSettings { until_px: 1e-9, max_steps: 500, settle_cycles: 100_000, ..ServoSettings::default() };
     let mut per_cycle = Vec::new();
@@ -409,6 +441,8 @@ fn stage_list() -> Vec<Stage> {
         ),
         ("settle_release_5cm", Box::new(settle_stage)),
         ("render_detect_6_dots", Box::new(dots_stage)),
+        ("full_frame_render_640x480", Box::new(|| full_frame_stage(false))),
+        ("full_frame_find_6_dots", Box::new(|| full_frame_stage(true))),
     ];
     stages
 }

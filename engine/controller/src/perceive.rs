@@ -18,7 +18,7 @@
 //! `docs/detector.md` measures that bias and the noise.
 
 use nalgebra::Vector2;
-use vgrasp_core::image::Patch;
+use vgrasp_core::image::{Frame, Patch};
 
 /// A detected dot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -100,6 +100,95 @@ pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
         }
     }
     (sw > 0.0).then(|| DotDetection { pixel: Vector2::new(su / sw, sv / sw), area_px: sw, contrast: f - b })
+}
+
+/// Every dot in a whole frame (first acquisition, or a photograph), in
+/// reading order (by row, then column, of the centres rounded).
+///
+/// ```text
+/// b = median of every 7th pixel, s = 1.4826 MAD of the same  (robust noise)
+/// blobs: 4-connected pixels past b +- max(MIN_CONTRAST, 6 s)
+/// each blob's box grown by 3 + 2 px: detect_dot on that window
+/// ```
+///
+/// A blob under 2 px, or one whose window cuts it, is not a dot.
+pub fn find_dots(frame: &Frame, bright: bool) -> Vec<DotDetection> {
+    let (w, h) = (frame.width, frame.height);
+    if w < 3 || h < 3 || frame.pixels.len() != w * h {
+        return Vec::new();
+    }
+    // Median and MAD of the sample, from its histogram.
+    let mut hist = [0usize; 256];
+    let mut n = 0;
+    for &g in frame.pixels.iter().step_by(7) {
+        hist[g as usize] += 1;
+        n += 1;
+    }
+    let median_of = |hist: &[usize]| {
+        let mut acc = 0;
+        hist.iter().position(|&c| {
+            acc += c;
+            2 * acc > n
+        })
+    };
+    let b = median_of(&hist).unwrap_or(0) as f64;
+    let mut dev = [0usize; 256];
+    for (g, &c) in hist.iter().enumerate() {
+        dev[(g as f64 - b).abs() as usize] += c;
+    }
+    let s = 1.4826 * median_of(&dev).unwrap_or(0) as f64;
+    let step = MIN_CONTRAST.max(6.0 * s);
+    let past = |g: u8| if bright { g as f64 > b + step } else { (g as f64) < b - step };
+    let mut seen = vec![false; w * h];
+    let mut found = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if seen[start] || !past(frame.pixels[start]) {
+            continue;
+        }
+        seen[start] = true;
+        stack.push(start);
+        let (mut c0, mut c1, mut r0, mut r1, mut n) = (w, 0, h, 0, 0usize);
+        while let Some(k) = stack.pop() {
+            let (c, r) = (k % w, k / w);
+            (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
+            n += 1;
+            let mut push = |m: usize| {
+                if !seen[m] && past(frame.pixels[m]) {
+                    seen[m] = true;
+                    stack.push(m);
+                }
+            };
+            if c > 0 {
+                push(k - 1);
+            }
+            if c + 1 < w {
+                push(k + 1);
+            }
+            if r > 0 {
+                push(k - w);
+            }
+            if r + 1 < h {
+                push(k + w);
+            }
+        }
+        if n < 2 {
+            continue;
+        }
+        let grow = (GROW + 2) as i64;
+        let (x0, y0) = (c0 as i64 - grow, r0 as i64 - grow);
+        let (ww, hh) = (c1 - c0 + 1 + 2 * (GROW + 2), r1 - r0 + 1 + 2 * (GROW + 2));
+        let outside = b.round().clamp(0.0, 255.0) as u8;
+        if let Some(d) = detect_dot(&frame.window(x0, y0, ww, hh, outside), bright) {
+            found.push(d);
+        }
+    }
+    found.sort_by(|a, b| {
+        (a.pixel.y.round(), a.pixel.x.round())
+            .partial_cmp(&(b.pixel.y.round(), b.pixel.x.round()))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    found
 }
 
 #[cfg(test)]

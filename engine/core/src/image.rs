@@ -11,6 +11,45 @@
 //! shifted by `-1/2` px to this convention.) A patch is a window of a frame
 //! at an integer offset, so the same coordinates hold inside it.
 
+/// Errors of reading or writing a frame.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageError {
+    /// The file could not be read or written.
+    #[error("{path}: {why}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The system's reason.
+        why: String,
+    },
+    /// Not a PNG, or a damaged one.
+    #[error("{path}: not a readable PNG: {why}")]
+    Png {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The decoder's reason.
+        why: String,
+    },
+    /// A PNG of a kind not read (palette, or 1, 2, 4-bit colour).
+    #[error("{path}: {what} PNGs are not read (grey, grey + alpha, RGB or RGBA, 8 or 16 bits)")]
+    Unsupported {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What it is.
+        what: String,
+    },
+    /// A frame whose pixels do not fill `width x height`.
+    #[error("a {width} x {height} frame needs {} pixels, has {got}", width * height)]
+    Size {
+        /// Columns.
+        width: usize,
+        /// Rows.
+        height: usize,
+        /// Pixels held.
+        got: usize,
+    },
+}
+
 /// A rectangular window of an 8-bit grey frame: `width x height` pixels
 /// whose top-left pixel is the frame's pixel `(x0, y0)`, row-major.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -101,9 +140,93 @@ impl Frame {
     }
 }
 
+impl Frame {
+    /// Writes the frame as an 8-bit grey PNG.
+    pub fn write_png(&self, path: &std::path::Path) -> Result<(), ImageError> {
+        if self.pixels.len() != self.width * self.height {
+            return Err(ImageError::Size { width: self.width, height: self.height, got: self.pixels.len() });
+        }
+        let io = |e: std::io::Error| ImageError::Io { path: path.to_path_buf(), why: e.to_string() };
+        let png = |e: png::EncodingError| ImageError::Png { path: path.to_path_buf(), why: e.to_string() };
+        let file = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+        let mut encoder = png::Encoder::new(file, self.width as u32, self.height as u32);
+        encoder.set_color(png::ColorType::Grayscale);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().map_err(png)?;
+        writer.write_image_data(&self.pixels).map_err(png)?;
+        writer.finish().map_err(png)
+    }
+
+    /// Reads a PNG as a grey frame: grey as is, colour as its luma
+    /// (Rec. 601: `0.299 R + 0.587 G + 0.114 B`), alpha ignored, 16 bits
+    /// to their high byte.
+    pub fn read_png(path: &std::path::Path) -> Result<Frame, ImageError> {
+        let bad = |why: String| ImageError::Png { path: path.to_path_buf(), why };
+        let file =
+            std::fs::File::open(path).map_err(|e| ImageError::Io { path: path.to_path_buf(), why: e.to_string() })?;
+        let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+        // 16 bits to 8, palettes left as they are (refused below).
+        decoder.set_transformations(png::Transformations::STRIP_16);
+        let mut reader = decoder.read_info().map_err(|e| bad(e.to_string()))?;
+        let size = reader.output_buffer_size().ok_or_else(|| bad("too large".into()))?;
+        let mut buf = vec![0; size];
+        let info = reader.next_frame(&mut buf).map_err(|e| bad(e.to_string()))?;
+        let (w, h) = (info.width as usize, info.height as usize);
+        if info.bit_depth != png::BitDepth::Eight {
+            return Err(ImageError::Unsupported {
+                path: path.to_path_buf(),
+                what: format!("{:?}-bit", info.bit_depth),
+            });
+        }
+        let channels = match info.color_type {
+            png::ColorType::Grayscale => 1,
+            png::ColorType::GrayscaleAlpha => 2,
+            png::ColorType::Rgb => 3,
+            png::ColorType::Rgba => 4,
+            png::ColorType::Indexed => {
+                return Err(ImageError::Unsupported { path: path.to_path_buf(), what: "palette".into() })
+            }
+        };
+        let line = info.line_size;
+        let mut pixels = Vec::with_capacity(w * h);
+        for r in 0..h {
+            let row = &buf[r * line..r * line + w * channels];
+            for px in row.chunks_exact(channels) {
+                pixels.push(match channels {
+                    1 | 2 => px[0],
+                    _ => (0.299 * px[0] as f64 + 0.587 * px[1] as f64 + 0.114 * px[2] as f64).round() as u8,
+                });
+            }
+        }
+        Ok(Frame { width: w, height: h, pixels })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_survives_png_and_bad_files_are_named() {
+        let dir = std::env::temp_dir().join(format!("vgrasp-image-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut f = Frame::filled(33, 17, 12);
+        for (k, g) in f.pixels.iter_mut().enumerate() {
+            *g = (k * 7 % 256) as u8;
+        }
+        let path = dir.join("f.png");
+        f.write_png(&path).unwrap();
+        assert_eq!(Frame::read_png(&path).unwrap(), f);
+        let junk = dir.join("junk.png");
+        std::fs::write(&junk, b"not a png").unwrap();
+        let e = Frame::read_png(&junk).unwrap_err().to_string();
+        assert!(e.contains("junk.png") && e.contains("not a readable PNG"), "{e}");
+        let e = Frame::read_png(&dir.join("missing.png")).unwrap_err().to_string();
+        assert!(e.contains("missing.png"), "{e}");
+        let short = Frame { width: 4, height: 4, pixels: vec![0; 3] };
+        assert!(short.write_png(&dir.join("s.png")).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn a_patch_pasted_then_windowed_comes_back() {

@@ -31,7 +31,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use vgrasp_core::camera::{CameraError, Distortion, Intrinsics};
-use vgrasp_core::image::Patch;
+use vgrasp_core::image::{Frame, Patch};
 
 /// Samples per side of an edge pixel.
 const SAMPLES: usize = 16;
@@ -329,6 +329,76 @@ fn pixel_inside(s: f64, nx: f64, ny: f64, kappa: f64) -> f64 {
     (square_below(s, nx, ny) - kappa * chord * chord * chord / 24.0).clamp(0.0, 1.0)
 }
 
+/// A whole frame of `k`'s size: the background with the sensor's noise
+/// everywhere, each of `dots` rendered ([`render_dot`]) and pasted over
+/// it, later dots over earlier ones. Dots behind the camera are left out.
+pub fn render_frame<R: Rng + ?Sized>(
+    dots: &[Dot],
+    k: &Intrinsics,
+    lens: &Distortion,
+    model: &SensorModel,
+    rng: &mut R,
+) -> Result<Frame, RenderError> {
+    model.validate()?;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let e = model.background;
+    let sigma = (model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 }).sqrt();
+    // The background's grey level is round(clamp(e + sigma z)): a
+    // distribution over 256 levels, drawn by its inverse CDF from one
+    // uniform each (the same law as a Gaussian per pixel, five times
+    // cheaper).
+    let cdf = level_cdf(e, sigma);
+    let pixels = (0..w * h)
+        .map(|_| {
+            let u: f64 = rng.random();
+            cdf.partition_point(|&c| c <= u).min(255) as u8
+        })
+        .collect();
+    let mut frame = Frame { width: w, height: h, pixels };
+    for dot in dots {
+        match render_dot(dot, k, lens, model, rng) {
+            Ok(patch) => frame.paste(&patch),
+            Err(RenderError::Camera(_)) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(frame)
+}
+
+/// `cdf[g] = P(level <= g)` for `level = round(clamp(e + sigma z, 0, 255))`,
+/// `z` standard normal (a step at `e` for `sigma = 0`).
+fn level_cdf(e: f64, sigma: f64) -> [f64; 256] {
+    let mut cdf = [0.0; 256];
+    for (g, c) in cdf.iter_mut().enumerate() {
+        // Level g takes e + sigma z in [g - 1/2, g + 1/2); 255 takes the rest.
+        *c = if g == 255 {
+            1.0
+        } else if sigma > 0.0 {
+            normal_cdf((g as f64 + 0.5 - e) / sigma)
+        } else if (g as f64 + 0.5) > e {
+            1.0
+        } else {
+            0.0
+        };
+    }
+    cdf
+}
+
+/// The standard normal distribution function (Abramowitz and Stegun
+/// 7.1.26 for erf, error under 1.5e-7).
+fn normal_cdf(x: f64) -> f64 {
+    let t = x.abs() / std::f64::consts::SQRT_2;
+    let k = 1.0 / (1.0 + 0.327_591_1 * t);
+    let poly =
+        k * (0.254_829_592 + k * (-0.284_496_736 + k * (1.421_413_741 + k * (-1.453_152_027 + k * 1.061_405_429))));
+    let erf = 1.0 - poly * (-t * t).exp();
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
+}
+
 /// Whether the ray through a pixel position meets the disc: the inverse
 /// lens, then the ray's intersection with the disc's plane.
 struct DiscHit {
@@ -497,6 +567,23 @@ mod tests {
                 assert!(worst <= bound, "tilt {tilt}, lens {lens:?}: {worst:.1} grey levels off");
             }
         }
+    }
+
+    /// A frame's background has the sensor's mean and spread (read and
+    /// shot noise, rounded), and a noiseless one is flat.
+    #[test]
+    fn the_background_noise_has_the_sensor_law() {
+        let rng = &mut rand::rngs::StdRng::seed_from_u64(9);
+        let m = SensorModel::default();
+        let f = render_frame(&[], &camera(), &Distortion::default(), &m, rng).unwrap();
+        let n = f.pixels.len() as f64;
+        let mean = f.pixels.iter().map(|&g| g as f64).sum::<f64>() / n;
+        let var = f.pixels.iter().map(|&g| (g as f64 - mean).powi(2)).sum::<f64>() / n;
+        // sigma^2 = read^2 + e / gain = 1 + 10; rounding adds 1/12.
+        assert!((mean - 40.0).abs() < 0.02, "{mean}");
+        assert!((var - (11.0 + 1.0 / 12.0)).abs() < 0.15, "{var}");
+        let flat = render_frame(&[], &camera(), &Distortion::default(), &SensorModel::ideal(), rng).unwrap();
+        assert!(flat.pixels.iter().all(|&g| g == 40));
     }
 
     /// The window from the conic's tangents is the one 64 rim points give
