@@ -19,6 +19,7 @@ pub mod convert;
 pub mod docs;
 pub mod geometry;
 pub mod grasp;
+pub mod image;
 pub mod phases;
 pub mod robot;
 pub mod servo;
@@ -329,6 +330,7 @@ pub fn engine(session: &Session, limits: Limits) -> Engine {
     camera::register(&mut engine, session);
     grasp::register(&mut engine, session);
     cell::register(&mut engine);
+    image::register(&mut engine, session);
     robot::register(&mut engine, session);
     servo::register(&mut engine, session);
     trials::register(&mut engine, session);
@@ -626,6 +628,7 @@ mod tests {
             ("trials.rs", include_str!("trials.rs")),
             ("phases.rs", include_str!("phases.rs")),
             ("cell.rs", include_str!("cell.rs")),
+            ("image.rs", include_str!("image.rs")),
         ];
         let mut count = 0;
         for (file, text) in sources {
@@ -653,7 +656,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(count, 8);
+        assert_eq!(count, 9);
     }
 
     #[test]
