@@ -33,6 +33,10 @@ use rand_distr::{Distribution, StandardNormal};
 use vgrasp_core::camera::{CameraError, Distortion, Intrinsics};
 use vgrasp_core::image::{Frame, Patch};
 
+/// The widest dot window rendered, px: a dot nearly on the camera would
+/// ask for a window the size of a city.
+const MAX_WINDOW_PX: f64 = 2048.0;
+
 /// Samples per side of an edge pixel.
 const SAMPLES: usize = 16;
 
@@ -174,6 +178,10 @@ pub fn render_dot<R: Rng + ?Sized>(
         }
     };
     let margin = (3.0 * model.blur_sigma_px).ceil() + 2.0;
+    let across = (hi - lo).max() + 2.0 * margin;
+    if !(across <= MAX_WINDOW_PX) {
+        return Err(RenderError::Invalid { what: "dot's image across (px)", value: across, why: "at most 2048 px" });
+    }
     let (x0, y0) = ((lo.x - margin).floor() as i64, (lo.y - margin).floor() as i64);
     let (x1, y1) = ((hi.x + margin).ceil() as i64, (hi.y + margin).ceil() as i64);
     let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
@@ -644,6 +652,9 @@ mod tests {
         let behind = Dot { cam_T_dot: Isometry3::translation(0.0, 0.0, -1.0), ..dot };
         let e = render_dot(&behind, &camera(), &Distortion::default(), &SensorModel::default(), &mut rng);
         assert!(matches!(e, Err(RenderError::Camera(_))), "{e:?}");
+        let huge = Dot { cam_T_dot: Isometry3::translation(0.0, 0.0, 0.01), radius: 0.5 };
+        let e = render_dot(&huge, &camera(), &Distortion::default(), &SensorModel::default(), &mut rng);
+        assert!(matches!(e, Err(RenderError::Invalid { .. })), "{e:?}");
         let zero = Dot { radius: 0.0, ..dot };
         assert!(render_dot(&zero, &camera(), &Distortion::default(), &SensorModel::default(), &mut rng).is_err());
     }
