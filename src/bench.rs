@@ -270,21 +270,28 @@ fn settle_stage() -> Result<f64, String> {
     }))
 }
 
+/// The perception stages' camera (640 x 480, fx = 900) and its six dots,
+/// 5 mm, facing it about 1 m away.
+fn six_dots() -> Result<(Intrinsics, Vec<vgrasp_engine::world::render::Dot>), String> {
+    let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+    let facing = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+    let dots = (0..6)
+        .map(|j| {
+            let at = vgrasp_engine::nalgebra::Translation3::new(-0.1 + 0.04 * j as f64, 0.02 * (j % 2) as f64, 1.0);
+            vgrasp_engine::world::render::Dot { cam_T_dot: Isometry3::from_parts(at, facing), radius: 0.005 }
+        })
+        .collect();
+    Ok((k, dots))
+}
+
 /// Six dots (5 mm at about 1 m: 4.5 px in radius) rendered with the
 /// default sensor model (blur, read and shot noise) and detected, one
 /// camera's cycle of perception (issue 18; not yet in the loop).
 fn dots_stage() -> Result<f64, String> {
     use vgrasp_engine::camera::Distortion;
     use vgrasp_engine::controller::perceive::detect_dot;
-    use vgrasp_engine::world::render::{render_dot, Dot, SensorModel};
-    let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
-    let facing = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let dots: Vec<Dot> = (0..6)
-        .map(|j| {
-            let at = vgrasp_engine::nalgebra::Translation3::new(-0.1 + 0.04 * j as f64, 0.02 * (j % 2) as f64, 1.0);
-            Dot { cam_T_dot: Isometry3::from_parts(at, facing), radius: 0.005 }
-        })
-        .collect();
+    use vgrasp_engine::world::render::{render_dot, SensorModel};
+    let (k, dots) = six_dots()?;
     let model = SensorModel::default();
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
     Ok(time(|| {
@@ -302,15 +309,8 @@ fn dots_stage() -> Result<f64, String> {
 fn full_frame_stage(find: bool) -> Result<f64, String> {
     use vgrasp_engine::camera::Distortion;
     use vgrasp_engine::controller::perceive::find_dots;
-    use vgrasp_engine::world::render::{render_frame, Dot, SensorModel};
-    let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
-    let facing = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-    let dots: Vec<Dot> = (0..6)
-        .map(|j| {
-            let at = vgrasp_engine::nalgebra::Translation3::new(-0.1 + 0.04 * j as f64, 0.02 * (j % 2) as f64, 1.0);
-            Dot { cam_T_dot: Isometry3::from_parts(at, facing), radius: 0.005 }
-        })
-        .collect();
+    use vgrasp_engine::world::render::{render_frame, SensorModel};
+    let (k, dots) = six_dots()?;
     let model = SensorModel::default();
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
     let frame = render_frame(&dots, &k, &Distortion::default(), &model, &mut rng).map_err(|e| e.to_string())?;

@@ -14,7 +14,7 @@
 
 use std::path::{Path, PathBuf};
 use vgrasp_engine::collision::ObstacleShape;
-use vgrasp_engine::nalgebra::{Isometry3, Point3, Quaternion, UnitQuaternion, Vector2, Vector3};
+use vgrasp_engine::nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use vgrasp_engine::sim::ServoRun;
 use vgrasp_engine::world::Sensor;
 
@@ -40,15 +40,7 @@ pub fn write(dir: &Path, runs: &[ServoRun]) -> Result<Vec<PathBuf>, Box<dyn std:
         for (c, (sensor, image)) in view.cameras.iter().zip(&run.images).enumerate() {
             for (when, row) in [("start", 0), ("end", run.trace.len() - 1)] {
                 let t = &run.trace[row];
-                let world_T_grip = Isometry3::from_parts(
-                    Vector3::from(t.world_p_grip).into(),
-                    UnitQuaternion::new_normalize(Quaternion::new(
-                        t.world_q_grip[3],
-                        t.world_q_grip[0],
-                        t.world_q_grip[1],
-                        t.world_q_grip[2],
-                    )),
-                );
+                let world_T_grip = t.world_T_grip();
                 let (w, h) = (image.width as usize, image.height as usize);
                 let mut canvas = Canvas { pixels: vec![BACKGROUND; w * h], w, h };
                 for o in &view.obstacles {

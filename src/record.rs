@@ -399,15 +399,7 @@ impl Recorder {
     fn cycle(&mut self, index: usize, run: &ServoRun, row: usize) -> Result<(), Box<dyn std::error::Error>> {
         let trace = &run.trace[row];
         let (t, stamp) = (self.t_ns, self.stamp());
-        let world_T_grip = Isometry3::from_parts(
-            Vector3::from(trace.world_p_grip).into(),
-            vgrasp_engine::nalgebra::UnitQuaternion::new_normalize(vgrasp_engine::nalgebra::Quaternion::new(
-                trace.world_q_grip[3],
-                trace.world_q_grip[0],
-                trace.world_q_grip[1],
-                trace.world_q_grip[2],
-            )),
-        );
+        let world_T_grip = trace.world_T_grip();
         // One message reused cycle after cycle: its frame names stay put.
         let mut tf = std::mem::take(&mut self.tf_msg);
         let mut n = 0;
@@ -643,19 +635,25 @@ fn run_entities(view: &CellView, run: usize, t: Option<fg::Timestamp>) -> Vec<fg
             points.extend([o, cs[i], cs[i], cs[(i + 1) % 4]]);
         }
         let mut e = entity(format!("run{run}/frustum/{c}"), &camera_frame(c), t);
-        e.lines.push(fg::LinePrimitive {
-            r#type: fg::line_primitive::Type::LineList as i32,
-            pose: pose(&Isometry3::identity()),
-            thickness: 2.0,
-            scale_invariant: true,
-            points,
-            color: color(0.2, 0.4, 1.0, 1.0),
-            colors: Vec::new(),
-            indices: Vec::new(),
-        });
+        e.lines.push(line_list(points, color(0.2, 0.4, 1.0, 1.0)));
         out.push(e);
     }
     out
+}
+
+/// Segments `points[0]-points[1]`, `points[2]-points[3]`, ... in their
+/// entity's frame, 2 px wide whatever the zoom.
+fn line_list(points: Vec<fg::Point3>, c: Option<fg::Color>) -> fg::LinePrimitive {
+    fg::LinePrimitive {
+        r#type: fg::line_primitive::Type::LineList as i32,
+        pose: pose(&Isometry3::identity()),
+        thickness: 2.0,
+        scale_invariant: true,
+        points,
+        color: c,
+        colors: Vec::new(),
+        indices: Vec::new(),
+    }
 }
 
 fn ball(p: &Point3<f64>, radius: f64, c: Option<fg::Color>) -> fg::SpherePrimitive {
@@ -711,16 +709,7 @@ fn object_entity(
             }
         }
     }
-    e.lines.push(fg::LinePrimitive {
-        r#type: fg::line_primitive::Type::LineList as i32,
-        pose: pose(&Isometry3::identity()),
-        thickness: 2.0,
-        scale_invariant: true,
-        points,
-        color: color(0.95, 0.95, 0.2, 1.0),
-        colors: Vec::new(),
-        indices: Vec::new(),
-    });
+    e.lines.push(line_list(points, color(0.95, 0.95, 0.2, 1.0)));
     Some(e)
 }
 

@@ -198,6 +198,15 @@ pub struct TraceRow {
 }
 
 impl TraceRow {
+    /// The gripper's true pose in the world at this row.
+    pub fn world_T_grip(&self) -> Isometry3<f64> {
+        let [x, y, z, w] = self.world_q_grip;
+        Isometry3::from_parts(
+            nalgebra::Vector3::from(self.world_p_grip).into(),
+            nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(w, x, y, z)),
+        )
+    }
+
     /// The row of cycle `step` (screw still zero).
     fn at(world_T_grip: &Isometry3<f64>, step: usize, dt: f64, error_px: f64, visible: usize) -> Self {
         let (t, q) = (world_T_grip.translation.vector, world_T_grip.rotation.coords);

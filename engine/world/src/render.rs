@@ -466,26 +466,26 @@ fn blur(grey: &mut [f64], w: usize, h: usize, sigma: f64, outside: f64) {
     let sum: f64 = kernel.iter().sum();
     let kernel: Vec<f64> = kernel.iter().map(|k| k / sum).collect();
     let mut tmp = vec![0.0; w * h];
+    // Along rows (neighbours 1 apart, w of them), then along columns (w
+    // apart, h of them).
+    blur_pass(grey, &mut tmp, w, h, &kernel, radius, true, outside);
+    blur_pass(&tmp, grey, w, h, &kernel, radius, false, outside);
+}
+
+/// One direction of [`blur`]: `dst = src * kernel` along rows or columns.
+#[allow(clippy::too_many_arguments)]
+fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], radius: i64, rows: bool, outside: f64) {
+    let (len, step) = if rows { (w, 1) } else { (h, w) };
     for r in 0..h {
         for c in 0..w {
-            tmp[r * w + c] = kernel
+            let at = if rows { c } else { r } as i64;
+            dst[r * w + c] = kernel
                 .iter()
                 .enumerate()
                 .map(|(k, g)| {
-                    let cc = c as i64 + k as i64 - radius;
-                    g * if (0..w as i64).contains(&cc) { grey[r * w + cc as usize] } else { outside }
-                })
-                .sum();
-        }
-    }
-    for r in 0..h {
-        for c in 0..w {
-            grey[r * w + c] = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, g)| {
-                    let rr = r as i64 + k as i64 - radius;
-                    g * if (0..h as i64).contains(&rr) { tmp[rr as usize * w + c] } else { outside }
+                    let n = at + k as i64 - radius;
+                    let neighbour = (r * w + c) as i64 + (n - at) * step as i64;
+                    g * if (0..len as i64).contains(&n) { src[neighbour as usize] } else { outside }
                 })
                 .sum();
         }
