@@ -70,9 +70,14 @@ fn record(path: &Path, outcome: &Outcome) -> Result<(), Box<dyn std::error::Erro
     let file = std::fs::File::create(path)?;
     // Uncompressed chunks: LZ4 halved the file (2 MB for pick_and_place)
     // and doubled the cost of recording it.
-    // Each chunk's CRC, not the data section's too: the same bytes twice.
-    let writer =
-        mcap::WriteOptions::new().compression(None).calculate_data_section_crc(false).create(BufWriter::new(file))?;
+    // No CRCs (MCAP's zero: "not computed"; readers skip the check): the
+    // file is written once, locally, and checksumming its 2 MB cost a
+    // tenth of the recording.
+    let writer = mcap::WriteOptions::new()
+        .compression(None)
+        .calculate_chunk_crcs(false)
+        .calculate_data_section_crc(false)
+        .create(BufWriter::new(file))?;
     let mut rec = Recorder::new(Out { writer, buf: Vec::new(), sequence: 0, schemas: BTreeMap::new() })?;
     for item in timeline(outcome) {
         rec.emit(outcome, &item)?;
@@ -239,8 +244,8 @@ struct CameraChannels {
     calibration: u16,
     image: u16,
     annotations: u16,
-    /// This run's frame, PNG.
-    frame: foxglove::bytes::Bytes,
+    /// This run's frame: a PNG message, restamped each cycle.
+    frame: fg::CompressedImage,
 }
 
 impl Recorder {
@@ -271,7 +276,7 @@ impl Recorder {
                 calibration: self.out.channel::<fg::CameraCalibration>(&format!("/camera_{n}/calibration"))?,
                 image: self.out.channel::<fg::CompressedImage>(&format!("/camera_{n}/image"))?,
                 annotations: self.out.channel::<fg::ImageAnnotations>(&format!("/camera_{n}/annotations"))?,
-                frame: foxglove::bytes::Bytes::new(),
+                frame: fg::CompressedImage::default(),
             };
             self.cameras.push(channels);
         }
@@ -342,6 +347,14 @@ impl Recorder {
                 ));
             }
         }
+        if let Some(arm) = &view.arm {
+            // The markers ride on the tip, and a held part in the jaws: both
+            // stand still on their parents through a run.
+            tf.transforms.push(transform(arm.model.tip_link(), GRIPPER, &arm.tip_T_grip, self.stamp()));
+            if let Some(h) = &view.held {
+                tf.transforms.push(transform(GRIPPER, &object_frame(&h.object.name), &h.grip_T_obj, self.stamp()));
+            }
+        }
         for (c, s) in view.cameras.iter().enumerate() {
             tf.transforms.push(transform(WORLD, &camera_frame(c), &s.camera.world_T_cam, self.stamp()));
         }
@@ -372,7 +385,12 @@ impl Recorder {
         }
         for (c, image) in run.images.iter().enumerate() {
             let (w, h) = (image.width as usize, image.height as usize);
-            self.camera(c)?.frame = setpoint_frame(w, h, &image.setpoint)?.into();
+            self.camera(c)?.frame = fg::CompressedImage {
+                timestamp: None,
+                frame_id: camera_frame(c),
+                data: setpoint_frame(w, h, &image.setpoint)?.into(),
+                format: "png".into(),
+            };
         }
         Ok(())
     }
@@ -399,25 +417,24 @@ impl Recorder {
     fn cycle(&mut self, index: usize, run: &ServoRun, row: usize) -> Result<(), Box<dyn std::error::Error>> {
         let trace = &run.trace[row];
         let (t, stamp) = (self.t_ns, self.stamp());
-        let world_T_grip = trace.world_T_grip();
         // One message reused cycle after cycle: its frame names stay put.
         let mut tf = std::mem::take(&mut self.tf_msg);
         let mut n = 0;
-        set_transform(&mut tf.transforms, &mut n, WORLD, GRIPPER, &world_T_grip, stamp);
-        if let Some(view) = run.view.as_deref() {
-            if let (Some(arm), Some(q)) = (&view.arm, run.trace_joints(row)) {
-                // The moving joints; the fixed ones are on /tf_static.
+        match run.view.as_deref().and_then(|v| v.arm.as_ref()) {
+            // The moving joints; the fixed ones, the gripper on the tip and
+            // a held part are on /tf_static.
+            Some(arm) => {
                 let links = arm.model.links();
+                let q = run.trace_joints(row).unwrap_or(&[]);
                 for (i, joint) in arm.model.joints().iter().enumerate() {
-                    if let Some(k) = joint.q_index {
-                        let parent_T_child = joint.parent_T_child(joint.scale * q[k] + joint.offset);
+                    if let Some(&q) = joint.q_index.and_then(|k| q.get(k)) {
+                        let parent_T_child = joint.parent_T_child(joint.scale * q + joint.offset);
                         set_transform(&mut tf.transforms, &mut n, &links[i], &links[i + 1], &parent_T_child, stamp);
                     }
                 }
             }
-            if let Some(h) = &view.held {
-                set_transform(&mut tf.transforms, &mut n, GRIPPER, &object_frame(&h.object.name), &h.grip_T_obj, stamp);
-            }
+            // A hand without an arm: the gripper itself moves in the world.
+            None => set_transform(&mut tf.transforms, &mut n, WORLD, GRIPPER, &trace.world_T_grip(), stamp),
         }
         tf.transforms.truncate(n);
         let written = self.out.write(self.tf, t, &tf);
@@ -444,13 +461,12 @@ impl Recorder {
             annotate(&mut annotations, image, row, &run.label, trace.error_px, stamp);
             let channels = self.camera(c)?;
             let (image_channel, annotations_channel) = (channels.image, channels.annotations);
-            let msg = fg::CompressedImage {
-                timestamp: stamp,
-                frame_id: camera_frame(c),
-                data: channels.frame.clone(),
-                format: "png".into(),
-            };
-            self.out.write(image_channel, t, &msg)?;
+            // The run's frame, its bytes shared, restamped.
+            channels.frame.timestamp = stamp;
+            let msg = std::mem::take(&mut channels.frame);
+            let written = self.out.write(image_channel, t, &msg);
+            self.camera(c)?.frame = msg;
+            written?;
             let written = self.out.write(annotations_channel, t, &annotations);
             self.annotations_msg = annotations;
             written?;
@@ -735,10 +751,12 @@ fn setpoint_frame(w: usize, h: usize, setpoint: &[[f64; 2]]) -> Result<Vec<u8>, 
     let mut encoder = png::Encoder::new(&mut out, w as u32, h as u32);
     encoder.set_color(png::ColorType::Grayscale);
     encoder.set_depth(png::BitDepth::One);
-    // fdeflate's (miniz's higher levels zero 100 M instructions of tables
-    // for a 1 kB image), and "up": the rows repeat, so they filter to zeros.
+    // fdeflate's (miniz's levels cost 30 M instructions on these long
+    // runs of zeros), unfiltered: a filter's type byte at each row's start
+    // would break the image's one run of zeros into a run a row (1.7 kB
+    // instead of a few hundred bytes, sent every cycle).
     encoder.set_compression(png::Compression::Fast);
-    encoder.set_filter(png::Filter::Up);
+    encoder.set_filter(png::Filter::NoFilter);
     let mut writer = encoder.write_header()?;
     writer.write_image_data(&bits)?;
     writer.finish()?;

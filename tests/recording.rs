@@ -1,3 +1,5 @@
+#![allow(non_snake_case)] // frame names: world_T_frame
+
 //! `--record`: the MCAP file read back with the `mcap` crate, its messages
 //! decoded with Foxglove's schemas.
 
@@ -30,6 +32,23 @@ fn read(path: &std::path::Path) -> Vec<Message> {
             }
         })
         .collect()
+}
+
+/// `frame`'s pose in `world` through the parent links of `transforms`.
+fn compose(transforms: &[&[fg::FrameTransform]], frame: &str) -> nalgebra::Isometry3<f64> {
+    let mut world_T_frame = nalgebra::Isometry3::identity();
+    let mut child = frame.to_string();
+    while child != "world" {
+        let t = transforms.iter().flat_map(|ts| ts.iter()).find(|t| t.child_frame_id == child).unwrap();
+        let (p, q) = (t.translation.unwrap(), t.rotation.unwrap());
+        let parent_T_child = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(p.x, p.y, p.z),
+            nalgebra::UnitQuaternion::new_normalize(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z)),
+        );
+        world_T_frame = parent_T_child * world_T_frame;
+        child = t.parent_frame_id.clone();
+    }
+    world_T_frame
 }
 
 #[test]
@@ -81,38 +100,41 @@ fn pick_and_place_records_every_cycle_and_changes_no_result() {
     // Time order.
     assert!(messages.windows(2).all(|w| w[0].log_time <= w[1].log_time));
 
-    // One /tf per cycle, each with every moving link of the Panda and the
-    // gripper; /tf_static at each run's start with the base, the fixed
-    // links and the camera.
-    let tf: Vec<fg::FrameTransforms> = messages
+    // One /tf per cycle, each with every moving link of the Panda (and
+    // nothing else: the gripper rides on the tip); /tf_static at each run's
+    // start with the base, the fixed links, the gripper on the tip and the
+    // camera.
+    let tf: Vec<(u64, fg::FrameTransforms)> = messages
         .iter()
         .filter(|m| m.topic == "/tf")
-        .map(|m| fg::FrameTransforms::decode(&m.data[..]).unwrap())
+        .map(|m| (m.log_time, fg::FrameTransforms::decode(&m.data[..]).unwrap()))
         .collect();
     assert_eq!(tf.len(), cycles);
-    let moving: Vec<String> = (1..=7).map(|i| format!("panda_link{i}")).chain(["gripper".to_string()]).collect();
-    for t in &tf {
-        let frames: BTreeSet<&str> = t.transforms.iter().map(|t| t.child_frame_id.as_str()).collect();
-        assert!(moving.iter().all(|f| frames.contains(f.as_str())), "{frames:?}");
+    let moving: BTreeSet<String> = (1..=7).map(|i| format!("panda_link{i}")).collect();
+    for (_, t) in &tf {
+        let frames: BTreeSet<String> = t.transforms.iter().map(|t| t.child_frame_id.clone()).collect();
+        assert_eq!(frames, moving);
     }
-    let statics: Vec<fg::FrameTransforms> = messages
+    let statics: Vec<(u64, fg::FrameTransforms)> = messages
         .iter()
         .filter(|m| m.topic == "/tf_static")
-        .map(|m| fg::FrameTransforms::decode(&m.data[..]).unwrap())
+        .map(|m| (m.log_time, fg::FrameTransforms::decode(&m.data[..]).unwrap()))
         .collect();
     assert_eq!(statics.len(), runs.len());
-    let fixed: BTreeSet<&str> = statics[0].transforms.iter().map(|t| t.child_frame_id.as_str()).collect();
-    for frame in ["panda_link0", "panda_link8", "panda_hand", "panda_hand_tcp"] {
+    let fixed: BTreeSet<&str> = statics[0].1.transforms.iter().map(|t| t.child_frame_id.as_str()).collect();
+    for frame in ["panda_link0", "panda_link8", "panda_hand", "panda_hand_tcp", "gripper"] {
         assert!(fixed.contains(frame), "no {frame} in {fixed:?}");
     }
-    assert!(statics.iter().any(|t| t.transforms.iter().any(|t| t.child_frame_id == "camera_0")));
-    // The gripper frame of each /tf is the trace's pose, cycle for cycle.
+    assert!(statics.iter().any(|(_, t)| t.transforms.iter().any(|t| t.child_frame_id == "camera_0")));
+    // The gripper frame, composed from world through the static and moving
+    // frames of each cycle, is the trace's pose, cycle for cycle: forward
+    // kinematics as a viewer does it, against the world's own.
     let poses: Vec<&serde_json::Value> = runs.iter().flat_map(|r| r["trace"].as_array().unwrap()).collect();
-    for (t, row) in tf.iter().zip(&poses) {
-        let g = t.transforms.iter().find(|t| t.child_frame_id == "gripper").unwrap();
-        let p = g.translation.as_ref().unwrap();
+    for ((t_ns, t), row) in tf.iter().zip(&poses) {
+        let (_, at_start) = statics.iter().rev().find(|(s, _)| s <= t_ns).unwrap();
+        let p = compose(&[&at_start.transforms, &t.transforms], "gripper").translation.vector;
         let want: Vec<f64> = row["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        assert!((p.x - want[0]).abs() < 1e-12 && (p.y - want[1]).abs() < 1e-12 && (p.z - want[2]).abs() < 1e-12);
+        assert!((p.x - want[0]).abs() < 1e-9 && (p.y - want[1]).abs() < 1e-9 && (p.z - want[2]).abs() < 1e-9);
     }
 
     // One image per camera per servo cycle: a PNG at the camera's size with
