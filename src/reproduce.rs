@@ -198,7 +198,7 @@ fn precision_trial(cell: &Cell, seed: u64) -> Result<(f64, bool, f64, usize, f64
     let mut hand = FreeHand { markers: MarkerModel::exact(markers), world_T_grip: start };
     let settings = ServoSettings { max_steps: 500, until_px: 0.5, ..ServoSettings::default() };
     let run = hand
-        .servo(&cams, vec![], &setpoints, &settings, RunContext { rng: &mut rng, deadline: None })
+        .servo(&cams, vec![], &setpoints, &settings, RunContext { rng: &mut rng, deadline: None, images: None })
         .map_err(|e| e.to_string())?;
     Ok((run.position_error_mm.unwrap_or(f64::NAN), run.converged, sq, count, info, depth_variance))
 }
@@ -450,8 +450,13 @@ fn robustness_trial(
                 })
                 .collect();
             let settings = ServoSettings { max_steps: 800, until_px: 0.8, ..ServoSettings::default() };
-            match arm.clone().servo(&cams, vec![], &setpoints, &settings, RunContext { rng: &mut rng, deadline: None })
-            {
+            match arm.clone().servo(
+                &cams,
+                vec![],
+                &setpoints,
+                &settings,
+                RunContext { rng: &mut rng, deadline: None, images: None },
+            ) {
                 Ok(run) => {
                     let e = run.position_error_mm.unwrap_or(f64::NAN);
                     (e, run.converged && e < tolerance_mm)

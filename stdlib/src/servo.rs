@@ -73,7 +73,7 @@ fn record(
         let mut state = session.borrow_mut();
         (state.streams.next(Purpose::ServoNoise), state.deadline)
     };
-    let run = run(RunContext { rng: &mut rng, deadline }).map_err(scene_error("servo"))?;
+    let run = run(RunContext { rng: &mut rng, deadline, images: None }).map_err(scene_error("servo"))?;
     session.borrow_mut().record_run(run.clone());
     Ok(Run(run))
 }

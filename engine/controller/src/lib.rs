@@ -54,6 +54,7 @@
 mod arm;
 mod moves;
 pub mod perceive;
+pub mod track;
 
 pub use arm::ArmSetup;
 pub use moves::{MoveController, MoveFrame, MoveSettings, MoveTarget};

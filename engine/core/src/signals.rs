@@ -189,6 +189,47 @@ pub trait Sensor {
     fn image(&self, c: usize) -> &Observation;
 }
 
+/// Cameras that deliver grey levels instead of labelled points: what a
+/// controller with images in the loop reads ([`crate::image`]'s pixel
+/// convention: pixel `(i, j)` is centred on `(i, j)`).
+///
+/// The contract:
+///
+/// * [`Imager::expose`] is called once per control cycle, where
+///   [`Sensor::acquire`] would be: every camera takes an image then.
+/// * [`Imager::read`] fills a window of camera `c`'s delivered image (the
+///   last exposure, or an older one with latency), any size, anywhere:
+///   pixels off the sensor read as its background. A tracker reads only
+///   windows round where it expects its targets, a first acquisition the
+///   whole frame. A simulated imager renders just the window; a real one
+///   crops the frame it grabbed.
+/// * **No truth:** the pixels and their time, nothing more.
+pub trait Imager {
+    /// Why an image could not be taken or read.
+    type Error: std::error::Error;
+
+    /// How many cameras deliver images.
+    fn cameras(&self) -> usize;
+
+    /// Camera `c`'s image size, `(width, height)` px.
+    fn size(&self, c: usize) -> (usize, usize);
+
+    /// Takes this cycle's image in every camera (see the contract).
+    fn expose<R: rand::Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), Self::Error>;
+
+    /// When camera `c`'s delivered image was taken, s since the run began.
+    fn taken_s(&self, c: usize) -> f64;
+
+    /// Fills `window` (its `x0, y0, width, height` say where) with camera
+    /// `c`'s delivered image; a simulated sensor draws its noise from `rng`.
+    fn read<R: rand::Rng + ?Sized>(
+        &mut self,
+        c: usize,
+        window: &mut crate::image::Patch,
+        rng: &mut R,
+    ) -> Result<(), Self::Error>;
+}
+
 /// What executes the controller's commands and reports the joint encoders:
 /// the simulated free gripper or arm of the world, later a real arm's
 /// driver.

@@ -56,6 +56,9 @@ pub enum SceneError {
     /// The arm carries no markers, so no camera can see it.
     #[error("the arm has no markers attached")]
     NoMarkers,
+    /// Images in the loop cannot be set up (dots, markers).
+    #[error("images: {0}")]
+    Images(String),
     /// `close_gripper` while an object is held.
     #[error("the gripper already holds '{0}'")]
     AlreadyHolding(String),
@@ -266,6 +269,8 @@ pub struct RunContext<'r, R: Rng + ?Sized> {
     pub rng: &'r mut R,
     /// Wall-clock deadline ([`sim::servo_until`]).
     pub deadline: Option<std::time::Instant>,
+    /// Images in the loop (`None`: the world hands over points).
+    pub images: Option<&'r sim::ImageRun>,
 }
 
 impl Scene<'_> {
@@ -281,7 +286,17 @@ impl Scene<'_> {
         let free = self.free.clone();
         let view = CellView::of_scene(&self, setpoints.first().and_then(|s| s.world_T_goal));
         let (mut world, nominal) = self.build()?;
-        let mut run = sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+        let mut run = match ctx.images {
+            None => sim::servo_until(&mut world, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?,
+            Some(images) => {
+                world = world.with_imaging(images.imaging())?;
+                let tracker = sim::tracker(images, &nominal).map_err(|e| SceneError::Images(e.to_string()))?;
+                let mut cell = sim::Imaged::new(&mut world, tracker);
+                let mut run = sim::servo_cell(&mut cell, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
+                run.tracking = Some(cell.stats());
+                run
+            }
+        };
         report_free(&world, &free, &mut run);
         run.view = view.map(std::sync::Arc::new);
         Ok((world, run))

@@ -80,7 +80,7 @@ fn a_servo_leaves_the_arm_where_the_run_ended_and_a_move_goes_by_its_delta() {
     let cams = [camera_at(at + Vector3::new(0.9, 0.5, 0.4), at)];
     let sp = Setpoint::from_goal(&cams[0].truth, &arm.markers.as_ref().unwrap().truth, goal).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
-    let ctx = RunContext { rng: &mut rng, deadline: None };
+    let ctx = RunContext { rng: &mut rng, deadline: None, images: None };
     let run = arm.servo(&cams, vec![], &[sp], &ServoSettings::default(), ctx).unwrap();
     assert!(run.converged, "{:?}", run.stop_reason);
     assert_eq!(run.joints.as_deref(), Some(arm.q.as_slice()));
@@ -139,7 +139,13 @@ fn a_free_hand_servos_to_its_goal_and_stays_there() {
     let sp = Setpoint::from_goal(&cam.truth, &hand.markers.truth, goal).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
     let run = hand
-        .servo(&[cam], vec![], &[sp], &ServoSettings::default(), RunContext { rng: &mut rng, deadline: None })
+        .servo(
+            &[cam],
+            vec![],
+            &[sp],
+            &ServoSettings::default(),
+            RunContext { rng: &mut rng, deadline: None, images: None },
+        )
         .unwrap();
     assert!(run.converged);
     assert!((hand.world_T_grip.translation.vector - goal.translation.vector).norm() < 1e-3);

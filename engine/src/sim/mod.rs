@@ -35,7 +35,9 @@ use crate::servo::JacobianMode;
 use crate::signals::{Command, Observation, Plant, Sensor as ImageSensor, Stop, Visibility};
 use crate::world::WorldError;
 
+mod imaged;
 mod replay;
+pub use imaged::{tracker, ImageRun, Imaged};
 use nalgebra::{Isometry3, Vector2};
 use rand::Rng;
 pub use replay::{Recorder, Replay};
@@ -338,6 +340,8 @@ pub struct ServoRun {
     /// The cell the run ran in, for recordings and reports (filled by the
     /// scene; `None` for a run on a bare world).
     pub view: Option<std::sync::Arc<crate::scene::CellView>>,
+    /// Images in the loop: what the tracker counted.
+    pub tracking: Option<crate::controller::track::TrackStats>,
 }
 
 /// One camera's image plane over a servo run: its size, the set-point and
@@ -698,6 +702,7 @@ fn report<C: Cell>(
         free_objects: Vec::new(),
         images: Vec::new(),
         view: None,
+        tracking: None,
     }
 }
 
@@ -823,6 +828,7 @@ pub fn move_arm(
         free_objects: Vec::new(),
         images: Vec::new(),
         view: None,
+        tracking: None,
     })
 }
 

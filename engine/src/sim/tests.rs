@@ -790,3 +790,51 @@ fn a_replayed_recording_reproduces_the_run() {
     assert_eq!(fresh.world_T_grip(), live_world.world_T_grip());
     assert!(Replay::new(&mut fresh, &[]).is_err());
 }
+
+// ---- Images in the loop -------------------------------------------------
+
+/// The paper's scenario with the markers as printed dots of `radii` (m),
+/// rendered and tracked: the loop on images.
+fn imaged_run(mode: JacobianMode, radii: &[f64], model: crate::world::render::SensorModel, seed: u64) -> ServoRun {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let settings = ServoSettings { jacobian: mode, ..Default::default() };
+    let images = ImageRun { radii: radii.to_vec(), model };
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
+        .unwrap()
+        .with_imaging(images.imaging())
+        .unwrap();
+    let nominal = Nominal::exact(&world);
+    let tracker = tracker(&images, &nominal).unwrap();
+    let mut cell = Imaged::new(&mut world, tracker);
+    let mut run = servo_cell(&mut cell, &nominal, &[sp], &settings, &mut rng(seed), None).unwrap();
+    run.tracking = Some(cell.stats());
+    run
+}
+
+const CODED: [f64; 4] = [0.005, 0.0065, 0.004, 0.0075];
+
+#[test]
+fn paper_figure_with_images_in_the_loop() {
+    let model = crate::world::render::SensorModel::default();
+    let exact = imaged_run(JacobianMode::Exact, &CODED, model, 3);
+    let stats = exact.tracking.unwrap();
+    eprintln!("exact {} {:?} {:?} {:?}", exact.steps, exact.stop_reason, exact.stop_detail, stats);
+    assert!(exact.converged, "{:?} {:?}", exact.stop_reason, exact.stop_detail);
+    assert!((98..=110).contains(&exact.steps), "exact took {}", exact.steps);
+    let constant = imaged_run(JacobianMode::Constant, &CODED, model, 3);
+    eprintln!("constant {} {:?} {:?}", constant.steps, constant.stop_reason, constant.tracking);
+    assert!(peak_ratio(&constant) > 1.8, "peak {}", peak_ratio(&constant));
+}
+
+#[test]
+fn alike_dots_on_a_symmetric_layout_are_refused_as_ambiguous() {
+    // The regular tetrahedron maps onto itself under twelve rotations: with
+    // four alike dots its images cannot say which marker is which.
+    let model = crate::world::render::SensorModel::default();
+    let r = imaged_run(JacobianMode::Exact, &[0.005; 4], model, 3);
+    assert_eq!(r.stop_reason, StopReason::FeaturesLost);
+    assert_eq!(r.steps, 0);
+    let detail = r.stop_detail.unwrap();
+    assert!(detail.contains("identity ambiguous") && detail.contains("camera 0 sees 0 of 4"), "{detail}");
+    assert!(r.tracking.unwrap().ambiguous >= 1);
+}

@@ -40,10 +40,12 @@
 #![warn(missing_docs)]
 
 mod arm;
+mod imaging;
 pub mod physics;
 pub mod render;
 
 pub use arm::WorldArm;
+pub use imaging::Imaging;
 use physics::{FreeSolid, Physics};
 
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};
@@ -86,6 +88,10 @@ pub enum WorldError {
     /// A line-of-sight query failed while rendering an image.
     #[error("line-of-sight check: {0}")]
     Occlusion(String),
+    /// An image could not be rendered (a dot too near the camera, a bad
+    /// sensor model or radius).
+    #[error("rendering: {0}")]
+    Render(render::RenderError),
 }
 
 /// A camera as the world has it: true intrinsics and pose, the lens's radial
@@ -197,6 +203,8 @@ pub struct World {
     contacts: Vec<Contact>,
     /// Commands executed in the current run (the contacts' clock).
     commands: usize,
+    /// The markers as dots, when the world renders images.
+    imaging: Option<imaging::State>,
 }
 
 /// A link of the arm touched a free object (it pushes it).
@@ -250,6 +258,7 @@ impl World {
             free: None,
             contacts: Vec::new(),
             commands: 0,
+            imaging: None,
         })
     }
 
@@ -339,6 +348,7 @@ impl World {
             Body::Free(g) => g.begin(),
             Body::Arm(a) => a.begin(),
         }
+        self.face_dots();
     }
 
     /// Takes this cycle's image in every camera (read them with
@@ -356,6 +366,7 @@ impl World {
             self.history[now][c] = image;
             self.hidden_by[now][c] = hidden;
             rendered?;
+            self.expose_dots(now, c, &world_T_grip);
         }
         self.step += 1;
         Ok(())

@@ -349,19 +349,12 @@ pub fn render_frame<R: Rng + ?Sized>(
 ) -> Result<Frame, RenderError> {
     model.validate()?;
     let (w, h) = (k.width as usize, k.height as usize);
-    let e = model.background;
-    let sigma = (model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 }).sqrt();
     // The background's grey level is round(clamp(e + sigma z)): a
     // distribution over 256 levels, drawn by its inverse CDF from one
     // uniform each (the same law as a Gaussian per pixel, five times
     // cheaper).
-    let cdf = level_cdf(e, sigma);
-    let pixels = (0..w * h)
-        .map(|_| {
-            let u: f64 = rng.random();
-            cdf.partition_point(|&c| c <= u).min(255) as u8
-        })
-        .collect();
+    let mut pixels = vec![0; w * h];
+    Background::new(model).fill(&mut pixels, rng);
     let mut frame = Frame { width: w, height: h, pixels };
     for dot in dots {
         match render_dot(dot, k, lens, model, rng) {
@@ -371,6 +364,46 @@ pub fn render_frame<R: Rng + ?Sized>(
         }
     }
     Ok(frame)
+}
+
+/// The background's grey levels with the sensor's noise: `round(clamp(e +
+/// sigma z))` for the background level `e`, `sigma^2 = read^2 + e / gain`,
+/// drawn by the inverse CDF of the 256 levels (built once).
+#[derive(Debug, Clone)]
+pub struct Background {
+    cdf: [f64; 256],
+}
+
+impl Background {
+    /// The background of `model` (validated by the caller).
+    pub fn new(model: &SensorModel) -> Self {
+        let e = model.background;
+        let sigma = (model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 }).sqrt();
+        Background { cdf: level_cdf(e, sigma) }
+    }
+
+    /// Fills `pixels` with background levels, one uniform draw each.
+    pub fn fill<R: Rng + ?Sized>(&self, pixels: &mut [u8], rng: &mut R) {
+        for p in pixels {
+            let u: f64 = rng.random();
+            *p = self.cdf.partition_point(|&c| c <= u).min(255) as u8;
+        }
+    }
+}
+
+/// Copies the part of `from` that lies in `into` (both frame-placed).
+pub fn paste_patch(into: &mut Patch, from: &Patch) {
+    let (c0, c1) = (from.x0.max(into.x0), (from.x0 + from.width as i64).min(into.x0 + into.width as i64));
+    let (r0, r1) = (from.y0.max(into.y0), (from.y0 + from.height as i64).min(into.y0 + into.height as i64));
+    if c0 >= c1 || r0 >= r1 {
+        return;
+    }
+    let n = (c1 - c0) as usize;
+    for r in r0..r1 {
+        let src = (r - from.y0) as usize * from.width + (c0 - from.x0) as usize;
+        let dst = (r - into.y0) as usize * into.width + (c0 - into.x0) as usize;
+        into.pixels[dst..dst + n].copy_from_slice(&from.pixels[src..src + n]);
+    }
 }
 
 /// `cdf[g] = P(level <= g)` for `level = round(clamp(e + sigma z, 0, 255))`,
