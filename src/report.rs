@@ -84,6 +84,9 @@ pub struct ServoFigures<'a> {
     pub pose_failures: usize,
     pub min_visible: usize,
     pub occluded_cycles: usize,
+    /// Images in the loop: what the tracker counted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<vgrasp_engine::controller::track::TrackStats>,
     /// `||s* - s||` at the start of every cycle, including the last.
     pub error_norm_px: &'a [f64],
 }
@@ -129,6 +132,7 @@ impl<'a> RunReport<'a> {
             pose_failures: run.pose_failures,
             min_visible: run.min_visible,
             occluded_cycles: run.occluded_cycles,
+            tracking: run.tracking,
             error_norm_px: &run.error_norm_px,
         });
         let arm = run.joints.as_deref().map(|joints| ArmFigures {

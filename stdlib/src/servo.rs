@@ -63,17 +63,18 @@ pub(crate) fn scene_error(what: &'static str) -> impl Fn(SceneError) -> Box<rhai
     }
 }
 
-/// Runs one servo leg (`run` given the session's servo noise and deadline)
-/// and records it.
+/// Runs one servo leg (`run` given the session's servo noise and deadline,
+/// and images in the loop if asked for) and records it.
 fn record(
     session: &Session,
+    images: Option<&sim::ImageRun>,
     run: impl FnOnce(RunContext<'_, rand::rngs::StdRng>) -> Result<ServoRun, SceneError>,
 ) -> Fallible<Run> {
     let (mut rng, deadline) = {
         let mut state = session.borrow_mut();
         (state.streams.next(Purpose::ServoNoise), state.deadline)
     };
-    let run = run(RunContext { rng: &mut rng, deadline, images: None }).map_err(scene_error("servo"))?;
+    let run = run(RunContext { rng: &mut rng, deadline, images }).map_err(scene_error("servo"))?;
     session.borrow_mut().record_run(run.clone());
     Ok(Run(run))
 }
@@ -130,24 +131,80 @@ pub(crate) fn obstacle_list(list: Dynamic, what: &str) -> Fallible<Vec<Obstacle>
     Ok(out)
 }
 
-/// The servo's settings and obstacles from its option map.
-fn settings_and_obstacles(m: &Map) -> Fallible<(ServoSettings, Cell)> {
-    let (rest, obstacles) = split_obstacles(m, "servo")?;
-    Ok((options(&rest, "servo")?, obstacles))
+/// `images: ...` of a servo's options: the markers as printed dots, seen
+/// through a sensor (`true`: the defaults).
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImageOptions {
+    /// One radius (m) for every dot, or one per marker; default 4 mm, each
+    /// dot a quarter bigger than the one before (sizes that tell the
+    /// markers apart), cycling after six.
+    #[serde(default)]
+    dots: Option<Dots>,
+    background: Option<f64>,
+    foreground: Option<f64>,
+    blur_px: Option<f64>,
+    read_noise: Option<f64>,
+    gain: Option<f64>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(untagged)]
+enum Dots {
+    One(f64),
+    Each(Vec<f64>),
+}
+
+/// The images of a servo's options, for `markers` markers (`None`: points).
+fn image_run(images: Option<Dynamic>, markers: usize) -> Fallible<Option<sim::ImageRun>> {
+    let Some(images) = images else { return Ok(None) };
+    let opts: ImageOptions = if let Some(on) = images.clone().try_cast::<bool>() {
+        if !on {
+            return Ok(None);
+        }
+        ImageOptions { dots: None, background: None, foreground: None, blur_px: None, read_noise: None, gain: None }
+    } else if let Some(m) = images.try_cast::<Map>() {
+        options(&m, "servo images")?
+    } else {
+        return Err(error("servo: images must be true, false or a map (#{ dots: 0.005, blur_px: 0.5, .. })"));
+    };
+    let radii = match opts.dots {
+        None => (0..markers).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect(),
+        Some(Dots::One(r)) => vec![r; markers],
+        Some(Dots::Each(r)) => r,
+    };
+    let d = vgrasp_engine::world::render::SensorModel::default();
+    let model = vgrasp_engine::world::render::SensorModel {
+        background: opts.background.unwrap_or(d.background),
+        foreground: opts.foreground.unwrap_or(d.foreground),
+        blur_sigma_px: opts.blur_px.unwrap_or(d.blur_sigma_px),
+        read_noise: opts.read_noise.unwrap_or(d.read_noise),
+        gain: opts.gain.unwrap_or(d.gain),
+    };
+    model.validate().map_err(engine_error("servo images"))?;
+    Ok(Some(sim::ImageRun { radii, model }))
+}
+
+/// The servo's settings, obstacles and images from its option map.
+fn settings_and_obstacles(m: &Map, markers: usize) -> Fallible<(ServoSettings, Cell, Option<sim::ImageRun>)> {
+    let (mut rest, obstacles) = split_obstacles(m, "servo")?;
+    let images = image_run(rest.remove("images"), markers)?;
+    Ok((options(&rest, "servo")?, obstacles, images))
 }
 
 fn servo_free(session: &Session, g: &mut FreeHand, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
-    let (settings, obstacles) = settings_and_obstacles(m)?;
+    let (settings, obstacles, images) = settings_and_obstacles(m, g.markers.nominal.len())?;
     if settings.has_arm_settings() {
         return Err(error("servo: resolve, damping, margin and dampers apply to arms, not to a free gripper"));
     }
-    record(session, |ctx| g.servo(cams, obstacles, sps, &settings, ctx))
+    record(session, images.as_ref(), |ctx| g.servo(cams, obstacles, sps, &settings, ctx))
 }
 
 fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
-    let (settings, obstacles) = settings_and_obstacles(m)?;
     let arm = &mut *arm.state_mut()?;
-    record(session, |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))
+    let markers = arm.markers.as_ref().map_or(0, |m| m.nominal.len());
+    let (settings, obstacles, images) = settings_and_obstacles(m, markers)?;
+    record(session, images.as_ref(), |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))
 }
 
 fn stereo(sp: &StereoSetpoint) -> [Setpoint; 2] {
@@ -246,6 +303,23 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("setpoint_residual_px", |r: &mut Run| r.0.setpoint_residual_px)
         .register_get("min_visible", |r: &mut Run| r.0.min_visible as i64)
         .register_get("occluded_cycles", |r: &mut Run| r.0.occluded_cycles as i64)
+        .register_get("tracking", |r: &mut Run| -> Dynamic {
+            // Images in the loop: what the tracker counted (unit with points).
+            r.0.tracking.map_or(Dynamic::UNIT, |t| {
+                let mut m = Map::new();
+                for (k, v) in [
+                    ("detected", t.detected),
+                    ("lost", t.lost),
+                    ("reacquired", t.reacquired),
+                    ("acquisitions", t.acquisitions),
+                    ("ambiguous", t.ambiguous),
+                ] {
+                    m.insert(k.into(), Dynamic::from_int(v as i64));
+                }
+                m.insert("mean_residual_px".into(), Dynamic::from_float(t.mean_residual_px));
+                Dynamic::from_map(m)
+            })
+        })
         .register_get("visible", |r: &mut Run| {
             r.0.trace.iter().map(|t| Dynamic::from_int(t.visible as i64)).collect::<Array>()
         })

@@ -6,7 +6,7 @@
 //! f  = the window's extreme on the dot's side   (its level)
 //! w(i, j) = clamp((I(i, j) - b) / (f - b), 0, 1) over the blob's box grown
 //!           by 3 px (the blob: pixels past b + (f - b) / 4, 4-connected to
-//!           the extreme)
+//!           the one nearest the window's centre; other blobs weigh 0)
 //! centre = sum w (i, j) / sum w
 //! ```
 //!
@@ -38,10 +38,11 @@ pub const MIN_CONTRAST: f64 = 12.0;
 /// of up to one pixel sigma).
 const GROW: usize = 3;
 
-/// The dot in `window`, if there is one: its weighted centroid (module
-/// doc). `None` when the window's extreme stands less than
-/// [`MIN_CONTRAST`] from its border, or the blob touches the border (the
-/// dot is cut by the window: not measured).
+/// The dot in `window` nearest its centre, if there is one: its weighted
+/// centroid (module doc), another dot's blob in the window left out.
+/// `None` when the window's extreme stands less than [`MIN_CONTRAST`] from
+/// its border, or the blob touches the border (the dot is cut by the
+/// window: not measured).
 pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
     let (w, h) = (window.width, window.height);
     if w < 3 || h < 3 {
@@ -58,28 +59,32 @@ pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
     }
     border.sort_unstable();
     let b = border[border.len() / 2] as f64;
-    let (peak, f) = if bright {
-        let (k, v) = window.pixels.iter().enumerate().max_by_key(|(_, v)| **v)?;
-        (k, *v as f64)
-    } else {
-        let (k, v) = window.pixels.iter().enumerate().min_by_key(|(_, v)| **v)?;
-        (k, *v as f64)
-    };
-    if (f - b).abs() < MIN_CONTRAST {
+    let f_any = if bright { window.pixels.iter().max() } else { window.pixels.iter().min() };
+    let f_any = *f_any? as f64;
+    if (f_any - b).abs() < MIN_CONTRAST {
         return None;
     }
-    // The blob: flood from the extreme over pixels past a quarter contrast.
-    let past = |g: u8| (g as f64 - b) / (f - b) > 0.25;
+    // Pixels past a quarter contrast; the blob is the one nearest the
+    // window's centre (a neighbour's dot in the window is left out).
+    let past = |g: u8| (g as f64 - b) / (f_any - b) > 0.25;
+    let (mid_c, mid_r) = ((w - 1) as f64 / 2.0, (h - 1) as f64 / 2.0);
+    let seed = (0..w * h).filter(|&k| past(window.pixels[k])).min_by(|&x, &y| {
+        let d = |k: usize| ((k % w) as f64 - mid_c).powi(2) + ((k / w) as f64 - mid_r).powi(2);
+        d(x).total_cmp(&d(y))
+    })?;
     let mut seen = vec![false; w * h];
-    let mut stack = vec![peak];
-    seen[peak] = true;
+    let mut stack = vec![seed];
+    seen[seed] = true;
     let (mut c0, mut c1, mut r0, mut r1) = (w, 0, h, 0);
+    let mut f = window.pixels[seed] as f64;
     while let Some(k) = stack.pop() {
         let (c, r) = (k % w, k / w);
         if c == 0 || r == 0 || c == w - 1 || r == h - 1 {
             return None;
         }
         (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
+        let g = window.pixels[k] as f64;
+        f = if bright { f.max(g) } else { f.min(g) };
         for n in [k - 1, k + 1, k - w, k + w] {
             if !seen[n] && past(window.pixels[n]) {
                 seen[n] = true;
@@ -87,12 +92,20 @@ pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
             }
         }
     }
+    if (f - b).abs() < MIN_CONTRAST {
+        return None;
+    }
     let (c0, c1) = (c0.saturating_sub(GROW), (c1 + GROW).min(w - 1));
     let (r0, r1) = (r0.saturating_sub(GROW), (r1 + GROW).min(h - 1));
     let (mut sw, mut su, mut sv) = (0.0, 0.0, 0.0);
     for r in r0..=r1 {
         for c in c0..=c1 {
-            let weight = ((window.pixels[r * w + c] as f64 - b) / (f - b)).clamp(0.0, 1.0);
+            let g = window.pixels[r * w + c];
+            // Another blob's pixels weigh nothing.
+            if past(g) && !seen[r * w + c] {
+                continue;
+            }
+            let weight = ((g as f64 - b) / (f - b)).clamp(0.0, 1.0);
             let (u, v) = window.centre(c, r);
             sw += weight;
             su += weight * u;

@@ -12,11 +12,14 @@
 //!     the best, unless another assignment scores within 9 of it: ambiguous
 //! tracking, each cycle and marker j:
 //!     predicted = last + (last - previous)              (constant velocity)
-//!     window    = predicted +- (2 r_px + |v| + 3), wider each cycle it is lost
-//!     detect_dot in it; lost if none
+//!     window    = predicted +- (2 r_px + |v| + 3), 16 px wider the cycle
+//!                 after an acquisition, 6 px wider each cycle it is lost
+//!     detect_dot in it; lost if none, or if its size is not the track's
+//!         (within 25 % in radius: with dots of coded sizes, another dot)
 //!     two markers on one blob, or a pair nearer each other's predictions
 //!         than their own (a swap): both lost this cycle
-//!     a lost marker follows the others' mean motion until found again
+//!     a lost marker follows the others' mean motion until found again;
+//!     with every marker lost, a whole-frame acquisition again
 //! ```
 //!
 //! `sg = 0.5 px`, `sa = 0.1`. A layout with a symmetry (the regular
@@ -45,6 +48,12 @@ const UNMATCHED: f64 = 25.0;
 const AMBIGUITY_GAP: f64 = 9.0;
 /// The widest tracking window's half-size, px.
 const MAX_HALF: f64 = 64.0;
+/// How far (px) a marker may move in the cycle after its acquisition,
+/// before its motion is known.
+const FRESH_REACH: f64 = 16.0;
+/// A detection whose apparent radius differs from its track's by more than
+/// this factor (as a log: 25 %) is not that marker.
+const SIZE_GATE: f64 = 0.223;
 
 /// Errors building a tracker.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -82,6 +91,8 @@ struct Track {
     r_px: f64,
     seen: bool,
     lost_for: usize,
+    /// Just acquired: its motion not known yet.
+    fresh: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -216,6 +227,7 @@ impl Tracker {
                             r_px: (blobs[*b].area_px / std::f64::consts::PI).sqrt(),
                             seen: true,
                             lost_for: 0,
+                            fresh: true,
                         },
                         None => Track { seen: false, lost_for: 1, r_px: 3.0, ..Track::default() },
                     };
@@ -325,14 +337,22 @@ impl Tracker {
             let t = self.cameras[c].tracks[j];
             let v = if t.seen { t.velocity } else { drift };
             predicted[j] = t.pixel + v;
-            let half = (2.0 * t.r_px + v.norm() + 3.0 + 6.0 * t.lost_for as f64).min(MAX_HALF).ceil() as i64;
+            let unknown = if t.fresh { FRESH_REACH } else { 0.0 };
+            let half = (2.0 * t.r_px + v.norm() + 3.0 + unknown + 6.0 * t.lost_for as f64).min(MAX_HALF).ceil() as i64;
             let mut window = std::mem::take(&mut self.window);
             window.x0 = predicted[j].x.round() as i64 - half;
             window.y0 = predicted[j].y.round() as i64 - half;
             window.width = (2 * half + 1) as usize;
             window.height = window.width;
             imager.read(c, &mut window, rng)?;
-            self.detections[j] = detect_dot(&window, self.bright);
+            // A blob of another size is another dot (coded sizes), or
+            // something else: not this marker.
+            self.detections[j] = detect_dot(&window, self.bright).filter(|d| {
+                let r = (d.area_px / std::f64::consts::PI).sqrt();
+                let swapped = t.seen && t.r_px > 0.0 && !((r / t.r_px).ln().abs() <= SIZE_GATE);
+                self.stats.ambiguous += usize::from(swapped);
+                !swapped
+            });
             self.window = window;
         }
         // One blob for two markers, or a crossed pair: neither is trusted.
@@ -357,14 +377,16 @@ impl Tracker {
                 Some(d) => {
                     self.residual_sum += (d.pixel - predicted[j]).norm();
                     self.stats.detected += 1;
-                    if !t.seen {
-                        self.stats.reacquired += 1;
-                    }
-                    t.velocity = if t.seen { d.pixel - t.pixel } else { Vector2::zeros() };
+                    // Found again: it moves as the others do, its own
+                    // motion not known yet.
+                    let (velocity, fresh) = if t.seen { (d.pixel - t.pixel, false) } else { (drift, true) };
+                    self.stats.reacquired += usize::from(!t.seen);
+                    t.velocity = velocity;
                     t.pixel = d.pixel;
                     t.r_px = (d.area_px / std::f64::consts::PI).sqrt();
                     t.seen = true;
                     t.lost_for = 0;
+                    t.fresh = fresh;
                 }
                 None => {
                     if t.seen {
@@ -376,8 +398,8 @@ impl Tracker {
                 }
             }
         }
-        // Too few left to keep an identity: start over from whole frames.
-        if cam.tracks.iter().filter(|t| t.seen).count() < vgrasp_core::pose::MIN_POINTS {
+        // None left to carry the others: start over from whole frames.
+        if cam.tracks.iter().all(|t| !t.seen) {
             cam.acquired = false;
         }
         self.predicted = predicted;
@@ -416,4 +438,177 @@ fn spread_basis(p: &[Point3<f64>]) -> Option<[usize; 4]> {
         }
     }
     Some(best.1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+
+    /// Discs drawn by 4x4 supersampling, no noise: an imager that is not
+    /// the world's renderer.
+    struct Discs {
+        size: (usize, usize),
+        /// Centre and radius, px; `None`: not in this image.
+        dots: Vec<Option<(Vector2<f64>, f64)>>,
+        t_s: f64,
+    }
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("never")]
+    struct Never;
+
+    impl Imager for Discs {
+        type Error = Never;
+        fn cameras(&self) -> usize {
+            1
+        }
+        fn size(&self, _: usize) -> (usize, usize) {
+            self.size
+        }
+        fn expose<R: Rng + ?Sized>(&mut self, _: &mut R) -> Result<(), Never> {
+            self.t_s += 0.1;
+            Ok(())
+        }
+        fn taken_s(&self, _: usize) -> f64 {
+            self.t_s
+        }
+        fn read<R: Rng + ?Sized>(&mut self, _: usize, w: &mut Patch, _: &mut R) -> Result<(), Never> {
+            w.pixels.clear();
+            for r in 0..w.height {
+                for c in 0..w.width {
+                    let (u, v) = w.centre(c, r);
+                    let mut cover: f64 = 0.0;
+                    for (centre, radius) in self.dots.iter().flatten() {
+                        for s in 0..16 {
+                            let du = (s % 4) as f64 / 4.0 - 0.375;
+                            let dv = (s / 4) as f64 / 4.0 - 0.375;
+                            if (Vector2::new(u + du, v + dv) - centre).norm() <= *radius {
+                                cover += 1.0 / 16.0;
+                            }
+                        }
+                    }
+                    w.pixels.push((40.0 + 180.0 * cover.min(1.0)).round() as u8);
+                }
+            }
+            Ok(())
+        }
+    }
+
+    fn tetrahedron() -> Vec<Point3<f64>> {
+        let h = 0.05;
+        vec![Point3::new(h, h, h), Point3::new(h, -h, -h), Point3::new(-h, h, -h), Point3::new(-h, -h, h)]
+    }
+
+    const RADII: [f64; 4] = [0.005, 0.0065, 0.004, 0.0075];
+
+    fn k() -> Intrinsics {
+        Intrinsics::new(800.0, 800.0, 160.0, 120.0, 320.0, 240.0).unwrap()
+    }
+
+    /// The dots of the markers at `cam_T_grip` (facing the camera).
+    fn dots_at(cam_T_grip: &Isometry3<f64>) -> Vec<Option<(Vector2<f64>, f64)>> {
+        tetrahedron()
+            .iter()
+            .zip(RADII)
+            .map(|(p, r)| {
+                let p = cam_T_grip * p;
+                Some((k().project(&p).unwrap(), 800.0 * r / p.z))
+            })
+            .collect()
+    }
+
+    fn pose(t: f64) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Vector3::new(0.02 * t, -0.01 * t, 1.0).into(),
+            UnitQuaternion::from_euler_angles(0.3, -0.2 + 0.02 * t, 0.4),
+        )
+    }
+
+    fn step(tracker: &mut Tracker, imager: &mut Discs, cycle: usize) {
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+        imager.dots = dots_at(&pose(cycle as f64));
+        imager.expose(&mut rng).unwrap();
+        tracker.update(imager, &mut rng).unwrap();
+    }
+
+    fn assert_on_truth(tracker: &Tracker, cycle: usize, except: &[usize]) {
+        let truth = dots_at(&pose(cycle as f64));
+        let obs = tracker.observation(0);
+        for (j, d) in truth.iter().enumerate() {
+            if except.contains(&j) {
+                assert!(!obs.visibility[j].is_visible(), "cycle {cycle}: marker {j} should be lost");
+                continue;
+            }
+            assert!(
+                obs.visibility[j].is_visible(),
+                "cycle {cycle}: marker {j} lost: {:?} truth {truth:?} stats {:?}",
+                obs,
+                tracker.stats()
+            );
+            let e = (obs.pixels[j] - d.unwrap().0).norm();
+            assert!(e < 0.05, "cycle {cycle}: marker {j} {e} px off");
+        }
+    }
+
+    #[test]
+    fn acquires_with_identity_and_tracks_through_a_one_cycle_dropout() {
+        let mut imager = Discs { size: (320, 240), dots: vec![], t_s: 0.0 };
+        let mut tracker = Tracker::new(&tetrahedron(), &RADII, true, &[k()]).unwrap();
+        for cycle in 0..10 {
+            let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+            imager.dots = dots_at(&pose(cycle as f64));
+            if cycle == 5 {
+                // Marker 2 drops out for one cycle.
+                imager.dots[2] = None;
+            }
+            imager.expose(&mut rng).unwrap();
+            tracker.update(&mut imager, &mut rng).unwrap();
+            assert_on_truth(&tracker, cycle, if cycle == 5 { &[2] } else { &[] });
+        }
+        let s = tracker.stats();
+        assert_eq!((s.acquisitions, s.lost, s.reacquired, s.ambiguous), (1, 1, 1, 0), "{s:?}");
+        assert_eq!(s.detected, 10 * 4 - 1);
+    }
+
+    #[test]
+    fn a_swapped_pair_is_detected_not_servoed_on() {
+        let mut imager = Discs { size: (320, 240), dots: vec![], t_s: 0.0 };
+        let mut tracker = Tracker::new(&tetrahedron(), &RADII, true, &[k()]).unwrap();
+        for cycle in 0..4 {
+            step(&mut tracker, &mut imager, cycle);
+        }
+        // Markers 0 and 1 trade places within a cycle.
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+        let mut dots = dots_at(&pose(4.0));
+        let (a, b) = (dots[0].unwrap(), dots[1].unwrap());
+        dots[0] = Some((b.0, a.1));
+        dots[1] = Some((a.0, b.1));
+        imager.dots = dots;
+        imager.expose(&mut rng).unwrap();
+        tracker.update(&mut imager, &mut rng).unwrap();
+        let obs = tracker.observation(0);
+        assert!(!obs.visibility[0].is_visible() && !obs.visibility[1].is_visible());
+        assert!(obs.visibility[2].is_visible() && obs.visibility[3].is_visible());
+        assert!(tracker.stats().ambiguous >= 2, "{:?}", tracker.stats());
+    }
+
+    #[test]
+    fn alike_dots_on_a_symmetric_layout_give_no_identity() {
+        let mut imager = Discs { size: (320, 240), dots: vec![], t_s: 0.0 };
+        let mut tracker = Tracker::new(&tetrahedron(), &[0.005; 4], true, &[k()]).unwrap();
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+        imager.dots = dots_at(&pose(0.0)).into_iter().map(|d| d.map(|(c, _)| (c, 4.0))).collect();
+        imager.expose(&mut rng).unwrap();
+        tracker.update(&mut imager, &mut rng).unwrap();
+        assert_eq!(tracker.observation(0).visible_count(), 0);
+        assert_eq!(tracker.stats().ambiguous, 1);
+    }
+
+    #[test]
+    fn bad_dots_are_refused() {
+        assert!(Tracker::new(&tetrahedron(), &[0.005; 3], true, &[k()]).is_err());
+        assert!(Tracker::new(&tetrahedron(), &[0.005, 0.005, f64::NAN, 0.005], true, &[k()]).is_err());
+        assert!(Tracker::new(&tetrahedron()[..3], &[0.005; 3], true, &[k()]).is_err());
+    }
 }
