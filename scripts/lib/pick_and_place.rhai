@@ -49,9 +49,10 @@ fn layout(arm, frames) {
     }
 }
 
-// One servo leg; a leg that does not converge ends the task.
-fn leg(arm, runtime, sp, label) {
-    let run = servo(arm, runtime, sp, #{ label: label, gain: 0.5, until_px: 0.8, max_steps: 600 });
+// One servo leg (`extra`: more servo options); a leg that does not
+// converge ends the task.
+fn leg(arm, runtime, sp, label, extra) {
+    let run = servo(arm, runtime, sp, #{ label: label, gain: 0.5, until_px: 0.8, max_steps: 600 } + extra);
     if !run.converged {
         throw `${label}: ${run.stop_reason} ${run.stop_detail}`;
     }
@@ -60,6 +61,8 @@ fn leg(arm, runtime, sp, label) {
 
 fn run(arm, s, runtime, tracked, bias_px) {
     let opts = #{ frames: s.frames };
+    // More servo options for every leg (`s.servo`, e.g. images in the loop).
+    let extra = s.servo ?? #{};
     let pick = s.grasp.setpoints(runtime, s.part, opts);
     let drop = s.place.setpoints(runtime, s.fixture, opts);
 
@@ -68,7 +71,7 @@ fn run(arm, s, runtime, tracked, bias_px) {
     // purpose: the grasp then misses, and the phase rewinds to the
     // pre-grasp (the state there restored), looks again (a fresh set-point
     // from new runtime frames) and retries, up to three times.
-    phase("pre-grasp", || leg(arm, tracked, pick.approach, "pre-grasp"));
+    phase("pre-grasp", || leg(arm, tracked, pick.approach, "pre-grasp", extra));
     let looks = 0;
     let caught = phase("grasp", #{ on_fail: "pre-grasp", rewinds: 3 }, || {
         let target = if looks > 0 {
@@ -79,15 +82,15 @@ fn run(arm, s, runtime, tracked, bias_px) {
             shift(pick.grasp, bias_px)
         };
         looks += 1;
-        leg(arm, tracked, target, "grasp");
+        leg(arm, tracked, target, "grasp", extra);
         let c = arm.close_gripper(s.part);
         print(`${if looks > 1 { "retry" } else { "grasp" }}: ${c.grasped} (${c.detail})`);
         c
     });
 
     phase("lift", || arm.move_by(pose([0.0, 0.0, 0.10]), #{ label: "lift" }));
-    phase("pre-place", || leg(arm, tracked, drop.approach, "pre-place"));
-    phase("place", || leg(arm, tracked, drop.grasp, "place"));
+    phase("pre-place", || leg(arm, tracked, drop.approach, "pre-place", extra));
+    phase("place", || leg(arm, tracked, drop.grasp, "place", extra));
     let placed = arm.open_gripper();
     phase("retreat", || arm.move_by(pose([0.0, 0.0, 0.10]), #{ label: "retreat" }));
     // Where the part should be: on the fixture as in the demonstration (the

@@ -9,17 +9,26 @@
 //!         the other markers projected, each to the nearest free blob
 //!         score = sum |e|^2 / sg^2  +  sum (d_j - mean d)^2 / sa^2  +  25 per marker unmatched
 //!                 (d_j = ln(area_j / (pi fx fy r_j^2 / z_j^2)): the dots' sizes)
-//!     the best, unless another assignment scores within 9 of it: ambiguous
+//!     the fewest markers unmatched first, then the least score; ambiguous
+//!     if another assignment with as few unmatched scores within 9 of it
 //! tracking, each cycle and marker j:
 //!     predicted = last + (last - previous)              (constant velocity)
 //!     window    = predicted +- (2 r_px + |v| + 3), 16 px wider the cycle
 //!                 after an acquisition, 6 px wider each cycle it is lost
-//!     detect_dot in it; lost if none, or if its size is not the track's
-//!         (within 25 % in radius: with dots of coded sizes, another dot)
+//!     detect_dot in it; lost if none, or if its size is not the one
+//!         expected (within 50 % in radius of r_j / z_j times the seen
+//!         dots' median scale: with dots of coded sizes, another dot)
 //!     two markers on one blob, or a pair nearer each other's predictions
 //!         than their own (a swap): both lost this cycle
-//!     a lost marker follows the others' mean motion until found again;
-//!     with every marker lost, a whole-frame acquisition again
+//!     a marker found again: within 3 px + 3 rms of the pose fitted to the
+//!         steadily tracked ones, or not taken
+//!     the pose fitted to the detections (warm): one off it by more than
+//!         max(3 px, 4 x the median residual) is a wrong identity, dropped
+//!         (the worst first, while more than 4 remain; 4 that do not fit:
+//!         all)
+//!     a lost marker waits where that pose puts it, moved by the others'
+//!     mean motion, until found again; with every marker lost, a
+//!     whole-frame acquisition again
 //! ```
 //!
 //! `sg = 0.5 px`, `sa = 0.1`. A layout with a symmetry (the regular
@@ -29,7 +38,7 @@
 //! refused as ambiguous rather than servoed on.
 
 use crate::perceive::{detect_dot, find_dots, DotDetection};
-use nalgebra::{Point3, Vector2};
+use nalgebra::{Isometry3, Point3, Vector2};
 use rand::Rng;
 use serde::Serialize;
 use vgrasp_core::camera::Intrinsics;
@@ -48,12 +57,17 @@ const UNMATCHED: f64 = 25.0;
 const AMBIGUITY_GAP: f64 = 9.0;
 /// The widest tracking window's half-size, px.
 const MAX_HALF: f64 = 64.0;
+/// The least distance (px) from the pose fitted to a cycle's detections
+/// that makes a detection a wrong identity.
+const GEOMETRY_GATE_PX: f64 = 3.0;
 /// How far (px) a marker may move in the cycle after its acquisition,
 /// before its motion is known.
 const FRESH_REACH: f64 = 16.0;
-/// A detection whose apparent radius differs from its track's by more than
-/// this factor (as a log: 25 %) is not that marker.
-const SIZE_GATE: f64 = 0.223;
+/// A detection whose apparent radius differs from the one expected by more
+/// than this factor (as a log: 50 %) is not that marker: a gross check
+/// (small dots' sizes are measured a quarter off); the pose fit catches
+/// the rest.
+const SIZE_GATE: f64 = 0.405;
 
 /// Errors building a tracker.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -100,6 +114,8 @@ struct CameraTrack {
     k: Intrinsics,
     tracks: Vec<Track>,
     acquired: bool,
+    /// The markers' pose fitted to the last cycle's detections.
+    cam_T_grip: Option<Isometry3<f64>>,
 }
 
 /// The tracker: the nominal markers and dots, one track per marker and
@@ -111,6 +127,8 @@ pub struct Tracker {
     bright: bool,
     basis: [usize; 4],
     basis_pose: PoseEstimator,
+    /// All the markers: the fit that checks each cycle's identities.
+    full_pose: PoseEstimator,
     cameras: Vec<CameraTrack>,
     observations: Vec<Observation>,
     stats: TrackStats,
@@ -119,6 +137,8 @@ pub struct Tracker {
     window: Patch,
     detections: Vec<Option<DotDetection>>,
     predicted: Vec<Vector2<f64>>,
+    found: Vec<bool>,
+    pixels: Vec<Vector2<f64>>,
 }
 
 impl Tracker {
@@ -141,8 +161,11 @@ impl Tracker {
         let basis_points: Vec<Point3<f64>> = basis.iter().map(|&i| p_grip[i]).collect();
         let basis_pose = PoseEstimator::new(&basis_points, PoseSettings::default())
             .map_err(|e| TrackError::Markers(e.to_string()))?;
+        let full_pose =
+            PoseEstimator::new(p_grip, PoseSettings::default()).map_err(|e| TrackError::Markers(e.to_string()))?;
         let n = p_grip.len();
         Ok(Tracker {
+            full_pose,
             p_grip: p_grip.to_vec(),
             radii: radii.to_vec(),
             bright,
@@ -150,7 +173,7 @@ impl Tracker {
             basis_pose,
             cameras: cameras
                 .iter()
-                .map(|k| CameraTrack { k: *k, tracks: vec![Track::default(); n], acquired: false })
+                .map(|k| CameraTrack { k: *k, tracks: vec![Track::default(); n], acquired: false, cam_T_grip: None })
                 .collect(),
             observations: vec![Observation::new(n); cameras.len()],
             stats: TrackStats::default(),
@@ -158,6 +181,8 @@ impl Tracker {
             window: Patch::default(),
             detections: vec![None; n],
             predicted: vec![Vector2::zeros(); n],
+            found: vec![false; n],
+            pixels: vec![Vector2::zeros(); n],
         })
     }
 
@@ -217,8 +242,9 @@ impl Tracker {
         blobs.sort_by(|a, b| b.contrast.abs().total_cmp(&a.contrast.abs()));
         blobs.truncate(MAX_BLOBS);
         match self.identify(c, &blobs) {
-            Identity::Found(assignment) => {
+            Identity::Found(assignment, cam_T_grip) => {
                 let cam = &mut self.cameras[c];
+                cam.cam_T_grip = Some(cam_T_grip);
                 for (t, a) in cam.tracks.iter_mut().zip(&assignment) {
                     *t = match a {
                         Some(b) => Track {
@@ -229,7 +255,8 @@ impl Tracker {
                             lost_for: 0,
                             fresh: true,
                         },
-                        None => Track { seen: false, lost_for: 1, r_px: 3.0, ..Track::default() },
+                        // Its size not measured yet (0: no size gate).
+                        None => Track { seen: false, lost_for: 1, ..Track::default() },
                     };
                 }
                 cam.acquired = assignment.iter().flatten().count() >= vgrasp_core::pose::MIN_POINTS;
@@ -251,7 +278,7 @@ impl Tracker {
             return Identity::None;
         }
         let k = self.cameras[c].k;
-        let mut scored: Vec<(f64, Vec<Option<usize>>)> = Vec::new();
+        let mut scored: Vec<(f64, Vec<Option<usize>>, Isometry3<f64>)> = Vec::new();
         let mut px = [Vector2::zeros(); 4];
         let mut used = vec![false; m];
         for a in 0..m {
@@ -310,17 +337,17 @@ impl Tracker {
                         let score = geo / (SIGMA_PX * SIGMA_PX)
                             + spread / (SIGMA_LOG_AREA * SIGMA_LOG_AREA)
                             + UNMATCHED * unmatched as f64;
-                        scored.push((score, assignment));
+                        scored.push((unmatched as f64 * 1e6 + score, assignment, est.cam_T_grip));
                     }
                 }
             }
         }
         scored.sort_by(|x, y| x.0.total_cmp(&y.0));
-        let Some((best, assignment)) = scored.first() else { return Identity::None };
-        let rival = scored.iter().skip(1).find(|(_, a)| a != assignment);
+        let Some((best, assignment, pose)) = scored.first() else { return Identity::None };
+        let rival = scored.iter().skip(1).find(|(_, a, _)| a != assignment);
         match rival {
-            Some((s, _)) if *s < best + AMBIGUITY_GAP => Identity::Ambiguous,
-            _ => Identity::Found(assignment.clone()),
+            Some((s, _, _)) if *s < best + AMBIGUITY_GAP => Identity::Ambiguous,
+            _ => Identity::Found(assignment.clone(), *pose),
         }
     }
 
@@ -332,13 +359,33 @@ impl Tracker {
         let (sum, count) =
             cam.tracks.iter().filter(|t| t.seen).fold((Vector2::zeros(), 0usize), |(s, k), t| (s + t.velocity, k + 1));
         let drift = if count == 0 { Vector2::zeros() } else { sum / count as f64 };
+        // The dots' apparent size: each printed radius over its depth (the
+        // fitted pose), times a scale common to all (focal length, tilt)
+        // from the seen ones.
+        let pose = self.cameras[c].cam_T_grip;
+        let depth = |j: usize| pose.map(|p| (p * self.p_grip[j]).z).filter(|z| *z > 0.0);
+        let mut scales = [0.0f64; 64];
+        let mut m = 0;
+        for (j, t) in self.cameras[c].tracks.iter().enumerate().filter(|(_, t)| t.seen && t.r_px > 0.0) {
+            if let (Some(z), true) = (depth(j), m < scales.len()) {
+                scales[m] = t.r_px * z / self.radii[j];
+                m += 1;
+            }
+        }
+        scales[..m].sort_by(f64::total_cmp);
+        let scale = (m > 0).then(|| scales[m / 2]);
         let mut predicted = std::mem::take(&mut self.predicted);
         for j in 0..n {
             let t = self.cameras[c].tracks[j];
+            let expected_r = match (scale, depth(j)) {
+                (Some(s), Some(z)) => s * self.radii[j] / z,
+                _ => t.r_px,
+            };
             let v = if t.seen { t.velocity } else { drift };
             predicted[j] = t.pixel + v;
             let unknown = if t.fresh { FRESH_REACH } else { 0.0 };
-            let half = (2.0 * t.r_px + v.norm() + 3.0 + unknown + 6.0 * t.lost_for as f64).min(MAX_HALF).ceil() as i64;
+            let half = (2.0 * t.r_px.max(3.0) + v.norm() + 3.0 + unknown + 6.0 * t.lost_for as f64).min(MAX_HALF).ceil()
+                as i64;
             let mut window = std::mem::take(&mut self.window);
             window.x0 = predicted[j].x.round() as i64 - half;
             window.y0 = predicted[j].y.round() as i64 - half;
@@ -347,12 +394,31 @@ impl Tracker {
             imager.read(c, &mut window, rng)?;
             // A blob of another size is another dot (coded sizes), or
             // something else: not this marker.
-            self.detections[j] = detect_dot(&window, self.bright).filter(|d| {
+            let fits = |d: &DotDetection| {
                 let r = (d.area_px / std::f64::consts::PI).sqrt();
-                let swapped = t.seen && t.r_px > 0.0 && !((r / t.r_px).ln().abs() <= SIZE_GATE);
-                self.stats.ambiguous += usize::from(swapped);
-                !swapped
-            });
+                expected_r <= 0.0 || (r / expected_r).ln().abs() <= SIZE_GATE
+            };
+            self.detections[j] = if t.seen && !t.fresh {
+                detect_dot(&window, self.bright).filter(|d| {
+                    let ok = fits(d);
+                    self.stats.ambiguous += usize::from(!ok);
+                    ok
+                })
+            } else {
+                // Lost, or just acquired: its window is wide and may hold
+                // its neighbours; of every dot in it, the one of its size
+                // nearest where it should be.
+                let whole =
+                    Frame { width: window.width, height: window.height, pixels: std::mem::take(&mut window.pixels) };
+                let offset = Vector2::new(window.x0 as f64, window.y0 as f64);
+                let found = find_dots(&whole, self.bright)
+                    .into_iter()
+                    .map(|d| DotDetection { pixel: d.pixel + offset, ..d })
+                    .filter(fits)
+                    .min_by(|a, b| (a.pixel - predicted[j]).norm().total_cmp(&(b.pixel - predicted[j]).norm()));
+                window.pixels = whole.pixels;
+                found
+            };
             self.window = window;
         }
         // One blob for two markers, or a crossed pair: neither is trusted.
@@ -370,6 +436,7 @@ impl Tracker {
                 }
             }
         }
+        self.check_geometry(c);
         let cam = &mut self.cameras[c];
         for j in 0..n {
             let t = &mut cam.tracks[j];
@@ -392,7 +459,10 @@ impl Tracker {
                     if t.seen {
                         self.stats.lost += 1;
                     }
-                    t.pixel = predicted[j];
+                    // Where the pose fitted to the others puts it, else
+                    // where it was predicted.
+                    let fitted = cam.cam_T_grip.and_then(|pose| cam.k.project(&(pose * self.p_grip[j])).ok());
+                    t.pixel = fitted.unwrap_or(predicted[j]);
                     t.seen = false;
                     t.lost_for += 1;
                 }
@@ -407,8 +477,86 @@ impl Tracker {
     }
 }
 
+impl Tracker {
+    /// The markers' pose fitted to camera `c`'s detections (warm from the
+    /// last cycle's). A marker found again must lie within `3 px + 3 rms`
+    /// of the pose of those tracked steadily. Then over all: a detection
+    /// off the fit by more than
+    /// `max(3 px, 4 x the median residual)` is a wrong identity (a blob
+    /// taken for another marker) and is dropped, the worst first, while
+    /// more than four remain to tell which; four that do not fit are all
+    /// dropped.
+    fn check_geometry(&mut self, c: usize) {
+        let Some(warm) = self.cameras[c].cam_T_grip else { return };
+        let k = self.cameras[c].k;
+        // Markers found again (or just acquired) must agree with the pose
+        // of those tracked steadily: a least-squares fit over all would
+        // spread a wrong one's error over the rest.
+        for (j, d) in self.detections.iter().enumerate() {
+            let t = &self.cameras[c].tracks[j];
+            self.found[j] = d.is_some() && t.seen && !t.fresh;
+            self.pixels[j] = d.map_or(Vector2::zeros(), |d| d.pixel);
+        }
+        if self.found.iter().filter(|f| **f).count() >= vgrasp_core::pose::MIN_POINTS {
+            if let Ok(est) = self.full_pose.estimate_visible(&k, &self.pixels, &self.found, &warm) {
+                let gate = GEOMETRY_GATE_PX + 3.0 * est.rms_px;
+                for j in 0..self.p_grip.len() {
+                    let Some(d) = self.detections[j].filter(|_| !self.found[j]) else { continue };
+                    let off =
+                        k.project(&(est.cam_T_grip * self.p_grip[j])).map_or(f64::INFINITY, |px| (px - d.pixel).norm());
+                    if !(off <= gate) {
+                        self.detections[j] = None;
+                        self.stats.ambiguous += 1;
+                    }
+                }
+            }
+        }
+        loop {
+            for (j, d) in self.detections.iter().enumerate() {
+                self.found[j] = d.is_some();
+                self.pixels[j] = d.map_or(Vector2::zeros(), |d| d.pixel);
+            }
+            let count = self.found.iter().filter(|f| **f).count();
+            if count < vgrasp_core::pose::MIN_POINTS {
+                return;
+            }
+            let Ok(est) = self.full_pose.estimate_visible(&k, &self.pixels, &self.found, &warm) else { return };
+            let mut worst = (0usize, 0.0f64);
+            let mut residuals = [0.0f64; 64];
+            let mut m = 0;
+            for j in (0..self.p_grip.len()).filter(|&j| self.found[j]) {
+                let Ok(px) = k.project(&(est.cam_T_grip * self.p_grip[j])) else { return };
+                let r = (px - self.pixels[j]).norm();
+                if m < residuals.len() {
+                    residuals[m] = r;
+                    m += 1;
+                }
+                if r > worst.1 {
+                    worst = (j, r);
+                }
+            }
+            residuals[..m].sort_by(f64::total_cmp);
+            let gate = GEOMETRY_GATE_PX.max(4.0 * residuals[m / 2]);
+            if worst.1 > gate {
+                if count > vgrasp_core::pose::MIN_POINTS {
+                    self.detections[worst.0] = None;
+                    self.stats.ambiguous += 1;
+                    continue;
+                }
+                // Four that do not fit one pose, and no way to tell which
+                // is wrong: none is servoed on.
+                self.detections.iter_mut().for_each(|d| *d = None);
+                self.stats.ambiguous += 1;
+                return;
+            }
+            self.cameras[c].cam_T_grip = Some(est.cam_T_grip);
+            return;
+        }
+    }
+}
+
 enum Identity {
-    Found(Vec<Option<usize>>),
+    Found(Vec<Option<usize>>, Isometry3<f64>),
     Ambiguous,
     None,
 }
@@ -571,26 +719,91 @@ mod tests {
         assert_eq!(s.detected, 10 * 4 - 1);
     }
 
+    /// Six corners of a cube, dots a quarter bigger each (the scripts' bracket).
+    fn cube() -> (Vec<Point3<f64>>, Vec<f64>) {
+        let h = 0.03;
+        let p = vec![
+            Point3::new(h, h, h),
+            Point3::new(h, -h, -h),
+            Point3::new(-h, h, -h),
+            Point3::new(-h, -h, h),
+            Point3::new(h, h, -h),
+            Point3::new(-h, -h, -h),
+        ];
+        (p, (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect())
+    }
+
+    /// `markers` at `pose(cycle)`, dots `j` and `k` traded (centres only).
+    fn cube_dots(cycle: usize, trade: Option<(usize, usize)>) -> Vec<Option<(Vector2<f64>, f64)>> {
+        let (p, radii) = cube();
+        // A third of the tetrahedron tests' motion: 5 px a cycle, a third of
+        // the nearest dots' spacing.
+        let at = pose(cycle as f64 / 3.0);
+        let mut dots: Vec<Option<(Vector2<f64>, f64)>> = p
+            .iter()
+            .zip(&radii)
+            .map(|(p, r)| {
+                let p = at * UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0) * p;
+                Some((k().project(&p).unwrap(), 800.0 * r / p.z))
+            })
+            .collect();
+        if let Some((a, b)) = trade {
+            let (da, db) = (dots[a].unwrap(), dots[b].unwrap());
+            dots[a] = Some((db.0, da.1));
+            dots[b] = Some((da.0, db.1));
+        }
+        dots
+    }
+
     #[test]
     fn a_swapped_pair_is_detected_not_servoed_on() {
+        // Markers 0 and 2 (4 and 6.25 mm) trade places within a cycle: each
+        // window now holds a dot of the wrong size, and neither is taken.
+        let (p, radii) = cube();
         let mut imager = Discs { size: (320, 240), dots: vec![], t_s: 0.0 };
-        let mut tracker = Tracker::new(&tetrahedron(), &RADII, true, &[k()]).unwrap();
-        for cycle in 0..4 {
-            step(&mut tracker, &mut imager, cycle);
-        }
-        // Markers 0 and 1 trade places within a cycle.
+        let mut tracker = Tracker::new(&p, &radii, true, &[k()]).unwrap();
         let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
-        let mut dots = dots_at(&pose(4.0));
-        let (a, b) = (dots[0].unwrap(), dots[1].unwrap());
-        dots[0] = Some((b.0, a.1));
-        dots[1] = Some((a.0, b.1));
-        imager.dots = dots;
-        imager.expose(&mut rng).unwrap();
-        tracker.update(&mut imager, &mut rng).unwrap();
-        let obs = tracker.observation(0);
-        assert!(!obs.visibility[0].is_visible() && !obs.visibility[1].is_visible());
-        assert!(obs.visibility[2].is_visible() && obs.visibility[3].is_visible());
-        assert!(tracker.stats().ambiguous >= 2, "{:?}", tracker.stats());
+        for cycle in 0..6 {
+            imager.dots = cube_dots(cycle, (cycle == 4).then_some((0, 2)));
+            imager.expose(&mut rng).unwrap();
+            tracker.update(&mut imager, &mut rng).unwrap();
+            let visible: Vec<bool> = tracker.observation(0).visibility.iter().map(|v| v.is_visible()).collect();
+            let want = if cycle == 4 { [false, true, false, true, true, true] } else { [true; 6] };
+            assert_eq!(visible, want, "cycle {cycle}");
+        }
+        let s = tracker.stats();
+        assert!(s.ambiguous >= 2 && s.reacquired == 2, "{s:?}");
+    }
+
+    #[test]
+    fn a_dot_off_the_pose_is_not_taken_for_a_lost_marker() {
+        // Marker 3 hidden for two cycles, and a dot of its size (a
+        // reflection, a stray mark) 6 px from where it should be: its wide
+        // window finds it, but the pose fitted to all six leaves it off.
+        let (p, radii) = cube();
+        let mut imager = Discs { size: (320, 240), dots: vec![], t_s: 0.0 };
+        let mut tracker = Tracker::new(&p, &radii, true, &[k()]).unwrap();
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+        for cycle in 0..7 {
+            let mut dots = cube_dots(cycle, None);
+            if cycle == 3 || cycle == 4 {
+                let (centre, r) = dots[3].unwrap();
+                dots[3] = None;
+                if cycle == 4 {
+                    dots.push(Some((centre + Vector2::new(6.0, 0.0), r)));
+                }
+            }
+            imager.dots = dots;
+            imager.expose(&mut rng).unwrap();
+            tracker.update(&mut imager, &mut rng).unwrap();
+            let obs = tracker.observation(0);
+            let truth = cube_dots(cycle, None)[3].unwrap().0;
+            match cycle {
+                3 | 4 => assert!(!obs.visibility[3].is_visible(), "cycle {cycle}: {:?}", obs.pixels[3]),
+                _ => assert!(obs.visibility[3].is_visible() && (obs.pixels[3] - truth).norm() < 0.05, "cycle {cycle}"),
+            }
+        }
+        assert!(tracker.stats().ambiguous >= 1, "{:?}", tracker.stats());
     }
 
     #[test]

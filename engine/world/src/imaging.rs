@@ -9,7 +9,9 @@
 //! read(window):
 //!     background levels with the sensor's noise over the window
 //!     each dot whose image reaches the window: rendered once per exposure
-//!     (render::render_dot: true intrinsics, lens, blur, noise), pasted
+//!     (render::render_dot: true intrinsics, lens, blur, noise), laid over
+//!     it (the brighter pixel of the two, for bright dots: one dot's margin
+//!     does not cover its neighbour)
 //! ```
 //!
 //! A dot is printed on the gripper facing camera 0 as the run begins
@@ -206,7 +208,7 @@ impl Imager for World {
                 }
             }
             if let Some(patch) = &exposure.patches[j] {
-                render::paste_patch(window, patch);
+                render::paste_patch(window, patch, state.settings.model.foreground > state.settings.model.background);
             }
         }
         Ok(())
