@@ -18,7 +18,7 @@
 // Over seeds 0-29, with images and with points (--set images=false), the
 // same camera: every task succeeds on the Panda (the part placed within
 // median 3.32 mm, p90 6.7 mm with images; 3.29 and 6.7 with points) and on
-// the UR5e (median 2.76 mm, p90 6.0 mm; 2.73 and 6.1 with points).
+// the UR5e (median 2.75 mm, p90 6.0 mm; 2.73 and 6.1 with points).
 
 import "lib/pick_and_place" as task;
 

@@ -4,7 +4,9 @@
 //! ```text
 //! first acquisition (and after losing the markers):
 //!     the whole frame -> find_dots -> candidate blobs (at most 12)
-//!     identity: for every ordered choice of 4 blobs for the basis markers
+//!     identity: for each basis (4 well-spread markers; several, so that a
+//!     hidden marker leaves some basis whole) and every ordered choice of
+//!     4 blobs for its markers
 //!         pose from the 4 (the nominal intrinsics and markers)
 //!         the other markers projected, each to the nearest free blob
 //!         score = sum |e|^2 / sg^2  +  sum (d_j - mean d)^2 / sa^2  +  25 per marker unmatched
@@ -125,8 +127,10 @@ pub struct Tracker {
     p_grip: Vec<Point3<f64>>,
     radii: Vec<f64>,
     bright: bool,
-    basis: [usize; 4],
-    basis_pose: PoseEstimator,
+    /// The identity search's bases: four well-spread markers each, with
+    /// their pose estimator (several, so that a hidden marker leaves some
+    /// basis whole).
+    bases: Vec<([usize; 4], PoseEstimator)>,
     /// All the markers: the fit that checks each cycle's identities.
     full_pose: PoseEstimator,
     cameras: Vec<CameraTrack>,
@@ -157,10 +161,16 @@ impl Tracker {
         if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
             return Err(TrackError::Dots(format!("dot radius {r} m: must be finite and > 0")));
         }
-        let basis = spread_basis(p_grip).ok_or_else(|| TrackError::Markers("fewer than 4 markers".into()))?;
-        let basis_points: Vec<Point3<f64>> = basis.iter().map(|&i| p_grip[i]).collect();
-        let basis_pose = PoseEstimator::new(&basis_points, PoseSettings::default())
-            .map_err(|e| TrackError::Markers(e.to_string()))?;
+        let bases: Vec<([usize; 4], PoseEstimator)> = spread_bases(p_grip)
+            .into_iter()
+            .filter_map(|b| {
+                let points: Vec<Point3<f64>> = b.iter().map(|&i| p_grip[i]).collect();
+                PoseEstimator::new(&points, PoseSettings::default()).ok().map(|e| (b, e))
+            })
+            .collect();
+        if bases.is_empty() {
+            return Err(TrackError::Markers(format!("{} markers: need at least 4, not all on one line", p_grip.len())));
+        }
         let full_pose =
             PoseEstimator::new(p_grip, PoseSettings::default()).map_err(|e| TrackError::Markers(e.to_string()))?;
         let n = p_grip.len();
@@ -169,8 +179,7 @@ impl Tracker {
             p_grip: p_grip.to_vec(),
             radii: radii.to_vec(),
             bright,
-            basis,
-            basis_pose,
+            bases,
             cameras: cameras
                 .iter()
                 .map(|k| CameraTrack { k: *k, tracks: vec![Track::default(); n], acquired: false, cam_T_grip: None })
@@ -281,63 +290,66 @@ impl Tracker {
         let mut scored: Vec<(f64, Vec<Option<usize>>, Isometry3<f64>)> = Vec::new();
         let mut px = [Vector2::zeros(); 4];
         let mut used = vec![false; m];
-        for a in 0..m {
-            for b in (0..m).filter(|&b| b != a) {
-                for cc in (0..m).filter(|&x| x != a && x != b) {
-                    for d in (0..m).filter(|&x| x != a && x != b && x != cc) {
-                        let pick = [a, b, cc, d];
-                        for (p, &i) in px.iter_mut().zip(&pick) {
-                            *p = blobs[i].pixel;
-                        }
-                        let Ok(est) = self.basis_pose.estimate(&k, &px, None) else { continue };
-                        if !(est.rms_px < 3.0) {
-                            continue;
-                        }
-                        used.iter_mut().for_each(|u| *u = false);
-                        let mut assignment = vec![None; n];
-                        for (slot, &i) in self.basis.iter().zip(&pick) {
-                            assignment[*slot] = Some(i);
-                            used[i] = true;
-                        }
-                        let gate = 4.0 + 3.0 * est.rms_px;
-                        let (mut geo, mut logs, mut unmatched) = (0.0, Vec::with_capacity(n), 0usize);
-                        let mut behind = false;
-                        for j in 0..n {
-                            let p_cam = est.cam_T_grip * self.p_grip[j];
-                            let Ok(pred) = k.project(&p_cam) else {
-                                behind = true;
-                                break;
-                            };
-                            if assignment[j].is_none() {
-                                let nearest = (0..m)
-                                    .filter(|&i| !used[i])
-                                    .map(|i| (i, (blobs[i].pixel - pred).norm()))
-                                    .min_by(|x, y| x.1.total_cmp(&y.1))
-                                    .filter(|(_, dist)| *dist < gate);
-                                if let Some((i, _)) = nearest {
-                                    assignment[j] = Some(i);
-                                    used[i] = true;
+        for basis in 0..self.bases.len() {
+            for a in 0..m {
+                for b in (0..m).filter(|&b| b != a) {
+                    for cc in (0..m).filter(|&x| x != a && x != b) {
+                        for d in (0..m).filter(|&x| x != a && x != b && x != cc) {
+                            let pick = [a, b, cc, d];
+                            for (p, &i) in px.iter_mut().zip(&pick) {
+                                *p = blobs[i].pixel;
+                            }
+                            let (slots, estimator) = &mut self.bases[basis];
+                            let Ok(est) = estimator.estimate(&k, &px, None) else { continue };
+                            if !(est.rms_px < 3.0) {
+                                continue;
+                            }
+                            used.iter_mut().for_each(|u| *u = false);
+                            let mut assignment = vec![None; n];
+                            for (slot, &i) in slots.iter().zip(&pick) {
+                                assignment[*slot] = Some(i);
+                                used[i] = true;
+                            }
+                            let gate = 4.0 + 3.0 * est.rms_px;
+                            let (mut geo, mut logs, mut unmatched) = (0.0, Vec::with_capacity(n), 0usize);
+                            let mut behind = false;
+                            for j in 0..n {
+                                let p_cam = est.cam_T_grip * self.p_grip[j];
+                                let Ok(pred) = k.project(&p_cam) else {
+                                    behind = true;
+                                    break;
+                                };
+                                if assignment[j].is_none() {
+                                    let nearest = (0..m)
+                                        .filter(|&i| !used[i])
+                                        .map(|i| (i, (blobs[i].pixel - pred).norm()))
+                                        .min_by(|x, y| x.1.total_cmp(&y.1))
+                                        .filter(|(_, dist)| *dist < gate);
+                                    if let Some((i, _)) = nearest {
+                                        assignment[j] = Some(i);
+                                        used[i] = true;
+                                    }
+                                }
+                                match assignment[j] {
+                                    Some(i) => {
+                                        geo += (blobs[i].pixel - pred).norm_squared();
+                                        let r = self.radii[j] / p_cam.z;
+                                        let predicted_area = std::f64::consts::PI * k.fx * k.fy * r * r;
+                                        logs.push((blobs[i].area_px / predicted_area).ln());
+                                    }
+                                    None => unmatched += 1,
                                 }
                             }
-                            match assignment[j] {
-                                Some(i) => {
-                                    geo += (blobs[i].pixel - pred).norm_squared();
-                                    let r = self.radii[j] / p_cam.z;
-                                    let predicted_area = std::f64::consts::PI * k.fx * k.fy * r * r;
-                                    logs.push((blobs[i].area_px / predicted_area).ln());
-                                }
-                                None => unmatched += 1,
+                            if behind {
+                                continue;
                             }
+                            let mean = logs.iter().sum::<f64>() / logs.len() as f64;
+                            let spread: f64 = logs.iter().map(|d| (d - mean) * (d - mean)).sum();
+                            let score = geo / (SIGMA_PX * SIGMA_PX)
+                                + spread / (SIGMA_LOG_AREA * SIGMA_LOG_AREA)
+                                + UNMATCHED * unmatched as f64;
+                            scored.push((unmatched as f64 * 1e6 + score, assignment, est.cam_T_grip));
                         }
-                        if behind {
-                            continue;
-                        }
-                        let mean = logs.iter().sum::<f64>() / logs.len() as f64;
-                        let spread: f64 = logs.iter().map(|d| (d - mean) * (d - mean)).sum();
-                        let score = geo / (SIGMA_PX * SIGMA_PX)
-                            + spread / (SIGMA_LOG_AREA * SIGMA_LOG_AREA)
-                            + UNMATCHED * unmatched as f64;
-                        scored.push((unmatched as f64 * 1e6 + score, assignment, est.cam_T_grip));
                     }
                 }
             }
@@ -411,8 +423,15 @@ impl Tracker {
                 let whole =
                     Frame { width: window.width, height: window.height, pixels: std::mem::take(&mut window.pixels) };
                 let offset = Vector2::new(window.x0 as f64, window.y0 as f64);
+                let (w, h) = (whole.width as f64, whole.height as f64);
+                // A dot cut by the window's edge looks smaller than it is.
+                let inside = |d: &DotDetection| {
+                    let r = (d.area_px / std::f64::consts::PI).sqrt() + 2.0;
+                    d.pixel.x > r && d.pixel.y > r && d.pixel.x < w - 1.0 - r && d.pixel.y < h - 1.0 - r
+                };
                 let found = find_dots(&whole, self.bright)
                     .into_iter()
+                    .filter(inside)
                     .map(|d| DotDetection { pixel: d.pixel + offset, ..d })
                     .filter(fits)
                     .min_by(|a, b| (a.pixel - predicted[j]).norm().total_cmp(&(b.pixel - predicted[j]).norm()));
@@ -427,9 +446,13 @@ impl Tracker {
                 let (Some(a), Some(b)) = (self.detections[i], self.detections[j]) else { continue };
                 let r = self.cameras[c].tracks[i].r_px.max(self.cameras[c].tracks[j].r_px).max(1.0);
                 let same = (a.pixel - b.pixel).norm() < r;
+                // Crossing is judged on steady tracks only (a lost one's
+                // prediction is rough: the pose fit judges it).
+                let steady = |t: &Track| t.seen && !t.fresh;
+                let both = steady(&self.cameras[c].tracks[i]) && steady(&self.cameras[c].tracks[j]);
                 let own = (a.pixel - predicted[i]).norm() + (b.pixel - predicted[j]).norm();
                 let crossed = (a.pixel - predicted[j]).norm() + (b.pixel - predicted[i]).norm();
-                if same || crossed < own {
+                if same || (both && crossed < own) {
                     self.detections[i] = None;
                     self.detections[j] = None;
                     self.stats.ambiguous += 1;
@@ -561,14 +584,12 @@ enum Identity {
     None,
 }
 
-/// Four markers spanning the most volume (or, coplanar, area): the basis
-/// of the identity search. `None` with fewer than four markers.
-fn spread_basis(p: &[Point3<f64>]) -> Option<[usize; 4]> {
+/// The identity search's bases: every four markers spanning at least a
+/// quarter of the most volume any four span (or, all coplanar, of the
+/// most area), the widest first, at most 15. Empty with fewer than four.
+fn spread_bases(p: &[Point3<f64>]) -> Vec<[usize; 4]> {
     let n = p.len();
-    if n < 4 {
-        return None;
-    }
-    let mut best = (f64::NEG_INFINITY, [0, 1, 2, 3]);
+    let mut all = Vec::new();
     for a in 0..n {
         for b in a + 1..n {
             for c in b + 1..n {
@@ -576,16 +597,20 @@ fn spread_basis(p: &[Point3<f64>]) -> Option<[usize; 4]> {
                     let (u, v, w) = (p[b] - p[a], p[c] - p[a], p[d] - p[a]);
                     let volume = u.cross(&v).dot(&w).abs();
                     let area = u.cross(&v).norm() + u.cross(&w).norm() + v.cross(&w).norm();
-                    // Volume first; among flat choices, area.
-                    let size = volume + 1e-9 * area;
-                    if size > best.0 {
-                        best = (size, [a, b, c, d]);
-                    }
+                    all.push((volume, area, [a, b, c, d]));
                 }
             }
         }
     }
-    Some(best.1)
+    let max_volume = all.iter().map(|x| x.0).fold(0.0, f64::max);
+    let max_area = all.iter().map(|x| x.1).fold(0.0, f64::max);
+    // Coplanar markers (no volume to speak of): by area.
+    let flat = max_volume <= 1e-6 * max_area.powf(1.5);
+    let size = |x: &(f64, f64, [usize; 4])| if flat { x.1 } else { x.0 };
+    let best = if flat { max_area } else { max_volume };
+    all.retain(|x| size(x) >= 0.25 * best && best > 0.0);
+    all.sort_by(|x, y| size(y).total_cmp(&size(x)));
+    all.into_iter().take(15).map(|x| x.2).collect()
 }
 
 #[cfg(test)]

@@ -838,3 +838,74 @@ fn alike_dots_on_a_symmetric_layout_are_refused_as_ambiguous() {
     assert!(detail.contains("identity ambiguous") && detail.contains("camera 0 sees 0 of 4"), "{detail}");
     assert!(r.tracking.unwrap().ambiguous >= 1);
 }
+
+#[test]
+fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
+    // The occlusion scene (a ball on marker 0's line of sight at the start,
+    // halfway to the camera) on images: the gripper slides from the start
+    // to the goal. Each cycle the tracker reports no marker the world hid
+    // (the ball stands in front of its dot, not drawn), and every marker
+    // the world showed in this cycle and the last at its true pixel.
+    let m = six_markers(0.05);
+    let (start, sensor, sp4) = scenario(15.0, 0.35);
+    let goal = sp4.world_T_goal.unwrap();
+    let post_at = Point3::from((start * m.points()[0]).coords * 0.5);
+    let post = Obstacle::new(
+        "post",
+        Isometry3::translation(post_at.x, post_at.y, post_at.z),
+        ObstacleShape::Sphere { radius: 0.012 },
+    );
+    let images = ImageRun {
+        radii: (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect(),
+        model: crate::world::render::SensorModel::default(),
+    };
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
+        .unwrap()
+        .with_imaging(images.imaging())
+        .unwrap();
+    let nominal = Nominal::exact(&world);
+    let mut tracker = tracker(&images, &nominal).unwrap();
+    let cycles = 60;
+    let screw = crate::se3::log(&(start.inverse() * goal)) / (cycles as f64 * 0.1);
+    world.begin(0.1);
+    let mut rng = rng(4);
+    let (mut hidden, mut was_visible) = (0, vec![false; 6]);
+    for cycle in 0..=cycles {
+        crate::signals::Imager::expose(&mut world, &mut rng).unwrap();
+        tracker.update(&mut world, &mut rng).unwrap();
+        let truth = world.delivered(0).visibility.clone();
+        let seen = tracker.observation(0);
+        for j in 0..6 {
+            let shown = truth[j] == Visibility::Visible;
+            hidden += usize::from(!shown);
+            if !shown {
+                assert!(
+                    !seen.visibility[j].is_visible(),
+                    "cycle {cycle}: marker {j} hidden yet reported: {truth:?} {seen:?} {:?}",
+                    m.points()
+                        .iter()
+                        .map(|p| sensor.project_world(&(world.world_T_grip() * p)).unwrap())
+                        .collect::<Vec<_>>()
+                );
+            } else if was_visible[j] {
+                let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
+                assert!(
+                    seen.visibility[j].is_visible(),
+                    "cycle {cycle}: marker {j} shown, not tracked: {truth:?} {seen:?} {px:?} {:?}",
+                    tracker.stats()
+                );
+                assert!(
+                    (seen.pixels[j] - px).norm() < 0.5,
+                    "cycle {cycle}: marker {j} {} px off",
+                    (seen.pixels[j] - px).norm()
+                );
+            }
+            was_visible[j] = shown;
+        }
+        let command = Command::Screw { screw, frame: ScrewFrame::Initial };
+        assert_eq!(world.apply(command, 0.1).unwrap(), Ok(()));
+    }
+    let stats = tracker.stats();
+    // Marker 0 starts behind the ball and comes out: found, and kept.
+    assert!(hidden >= 3 && stats.reacquired >= 1 && was_visible[0], "{hidden} hidden, {stats:?}");
+}
