@@ -328,6 +328,65 @@ fn full_frame_stage(find: bool) -> Result<f64, String> {
     })
 }
 
+/// Images in the loop, one camera at 640x480 and six dots (4 to 12 mm) on
+/// a 6 cm cube a metre away: a tracking cycle (the world renders the
+/// tracker's windows, the tracker detects and checks; the gripper moving
+/// 1 mm a cycle), or a whole-frame acquisition (the frame rendered, every
+/// dot found, the identity searched).
+fn tracking_stage(acquire: bool) -> Result<f64, String> {
+    use vgrasp_engine::signals::{Command, Imager, ScrewFrame};
+    use vgrasp_engine::sim::{Body, FreeGripper, ImageRun};
+    use vgrasp_engine::world::render::SensorModel;
+    let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+    let h = 0.03;
+    let markers = Markers::new(vec![
+        Point3::new(h, h, h),
+        Point3::new(h, -h, -h),
+        Point3::new(-h, h, -h),
+        Point3::new(-h, -h, h),
+        Point3::new(h, h, -h),
+        Point3::new(-h, -h, -h),
+    ])
+    .map_err(|e| e.to_string())?;
+    let images = ImageRun { radii: (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect(), model: SensorModel::default() };
+    let start = Isometry3::from_parts(
+        Vector3::new(0.02, -0.01, 1.0).into(),
+        UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4),
+    );
+    let sensor = Sensor::new(Camera::new(k), PixelNoise::none());
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), markers, vec![])
+        .and_then(|w| w.with_imaging(images.imaging()))
+        .map_err(|e| e.to_string())?;
+    let nominal = Nominal::exact(&world);
+    let mut tracker = sim::tracker(&images, &nominal).map_err(|e| e.to_string())?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    world.begin(0.1);
+    world.expose(&mut rng).map_err(|e| e.to_string())?;
+    tracker.update(&mut world, &mut rng).map_err(|e| e.to_string())?;
+    if tracker.observation(0).visible_count() != 6 {
+        return Err("the bench's first frame does not give six identified dots".into());
+    }
+    // 1 cm/s and 0.05 rad/s, back and forth every 20 cycles.
+    let mut cycle = 0usize;
+    let mut failed = false;
+    let us = time(|| {
+        let sign = if (cycle / 20) % 2 == 0 { 1.0 } else { -1.0 };
+        cycle += 1;
+        let screw = Vector6::new(0.01, 0.0, 0.0, 0.0, 0.05, 0.0) * sign;
+        let moved = world.apply(Command::Screw { screw, frame: ScrewFrame::Initial }, 0.1);
+        failed |= !matches!(moved, Ok(Ok(())));
+        if acquire {
+            tracker.reset();
+        }
+        failed |= world.expose(&mut rng).is_err() || tracker.update(&mut world, &mut rng).is_err();
+        failed |= tracker.observation(0).visible_count() != 6;
+    });
+    if failed {
+        return Err("the bench's dots were lost".into());
+    }
+    Ok(us)
+}
+
 fn cycle_stage_in(file: &str, tip: &str, bound: bool, cell: &Cell) -> Result<f64, String> {
     let settings = ServoSettings { until_px: 1e-9, max_steps: 500, settle_cycles: 100_000, ..ServoSettings::default() };
     let mut per_cycle = Vec::new();
@@ -443,6 +502,8 @@ fn stage_list() -> Vec<Stage> {
         ("render_detect_6_dots", Box::new(dots_stage)),
         ("full_frame_render_640x480", Box::new(|| full_frame_stage(false))),
         ("full_frame_find_6_dots", Box::new(|| full_frame_stage(true))),
+        ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false))),
+        ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true))),
     ];
     stages
 }

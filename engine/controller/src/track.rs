@@ -353,6 +353,12 @@ impl Tracker {
                     }
                 }
             }
+            // Every marker matched: any other assignment matching every
+            // marker has this basis matched too, so it is among these; the
+            // later bases could add only worse ranked ones.
+            if scored.iter().any(|(s, _, _)| *s < 1e6) {
+                break;
+            }
         }
         scored.sort_by(|x, y| x.0.total_cmp(&y.0));
         let Some((best, assignment, pose)) = scored.first() else { return Identity::None };
