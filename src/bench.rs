@@ -349,10 +349,8 @@ fn tracking_stage(acquire: bool) -> Result<f64, String> {
     ])
     .map_err(|e| e.to_string())?;
     let images = ImageRun { radii: (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect(), model: SensorModel::default() };
-    let start = Isometry3::from_parts(
-        Vector3::new(0.02, -0.01, 1.0).into(),
-        UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4),
-    );
+    let start =
+        Isometry3::from_parts(Vector3::new(0.02, -0.01, 1.0).into(), UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4));
     let sensor = Sensor::new(Camera::new(k), PixelNoise::none());
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), markers, vec![])
         .and_then(|w| w.with_imaging(images.imaging()))

@@ -44,11 +44,26 @@ const GROW: usize = 3;
 /// its border, or the blob touches the border (the dot is cut by the
 /// window: not measured).
 pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
+    detect_dot_in(window, bright, &mut DotScratch::default())
+}
+
+/// The buffers of [`detect_dot_in`], kept by a caller that detects every
+/// cycle (no allocation once they are as large as its windows).
+#[derive(Debug, Clone, Default)]
+pub struct DotScratch {
+    border: Vec<u8>,
+    seen: Vec<bool>,
+    stack: Vec<usize>,
+}
+
+/// [`detect_dot`] with the caller's buffers.
+pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> Option<DotDetection> {
     let (w, h) = (window.width, window.height);
-    if w < 3 || h < 3 {
+    if w < 3 || h < 3 || window.pixels.len() != w * h {
         return None;
     }
-    let mut border: Vec<u8> = Vec::with_capacity(2 * (w + h));
+    let DotScratch { border, seen, stack } = scratch;
+    border.clear();
     for c in 0..w {
         border.push(window.pixels[c]);
         border.push(window.pixels[(h - 1) * w + c]);
@@ -72,8 +87,10 @@ pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
         let d = |k: usize| ((k % w) as f64 - mid_c).powi(2) + ((k / w) as f64 - mid_r).powi(2);
         d(x).total_cmp(&d(y))
     })?;
-    let mut seen = vec![false; w * h];
-    let mut stack = vec![seed];
+    seen.clear();
+    seen.resize(w * h, false);
+    stack.clear();
+    stack.push(seed);
     seen[seed] = true;
     let (mut c0, mut c1, mut r0, mut r1) = (w, 0, h, 0);
     let mut f = window.pixels[seed] as f64;

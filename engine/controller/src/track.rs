@@ -39,7 +39,7 @@
 //! different sizes break the tie, and alike dots on such a layout are
 //! refused as ambiguous rather than servoed on.
 
-use crate::perceive::{detect_dot, find_dots, DotDetection};
+use crate::perceive::{detect_dot_in, find_dots, DotDetection, DotScratch};
 use nalgebra::{Isometry3, Point3, Vector2};
 use rand::Rng;
 use serde::Serialize;
@@ -143,6 +143,7 @@ pub struct Tracker {
     predicted: Vec<Vector2<f64>>,
     found: Vec<bool>,
     pixels: Vec<Vector2<f64>>,
+    scratch: DotScratch,
 }
 
 impl Tracker {
@@ -192,6 +193,7 @@ impl Tracker {
             predicted: vec![Vector2::zeros(); n],
             found: vec![false; n],
             pixels: vec![Vector2::zeros(); n],
+            scratch: DotScratch::default(),
         })
     }
 
@@ -417,7 +419,7 @@ impl Tracker {
                 expected_r <= 0.0 || (r / expected_r).ln().abs() <= SIZE_GATE
             };
             self.detections[j] = if t.seen && !t.fresh {
-                detect_dot(&window, self.bright).filter(|d| {
+                detect_dot_in(&window, self.bright, &mut self.scratch).filter(|d| {
                     let ok = fits(d);
                     self.stats.ambiguous += usize::from(!ok);
                     ok
