@@ -335,7 +335,7 @@ fn full_frame_stage(find: bool) -> Result<f64, String> {
 /// dot found, the identity searched).
 fn tracking_stage(acquire: bool) -> Result<f64, String> {
     use vgrasp_engine::signals::{Command, Imager, ScrewFrame};
-    use vgrasp_engine::sim::{Body, FreeGripper, ImageRun};
+    use vgrasp_engine::sim::ImageRun;
     use vgrasp_engine::world::render::SensorModel;
     let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
     let h = 0.03;
@@ -351,11 +351,11 @@ fn tracking_stage(acquire: bool) -> Result<f64, String> {
     let images = ImageRun { radii: (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect(), model: SensorModel::default() };
     let start =
         Isometry3::from_parts(Vector3::new(0.02, -0.01, 1.0).into(), UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4));
-    let sensor = Sensor::new(Camera::new(k), PixelNoise::none());
-    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), markers, vec![])
-        .and_then(|w| w.with_imaging(images.imaging()))
-        .map_err(|e| e.to_string())?;
-    let nominal = Nominal::exact(&world);
+    let cameras = [CellCamera::exact(Sensor::new(Camera::new(k), PixelNoise::none()))];
+    let hand = vgrasp_engine::scene::FreeHand { markers: MarkerModel::exact(markers), world_T_grip: start };
+    let scene = Scene { cameras: &cameras, carrier: Carrier::Free(&hand), obstacles: vec![], free: vec![] };
+    let (world, nominal) = scene.build().map_err(|e| e.to_string())?;
+    let mut world = world.with_imaging(images.imaging()).map_err(|e| e.to_string())?;
     let mut tracker = sim::tracker(&images, &nominal).map_err(|e| e.to_string())?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(0);
     world.begin(0.1);
