@@ -681,4 +681,34 @@ mod tests {
         let msg = o.error.unwrap().message;
         assert!(msg.contains("focal") && msg.contains("noise_px"), "{msg}");
     }
+
+    #[test]
+    fn images_options_errors_are_clear() {
+        let scene = "let cam = camera(#{ fx: 1500.0, fy: 1000.0 });\nlet h = 0.05;\n\
+                     let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);\n\
+                     let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));\n\
+                     let hand = free_gripper(grip, goal.translated([0.0, 0.0, 0.2]));\n";
+        let cases = [
+            ("#{ dots: [0.005, 0.004] }", "2 dot radii for 4 markers"),
+            ("\"yes\"", "images must be true, false or a map"),
+            ("#{ dot: 0.005 }", "did you mean `dots`"),
+            ("#{ blur_px: -1.0 }", "invalid blur_px = -1"),
+            ("#{ dots: 0.0 }", "invalid dot radius = 0"),
+            ("#{ background: 300.0 }", "invalid background = 300"),
+        ];
+        for (images, want) in cases {
+            let source = format!("{scene}servo(hand, cam, setpoint(cam, grip, goal), #{{ images: {images} }});\n");
+            let e = run(&source, &RunConfig::default()).error.unwrap_or_else(|| panic!("{images}: no error"));
+            assert!(e.message.contains(want), "{images}: {}", e.message);
+            assert_eq!(e.line, Some(6), "{images}");
+        }
+        // Alike dots on a symmetric layout: a result, not an error.
+        let source = format!(
+            "{scene}let r = servo(hand, cam, setpoint(cam, grip, goal), #{{ images: #{{ dots: 0.005 }} }});\n\
+             assert(r.stop_reason == \"features_lost\" && r.stop_detail.contains(\"identity ambiguous\"), r.stop_detail);\n\
+             assert(r.tracking.ambiguous >= 1, \"\" + r.tracking);\n"
+        );
+        let o = run(&source, &RunConfig::default());
+        assert!(o.error.is_none(), "{:?}", o.error);
+    }
 }

@@ -181,7 +181,13 @@ fn image_run(images: Option<Dynamic>, markers: usize) -> Fallible<Option<sim::Im
         read_noise: opts.read_noise.unwrap_or(d.read_noise),
         gain: opts.gain.unwrap_or(d.gain),
     };
-    model.validate().map_err(engine_error("servo images"))?;
+    // The sensor model's names, as the option map spells them.
+    model
+        .validate()
+        .map_err(|e| error(format!("servo images: {}", e.to_string().replace("blur_sigma_px", "blur_px"))))?;
+    if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        return Err(error(format!("servo images: invalid dot radius = {r}: must be finite and > 0 (m)")));
+    }
     Ok(Some(sim::ImageRun { radii, model }))
 }
 
