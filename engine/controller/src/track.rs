@@ -9,7 +9,7 @@
 //!     4 blobs for its markers
 //!         pose from the 4 (the nominal intrinsics and markers)
 //!         the other markers projected, each to the nearest free blob
-//!         score = sum |e|^2 / sg^2  +  sum (d_j - mean d)^2 / sa^2  +  25 per marker unmatched
+//!         score = sum |e|^2 / sg^2  +  sum (d_j - mean d)^2 / sa^2
 //!                 (d_j = ln(area_j / (pi fx fy r_j^2 / z_j^2)): the dots' sizes)
 //!     the fewest markers unmatched first, then the least score; ambiguous
 //!     if another assignment with as few unmatched scores within 9 of it
@@ -53,8 +53,8 @@ const MAX_BLOBS: usize = 12;
 /// Geometric and size scales of the identity score (px, log area).
 const SIGMA_PX: f64 = 0.5;
 const SIGMA_LOG_AREA: f64 = 0.1;
-/// A marker the hypothesis leaves without a blob costs this much.
-const UNMATCHED: f64 = 25.0;
+/// Ranks hypotheses by markers unmatched before score (any score is less).
+const RANK: f64 = 1e6;
 /// Another assignment within this much of the best: ambiguous.
 const AMBIGUITY_GAP: f64 = 9.0;
 /// The widest tracking window's half-size, px.
@@ -67,8 +67,8 @@ const GEOMETRY_GATE_PX: f64 = 3.0;
 const FRESH_REACH: f64 = 16.0;
 /// A detection whose apparent radius differs from the one expected by more
 /// than this factor (as a log: 50 %) is not that marker: a gross check
-/// (small dots' sizes are measured a quarter off); the pose fit catches
-/// the rest.
+/// (the default sizes step by 25 %, and tilt shrinks each dot a little
+/// differently); the pose fit catches the rest.
 const SIZE_GATE: f64 = 0.405;
 
 /// Errors building a tracker.
@@ -347,10 +347,9 @@ impl Tracker {
                             }
                             let mean = logs.iter().sum::<f64>() / logs.len() as f64;
                             let spread: f64 = logs.iter().map(|d| (d - mean) * (d - mean)).sum();
-                            let score = geo / (SIGMA_PX * SIGMA_PX)
-                                + spread / (SIGMA_LOG_AREA * SIGMA_LOG_AREA)
-                                + UNMATCHED * unmatched as f64;
-                            scored.push((unmatched as f64 * 1e6 + score, assignment, est.cam_T_grip));
+                            let score = geo / (SIGMA_PX * SIGMA_PX) + spread / (SIGMA_LOG_AREA * SIGMA_LOG_AREA);
+                            // Ranked by markers unmatched first.
+                            scored.push((unmatched as f64 * RANK + score, assignment, est.cam_T_grip));
                         }
                     }
                 }
@@ -358,7 +357,7 @@ impl Tracker {
             // Every marker matched: any other assignment matching every
             // marker has this basis matched too, so it is among these; the
             // later bases could add only worse ranked ones.
-            if scored.iter().any(|(s, _, _)| *s < 1e6) {
+            if scored.iter().any(|(s, _, _)| *s < RANK) {
                 break;
             }
         }
