@@ -514,9 +514,18 @@ fn blur(grey: &mut [f64], w: usize, h: usize, sigma: f64, outside: f64) {
 #[allow(clippy::too_many_arguments)]
 fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], radius: i64, rows: bool, outside: f64) {
     let (len, step) = if rows { (w, 1) } else { (h, w) };
+    let taps = kernel.len();
     for r in 0..h {
         for c in 0..w {
             let at = if rows { c } else { r } as i64;
+            if at >= radius && at + radius < len as i64 {
+                // Every tap inside: the same sum, in the same order, without
+                // the edge test.
+                let first = r * w + c - radius as usize * step;
+                let src = &src[first..first + (taps - 1) * step + 1];
+                dst[r * w + c] = kernel.iter().zip(src.iter().step_by(step)).map(|(g, v)| g * v).sum();
+                continue;
+            }
             dst[r * w + c] = kernel
                 .iter()
                 .enumerate()
