@@ -100,6 +100,32 @@ pub enum GraspError {
     /// A plan file that cannot be read.
     #[error("{0}")]
     File(String),
+    /// The lab rig's images give no projective reconstruction: too few
+    /// points, every point on one plane with the markers, or two cameras
+    /// sharing a centre. Refused when the grasp is planned, as the paper
+    /// reconstructs the lab scene then.
+    #[error("the lab rig cannot reconstruct the scene from its {points} point matches: {source}; {hint}")]
+    Lab {
+        /// Object points and marker points matched between the lab images.
+        points: usize,
+        /// Why the reconstruction failed.
+        source: ProjectiveError,
+        /// What to change.
+        hint: &'static str,
+    },
+    /// One homography maps one lab image onto the other: the points lie on
+    /// one plane, or the two lab cameras share a centre.
+    #[error(
+        "the lab rig's {points} point matches fit one homography within {rms_px:.2} px: no parallax fixes its \
+         epipolar geometry (the points lie on one plane, or the two lab cameras share a centre); move a camera \
+         or use a solid object"
+    )]
+    LabFlat {
+        /// Matches between the lab images.
+        points: usize,
+        /// The homography's RMS transfer error, px.
+        rms_px: f64,
+    },
 }
 
 /// How the set-point is estimated (script names `"linear"`, `"h_refined"`,
@@ -255,6 +281,10 @@ fn two_step(
 /// Most frames one observation averages (a runaway guard).
 pub const MAX_FRAMES: usize = 10_000;
 
+/// A lab whose two images one homography maps onto each other within this
+/// (RMS, px) has no parallax to fix its epipolar geometry.
+pub const MIN_PARALLAX_PX: f64 = 1.0;
+
 /// Simulator side: what `sensor` sees of `points_world` over `frames`
 /// frames, averaged per point. Errors if a point is behind the camera or
 /// outside the image (the noise-free projection decides).
@@ -335,6 +365,29 @@ pub fn plan<R: Rng + ?Sized>(
         left: observe(lab[0], "lab left", "gripper", gripper_world, frames, rng)?,
         right: observe(lab[1], "lab right", "gripper", gripper_world, frames, rng)?,
     };
+    // The lab's reconstruction, as the transfer will make it: F from every
+    // match, then the points (a lab that cannot give one is refused here,
+    // not at the first set-point).
+    let all = StereoPoints {
+        left: [object.left.as_slice(), gripper.left.as_slice()].concat(),
+        right: [object.right.as_slice(), gripper.right.as_slice()].concat(),
+    };
+    if let Err(source) = vgrasp_core::projective::reconstruct_two_view(&all, &Default::default()) {
+        let hint = match source {
+            ProjectiveError::TooFewPoints { .. } => "give the object more feature points",
+            ProjectiveError::NotUnique { .. } => {
+                "the points lie on one plane, or the two lab cameras share a centre: move a camera or use a solid object"
+            }
+            _ => "check the lab cameras and the points they see",
+        };
+        return Err(GraspError::Lab { points: all.left.len(), source, hint });
+    }
+    // With noise the DLT no longer sees a plane or a shared centre: one
+    // homography mapping one lab image onto the other says it.
+    let (_, rms_px) = vgrasp_core::projective::homography_2d(&all.left, &all.right)?;
+    if rms_px < MIN_PARALLAX_PX {
+        return Err(GraspError::LabFlat { points: all.left.len(), rms_px });
+    }
     Ok(GraspPlan { object, gripper, frames })
 }
 

@@ -347,6 +347,50 @@ mod tests {
         assert!(PlannedGrasp::from_json("{").is_err());
     }
 
+    /// A lab that cannot reconstruct the scene is refused when the grasp is
+    /// planned, with the reason and what to change.
+    #[test]
+    fn a_lab_without_a_reconstruction_is_refused_at_planning() {
+        let (lab_l, lab_r) = (sensor(1200.0, [1.4, 0.3, 0.9]), sensor(900.0, [1.3, -0.3, 1.0]));
+        let (part, _, at) = scene();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let plan = |l: &Sensor, r: &Sensor, part: &Object, markers: &Markers, rng: &mut rand::rngs::StdRng| {
+            plan_grasp([l, r], part, markers, &at, None, 1, rng).map(|_| ()).unwrap_err().to_string()
+        };
+        // Three object points and four markers: seven matches, F needs 8.
+        let few = Object { points: part.points[..3].to_vec(), ..part.clone() };
+        let tetra = crate::sim::tests::six_markers(0.04);
+        let four = Markers::new(tetra.points()[..4].to_vec()).unwrap();
+        let e = plan(&lab_l, &lab_r, &few, &four, &mut rng);
+        assert!(
+            e.contains("from its 7 point matches")
+                && e.contains("needs at least 8")
+                && e.contains("more feature points"),
+            "{e}"
+        );
+        // Two lab cameras at one centre (one turned and zoomed): the images
+        // are related by a homography and fix no epipolar geometry.
+        let mut same = sensor(1000.0, [1.4, 0.3, 0.9]);
+        same.camera.world_T_cam.rotation =
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.05) * same.camera.world_T_cam.rotation;
+        let e = plan(&lab_l, &same, &part, &tetra, &mut rng);
+        assert!(e.contains("fit one homography") && e.contains("share a centre"), "{e}");
+        // Every point on one plane, the markers too.
+        let flat_points: Vec<Point3<f64>> = part.points.iter().map(|p| Point3::new(p.x, p.y, 0.0)).collect();
+        let flat = Object { points: flat_points, ..part.clone() };
+        let flat_markers = Markers::new(vec![
+            Point3::new(0.03, 0.03, -0.17),
+            Point3::new(-0.03, 0.03, -0.17),
+            Point3::new(0.03, -0.03, -0.17),
+            Point3::new(-0.02, -0.04, -0.17),
+        ])
+        .unwrap();
+        let e = plan(&lab_l, &lab_r, &flat, &flat_markers, &mut rng);
+        assert!(e.contains("fit one homography") && e.contains("one plane"), "{e}");
+        // The scene as it is plans.
+        plan_grasp([&lab_l, &lab_r], &part, &tetra, &at, None, 1, &mut rng).unwrap();
+    }
+
     #[test]
     fn the_phases_transfer_to_noise_free_goals_within_a_pixel() {
         let (lab_l, lab_r) = (sensor(1200.0, [1.4, 0.3, 0.9]), sensor(900.0, [1.3, -0.3, 1.0]));

@@ -185,6 +185,42 @@ mod tests {
     use nalgebra::Vector2;
     use rand::{Rng, SeedableRng};
 
+    /// Points mapped by a known H come back with it (up to scale) and no
+    /// residual; a second view with parallax fits no homography.
+    #[test]
+    fn the_image_homography_is_recovered_and_parallax_is_not_one() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let h = nalgebra::Matrix3::new(1.1, 0.05, 12.0, -0.03, 0.95, -7.0, 1e-4, -2e-4, 1.0);
+        let left: Vec<Vector2<f64>> =
+            (0..20).map(|_| Vector2::new(rng.random_range(0.0..640.0), rng.random_range(0.0..480.0))).collect();
+        let right: Vec<Vector2<f64>> = left
+            .iter()
+            .map(|x| {
+                let y = h * nalgebra::Vector3::new(x.x, x.y, 1.0);
+                Vector2::new(y.x / y.z, y.y / y.z)
+            })
+            .collect();
+        let (got, rms) = homography_2d(&left, &right).unwrap();
+        let got = got / got[(2, 2)];
+        assert!(rms < 1e-9 && (got - h).norm() < 1e-9, "{rms} {got}");
+        // Two views of points in depth, 10 cm apart in x: parallax.
+        let cam = |x0: f64, p: &nalgebra::Point3<f64>| {
+            Vector2::new(800.0 * (p.x - x0) / p.z + 320.0, 800.0 * p.y / p.z + 240.0)
+        };
+        let points: Vec<nalgebra::Point3<f64>> = (0..20)
+            .map(|_| {
+                nalgebra::Point3::new(
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(-0.2..0.2),
+                    rng.random_range(0.8..1.4),
+                )
+            })
+            .collect();
+        let (l, r): (Vec<_>, Vec<_>) = points.iter().map(|p| (cam(0.0, p), cam(0.1, p))).unzip();
+        assert!(homography_2d(&l, &r).unwrap().1 > 5.0);
+        assert!(homography_2d(&l[..3], &r[..3]).is_err());
+    }
+
     fn random_h(rng: &mut impl Rng) -> Matrix4<f64> {
         Matrix4::from_fn(|_, _| rng.random_range(-1.0..1.0)) + Matrix4::identity() * 1.5
     }
@@ -311,4 +347,52 @@ mod tests {
         nan[2].x = f64::NAN;
         assert!(matches!(homography_3d_linear(&src, &nan), Err(ProjectiveError::NonFinite { index: 2, .. })));
     }
+}
+
+/// The image homography `x' ~ H x` that best fits the matches
+/// `left[i] <-> right[i]` (normalised DLT, Hartley & Zisserman alg. 4.2),
+/// and the RMS of its transfer error `|x' - H x|` over the matches, px.
+///
+/// A plane homography explains two views exactly when every point lies on
+/// one plane or the two cameras share a centre; then the epipolar geometry
+/// is not fixed by the points. Comparing this residual with the image noise
+/// tells the two apart from a scene with parallax.
+///
+/// # Errors
+/// Fewer than 4 matches, unequal lengths, non-finite coordinates, or a
+/// failed SVD.
+pub fn homography_2d(
+    left: &[nalgebra::Vector2<f64>],
+    right: &[nalgebra::Vector2<f64>],
+) -> Result<(nalgebra::Matrix3<f64>, f64), ProjectiveError> {
+    use super::normalise::hartley_2d;
+    const WHAT: &str = "image homography";
+    check_matches(WHAT, left, right, 4, finite2, finite2)?;
+    let (t, tp) = (hartley_2d(left)?, hartley_2d(right)?);
+    let n = left.len();
+    let mut a = DMatrix::zeros(2 * n, 9);
+    for (i, (x, xp)) in left.iter().zip(right).enumerate() {
+        let x = t * nalgebra::Vector3::new(x.x, x.y, 1.0);
+        let xp = tp * nalgebra::Vector3::new(xp.x, xp.y, 1.0);
+        let (u, v, w) = (xp.x / xp.z, xp.y / xp.z, 1.0);
+        for k in 0..3 {
+            // Rows of [x']_x H x = 0 (two independent of three).
+            a[(2 * i, 3 + k)] = -w * x[k];
+            a[(2 * i, 6 + k)] = v * x[k];
+            a[(2 * i + 1, k)] = w * x[k];
+            a[(2 * i + 1, 6 + k)] = -u * x[k];
+        }
+    }
+    let (_, _, v) =
+        svd(&a).ok_or(ProjectiveError::Degenerate { what: WHAT, why: "the SVD of the DLT system did not converge" })?;
+    let h_n = nalgebra::Matrix3::from_fn(|r, c| v[(3 * r + c, 8)]);
+    let h =
+        tp.try_inverse().ok_or(ProjectiveError::Degenerate { what: WHAT, why: "singular normalisation" })? * h_n * t;
+    let mut sum = 0.0;
+    for (x, xp) in left.iter().zip(right) {
+        let y = h * nalgebra::Vector3::new(x.x, x.y, 1.0);
+        let e = nalgebra::Vector2::new(y.x / y.z, y.y / y.z) - xp;
+        sum += if e.iter().all(|c| c.is_finite()) { e.norm_squared() } else { f64::INFINITY };
+    }
+    Ok((h, (sum / n as f64).sqrt()))
 }

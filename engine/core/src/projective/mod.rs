@@ -50,7 +50,9 @@ pub use fundamental::{
     canonical_cameras, epipoles, estimate_fundamental, fundamental_8point, refine_fundamental_sampson, sampson_cost,
     FundamentalEstimate, SampsonRefinement,
 };
-pub use homography::{homography_3d_linear, refine_homography_3d, HomographyEstimate, HomographyRefinement};
+pub use homography::{
+    homography_2d, homography_3d_linear, refine_homography_3d, HomographyEstimate, HomographyRefinement,
+};
 pub use normalise::{hartley_2d, whitening_3d};
 pub use resection::{refine_camera, resect_camera, resect_camera_linear, CameraResection};
 pub use study::{
