@@ -5,8 +5,8 @@
 //! | topic | schema | when |
 //! |---|---|---|
 //! | `/robot_description` | `std_msgs/String` (JSON) | once per arm: the URDF |
-//! | `/tf` | `foxglove.FrameTransforms` | every cycle: each moving joint's child link in its parent, the gripper (marker) frame in the world, a held object in the gripper |
-//! | `/tf_static` | `foxglove.FrameTransforms` | each run's start: the base in the world, each fixed joint's child link, each camera, each free object |
+//! | `/tf` | `foxglove.FrameTransforms` | every cycle: each moving joint's child link in its parent (a hand without an arm: the gripper frame in the world) |
+//! | `/tf_static` | `foxglove.FrameTransforms` | each run's start: the base in the world, each fixed joint's child link, the gripper (marker) frame on the tip, a held object in the gripper, each camera, each free object |
 //! | `/scene` | `foxglove.SceneUpdate` | each run's start and end: link geometry (meshes embedded, once), jaws, obstacles, objects, markers, the set-point's goal markers, camera frusta |
 //! | `/camera_C/calibration` | `foxglove.CameraCalibration` | each servo run's start |
 //! | `/camera_C/image` | `foxglove.CompressedImage` (PNG) | every servo cycle: the camera's frame with the set-point drawn |
