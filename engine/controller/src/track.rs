@@ -26,8 +26,8 @@
 //!         steadily tracked ones, or not taken
 //!     the pose fitted to the detections (warm): one off it by more than
 //!         max(3 px, 4 x the median residual) is a wrong identity, dropped
-//!         (the worst first, while more than 4 remain; 4 that do not fit:
-//!         all)
+//!         (the worst first, while more than 4 remain; 4 with one off by
+//!         more than 3 px: all)
 //!     a lost marker waits where that pose puts it, moved by the others'
 //!     mean motion, until found again; with every marker lost, a
 //!     whole-frame acquisition again
@@ -566,7 +566,13 @@ impl Tracker {
                 }
             }
             residuals[..m].sort_by(f64::total_cmp);
-            let gate = GEOMETRY_GATE_PX.max(4.0 * residuals[m / 2]);
+            // Four leave two degrees of freedom: their residuals share one
+            // outlier's error, so no median can judge them; 3 px flat.
+            let gate = if count > vgrasp_core::pose::MIN_POINTS {
+                GEOMETRY_GATE_PX.max(4.0 * residuals[m / 2])
+            } else {
+                GEOMETRY_GATE_PX
+            };
             if worst.1 > gate {
                 if count > vgrasp_core::pose::MIN_POINTS {
                     self.detections[worst.0] = None;
@@ -836,6 +842,33 @@ mod tests {
             }
         }
         assert!(tracker.stats().ambiguous >= 1, "{:?}", tracker.stats());
+    }
+
+    #[test]
+    fn four_dots_that_fit_no_pose_are_all_refused() {
+        // With four markers a dot off its rigid place (14 px, inside its
+        // window) cannot be told from the others: none is servoed on, and
+        // the next cycle starts over from the whole frame. (The fit
+        // absorbs a 10 px one below the 3 px gate: four markers check
+        // little.)
+        let mut imager = Discs { size: (320, 240), dots: vec![], t_s: 0.0 };
+        let mut tracker = Tracker::new(&tetrahedron(), &RADII, true, &[k()]).unwrap();
+        for cycle in 0..4 {
+            step(&mut tracker, &mut imager, cycle);
+            assert_eq!(tracker.observation(0).visible_count(), 4, "cycle {cycle}");
+        }
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+        let mut dots = dots_at(&pose(4.0));
+        let (centre, r) = dots[1].unwrap();
+        dots[1] = Some((centre + Vector2::new(14.0, 0.0), r));
+        imager.dots = dots;
+        imager.expose(&mut rng).unwrap();
+        tracker.update(&mut imager, &mut rng).unwrap();
+        assert_eq!(tracker.observation(0).visible_count(), 0);
+        assert!(tracker.stats().ambiguous >= 1, "{:?}", tracker.stats());
+        step(&mut tracker, &mut imager, 5);
+        assert_on_truth(&tracker, 5, &[]);
+        assert_eq!(tracker.stats().acquisitions, 2);
     }
 
     #[test]
