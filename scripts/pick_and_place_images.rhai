@@ -10,10 +10,12 @@
 //   vgrasp run scripts/pick_and_place_images.rhai --robot robots/ur5e.urdf UR5e
 //   vgrasp run scripts/pick_and_place_images.rhai --set images=false       points
 //
-// The camera looks from 45 degrees further round than pick_and_place.rhai's:
-// from there, at the UR5e's place pose, markers 0 and 1 lie on one line of
-// sight, so their dots merge into one blob and the place leg cannot see
-// every marker (labelled points pass through each other; dots do not).
+// The camera stands a little further round and lower than
+// pick_and_place.rhai's (0.7, 0.7, 0.5 m from the scene's centre instead of
+// 0.8, 0.6, 0.6). From that one, at the UR5e's place pose, markers 0 and 1
+// lie on one line of sight, so their dots merge into one blob and the place
+// leg cannot see every marker (labelled points pass through each other;
+// dots do not).
 //
 // Over seeds 0-29, with images and with points (--set images=false), the
 // same camera: every task succeeds on the Panda (the part placed within
