@@ -818,11 +818,10 @@ fn paper_figure_with_images_in_the_loop() {
     let model = crate::world::render::SensorModel::default();
     let exact = imaged_run(JacobianMode::Exact, &CODED, model, 3);
     let stats = exact.tracking.unwrap();
-    eprintln!("exact {} {:?} {:?} {:?}", exact.steps, exact.stop_reason, exact.stop_detail, stats);
+    assert!(stats.acquisitions == 1 && stats.ambiguous == 0, "{stats:?}");
     assert!(exact.converged, "{:?} {:?}", exact.stop_reason, exact.stop_detail);
     assert!((98..=110).contains(&exact.steps), "exact took {}", exact.steps);
     let constant = imaged_run(JacobianMode::Constant, &CODED, model, 3);
-    eprintln!("constant {} {:?} {:?}", constant.steps, constant.stop_reason, constant.tracking);
     assert!(peak_ratio(&constant) > 1.8, "peak {}", peak_ratio(&constant));
 }
 
