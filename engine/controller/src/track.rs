@@ -527,7 +527,9 @@ impl Tracker {
             self.found[j] = d.is_some() && t.seen && !t.fresh;
             self.pixels[j] = d.map_or(Vector2::zeros(), |d| d.pixel);
         }
-        if self.found.iter().filter(|f| **f).count() >= vgrasp_core::pose::MIN_POINTS {
+        // Most cycles every detection is steady: nothing to check, no fit.
+        let found_again = self.detections.iter().zip(&self.found).any(|(d, steady)| d.is_some() && !steady);
+        if found_again && self.found.iter().filter(|f| **f).count() >= vgrasp_core::pose::MIN_POINTS {
             if let Ok(est) = self.full_pose.estimate_visible(&k, &self.pixels, &self.found, &warm) {
                 let gate = GEOMETRY_GATE_PX + 3.0 * est.rms_px;
                 for j in 0..self.p_grip.len() {
