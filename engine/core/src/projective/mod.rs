@@ -33,6 +33,7 @@ pub mod fundamental;
 pub mod homography;
 pub mod linalg;
 pub mod normalise;
+pub mod ransac;
 pub mod resection;
 pub mod study;
 pub mod transfer;
@@ -54,6 +55,7 @@ pub use homography::{
     homography_2d, homography_3d_linear, refine_homography_3d, HomographyEstimate, HomographyRefinement,
 };
 pub use normalise::{hartley_2d, whitening_3d};
+pub use ransac::{fundamental_7point, ransac_fundamental, RansacSettings, RobustFundamental};
 pub use resection::{refine_camera, resect_camera, resect_camera_linear, CameraResection};
 pub use study::{
     accuracy_study, run_study, EstimatorStats, StudyCell, StudyConfig, StudyReport, StudySpec, GRIPPER_POINTS,
