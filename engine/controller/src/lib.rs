@@ -53,6 +53,7 @@
 
 mod arm;
 mod moves;
+pub mod features;
 pub mod perceive;
 pub mod track;
 
