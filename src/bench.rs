@@ -165,7 +165,8 @@ fn ml_stage() -> Result<f64, String> {
     let object: Vec<Point3<f64>> = cube(20, 0.1).iter().map(|p| world_T_obj * p).collect();
     let gripper: Vec<Point3<f64>> =
         cube(6, 0.04).iter().map(|p| world_T_obj * Isometry3::translation(0.0, 0.0, 0.16) * p).collect();
-    let plan = grasp::plan([&lab[0], &lab[1]], &object, &gripper, 10, &mut rng).map_err(|e| e.to_string())?;
+    let plan = grasp::plan([&lab[0], &lab[1]], &object, &gripper, 10, Default::default(), &mut rng)
+        .map_err(|e| e.to_string())?;
     let rt = sensor(1000.0, [0.2, 1.1, 0.8], 0.5)?;
     let moved: Vec<Point3<f64>> = cube(20, 0.1)
         .iter()

@@ -144,9 +144,17 @@ fn precision_trial(cell: &Cell, seed: u64) -> Result<(f64, bool, f64, usize, f64
     let world_T_obj_lab = Isometry3::new(Vector3::new(0.6, 0.0, 0.1), Vector3::z() * 10f64.to_radians());
     let obj_T_grip = Isometry3::translation(0.0, 0.0, 0.16);
     let in_lab = Object { world_T_obj: world_T_obj_lab, ..object.clone() };
-    let plan =
-        plan_grasp([&lab[0], &lab[1]], &in_lab, &markers, &(world_T_obj_lab * obj_T_grip), None, cell.frames, &mut rng)
-            .map_err(|e| e.to_string())?;
+    let plan = plan_grasp(
+        [&lab[0], &lab[1]],
+        &in_lab,
+        &markers,
+        &(world_T_obj_lab * obj_T_grip),
+        None,
+        cell.frames,
+        None,
+        &mut rng,
+    )
+    .map_err(|e| e.to_string())?;
     let world_T_obj = Isometry3::new(Vector3::new(0.55, 0.08, 0.1), Vector3::z() * 35f64.to_radians());
     let goal = world_T_obj * obj_T_grip;
     let rt = [
@@ -433,6 +441,7 @@ fn robustness_trial(
         &world(&world_T_obj_lab, &object),
         &world(&(world_T_obj_lab * obj_T_grip), markers.points()),
         10,
+        Default::default(),
         &mut rng,
     )
     .map_err(|e| e.to_string())?;

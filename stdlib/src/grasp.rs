@@ -21,10 +21,15 @@ use rand::Rng;
 use rhai::{Array, Dynamic, Engine, Map};
 use serde::Deserialize;
 use vgrasp_engine::collision::Obstacle;
-use vgrasp_engine::grasp::{plan_grasp, Approach, Estimator, LabCamera, PlannedGrasp, RuntimeCameras};
+use vgrasp_engine::grasp::{
+    plan_grasp, Approach, Estimator, LabCamera, LabFeatures, LabMatching, PlannedGrasp, RuntimeCameras,
+};
+use vgrasp_engine::projective::RansacSettings;
 use vgrasp_engine::random::Purpose;
 use vgrasp_engine::scene::{CellCamera, MarkerModel, Object};
 use vgrasp_engine::sim::Setpoint;
+use vgrasp_engine::world::render::SensorModel;
+use vgrasp_engine::world::texture::TextureSettings;
 
 /// Two cameras (script type `Rig`).
 #[derive(Debug, Clone, Copy)]
@@ -113,6 +118,68 @@ struct PlanOptions {
     approach: Option<f64>,
     /// The approach axis in the gripper (marker) frame; default `[0, 0, 1]`.
     approach_axis: Option<[f64; 3]>,
+    /// The lab matches its own features on the part's printed texture:
+    /// `true` for the defaults, or a map ([`FeatureOptions`]).
+    features: Option<Features>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum Features {
+    On(bool),
+    With(FeatureOptions),
+}
+
+/// `features: #{ .. }` of `plan_grasp`: the texture, the lab sensor, the
+/// matcher and RANSAC.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FeatureOptions {
+    /// Tiles per face side (default 3: 9 a face).
+    #[serde(default, deserialize_with = "de_opt_count")]
+    grid: Option<usize>,
+    /// Random cells per tile side (default 5).
+    #[serde(default, deserialize_with = "de_opt_count")]
+    cells: Option<usize>,
+    /// A tile's half side over its place on the face (default 0.4).
+    size: Option<f64>,
+    blur_px: Option<f64>,
+    read_noise: Option<f64>,
+    gain: Option<f64>,
+    /// Matches scoring under this ZNCC are dropped (default 0.8).
+    min_zncc: Option<f64>,
+    /// RANSAC's inlier threshold, px (default 1).
+    threshold_px: Option<f64>,
+}
+
+impl FeatureOptions {
+    fn settings(&self) -> Fallible<LabFeatures> {
+        let d = LabFeatures::default();
+        let texture = TextureSettings {
+            grid: self.grid.unwrap_or(d.texture.grid),
+            cells: self.cells.unwrap_or(d.texture.cells),
+            size: self.size.unwrap_or(d.texture.size),
+            ..d.texture
+        };
+        let sensor = SensorModel {
+            blur_sigma_px: self.blur_px.unwrap_or(d.sensor.blur_sigma_px),
+            read_noise: self.read_noise.unwrap_or(d.sensor.read_noise),
+            gain: self.gain.unwrap_or(d.sensor.gain),
+            ..d.sensor
+        };
+        let bad = |e: String| error(format!("plan_grasp features: {}", e.replace("blur_sigma_px", "blur_px")));
+        texture.validate().map_err(|e| bad(e.to_string()))?;
+        sensor.validate().map_err(|e| bad(e.to_string()))?;
+        let min_zncc = self.min_zncc.unwrap_or(d.min_zncc);
+        if !(-1.0..=1.0).contains(&min_zncc) {
+            return Err(bad(format!("invalid min_zncc = {min_zncc}: must be in [-1, 1]")));
+        }
+        let threshold_px = self.threshold_px.unwrap_or(d.ransac.threshold_px);
+        if !(threshold_px.is_finite() && threshold_px > 0.0) {
+            return Err(bad(format!("invalid threshold_px = {threshold_px}: must be finite and > 0")));
+        }
+        Ok(LabFeatures { texture, sensor, min_zncc, ransac: RansacSettings { threshold_px, ..d.ransac }, ..d })
+    }
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -141,9 +208,14 @@ fn plan(
         distance,
         axis: nalgebra::Vector3::from(o.approach_axis.unwrap_or([0.0, 0.0, 1.0])),
     });
+    let features = match &o.features {
+        None | Some(Features::On(false)) => None,
+        Some(Features::On(true)) => Some(LabFeatures::default()),
+        Some(Features::With(f)) => Some(f.settings()?),
+    };
     let mut rng = session.borrow_mut().streams.next(Purpose::LabNoise);
     let lab = [&lab.left.truth, &lab.right.truth];
-    plan_grasp(lab, part, &grip.truth, &grasp_pose.0, approach, o.frames.unwrap_or(1), &mut rng)
+    plan_grasp(lab, part, &grip.truth, &grasp_pose.0, approach, o.frames.unwrap_or(1), features.as_ref(), &mut rng)
         .map_err(engine_error("plan_grasp"))
 }
 
@@ -197,6 +269,18 @@ fn first<T>(phases: Vec<(&'static str, T)>) -> Fallible<T> {
     phases.into_iter().next().map(|(_, s)| s).ok_or_else(|| error("setpoint: the plan has no gripper points"))
 }
 
+/// What the lab found: `#{ corners: [left, right], matches, inliers,
+/// epipolar_rms_px }`.
+fn lab_map(m: &LabMatching) -> Map {
+    let mut out = Map::new();
+    let corners: Array = m.corners.iter().map(|&c| Dynamic::from(c as i64)).collect();
+    out.insert("corners".into(), Dynamic::from_array(corners));
+    out.insert("matches".into(), Dynamic::from(m.matches.len() as i64));
+    out.insert("inliers".into(), Dynamic::from(m.inlier_count as i64));
+    out.insert("epipolar_rms_px".into(), Dynamic::from(m.epipolar_rms_px));
+    out
+}
+
 /// Every phase, by name (`grasp.setpoints(...)`): `#{ grasp, approach }`.
 fn by_phase<T: Clone + Send + Sync + 'static>(phases: Vec<(&'static str, T)>) -> Map {
     phases.into_iter().map(|(phase, s)| (phase.into(), Dynamic::from(s))).collect()
@@ -224,6 +308,10 @@ pub fn register(engine: &mut Engine, session: &Session) {
             o.world_points().iter().map(|p| Dynamic::from_array(float_array([p.x, p.y, p.z]))).collect::<Array>()
         })
         .register_get("frames", |g: &mut PlannedGrasp| g.plan.frames as i64)
+        .register_get("lab", |g: &mut PlannedGrasp| match &g.lab_matching {
+            None => Dynamic::UNIT,
+            Some(m) => Dynamic::from_map(lab_map(m)),
+        })
         .register_fn("as_obstacle", |o: &mut Object, name: &str, padding: Dynamic| -> Fallible<Obstacle> {
             let pad = crate::convert::finite(&padding, "as_obstacle")?;
             o.obstacle(name, pad).map_err(engine_error("as_obstacle"))

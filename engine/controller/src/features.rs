@@ -27,7 +27,7 @@
 //! ## Matches (zero-mean normalised cross-correlation)
 //!
 //! ```text
-//! zncc(a, b) = sum (a - mean a)(b - mean b) / (|a - mean a| |b - mean b|)     11 x 11 patches
+//! zncc(a, b) = sum (a - mean a)(b - mean b) / (|a - mean a| |b - mean b|)     (2r+1)^2 patches
 //! ```
 //!
 //! A left and a right corner match when each is the other's best (mutual
@@ -54,7 +54,7 @@ pub struct CornerSettings {
 impl Default for CornerSettings {
     /// 1 % of the strongest, 200 grey levels^2, 6 px, 500 corners.
     fn default() -> Self {
-        CornerSettings { quality: 0.01, min_strength: 200.0, min_distance: 6.0, max_corners: 500 }
+        CornerSettings { quality: 0.05, min_strength: 2000.0, min_distance: 6.0, max_corners: 500 }
     }
 }
 
@@ -74,8 +74,6 @@ const TENSOR_RADIUS: usize = 2;
 const NMS_RADIUS: usize = 3;
 /// The sub-pixel refinement's radius, px.
 const SUBPIXEL_RADIUS: i64 = 4;
-/// Half the side of the correlation patch (11 x 11).
-pub const PATCH_RADIUS: usize = 5;
 
 /// The frame's gradients by central differences (zero on the border).
 struct Gradients {
@@ -224,15 +222,15 @@ fn subpixel(g: &Gradients, i: usize, j: usize) -> Option<Vector2<f64>> {
     Some(q)
 }
 
-/// A corner's 11 x 11 patch, zero-mean and unit-norm (`None` near the
-/// border, or on a flat patch).
-fn descriptor(frame: &Frame, at: &Vector2<f64>) -> Option<Vec<f64>> {
-    let r = PATCH_RADIUS as i64;
+/// A corner's `(2r + 1)^2` patch, zero-mean and unit-norm (`None` near
+/// the border, or on a flat patch).
+fn descriptor(frame: &Frame, at: &Vector2<f64>, radius: usize) -> Option<Vec<f64>> {
+    let r = radius as i64;
     let (ci, cj) = (at.x.round() as i64, at.y.round() as i64);
     if ci - r < 0 || cj - r < 0 || ci + r >= frame.width as i64 || cj + r >= frame.height as i64 {
         return None;
     }
-    let mut d: Vec<f64> = Vec::with_capacity((2 * PATCH_RADIUS + 1).pow(2));
+    let mut d: Vec<f64> = Vec::with_capacity((2 * radius + 1).pow(2));
     for j in cj - r..=cj + r {
         for i in ci - r..=ci + r {
             d.push(frame.pixels[j as usize * frame.width + i as usize] as f64);
@@ -261,16 +259,19 @@ pub struct CornerMatch {
 }
 
 /// Mutual-best ZNCC matches scoring at least `min_zncc` between the
-/// corners of two frames (the module's doc), in the left corners' order.
+/// corners of two frames (the module's doc), over `(2 radius + 1)^2`
+/// patches, in the left corners' order. Corners closer than `radius` to
+/// the border are not matched.
 pub fn match_corners(
     left_frame: &Frame,
     left: &[Corner],
     right_frame: &Frame,
     right: &[Corner],
     min_zncc: f64,
+    radius: usize,
 ) -> Vec<CornerMatch> {
-    let dl: Vec<Option<Vec<f64>>> = left.iter().map(|c| descriptor(left_frame, &c.at)).collect();
-    let dr: Vec<Option<Vec<f64>>> = right.iter().map(|c| descriptor(right_frame, &c.at)).collect();
+    let dl: Vec<Option<Vec<f64>>> = left.iter().map(|c| descriptor(left_frame, &c.at, radius)).collect();
+    let dr: Vec<Option<Vec<f64>>> = right.iter().map(|c| descriptor(right_frame, &c.at, radius)).collect();
     let score = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     // Best right for each left, and best left for each right.
     let mut best_right: Vec<Option<(usize, f64)>> = vec![None; left.len()];
@@ -363,7 +364,7 @@ mod tests {
         let b = junction(37.6, 32.3, 0.0, 9.0);
         let ca = find_corners(&a, &CornerSettings::default());
         let cb = find_corners(&b, &CornerSettings::default());
-        let m = match_corners(&a, &ca, &b, &cb, 0.8);
+        let m = match_corners(&a, &ca, &b, &cb, 0.8, 5);
         assert!(m.len() >= 5, "{m:?}");
         for x in &m {
             let shift = cb[x.right].at - ca[x.left].at;
@@ -372,8 +373,8 @@ mod tests {
         }
         let turned = junction(40.0, 30.0, 0.6, 9.0);
         let ct = find_corners(&turned, &CornerSettings::default());
-        let twin = match_corners(&a, &ca[..1], &b, &cb[..1], -1.0)[0].zncc;
-        let other = match_corners(&a, &ca[..1], &turned, &ct[..1], -1.0)[0].zncc;
+        let twin = match_corners(&a, &ca[..1], &b, &cb[..1], -1.0, 5)[0].zncc;
+        let other = match_corners(&a, &ca[..1], &turned, &ct[..1], -1.0, 5)[0].zncc;
         assert!(other < twin - 0.2, "turned {other} vs twin {twin}");
     }
 }

@@ -52,8 +52,8 @@
 #![warn(missing_docs)]
 
 mod arm;
-mod moves;
 pub mod features;
+mod moves;
 pub mod perceive;
 pub mod track;
 

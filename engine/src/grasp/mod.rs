@@ -24,7 +24,9 @@ use crate::projective::{
 };
 use crate::world::Sensor;
 
+mod features;
 mod planned;
+pub use features::{match_lab, photograph, LabFeatures, LabMatching, LabPhotos};
 use nalgebra::{Isometry3, Point3, Vector2};
 pub use planned::{plan_grasp, Approach, PlannedGrasp, RuntimeCameras, PLAN_FORMAT};
 use rand::Rng;
@@ -126,6 +128,10 @@ pub enum GraspError {
         /// The homography's RMS transfer error, px.
         rms_px: f64,
     },
+    /// The lab's own features: the photographs or their matches give no
+    /// epipolar geometry.
+    #[error("{0}")]
+    Features(String),
 }
 
 /// How the set-point is estimated (script names `"linear"`, `"h_refined"`,
@@ -343,18 +349,25 @@ pub struct GraspPlan {
     /// The lab rig's images of the gripper markers aligned with the object
     /// (with an approach: the grasp's, then the pre-grasp's), px.
     pub gripper: StereoPoints,
+    /// Matches the lab found between its images ([`match_lab`], the ones
+    /// that agree on `F`), px; empty when it found none. They fix the lab's
+    /// epipolar geometry with the object and gripper points: the transfer
+    /// reconstructs them beside the gripper points and drops them from the
+    /// set-point.
+    pub features: StereoPoints,
     /// Learning frames averaged.
     pub frames: usize,
 }
 
 /// Simulator side: the lab rig observes the object points and the markers at
-/// the grasp pose.
-#[allow(clippy::too_many_arguments)]
+/// the grasp pose; `features` are matches the lab found itself (empty for
+/// none). Refused when the lab's matches give no projective reconstruction.
 pub fn plan<R: Rng + ?Sized>(
     lab: [&Sensor; 2],
     object_world: &[Point3<f64>],
     gripper_world: &[Point3<f64>],
     frames: usize,
+    features: StereoPoints,
     rng: &mut R,
 ) -> Result<GraspPlan, GraspError> {
     let object = StereoPoints {
@@ -369,8 +382,8 @@ pub fn plan<R: Rng + ?Sized>(
     // match, then the points (a lab that cannot give one is refused here,
     // not at the first set-point).
     let all = StereoPoints {
-        left: [object.left.as_slice(), gripper.left.as_slice()].concat(),
-        right: [object.right.as_slice(), gripper.right.as_slice()].concat(),
+        left: [object.left.as_slice(), gripper.left.as_slice(), features.left.as_slice()].concat(),
+        right: [object.right.as_slice(), gripper.right.as_slice(), features.right.as_slice()].concat(),
     };
     if let Err(source) = vgrasp_core::projective::reconstruct_two_view(&all, &Default::default()) {
         let hint = match source {
@@ -388,7 +401,7 @@ pub fn plan<R: Rng + ?Sized>(
     if rms_px < MIN_PARALLAX_PX {
         return Err(GraspError::LabFlat { points: all.left.len(), rms_px });
     }
-    Ok(GraspPlan { object, gripper, frames })
+    Ok(GraspPlan { object, gripper, features, frames })
 }
 
 /// Which lab camera a single runtime camera is paired with.
@@ -425,6 +438,10 @@ pub enum RuntimeView {
 
 /// Estimation side: the set-point, one pixel list per runtime camera, by
 /// `estimator` ([`Estimator::get`] for the built-in ones).
+///
+/// A plan's [`GraspPlan::features`] reach the estimator as more gripper
+/// points (reconstructed in the lab, so they weigh on its `F` and, for the
+/// ML estimator, on its cameras); their transferred pixels are dropped.
 pub fn transfer(
     plan: &GraspPlan,
     runtime: &RuntimeView,
@@ -438,7 +455,22 @@ pub fn transfer(
     if seen != m {
         return Err(GraspError::ObjectMismatch { plan: m, runtime: seen });
     }
-    estimator.setpoint(plan, runtime)
+    if plan.features.is_empty() {
+        return estimator.setpoint(plan, runtime);
+    }
+    let n = plan.gripper.len();
+    let extended = GraspPlan {
+        object: plan.object.clone(),
+        gripper: StereoPoints {
+            left: [plan.gripper.left.as_slice(), plan.features.left.as_slice()].concat(),
+            right: [plan.gripper.right.as_slice(), plan.features.right.as_slice()].concat(),
+        },
+        features: StereoPoints::default(),
+        frames: plan.frames,
+    };
+    let mut px = estimator.setpoint(&extended, runtime)?;
+    px.iter_mut().for_each(|p| p.truncate(n));
+    Ok(px)
 }
 
 /// The true pose of the gripper at the grasp, for evaluation only: the lab's
@@ -514,6 +546,7 @@ mod tests {
             &world(&s.world_T_obj_lab, &s.object),
             &world(&s.world_T_grip_lab, &s.markers),
             1,
+            StereoPoints::default(),
             &mut rng,
         )
         .unwrap();

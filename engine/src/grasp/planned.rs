@@ -7,6 +7,7 @@
 //! markers at the grasp, then the markers at the pre-grasp, and one transfer
 //! carries both into the runtime images.
 
+use super::features::{match_lab, photograph, LabFeatures, LabMatching};
 use super::{observe, plan, transfer, GraspError, GraspPlan, LabCamera, RuntimeView, SetpointEstimator, MAX_FRAMES};
 use crate::markers::Markers;
 use crate::projective::StereoPoints;
@@ -33,6 +34,9 @@ pub struct PlannedGrasp {
     /// Truth: the gripper's pose at the grasp in the lab (identity when a
     /// plan file carried no evaluation).
     pub truth_world_T_grip_lab: Isometry3<f64>,
+    /// What the lab found in its photographs, when it matched its own
+    /// features (not kept in a plan file).
+    pub lab_matching: Option<LabMatching>,
 }
 
 /// A pre-grasp `distance` (m) back along `axis` (gripper frame).
@@ -56,7 +60,10 @@ pub enum RuntimeCameras<'a> {
 
 /// Simulator side, then estimation: the lab rig `lab` sees `part` and the
 /// true `markers` at `world_T_grip` (and at the pre-grasp, with an
-/// `approach`), over `frames` frames averaged.
+/// `approach`), over `frames` frames averaged. With `features`, the lab
+/// also photographs the part's printed texture and matches its own
+/// correspondences ([`match_lab`]); those that agree on `F` join the plan.
+#[allow(clippy::too_many_arguments)]
 pub fn plan_grasp<R: Rng + ?Sized>(
     lab: [&Sensor; 2],
     part: &Object,
@@ -64,6 +71,7 @@ pub fn plan_grasp<R: Rng + ?Sized>(
     world_T_grip: &Isometry3<f64>,
     approach: Option<Approach>,
     frames: usize,
+    features: Option<&LabFeatures>,
     rng: &mut R,
 ) -> Result<PlannedGrasp, GraspError> {
     let mut gripper_world: Vec<Point3<f64>> = markers.points().iter().map(|p| world_T_grip * p).collect();
@@ -81,13 +89,22 @@ pub fn plan_grasp<R: Rng + ?Sized>(
             return Err(GraspError::Approach(format!("approach must be a distance > 0 (m), got {}", a.distance)))
         }
     };
-    let plan = plan(lab, &part.world_points(), &gripper_world, frames, rng)?;
+    let lab_matching = match features {
+        Some(settings) => {
+            let photos = photograph(lab, part, settings, rng)?;
+            Some(match_lab(&photos.frames, settings, rng)?)
+        }
+        None => None,
+    };
+    let found = lab_matching.as_ref().map(LabMatching::inlier_matches).unwrap_or_default();
+    let plan = plan(lab, &part.world_points(), &gripper_world, frames, found, rng)?;
     Ok(PlannedGrasp {
         plan,
         markers: markers.len(),
         approach,
         truth_world_T_obj_lab: part.world_T_obj,
         truth_world_T_grip_lab: *world_T_grip,
+        lab_matching,
     })
 }
 
@@ -151,7 +168,11 @@ impl PlannedGrasp {
             frames: self.plan.frames,
             markers: self.markers,
             approach: self.approach.map(|p| p.translation.vector.into()),
-            lab: LabImages { object: to_pixels(&self.plan.object), gripper: to_pixels(&self.plan.gripper) },
+            lab: LabImages {
+                object: to_pixels(&self.plan.object),
+                gripper: to_pixels(&self.plan.gripper),
+                features: (!self.plan.features.is_empty()).then(|| to_pixels(&self.plan.features)),
+            },
             evaluation: Some(Evaluation {
                 world_T_obj_lab: (&self.truth_world_T_obj_lab).into(),
                 world_T_grip_lab: (&self.truth_world_T_grip_lab).into(),
@@ -173,6 +194,10 @@ impl PlannedGrasp {
         }
         let object = from_pixels(&f.lab.object, "lab.object")?;
         let gripper = from_pixels(&f.lab.gripper, "lab.gripper")?;
+        let features = match &f.lab.features {
+            Some(p) => from_pixels(p, "lab.features")?,
+            None => StereoPoints::default(),
+        };
         let phases = 1 + usize::from(f.approach.is_some());
         if f.markers < 3 || gripper.len() != f.markers * phases {
             return Err(bad(format!(
@@ -198,11 +223,12 @@ impl PlannedGrasp {
             None => (Isometry3::identity(), Isometry3::identity()),
         };
         Ok(PlannedGrasp {
-            plan: GraspPlan { object, gripper, frames: f.frames },
+            plan: GraspPlan { object, gripper, features, frames: f.frames },
             markers: f.markers,
             approach,
             truth_world_T_obj_lab: obj,
             truth_world_T_grip_lab: grip,
+            lab_matching: None,
         })
     }
 }
@@ -246,6 +272,9 @@ struct PlanFile {
 struct LabImages {
     object: StereoPixels,
     gripper: StereoPixels,
+    /// Matches the lab found itself (absent: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    features: Option<StereoPixels>,
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -330,7 +359,7 @@ mod tests {
         let (part, markers, at) = scene();
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);
         let approach = Some(Approach { distance: 0.05, axis: Vector3::z() });
-        let g = plan_grasp([&lab_l, &lab_r], &part, &markers, &at, approach, 2, &mut rng).unwrap();
+        let g = plan_grasp([&lab_l, &lab_r], &part, &markers, &at, approach, 2, None, &mut rng).unwrap();
         let back = PlannedGrasp::from_json(&g.to_json()).unwrap();
         assert_eq!(back.plan.object.left, g.plan.object.left);
         assert_eq!(back.plan.gripper.right, g.plan.gripper.right);
@@ -355,7 +384,7 @@ mod tests {
         let (part, _, at) = scene();
         let mut rng = rand::rngs::StdRng::seed_from_u64(1);
         let plan = |l: &Sensor, r: &Sensor, part: &Object, markers: &Markers, rng: &mut rand::rngs::StdRng| {
-            plan_grasp([l, r], part, markers, &at, None, 1, rng).map(|_| ()).unwrap_err().to_string()
+            plan_grasp([l, r], part, markers, &at, None, 1, None, rng).map(|_| ()).unwrap_err().to_string()
         };
         // Three object points and four markers: seven matches, F needs 8.
         let few = Object { points: part.points[..3].to_vec(), ..part.clone() };
@@ -388,7 +417,7 @@ mod tests {
         let e = plan(&lab_l, &lab_r, &flat, &flat_markers, &mut rng);
         assert!(e.contains("fit one homography") && e.contains("one plane"), "{e}");
         // The scene as it is plans.
-        plan_grasp([&lab_l, &lab_r], &part, &tetra, &at, None, 1, &mut rng).unwrap();
+        plan_grasp([&lab_l, &lab_r], &part, &tetra, &at, None, 1, None, &mut rng).unwrap();
     }
 
     #[test]
@@ -397,7 +426,7 @@ mod tests {
         let (part, markers, at) = scene();
         let mut rng = rand::rngs::StdRng::seed_from_u64(2);
         let approach = Some(Approach { distance: 0.05, axis: Vector3::z() });
-        let g = plan_grasp([&lab_l, &lab_r], &part, &markers, &at, approach, 10, &mut rng).unwrap();
+        let g = plan_grasp([&lab_l, &lab_r], &part, &markers, &at, approach, 10, None, &mut rng).unwrap();
         let rt = sensor(1000.0, [0.2, 1.1, 0.8]);
         let moved = Object { world_T_obj: Isometry3::new(Vector3::new(0.55, 0.05, 0.1), Vector3::z() * 0.4), ..part };
         let phases =

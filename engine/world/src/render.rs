@@ -498,7 +498,7 @@ pub fn undistort(lens: &Distortion, xd: f64, yd: f64) -> (f64, f64) {
 }
 
 /// Separable Gaussian blur of a `w x h` window, `outside` beyond its edge.
-fn blur(grey: &mut [f64], w: usize, h: usize, sigma: f64, outside: f64) {
+pub(crate) fn blur(grey: &mut [f64], w: usize, h: usize, sigma: f64, outside: f64) {
     let radius = (3.0 * sigma).ceil() as i64;
     let kernel: Vec<f64> = (-radius..=radius).map(|d| (-(d * d) as f64 / (2.0 * sigma * sigma)).exp()).collect();
     let sum: f64 = kernel.iter().sum();
