@@ -41,7 +41,7 @@ pub const FUNCTIONS: &[(&str, &str, &str, &str)] = &[
     ("Markers and set-points", "stereo_setpoint", "a rig's set-point from its two cameras' set-points", "let both = stereo_setpoint(left_sp, right_sp);"),
     ("Grasp planning", "object", "an object's feature points (options: name, width at the handle, handle pose; size [x, y, z] m of its box solid, mass kg: a free body that falls once released)", "let part = object(cube_points(24, 0.1), #{ name: \"part\", width: 0.04, size: [0.1, 0.04, 0.1], mass: 0.2 });"),
     ("Grasp planning", "cube_points", "n random points in a cube of this size, m (seeded)", "let pts = cube_points(20, 0.2);"),
-    ("Grasp planning", "plan_grasp", "the lab rig's projective grasp plan (options: frames, approach in m, approach_axis)", "let grasp = plan_grasp(lab, part, grip, at_grasp, #{ frames: 10, approach: 0.1 });"),
+    ("Grasp planning", "plan_grasp", "the lab rig's projective grasp plan (options: frames, approach in m, approach_axis, features: the lab matches its own correspondences on the part's printed texture, true or #{ grid, cells, size, blur_px, read_noise, gain, min_zncc, threshold_px }; `grasp.lab` then says what it found)", "let grasp = plan_grasp(lab, part, grip, at_grasp, #{ frames: 10, approach: 0.1 });"),
     ("Grasp planning", "save", "a grasp plan written as JSON (relative to the script's folder)", "grasp.save(\"plans/part.json\");"),
     ("Grasp planning", "load_grasp", "a grasp plan read from JSON", "let grasp = load_grasp(\"plans/part.json\");"),
     ("Grasp planning", "as_obstacle", "an object's bounding box (with padding, m) as an obstacle", "let block = part.as_obstacle(\"part\", 0.01);"),

@@ -270,7 +270,7 @@ fn first<T>(phases: Vec<(&'static str, T)>) -> Fallible<T> {
 }
 
 /// What the lab found: `#{ corners: [left, right], matches, inliers,
-/// epipolar_rms_px }`.
+/// epipolar_rms_px, labelled_rms_px }`.
 fn lab_map(m: &LabMatching) -> Map {
     let mut out = Map::new();
     let corners: Array = m.corners.iter().map(|&c| Dynamic::from(c as i64)).collect();
@@ -278,6 +278,7 @@ fn lab_map(m: &LabMatching) -> Map {
     out.insert("matches".into(), Dynamic::from(m.matches.len() as i64));
     out.insert("inliers".into(), Dynamic::from(m.inlier_count as i64));
     out.insert("epipolar_rms_px".into(), Dynamic::from(m.epipolar_rms_px));
+    out.insert("labelled_rms_px".into(), Dynamic::from(m.labelled_rms_px));
     out
 }
 

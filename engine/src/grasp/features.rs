@@ -102,9 +102,40 @@ pub struct LabMatching {
     pub epipolar_rms_px: f64,
     /// The lab's `F` from the matches alone.
     pub f: Matrix3<f64>,
+    /// The labelled object and gripper points' RMS Sampson distance to `f`,
+    /// px (NaN until [`LabMatching::check_labelled`]).
+    pub labelled_rms_px: f64,
 }
 
+/// The labelled points must fit the matches' `F` within this (RMS, px), or
+/// the matches agreed on a wrong one.
+pub const MAX_LABELLED_RMS_PX: f64 = 3.0;
+
 impl LabMatching {
+    /// Checks the matches' `F` against the plan's labelled object and
+    /// gripper points (an independent set): a consensus of wrong matches
+    /// (repeated texture agreeing on a wrong `F`) leaves them far from
+    /// their epipolar lines. Records their RMS distance.
+    ///
+    /// # Errors
+    /// [`GraspError::Features`] above [`MAX_LABELLED_RMS_PX`].
+    pub fn check_labelled(&mut self, plan: &super::GraspPlan) -> Result<(), GraspError> {
+        let left = [plan.object.left.as_slice(), plan.gripper.left.as_slice()].concat();
+        let right = [plan.object.right.as_slice(), plan.gripper.right.as_slice()].concat();
+        self.labelled_rms_px = (crate::projective::sampson_cost(&self.f, &left, &right) / left.len() as f64).sqrt();
+        if !(self.labelled_rms_px <= MAX_LABELLED_RMS_PX) {
+            return Err(GraspError::Features(format!(
+                "the lab's {} matches agree on an epipolar geometry that its {} labelled points miss by {:.1} px RMS \
+                 (more than {MAX_LABELLED_RMS_PX} px): the matches are wrong together (repeated texture, or views too \
+                 far apart for correlation); bring the lab cameras closer together",
+                self.inlier_count,
+                left.len(),
+                self.labelled_rms_px
+            )));
+        }
+        Ok(())
+    }
+
     /// The matches that agree with `F`.
     pub fn inlier_matches(&self) -> StereoPoints {
         let keep = |v: &[Vector2<f64>]| v.iter().zip(&self.inliers).filter(|(_, &k)| k).map(|(p, _)| *p).collect();
@@ -147,6 +178,7 @@ pub fn match_lab<R: Rng + ?Sized>(
         inlier_count: fit.inlier_count,
         epipolar_rms_px: fit.rms_px,
         f: fit.f,
+        labelled_rms_px: f64::NAN,
     })
 }
 
@@ -266,5 +298,49 @@ mod tests {
         let (r, t, w) = (median(&mut with_ransac), median(&mut with_truth), median(&mut wrong_rates));
         assert!(w >= 0.10, "median wrong-match rate {w}");
         assert!((r - t).abs() <= 0.1 * t, "set-point error: RANSAC {r} px, outlier-free {t} px");
+    }
+
+    /// A plan with features keeps them in its file; a lab whose views are
+    /// too far apart for correlation (90 cm apart, the texture turned by 25
+    /// degrees between its images) is refused at planning time, saying so.
+    #[test]
+    fn features_round_trip_and_a_wide_lab_is_refused() {
+        use super::super::{plan_grasp, PlannedGrasp};
+        use crate::markers::Markers;
+        let h = 0.04;
+        let markers = Markers::new(vec![
+            Point3::new(h, h, h),
+            Point3::new(h, -h, -h),
+            Point3::new(-h, h, -h),
+            Point3::new(-h, -h, h),
+        ])
+        .unwrap();
+        let mut part = part();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        part.points = (0..20).map(|_| Point3::from(Vector3::from_fn(|_, _| rng.random_range(-0.1..0.1)))).collect();
+        let at = part.world_T_obj * Isometry3::translation(0.0, 0.0, 0.16);
+        let lab = lab();
+        let settings = LabFeatures::default();
+        let g = plan_grasp([&lab[0], &lab[1]], &part, &markers, &at, None, 10, Some(&settings), &mut rng).unwrap();
+        let m = g.lab_matching.as_ref().unwrap();
+        assert!(m.labelled_rms_px < 1.0, "{}", m.labelled_rms_px);
+        assert_eq!(g.plan.features.len(), m.inlier_count);
+        let back = PlannedGrasp::from_json(&g.to_json()).unwrap();
+        assert_eq!(back.plan.features, g.plan.features);
+        let wide = {
+            let at = Point3::new(0.6, 0.0, 0.12);
+            let cam = |fx, fy, cx, cy, eye: [f64; 3]| {
+                let k = Intrinsics::new(fx, fy, cx, cy, 640.0, 480.0).unwrap();
+                Sensor::new(Camera::look_at(k, &eye.into(), &at, &Vector3::z()).unwrap(), PixelNoise::new(0.5).unwrap())
+            };
+            [cam(1200.0, 1150.0, 320.0, 240.0, [1.25, 0.45, 0.8]), cam(950.0, 980.0, 300.0, 250.0, [1.2, -0.45, 0.85])]
+        };
+        let refused = plan_grasp([&wide[0], &wide[1]], &part, &markers, &at, None, 10, Some(&settings), &mut rng);
+        match refused {
+            Err(GraspError::Features(why)) => assert!(why.contains("closer together"), "{why}"),
+            other => panic!("a wide lab planned: {:?}", other.map(|g| g.lab_matching)),
+        }
+        // Without features the same lab plans.
+        assert!(plan_grasp([&wide[0], &wide[1]], &part, &markers, &at, None, 10, None, &mut rng).is_ok());
     }
 }

@@ -89,7 +89,7 @@ pub fn plan_grasp<R: Rng + ?Sized>(
             return Err(GraspError::Approach(format!("approach must be a distance > 0 (m), got {}", a.distance)))
         }
     };
-    let lab_matching = match features {
+    let mut lab_matching = match features {
         Some(settings) => {
             let photos = photograph(lab, part, settings, rng)?;
             Some(match_lab(&photos.frames, settings, rng)?)
@@ -98,6 +98,9 @@ pub fn plan_grasp<R: Rng + ?Sized>(
     };
     let found = lab_matching.as_ref().map(LabMatching::inlier_matches).unwrap_or_default();
     let plan = plan(lab, &part.world_points(), &gripper_world, frames, found, rng)?;
+    if let Some(m) = lab_matching.as_mut() {
+        m.check_labelled(&plan)?;
+    }
     Ok(PlannedGrasp {
         plan,
         markers: markers.len(),
