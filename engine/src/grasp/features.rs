@@ -302,7 +302,8 @@ mod tests {
 
     /// A plan with features keeps them in its file; a lab whose views are
     /// too far apart for correlation (90 cm apart, the texture turned by 25
-    /// degrees between its images) is refused at planning time, saying so.
+    /// degrees between its images) is refused at planning time, saying so,
+    /// and so are a wrong F and photographs with nothing in them.
     #[test]
     fn features_round_trip_and_a_wide_lab_is_refused() {
         use super::super::{plan_grasp, PlannedGrasp};
@@ -337,8 +338,26 @@ mod tests {
         };
         let refused = plan_grasp([&wide[0], &wide[1]], &part, &markers, &at, None, 10, Some(&settings), &mut rng);
         match refused {
-            Err(GraspError::Features(why)) => assert!(why.contains("closer together"), "{why}"),
+            Err(GraspError::Features(why)) => {
+                assert!(why.contains("0 matches") && why.contains("closer together"), "{why}")
+            }
             other => panic!("a wide lab planned: {:?}", other.map(|g| g.lab_matching)),
+        }
+        // Matches that agreed on a wrong F (here: the F with its epipoles
+        // swapped, F^T) leave the labelled points off their lines.
+        let mut wrong = m.clone();
+        wrong.f = m.f.transpose();
+        match wrong.check_labelled(&g.plan) {
+            Err(GraspError::Features(why)) => assert!(why.contains("labelled points miss by"), "{why}"),
+            other => panic!("a wrong F passed: {other:?} ({} px)", wrong.labelled_rms_px),
+        }
+        // Photographs without texture hold no corner: no F.
+        let blank = Frame::filled(640, 480, 130);
+        match match_lab(&[blank.clone(), blank], &settings, &mut rng) {
+            Err(GraspError::Features(why)) => {
+                assert!(why.contains("0 and 0 corners and 0 matches") && why.contains("no epipolar geometry"), "{why}")
+            }
+            other => panic!("blank photographs matched: {other:?}"),
         }
         // Without features the same lab plans.
         assert!(plan_grasp([&wide[0], &wide[1]], &part, &markers, &at, None, 10, None, &mut rng).is_ok());
