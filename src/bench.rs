@@ -334,6 +334,32 @@ fn full_frame_stage(find: bool) -> Result<f64, String> {
 /// tracker's windows, the tracker detects and checks; the gripper moving
 /// 1 mm a cycle), or a whole-frame acquisition (the frame rendered, every
 /// dot found, the identity searched).
+/// The lab finding its own correspondences in two rendered 640x480
+/// photographs of a textured 20 cm block (corners, ZNCC matches, RANSAC on
+/// F; the rendering is set up once, not timed).
+fn lab_features_stage() -> Result<f64, String> {
+    use vgrasp_engine::grasp::{match_lab, photograph, LabFeatures};
+    let at = Point3::new(0.6, 0.0, 0.12);
+    let sensor = |fx: f64, eye: [f64; 3]| -> Result<Sensor, String> {
+        let k = Intrinsics::new(fx, fx, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+        let cam = Camera::look_at(k, &eye.into(), &at, &Vector3::z()).map_err(|e| e.to_string())?;
+        Ok(Sensor::new(cam, PixelNoise::none()))
+    };
+    let lab = [sensor(1200.0, [1.25, 0.05, 0.8])?, sensor(1150.0, [1.23, -0.05, 0.83])?];
+    let mut part = Object::new(vec![Point3::origin()]).map_err(|e| e.to_string())?;
+    part.size = Some(Vector3::repeat(0.2));
+    part.world_T_obj = Isometry3::new(Vector3::new(0.6, 0.0, 0.1), Vector3::new(0.0, 0.0, 0.17));
+    let settings = LabFeatures::default();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let photos = photograph([&lab[0], &lab[1]], &part, &settings, &mut rng).map_err(|e| e.to_string())?;
+    let mut failed = false;
+    let us = time(|| failed |= black_box(match_lab(&photos.frames, &settings, &mut rng)).is_err());
+    if failed {
+        return Err("the lab found no epipolar geometry in the bench's photographs".into());
+    }
+    Ok(us)
+}
+
 fn tracking_stage(acquire: bool) -> Result<f64, String> {
     use vgrasp_engine::signals::{Command, Imager, ScrewFrame};
     use vgrasp_engine::sim::ImageRun;
@@ -503,6 +529,7 @@ fn stage_list() -> Vec<Stage> {
         ("full_frame_find_6_dots", Box::new(|| full_frame_stage(true))),
         ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false))),
         ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true))),
+        ("lab_features_match_640x480", Box::new(lab_features_stage)),
     ];
     stages
 }
