@@ -387,6 +387,8 @@ let cam = camera(#{ fx: 1500.0, fy: 1000.0 }).look_at([0.2, 1.1, 0.8], [0.55, 0.
         ("few_for_f", "let part = object(cube_points(7, 0.2)).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26])).setpoint(cam, part, #{ estimator: \"h_refined\" });", "needs at least 8 points, got 7"),
         ("coplanar", "let flat = []; for p in cube_points(20, 0.2) { flat.push([p[0], p[1], 0.0]); }\nlet part = object(flat).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26])).setpoint(cam, part);", "coplanar"),
         ("behind", "let part = object(cube_points(20, 0.2)).placed(pose([3.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26]));", "behind the camera"),
+        ("features_kind", "let part = object(cube_points(20, 0.2)).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26]), #{ features: 1 });", "features must be true, false or a map"),
+        ("features_key", "let part = object(cube_points(20, 0.2)).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26]), #{ features: #{ gird: 3 } });", "did you mean `grid`"),
         ("estimator", "let part = object(cube_points(20, 0.2)).placed(pose([0.6, 0.0, 0.1]));\nplan_grasp(lab, part, grip, pose([0.6, 0.0, 0.26])).setpoint(cam, part, #{ estimator: \"magic\" });", "expected one of `linear`, `h_refined`, `resection`, `ml`"),
     ];
     for (name, body, needle) in cases {

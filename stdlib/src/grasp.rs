@@ -118,16 +118,31 @@ struct PlanOptions {
     approach: Option<f64>,
     /// The approach axis in the gripper (marker) frame; default `[0, 0, 1]`.
     approach_axis: Option<[f64; 3]>,
-    /// The lab matches its own features on the part's printed texture:
-    /// `true` for the defaults, or a map ([`FeatureOptions`]).
-    features: Option<Features>,
+    /// The lab matches its own features on the part's printed texture
+    /// (`features: true` or a map of [`FeatureOptions`], read by
+    /// [`plan_options`]).
+    #[serde(skip)]
+    features: Option<LabFeatures>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(untagged)]
-enum Features {
-    On(bool),
-    With(FeatureOptions),
+/// `plan_grasp`'s options; `features` is `true`, `false` or a map.
+fn plan_options(m: &Map) -> Fallible<PlanOptions> {
+    let mut rest = m.clone();
+    let features = match rest.remove("features") {
+        None => None,
+        Some(f) => {
+            if let Some(on) = f.clone().try_cast::<bool>() {
+                on.then(LabFeatures::default)
+            } else if let Some(fm) = f.try_cast::<Map>() {
+                Some(options::<FeatureOptions>(&fm, "plan_grasp features")?.settings()?)
+            } else {
+                return Err(error(
+                    "plan_grasp: features must be true, false or a map (#{ grid: 3, cells: 5, min_zncc: 0.8, .. })",
+                ));
+            }
+        }
+    };
+    Ok(PlanOptions { features, ..options(&rest, "plan_grasp")? })
 }
 
 /// `features: #{ .. }` of `plan_grasp`: the texture, the lab sensor, the
@@ -208,14 +223,9 @@ fn plan(
         distance,
         axis: nalgebra::Vector3::from(o.approach_axis.unwrap_or([0.0, 0.0, 1.0])),
     });
-    let features = match &o.features {
-        None | Some(Features::On(false)) => None,
-        Some(Features::On(true)) => Some(LabFeatures::default()),
-        Some(Features::With(f)) => Some(f.settings()?),
-    };
     let mut rng = session.borrow_mut().streams.next(Purpose::LabNoise);
     let lab = [&lab.left.truth, &lab.right.truth];
-    plan_grasp(lab, part, &grip.truth, &grasp_pose.0, approach, o.frames.unwrap_or(1), features.as_ref(), &mut rng)
+    plan_grasp(lab, part, &grip.truth, &grasp_pose.0, approach, o.frames.unwrap_or(1), o.features.as_ref(), &mut rng)
         .map_err(engine_error("plan_grasp"))
 }
 
@@ -357,7 +367,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
     engine.register_fn(
         "plan_grasp",
         move |lab: Rig, part: Object, grip: MarkerModel, at: Pose, m: Map| -> Fallible<PlannedGrasp> {
-            plan(&s, &lab, &part, &grip, &at, &options(&m, "plan_grasp")?)
+            plan(&s, &lab, &part, &grip, &at, &plan_options(&m)?)
         },
     );
     let s = session.clone();
