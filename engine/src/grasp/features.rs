@@ -189,7 +189,7 @@ mod tests {
     use nalgebra::{Isometry3, Point3, Vector3};
     use rand::SeedableRng;
 
-    pub(crate) fn lab() -> [Sensor; 2] {
+    fn lab() -> [Sensor; 2] {
         let at = Point3::new(0.6, 0.0, 0.12);
         let cam = |fx, fy, cx, cy, eye: [f64; 3]| {
             let k = Intrinsics::new(fx, fy, cx, cy, 640.0, 480.0).unwrap();
@@ -198,7 +198,7 @@ mod tests {
         [cam(1200.0, 1150.0, 320.0, 240.0, [1.25, 0.05, 0.8]), cam(1150.0, 1120.0, 300.0, 250.0, [1.23, -0.05, 0.83])]
     }
 
-    pub(crate) fn part() -> Object {
+    fn part() -> Object {
         let mut o = Object::new(vec![Point3::origin()]).unwrap();
         o.size = Some(Vector3::repeat(0.2));
         o.world_T_obj = Isometry3::new(Vector3::new(0.6, 0.0, 0.1), Vector3::new(0.0, 0.0, 0.17));
@@ -207,11 +207,7 @@ mod tests {
 
     /// Which printed corner each match's two ends are the images of
     /// (within 1.5 px), by the truth.
-    pub(crate) fn truth_ids(
-        lab: &[Sensor; 2],
-        photos: &LabPhotos,
-        m: &LabMatching,
-    ) -> Vec<(Option<usize>, Option<usize>)> {
+    fn truth_ids(lab: &[Sensor; 2], photos: &LabPhotos, m: &LabMatching) -> Vec<(Option<usize>, Option<usize>)> {
         let corners: Vec<Point3<f64>> = photos.tiles.iter().flat_map(|j| j.corners()).collect();
         let nearest = |s: &Sensor, px: &Vector2<f64>| {
             corners
