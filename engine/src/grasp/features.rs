@@ -21,7 +21,7 @@ use crate::scene::Object;
 use crate::world::render::SensorModel;
 use crate::world::texture::{render_texture, tiles_on_box, TextureSettings, Tile};
 use crate::world::Sensor;
-use nalgebra::{Matrix3, Vector2};
+use nalgebra::Matrix3;
 use rand::Rng;
 
 /// How the lab photographs the object and matches what it sees.
@@ -138,8 +138,7 @@ impl LabMatching {
 
     /// The matches that agree with `F`.
     pub fn inlier_matches(&self) -> StereoPoints {
-        let keep = |v: &[Vector2<f64>]| v.iter().zip(&self.inliers).filter(|(_, &k)| k).map(|(p, _)| *p).collect();
-        StereoPoints { left: keep(&self.matches.left), right: keep(&self.matches.right) }
+        self.matches.select(&self.inliers)
     }
 }
 
@@ -186,7 +185,7 @@ pub fn match_lab<R: Rng + ?Sized>(
 mod tests {
     use super::*;
     use crate::camera::{Camera, Intrinsics, PixelNoise};
-    use nalgebra::{Isometry3, Point3, Vector3};
+    use nalgebra::{Isometry3, Point3, Vector2, Vector3};
     use rand::SeedableRng;
 
     fn lab() -> [Sensor; 2] {

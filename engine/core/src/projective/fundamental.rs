@@ -45,16 +45,19 @@ pub fn sampson_cost(f: &Matrix3<f64>, left: &[Vector2<f64>], right: &[Vector2<f6
 fn sampson_residuals(f: &Matrix3<f64>, left: &[Vector2<f64>], right: &[Vector2<f64>]) -> Option<DVector<f64>> {
     let mut r = DVector::zeros(left.len());
     for (i, (x, xp)) in left.iter().zip(right).enumerate() {
-        let (x, xp) = (x.push(1.0), xp.push(1.0));
-        let fx = f * x;
-        let ftxp = f.transpose() * xp;
-        let d = (fx.x * fx.x + fx.y * fx.y + ftxp.x * ftxp.x + ftxp.y * ftxp.y).sqrt();
-        if !(d > 0.0) {
-            return None;
-        }
-        r[i] = xp.dot(&fx) / d;
+        r[i] = sampson_distance(f, x, xp)?;
     }
     Some(r)
+}
+
+/// One match's signed Sampson distance to `F`, px; `None` at the epipoles
+/// (both epipolar lines degenerate).
+pub(crate) fn sampson_distance(f: &Matrix3<f64>, x: &Vector2<f64>, xp: &Vector2<f64>) -> Option<f64> {
+    let (x, xp) = (x.push(1.0), xp.push(1.0));
+    let fx = f * x;
+    let ftxp = f.transpose() * xp;
+    let d = (fx.x * fx.x + fx.y * fx.y + ftxp.x * ftxp.x + ftxp.y * ftxp.y).sqrt();
+    (d > 0.0).then(|| xp.dot(&fx) / d)
 }
 
 /// Normalised 8-point estimate with rank-2 enforcement, in pixels,

@@ -213,6 +213,13 @@ impl StereoPoints {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+
+    /// The matches whose `keep` flag is set, in order (`keep` one flag per
+    /// match).
+    pub fn select(&self, keep: &[bool]) -> StereoPoints {
+        let pick = |v: &[Vector2<f64>]| v.iter().zip(keep).filter(|(_, &k)| k).map(|(p, _)| *p).collect();
+        StereoPoints { left: pick(&self.left), right: pick(&self.right) }
+    }
 }
 
 /// A projective reconstruction: a camera pair and points in the pair's

@@ -28,10 +28,10 @@
 //! Sampson refinement; the inliers are taken again from the refitted `F`,
 //! until they no longer change (three rounds at most).
 
-use super::fundamental::{estimate_fundamental, sampson_cost};
+use super::fundamental::{estimate_fundamental, sampson_cost, sampson_distance as sampson};
 use super::linalg::svd;
 use super::normalise::{apply_2d, hartley_2d};
-use super::{check_matches, finite2, ProjectiveError};
+use super::{check_matches, finite2, ProjectiveError, StereoPoints};
 use nalgebra::{DMatrix, Matrix3, Vector2};
 use rand::Rng;
 
@@ -149,13 +149,14 @@ pub fn ransac_fundamental<R: Rng + ?Sized>(
     if count < 8 {
         return Err(ProjectiveError::Degenerate { what: WHAT, why: "fewer than 8 matches agree on any F" });
     }
+    let all = StereoPoints { left: left.to_vec(), right: right.to_vec() };
     let mut inliers = inliers_of(&f, left, right, settings.threshold_px);
     for _ in 0..3 {
-        let (l, r) = select(left, right, &inliers);
-        if l.len() < 8 {
+        let kept = all.select(&inliers);
+        if kept.len() < 8 {
             break;
         }
-        let Ok(refit) = estimate_fundamental(&l, &r, settings.refine_iterations) else { break };
+        let Ok(refit) = estimate_fundamental(&kept.left, &kept.right, settings.refine_iterations) else { break };
         let again = inliers_of(&refit.f, left, right, settings.threshold_px);
         if again.iter().filter(|&&b| b).count() < 8 {
             break;
@@ -167,9 +168,9 @@ pub fn ransac_fundamental<R: Rng + ?Sized>(
             break;
         }
     }
-    let (l, r) = select(left, right, &inliers);
-    let inlier_count = l.len();
-    let rms_px = (sampson_cost(&f, &l, &r) / inlier_count as f64).sqrt();
+    let kept = all.select(&inliers);
+    let inlier_count = kept.len();
+    let rms_px = (sampson_cost(&f, &kept.left, &kept.right) / inlier_count as f64).sqrt();
     Ok(RobustFundamental { f, inliers, inlier_count, rms_px, samples })
 }
 
@@ -190,15 +191,6 @@ fn samples_needed(w: f64, confidence: f64) -> usize {
     }
 }
 
-/// One match's Sampson distance to `F`, px (`None` at an epipole).
-fn sampson(f: &Matrix3<f64>, x: &Vector2<f64>, xp: &Vector2<f64>) -> Option<f64> {
-    let (x, xp) = (x.push(1.0), xp.push(1.0));
-    let fx = f * x;
-    let ftxp = f.transpose() * xp;
-    let d = (fx.x * fx.x + fx.y * fx.y + ftxp.x * ftxp.x + ftxp.y * ftxp.y).sqrt();
-    (d > 0.0).then(|| xp.dot(&fx) / d)
-}
-
 /// The MSAC cost and the inlier count of `F`.
 fn msac(f: &Matrix3<f64>, left: &[Vector2<f64>], right: &[Vector2<f64>], t2: f64) -> (f64, usize) {
     let (mut cost, mut count) = (0.0, 0);
@@ -216,10 +208,6 @@ fn msac(f: &Matrix3<f64>, left: &[Vector2<f64>], right: &[Vector2<f64>], t2: f64
 
 fn inliers_of(f: &Matrix3<f64>, left: &[Vector2<f64>], right: &[Vector2<f64>], t: f64) -> Vec<bool> {
     left.iter().zip(right).map(|(x, xp)| sampson(f, x, xp).is_some_and(|r| r.abs() < t)).collect()
-}
-
-fn select(left: &[Vector2<f64>], right: &[Vector2<f64>], keep: &[bool]) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
-    left.iter().zip(right).zip(keep).filter(|(_, &k)| k).map(|((a, b), _)| (*a, *b)).unzip()
 }
 
 /// The 7-point solutions in normalised coordinates for the matches
