@@ -329,11 +329,39 @@ fn full_frame_stage(find: bool) -> Result<f64, String> {
     })
 }
 
-/// Images in the loop, one camera at 640x480 and six dots (4 to 12 mm) on
-/// a 6 cm cube a metre away: a tracking cycle (the world renders the
-/// tracker's windows, the tracker detects and checks; the gripper moving
-/// 1 mm a cycle), or a whole-frame acquisition (the frame rendered, every
-/// dot found, the identity searched).
+/// AprilTags: six 4 cm tags of family 36h11 (4.5 px cells), spun and
+/// tilted, rendered once into a 640x480 frame with the default sensor;
+/// timed: the controller's detector (built once) finding all six.
+fn tags_stage() -> Result<f64, String> {
+    use vgrasp_engine::camera::Distortion;
+    use vgrasp_engine::controller::tags::TagDetector;
+    use vgrasp_engine::nalgebra::{Isometry3, Translation3, UnitQuaternion};
+    use vgrasp_engine::world::render::SensorModel;
+    use vgrasp_engine::world::tag::{render_tag_frame, Family, Tag};
+    let k = Intrinsics::new(900.0, 900.0, 320.0, 240.0, 640.0, 480.0).map_err(|e| e.to_string())?;
+    let tags: Vec<Tag> = (0..6)
+        .map(|j| Tag {
+            cam_T_tag: Isometry3::from_parts(
+                Translation3::new(-0.2 + 0.08 * j as f64, 0.06 * ((j % 3) as f64 - 1.0), 1.0),
+                UnitQuaternion::from_euler_angles(0.1 * j as f64, -0.05 * j as f64, 0.5 * j as f64),
+            ),
+            size: 0.04,
+            id: 3 * j as u16,
+        })
+        .collect();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+    let frame =
+        render_tag_frame(&tags, &Family::tag36h11(), &k, &Distortion::default(), &SensorModel::default(), &mut rng)
+            .map_err(|e| e.to_string())?;
+    let mut detector = TagDetector::new(640, 480).map_err(|e| e.to_string())?;
+    if detector.detect(&frame).map_err(|e| e.to_string())?.len() != 6 {
+        return Err("the bench's frame does not hold six tags".into());
+    }
+    Ok(time(|| {
+        black_box(detector.detect(black_box(&frame)).map(|d| d.len()).ok());
+    }))
+}
+
 /// The lab finding its own correspondences in two rendered 640x480
 /// photographs of a textured 20 cm block (corners, ZNCC matches, RANSAC on
 /// F; the rendering is set up once, not timed).
@@ -360,6 +388,11 @@ fn lab_features_stage() -> Result<f64, String> {
     Ok(us)
 }
 
+/// Images in the loop, one camera at 640x480 and six dots (4 to 12 mm) on
+/// a 6 cm cube a metre away: a tracking cycle (the world renders the
+/// tracker's windows, the tracker detects and checks; the gripper moving
+/// 1 mm a cycle), or a whole-frame acquisition (the frame rendered, every
+/// dot found, the identity searched).
 fn tracking_stage(acquire: bool) -> Result<f64, String> {
     use vgrasp_engine::signals::{Command, Imager, ScrewFrame};
     use vgrasp_engine::sim::ImageRun;
@@ -527,6 +560,7 @@ fn stage_list() -> Vec<Stage> {
         ("render_detect_6_dots", Box::new(dots_stage)),
         ("full_frame_render_640x480", Box::new(|| full_frame_stage(false))),
         ("full_frame_find_6_dots", Box::new(|| full_frame_stage(true))),
+        ("full_frame_find_6_tags_640x480", Box::new(tags_stage)),
         ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false))),
         ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true))),
         ("lab_features_match_640x480", Box::new(lab_features_stage)),

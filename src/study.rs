@@ -37,9 +37,13 @@ pub enum Which {
         #[arg(long, value_name = "FILE.svg")]
         plot: Option<PathBuf>,
     },
-    /// Dot detector accuracy on rendered dots: RMS, bias and p95 over
-    /// blur, noise, apparent size and tilt (81 cells).
+    /// Detector accuracy on rendered markers: RMS, bias and p95 over
+    /// blur, noise, apparent size and tilt (dots: 81 cells; AprilTag
+    /// corners: 24).
     Detector {
+        /// Which markers: `dots` or `tags` (AprilTag 36h11 corners).
+        #[arg(long, value_enum, default_value_t = Markers::Dots)]
+        markers: Markers,
         #[arg(long, default_value_t = 1000)]
         trials: usize,
         #[arg(long, default_value_t = 0)]
@@ -50,26 +54,60 @@ pub enum Which {
     },
 }
 
+/// `study(cell, seed + i)` for every cell `i`, on rayon's threads, with a
+/// progress bar.
+fn over_cells<C: Sync, T: Send>(cells: &[C], seed: u64, study: impl Fn(&C, u64) -> T + Sync) -> Vec<T> {
+    use rayon::prelude::*;
+    let bar = ProgressBar::new(cells.len() as u64);
+    let results = cells
+        .par_iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let r = study(c, seed.wrapping_add(i as u64));
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    results
+}
+
+/// The markers of `vgrasp study detector`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Markers {
+    /// Printed dots (their centroids).
+    Dots,
+    /// AprilTag 36h11 (their four corners).
+    Tags,
+}
+
 pub fn run(which: Which) -> u8 {
     match which {
-        Which::Detector { trials, seed, table } => {
+        Which::Detector { markers: Markers::Tags, trials, seed, table } => {
             if trials == 0 {
                 eprintln!("vgrasp study detector: --trials must be at least 1");
                 return 2;
             }
-            use rayon::prelude::*;
-            let cells = vgrasp_engine::perception::cells();
-            let bar = ProgressBar::new(cells.len() as u64);
-            let results: Vec<_> = cells
-                .par_iter()
-                .enumerate()
-                .map(|(i, c)| {
-                    let r = vgrasp_engine::perception::study_cell(*c, trials, seed.wrapping_add(i as u64));
-                    bar.inc(1);
-                    r
-                })
-                .collect();
-            bar.finish_and_clear();
+            let results = over_cells(&vgrasp_engine::perception::tag_cells(), seed, |c, seed| {
+                vgrasp_engine::perception::tag_study_cell(*c, trials, seed)
+            });
+            if let Some(path) = table {
+                if let Err(e) = vgrasp_stdlib::atomic::write(&path, tag_table(&results, trials, seed).as_bytes()) {
+                    eprintln!("vgrasp study detector: cannot write {}: {e}", path.display());
+                    return 2;
+                }
+            }
+            println!("{}", serde_json::json!({ "markers": "tags", "trials": trials, "seed": seed, "cells": results }));
+            0
+        }
+        Which::Detector { markers: Markers::Dots, trials, seed, table } => {
+            if trials == 0 {
+                eprintln!("vgrasp study detector: --trials must be at least 1");
+                return 2;
+            }
+            let results = over_cells(&vgrasp_engine::perception::cells(), seed, |c, seed| {
+                vgrasp_engine::perception::study_cell(*c, trials, seed)
+            });
             if let Some(path) = table {
                 if let Err(e) = vgrasp_stdlib::atomic::write(&path, detector_table(&results, trials, seed).as_bytes()) {
                     eprintln!("vgrasp study detector: cannot write {}: {e}", path.display());
@@ -237,6 +275,43 @@ fn detector_table(cells: &[vgrasp_engine::perception::DetectorCell], trials: usi
             c.bias_px,
             c.p95_px,
             c.equivalent_noise_px
+        );
+    }
+    out
+}
+
+/// A figure of the tables, px to 3 places ("-" where nothing was measured).
+fn figure(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.3}")
+    } else {
+        "-".into()
+    }
+}
+
+/// The tag detector study as a Markdown table, one row per cell.
+fn tag_table(cells: &[vgrasp_engine::perception::TagCell], trials: usize, seed: u64) -> String {
+    let mut out = format!(
+        "<!-- vgrasp study detector --markers tags --trials {trials} --seed {seed} --table docs/detector_tags_table.md -->\n\n\
+         | blur (px) | read noise (grey) | cell (px) | tilt (deg) | detected | wrong id | RMS (px) | bias (px) | outward (px) | p95 (px) | noise_px equivalent |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for c in cells {
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} / {} | {} | {} | {} | {} | {} | {} |",
+            c.blur_px,
+            c.read_noise,
+            c.cell_px,
+            c.tilt_deg,
+            c.detected,
+            c.trials,
+            c.wrong_id,
+            figure(c.rms_px),
+            figure(c.bias_px),
+            figure(c.outward_px),
+            figure(c.p95_px),
+            figure(c.equivalent_noise_px)
         );
     }
     out

@@ -400,6 +400,42 @@ let cam = camera(#{ fx: 1500.0, fy: 1000.0 }).look_at([0.2, 1.1, 0.8], [0.55, 0.
     }
 }
 
+/// AprilTag layouts, detection and planning from photographs: each misuse
+/// reaches the script with its reason and position.
+#[test]
+fn tag_and_photograph_errors_are_clear() {
+    let dir = scratch("tag_errors");
+    let scene = r#"
+let lab = stereo_rig(camera(#{ fx: 1200.0, fy: 1150.0, width: 640, height: 480 }).look_at([1.25, 0.45, 0.8], [0.6, 0.0, 0.12]),
+                     camera(#{ fx: 950.0, fy: 980.0, width: 640, height: 480 }).look_at([1.2, -0.45, 0.85], [0.6, 0.0, 0.12]));
+let up = rpy(PI(), 0, 0);
+let part_tags = apriltags([#{ id: 10, size: 0.07, at: pose([0.05, -0.05, 0.1], up) }, #{ id: 11, size: 0.07, at: pose([0.1, 0.0, 0.0], rpy(0, deg(-90), 0)) }]);
+let grip = apriltags([#{ id: 0, size: 0.06, at: pose([-0.04, 0.0, 0.0], up) }]);
+let img = load_image("tests/images/tags.png");
+"#;
+    let cases = [
+        ("id_range", "apriltags([#{ id: 587, size: 0.05 }]);", "an integer in 0..=586"),
+        ("id_twice", "apriltags([#{ id: 3, size: 0.05 }, #{ id: 3, size: 0.05, at: pose([0.1, 0.0, 0.0]) }]);", "two tags with one id"),
+        ("no_size", "apriltags([#{ id: 3 }]);", "`size`"),
+        ("bad_key", "apriltags([#{ id: 3, size: 0.05, pos: pose([0, 0, 0]) }]);", "unknown"),
+        ("not_a_map", "apriltags([3]);", "must be a map"),
+        ("points_layout", "let h = 0.04; detect_markers(img, markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]));", "not tags"),
+        ("photo_points", "let h = 0.04; lab.left.photograph([[markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]), pose([0.6, 0, 0.3])]]);", "only AprilTags are printed"),
+        ("photo_item", "lab.left.photograph([grip]);", "must be [markers, pose]"),
+        ("photo_blur", "lab.left.photograph([[grip, pose([0.6, 0, 0.3])]], #{ blur_px: -1.0 });", "blur_px"),
+        ("missing_tag", "let scene = [[part_tags, pose([0.6, 0.0, 0.1])]];
+plan_grasp(lab.left.photograph(scene), lab.right.photograph(scene), part_tags, grip);", "tag 0 of the gripper is not in the left photograph (tags seen: 10, 11)"),
+        ("one_plane", "let top = apriltags([#{ id: 10, size: 0.07, at: pose([0.05, -0.05, 0.1], up) }]);\nlet scene = [[top, pose([0.6, 0.0, 0.1])], [grip, pose([0.64, 0.1, 0.2])]];\nplan_grasp(lab.left.photograph(scene), lab.right.photograph(scene), top, grip);", "one plane"),
+    ];
+    for (name, body, needle) in cases {
+        let s = script(&dir, &format!("{name}.rhai"), &format!("{scene}{body}\n"));
+        let o = vgrasp(&["run", &s]);
+        assert_eq!(o.status.code(), Some(1), "{name}: {}", stderr(&o));
+        let err = stderr(&o);
+        assert!(err.contains(needle) && err.contains(&format!("{name}.rhai:")), "{name}: expected '{needle}' in {err}");
+    }
+}
+
 /// A user's URDF with STL collision meshes under `package://`: found through
 /// ROS_PACKAGE_PATH they load into parry shapes; missing, the collision check
 /// names the file (kinematics alone still load, with a warning).

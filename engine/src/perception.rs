@@ -102,11 +102,7 @@ pub fn study_cell(
             errors.push(d.pixel - truth);
         }
     }
-    let n = errors.len().max(1) as f64;
-    let mean = errors.iter().fold(Vector2::zeros(), |a, e| a + e) / n;
-    let mut lengths: Vec<f64> = errors.iter().map(|e| e.norm()).collect();
-    lengths.sort_by(f64::total_cmp);
-    let rms = (lengths.iter().map(|l| l * l).sum::<f64>() / n).sqrt();
+    let (rms, bias, p95) = summarise(&errors);
     DetectorCell {
         blur_px,
         read_noise,
@@ -115,8 +111,153 @@ pub fn study_cell(
         trials,
         detected: errors.len(),
         rms_px: rms,
-        bias_px: mean.norm(),
-        p95_px: crate::stats::quantile(&lengths, 0.95),
+        bias_px: bias,
+        p95_px: p95,
+        equivalent_noise_px: rms / std::f64::consts::SQRT_2,
+    }
+}
+
+/// One cell's figures for AprilTag corners ([`tag_study_cell`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct TagCell {
+    /// Defocus blur, px (sigma).
+    pub blur_px: f64,
+    /// Read noise, grey levels (sigma); shot noise on when > 0.
+    pub read_noise: f64,
+    /// One cell of the tag's code, px across (the black square is 8).
+    pub cell_px: f64,
+    /// The tag's tilt from facing the camera, degrees.
+    pub tilt_deg: f64,
+    /// Tags rendered.
+    pub trials: usize,
+    /// Tags detected with their own id.
+    pub detected: usize,
+    /// Tags detected with another id (never, at 36h11's distance 11).
+    pub wrong_id: usize,
+    /// RMS of the corners' 2-D error, px.
+    pub rms_px: f64,
+    /// The corners' mean error vector's length, px.
+    pub bias_px: f64,
+    /// The mean error along the line from the tag's centre out through
+    /// the corner, px (negative: the corners pulled in, the tag seen
+    /// smaller; random spins average this out of `bias_px`, not out of a
+    /// depth).
+    pub outward_px: f64,
+    /// The 95th percentile of a corner error's length, px.
+    pub p95_px: f64,
+    /// The Gaussian `noise_px` that gives the same RMS.
+    pub equivalent_noise_px: f64,
+}
+
+/// The tag grid: blur, read noise, cell size, tilt.
+pub const TAG_BLUR_PX: [f64; 3] = [0.0, 0.7, 1.5];
+/// See [`TAG_BLUR_PX`].
+pub const TAG_READ_NOISE: [f64; 2] = [0.0, 5.0];
+/// See [`TAG_BLUR_PX`] (4 px a cell: a 32 px tag).
+pub const TAG_CELL_PX: [f64; 2] = [4.0, 8.0];
+/// See [`TAG_BLUR_PX`].
+pub const TAG_TILT_DEG: [f64; 3] = [0.0, 30.0, 60.0];
+
+/// Every cell of the tag grid in order (blur slowest, tilt fastest).
+pub fn tag_cells() -> Vec<(f64, f64, f64, f64)> {
+    let mut out = Vec::new();
+    for b in TAG_BLUR_PX {
+        for n in TAG_READ_NOISE {
+            for c in TAG_CELL_PX {
+                for t in TAG_TILT_DEG {
+                    out.push((b, n, c, t));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// RMS, bias (the mean's length) and p95 of 2-D errors (NaN for none).
+fn summarise(errors: &[Vector2<f64>]) -> (f64, f64, f64) {
+    if errors.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    let n = errors.len().max(1) as f64;
+    let mean = errors.iter().fold(Vector2::zeros(), |a, e| a + e) / n;
+    let mut lengths: Vec<f64> = errors.iter().map(|e| e.norm()).collect();
+    lengths.sort_by(f64::total_cmp);
+    let rms = (lengths.iter().map(|l| l * l).sum::<f64>() / n).sqrt();
+    (rms, mean.norm(), crate::stats::quantile(&lengths, 0.95))
+}
+
+/// One cell of the tag study: `trials` tags of random ids at random depths
+/// (0.8-1.5 m, the tag's size set for the cell's `cell_px` at that depth),
+/// places, spins and tilt axes, each rendered into a 200 x 200 image
+/// (fx = fy = 900) with the default sensor's levels, detected, and its
+/// corners compared with their pinhole images.
+pub fn tag_study_cell(
+    (blur_px, read_noise, cell_px, tilt_deg): (f64, f64, f64, f64),
+    trials: usize,
+    seed: u64,
+) -> TagCell {
+    use crate::controller::tags::TagDetector;
+    use crate::world::tag::{corner_pixels, render_tag, Family, Tag};
+    let k = Intrinsics::new(900.0, 900.0, 100.0, 100.0, 200.0, 200.0).expect("valid intrinsics");
+    let model = SensorModel {
+        blur_sigma_px: blur_px,
+        read_noise,
+        gain: if read_noise > 0.0 { 4.0 } else { 0.0 },
+        ..SensorModel::default()
+    };
+    let family = Family::tag36h11();
+    let mut detector = TagDetector::new(200, 200).expect("a 200 px frame holds a tag");
+    let background = crate::world::render::Background::new(&model);
+    let mut frame = crate::image::Frame::filled(200, 200, 0);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let (mut errors, mut detected, mut wrong_id) = (Vec::with_capacity(4 * trials), 0, 0);
+    let mut outward = 0.0;
+    for _ in 0..trials {
+        let z = rng.random_range(0.8..1.5);
+        let (u, v) = (rng.random_range(90.0..110.0), rng.random_range(90.0..110.0));
+        let centre = Vector3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z);
+        let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let axis = Unit::new_normalize(Vector3::new(a.cos(), a.sin(), 0.0));
+        let spin = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..std::f64::consts::TAU));
+        let rot = UnitQuaternion::from_axis_angle(&axis, tilt_deg.to_radians()) * spin;
+        let id = rng.random_range(0..family.len() as u16);
+        let tag = Tag {
+            cam_T_tag: Isometry3::from_parts(Translation3::from(centre), rot),
+            size: 8.0 * cell_px * z / k.fx,
+            id,
+        };
+        let Ok(patch) = render_tag(&tag, &family, &k, &Distortion::default(), &model, &mut rng) else { continue };
+        background.fill(&mut frame.pixels, &mut rng);
+        frame.paste(&patch);
+        let Ok(found) = detector.detect(&frame) else { continue };
+        let truth = corner_pixels(&tag, &k, &Distortion::default()).expect("in front");
+        for d in &found {
+            if d.id != id {
+                wrong_id += 1;
+                continue;
+            }
+            detected += 1;
+            let centre = truth.iter().sum::<Vector2<f64>>() / 4.0;
+            for (d, t) in d.corners.iter().zip(&truth) {
+                errors.push(d - t);
+                outward += (d - t).dot(&(t - centre).normalize());
+            }
+            break;
+        }
+    }
+    let (rms, bias, p95) = summarise(&errors);
+    TagCell {
+        blur_px,
+        read_noise,
+        cell_px,
+        tilt_deg,
+        trials,
+        detected,
+        wrong_id,
+        rms_px: rms,
+        bias_px: bias,
+        outward_px: if errors.is_empty() { f64::NAN } else { outward / errors.len() as f64 },
+        p95_px: p95,
         equivalent_noise_px: rms / std::f64::consts::SQRT_2,
     }
 }

@@ -156,3 +156,128 @@ fn write_the_committed_dot_image() {
     frame.write_png(&root.join("dots.png")).unwrap();
     std::fs::write(root.join("dots.json"), serde_json::to_string_pretty(&truth).unwrap()).unwrap();
 }
+
+/// A tag's frame in the camera frame: at `(x, y, z)`, turned `spin` about
+/// its normal and tilted `tilt` about a random axis in its plane.
+fn tag_pose<R: Rng>(rng: &mut R, x: f64, y: f64, z: f64, spin: f64, tilt: f64) -> Isometry3<f64> {
+    let axis = rng.random_range(0.0..std::f64::consts::TAU);
+    let tilt = UnitQuaternion::from_axis_angle(
+        &nalgebra::Unit::new_normalize(Vector3::new(axis.cos(), axis.sin(), 0.0)),
+        tilt,
+    );
+    Isometry3::from_parts(Translation3::new(x, y, z), tilt * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), spin))
+}
+
+/// Tags rendered at random places, spins, tilts up to 40 degrees and
+/// sub-pixel offsets, detected by the controller: each comes back with
+/// its id, every corner where its own corner is (within 0.5 px: the
+/// order, whatever the tag's spin in the image), and the mean corner
+/// error under 0.03 px on each axis (the pixel convention: AprilTag's is
+/// half a pixel off vgrasp's). The RMS is AprilTag's (0.05-0.15 px).
+#[test]
+fn a_tag_rendered_then_detected_keeps_its_id_corner_order_and_pixel_convention() {
+    use vgrasp_engine::controller::tags::TagDetector;
+    use vgrasp_engine::world::tag::{corner_pixels, render_tag, Family, Tag};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let k = camera();
+    let family = Family::tag36h11();
+    let model = SensorModel { blur_sigma_px: 0.5, ..SensorModel::ideal() };
+    let mut detector = TagDetector::new(640, 480).unwrap();
+    let (mut mean, mut sq, mut n) = (nalgebra::Vector2::zeros(), 0.0, 0);
+    for trial in 0..60 {
+        let z = rng.random_range(0.5..1.0);
+        let (x, y) = (rng.random_range(-0.2..0.2) * z, rng.random_range(-0.15..0.15) * z);
+        let spin = rng.random_range(0.0..std::f64::consts::TAU);
+        let tilt = rng.random_range(0.0..0.7);
+        let id = rng.random_range(0..587u16);
+        let tag = Tag { cam_T_tag: tag_pose(&mut rng, x, y, z, spin, tilt), size: 0.04, id };
+        let patch = render_tag(&tag, &family, &k, &Distortion::default(), &model, &mut rng).unwrap();
+        let mut frame = vgrasp_engine::image::Frame::filled(640, 480, model.background as u8);
+        frame.paste(&patch);
+        let found = detector.detect(&frame).unwrap();
+        assert_eq!(found.len(), 1, "trial {trial}: {} tags", found.len());
+        assert_eq!(found[0].id, id, "trial {trial}");
+        let truth = corner_pixels(&tag, &k, &Distortion::default()).unwrap();
+        for (c, (d, t)) in found[0].corners.iter().zip(&truth).enumerate() {
+            let e = d - t;
+            assert!(e.norm() < 0.5, "trial {trial} corner {c}: detected {d:?}, truth {t:?}");
+            mean += e;
+            sq += e.norm_squared();
+            n += 1;
+        }
+    }
+    let (mean, rms) = (mean / n as f64, (sq / n as f64).sqrt());
+    assert!(mean.x.abs() < 0.03 && mean.y.abs() < 0.03, "mean corner error {mean:?} px");
+    assert!(rms < 0.2, "corner RMS {rms} px");
+}
+
+/// The tags of `tests/images/tags.png`: ids and frames (seen by the
+/// 320 x 240 camera of [`write_the_committed_tag_image`]). None is square
+/// to the pixel grid: a tag seen face on with its edges on pixel
+/// boundaries has its corners off by up to 0.2 px (kornia-apriltag's
+/// quads are then fitted to the binarised edge; `docs/detector.md`).
+fn committed_tags() -> Vec<vgrasp_engine::world::tag::Tag> {
+    use vgrasp_engine::world::tag::Tag;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+    [(0u16, -0.14, -0.07), (7, 0.0, -0.08), (42, 0.14, -0.06), (101, -0.08, 0.08), (586, 0.1, 0.08)]
+        .iter()
+        .enumerate()
+        .map(|(j, &(id, x, y))| Tag {
+            cam_T_tag: tag_pose(&mut rng, x, y, 0.9 + 0.03 * j as f64, 0.2 + 0.4 * j as f64, 0.05 + 0.1 * j as f64),
+            size: 0.07,
+            id,
+        })
+        .collect()
+}
+
+/// Writes `tests/images/tags.png` and `tags.json` (run with `--ignored`
+/// after a change to the renderer; the test below reads them): five 7 cm
+/// tags of family 36h11 at different spins and tilts in a 320 x 240
+/// image, the default sensor, seed 13. `tags.json`: each tag's id and the
+/// pinhole images of its corners (vgrasp's order and pixel convention).
+#[test]
+#[ignore]
+fn write_the_committed_tag_image() {
+    use vgrasp_engine::world::tag::{corner_pixels, render_tag, Family};
+    let k = Intrinsics::new(450.0, 450.0, 160.0, 120.0, 320.0, 240.0).unwrap();
+    let family = Family::tag36h11();
+    let model = SensorModel::default();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(13);
+    let mut frame = vgrasp_engine::image::Frame::filled(320, 240, 0);
+    vgrasp_engine::world::render::Background::new(&model).fill(&mut frame.pixels, &mut rng);
+    let mut truth = Vec::new();
+    for tag in committed_tags() {
+        let patch = render_tag(&tag, &family, &k, &Distortion::default(), &model, &mut rng).unwrap();
+        frame.paste(&patch);
+        let corners = corner_pixels(&tag, &k, &Distortion::default()).unwrap();
+        truth.push(
+            serde_json::json!({ "id": tag.id, "corners": corners.iter().map(|c| [c.x, c.y]).collect::<Vec<_>>() }),
+        );
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/images");
+    frame.write_png(&root.join("tags.png")).unwrap();
+    std::fs::write(root.join("tags.json"), serde_json::to_string_pretty(&truth).unwrap()).unwrap();
+}
+
+/// The committed tag image reads back: every tag, its own id, each corner
+/// within 0.3 px of where `tags.json` says (AprilTag's corners: 0.1 px RMS
+/// at this blur, `docs/detector.md`), and nothing else.
+#[test]
+fn the_committed_tag_image_reads_as_written() {
+    use vgrasp_engine::controller::tags::find_tags;
+    use vgrasp_engine::image::Frame;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/images");
+    let frame = Frame::read_png(&root.join("tags.png")).unwrap();
+    let truth: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(root.join("tags.json")).unwrap()).unwrap();
+    let found = find_tags(&frame).unwrap();
+    assert_eq!(found.len(), truth.len(), "{found:?}");
+    for t in &truth {
+        let id = t["id"].as_u64().unwrap() as u16;
+        let d = found.iter().find(|d| d.id == id).unwrap_or_else(|| panic!("tag {id} not found"));
+        for (c, p) in d.corners.iter().zip(t["corners"].as_array().unwrap()) {
+            let (u, v) = (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+            assert!((c.x - u).hypot(c.y - v) < 0.3, "tag {id}: corner {c:?} vs ({u}, {v})");
+        }
+    }
+}

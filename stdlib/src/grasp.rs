@@ -370,6 +370,23 @@ pub fn register(engine: &mut Engine, session: &Session) {
             plan(&s, &lab, &part, &grip, &at, &plan_options(&m)?)
         },
     );
+    engine.register_fn(
+        "plan_grasp",
+        |left: crate::image::Image, right: crate::image::Image, part: MarkerModel, grip: MarkerModel| {
+            if part.tags.is_empty() || grip.tags.is_empty() {
+                return Err(error(
+                    "plan_grasp from photographs: the object's and the gripper's markers must be tags (apriltags([...]))",
+                ));
+            }
+            vgrasp_engine::grasp::plan_from_photographs(&[left.0, right.0], &part.tags, &grip.tags)
+                .map_err(engine_error("plan_grasp"))
+        },
+    );
+    engine.register_fn("with_truth", |g: &mut PlannedGrasp, part: Object, at: Pose| -> PlannedGrasp {
+        let mut g = g.clone();
+        g.truth = Some(vgrasp_engine::grasp::LabTruth { world_T_obj: part.world_T_obj, world_T_grip: at.0 });
+        g
+    });
     let s = session.clone();
     engine.register_fn("setpoint", move |g: &mut PlannedGrasp, c: CellCamera, part: Object| {
         first(setpoint_single(&s, g, &c, &part, &SetpointOptions::default())?)

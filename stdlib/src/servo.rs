@@ -17,6 +17,7 @@ use crate::robot::ScriptArm;
 use crate::Session;
 use rhai::{Array, Dynamic, Engine, Map};
 use vgrasp_engine::collision::Obstacle;
+use vgrasp_engine::nalgebra::Isometry3;
 use vgrasp_engine::random::Purpose;
 use vgrasp_engine::scene::{Cell, CellCamera, FreeHand, MarkerModel, Object, RunContext, SceneError};
 use vgrasp_engine::sim::{self, Markers, ServoRun, ServoSettings, Setpoint};
@@ -173,18 +174,14 @@ fn image_run(images: Option<Dynamic>, markers: usize) -> Fallible<Option<sim::Im
         Some(Dots::One(r)) => vec![r; markers],
         Some(Dots::Each(r)) => r,
     };
-    let d = vgrasp_engine::world::render::SensorModel::default();
-    let model = vgrasp_engine::world::render::SensorModel {
-        background: opts.background.unwrap_or(d.background),
-        foreground: opts.foreground.unwrap_or(d.foreground),
-        blur_sigma_px: opts.blur_px.unwrap_or(d.blur_sigma_px),
-        read_noise: opts.read_noise.unwrap_or(d.read_noise),
-        gain: opts.gain.unwrap_or(d.gain),
-    };
-    // The sensor model's names, as the option map spells them.
-    model
-        .validate()
-        .map_err(|e| error(format!("servo images: {}", e.to_string().replace("blur_sigma_px", "blur_px"))))?;
+    let model = crate::image::SensorOptions {
+        background: opts.background,
+        foreground: opts.foreground,
+        blur_px: opts.blur_px,
+        read_noise: opts.read_noise,
+        gain: opts.gain,
+    }
+    .model("servo images")?;
     if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
         return Err(error(format!("servo images: invalid dot radius = {r}: must be finite and > 0 (m)")));
     }
@@ -213,6 +210,37 @@ fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[CellCamera], sps: &[Set
     record(session, images.as_ref(), |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))
 }
 
+/// `apriltags([#{ id, size, at }, ..])`: tags of family 36h11 on the
+/// gripper (`at` the tag's frame in the gripper frame, `size` its black
+/// square's side in m), their corners the markers.
+fn apriltags(a: Array) -> Fallible<MarkerModel> {
+    let mut tags = Vec::with_capacity(a.len());
+    for (i, t) in a.into_iter().enumerate() {
+        let what = format!("apriltags: tag [{i}]");
+        let m = t.try_cast::<Map>().ok_or_else(|| error(format!("{what} must be a map #{{ id, size, at }}")))?;
+        for k in m.keys() {
+            if !["id", "size", "at"].contains(&k.as_str()) {
+                return Err(crate::convert::unknown_key(&what, k, &["id", "size", "at"]));
+            }
+        }
+        let id = m
+            .get("id")
+            .and_then(|v| v.as_int().ok())
+            .filter(|id| (0..=586).contains(id))
+            .ok_or_else(|| error(format!("{what}: `id` must be an integer in 0..=586 (family 36h11)")))?;
+        let size = crate::convert::finite(
+            m.get("size").ok_or_else(|| error(format!("{what}: `size` (the black square's side, m) is missing")))?,
+            &format!("{what} size"),
+        )?;
+        let at = match m.get("at") {
+            None => Isometry3::identity(),
+            Some(p) => p.clone().try_cast::<Pose>().ok_or_else(|| error(format!("{what}: `at` must be a pose")))?.0,
+        };
+        tags.push((vgrasp_engine::scene::TagSpec { id: id as u16, size }, at));
+    }
+    MarkerModel::apriltags(&tags).map_err(engine_error("apriltags"))
+}
+
 fn stereo(sp: &StereoSetpoint) -> [Setpoint; 2] {
     [sp.left.clone(), sp.right.clone()]
 }
@@ -225,6 +253,10 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_type_with_name::<Run>("Run")
         .register_fn("markers", |a: Array| -> Fallible<MarkerModel> {
             Markers::new(points3(&a, "markers")?).map(MarkerModel::exact).map_err(engine_error("markers"))
+        })
+        .register_fn("apriltags", |a: Array| -> Fallible<MarkerModel> { apriltags(a) })
+        .register_get("tags", |m: &mut MarkerModel| -> Array {
+            m.tags.iter().map(|t| Dynamic::from_int(t.id as i64)).collect()
         })
         .register_get("len", |m: &mut MarkerModel| m.nominal.len() as i64)
         .register_get("points", |m: &mut MarkerModel| points_array(&m.nominal))

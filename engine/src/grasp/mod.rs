@@ -25,10 +25,12 @@ use crate::projective::{
 use crate::world::Sensor;
 
 mod features;
+mod photos;
 mod planned;
 pub use features::{match_lab, photograph, LabFeatures, LabMatching, LabPhotos};
 use nalgebra::{Isometry3, Point3, Vector2};
-pub use planned::{plan_grasp, Approach, PlannedGrasp, RuntimeCameras, PLAN_FORMAT};
+pub use photos::{plan_from_photographs, tag_corners_in};
+pub use planned::{plan_grasp, Approach, LabTruth, PlannedGrasp, RuntimeCameras, PLAN_FORMAT};
 use rand::Rng;
 
 /// Errors of grasp planning and transfer.
@@ -86,6 +88,10 @@ pub enum GraspError {
     /// positive.
     #[error("{0}")]
     Approach(String),
+    /// Planning from photographs: a tag not found, or photographs that
+    /// cannot be read for tags.
+    #[error("{0}")]
+    Photograph(String),
     /// A transferred gripper point falls outside its runtime camera's image,
     /// so the set-point cannot be reached.
     #[error("transferred gripper point {index} at ({u:.1}, {v:.1}) px is outside the {camera} camera's image")]
@@ -378,30 +384,45 @@ pub fn plan<R: Rng + ?Sized>(
         left: observe(lab[0], "lab left", "gripper", gripper_world, frames, rng)?,
         right: observe(lab[1], "lab right", "gripper", gripper_world, frames, rng)?,
     };
-    // The lab's reconstruction, as the transfer will make it: F from every
-    // match, then the points (a lab that cannot give one is refused here,
-    // not at the first set-point).
-    let all = StereoPoints {
-        left: [object.left.as_slice(), gripper.left.as_slice(), features.left.as_slice()].concat(),
-        right: [object.right.as_slice(), gripper.right.as_slice(), features.right.as_slice()].concat(),
-    };
-    if let Err(source) = vgrasp_core::projective::reconstruct_two_view(&all, &Default::default()) {
-        let hint = match source {
+    GraspPlan::checked(object, gripper, features, frames)
+}
+
+impl GraspPlan {
+    /// A plan from the lab's images of the object points, the gripper's
+    /// markers and its own matches, checked as the transfer will use it:
+    /// refused when the lab's reconstruction cannot be made (too few
+    /// points, a plane, two cameras sharing a centre) or is flat.
+    pub fn checked(
+        object: StereoPoints,
+        gripper: StereoPoints,
+        features: StereoPoints,
+        frames: usize,
+    ) -> Result<GraspPlan, GraspError> {
+        // The lab's reconstruction, as the transfer will make it: F from every
+        // match, then the points (a lab that cannot give one is refused here,
+        // not at the first set-point).
+        let all = StereoPoints {
+            left: [object.left.as_slice(), gripper.left.as_slice(), features.left.as_slice()].concat(),
+            right: [object.right.as_slice(), gripper.right.as_slice(), features.right.as_slice()].concat(),
+        };
+        if let Err(source) = vgrasp_core::projective::reconstruct_two_view(&all, &Default::default()) {
+            let hint = match source {
             ProjectiveError::TooFewPoints { .. } => "give the object more feature points",
             ProjectiveError::NotUnique { .. } => {
                 "the points lie on one plane, or the two lab cameras share a centre: move a camera or use a solid object"
             }
             _ => "check the lab cameras and the points they see",
         };
-        return Err(GraspError::Lab { points: all.left.len(), source, hint });
+            return Err(GraspError::Lab { points: all.left.len(), source, hint });
+        }
+        // With noise the DLT no longer sees a plane or a shared centre: one
+        // homography mapping one lab image onto the other says it.
+        let (_, rms_px) = vgrasp_core::projective::homography_2d(&all.left, &all.right)?;
+        if rms_px < MIN_PARALLAX_PX {
+            return Err(GraspError::LabFlat { points: all.left.len(), rms_px });
+        }
+        Ok(GraspPlan { object, gripper, features, frames })
     }
-    // With noise the DLT no longer sees a plane or a shared centre: one
-    // homography mapping one lab image onto the other says it.
-    let (_, rms_px) = vgrasp_core::projective::homography_2d(&all.left, &all.right)?;
-    if rms_px < MIN_PARALLAX_PX {
-        return Err(GraspError::LabFlat { points: all.left.len(), rms_px });
-    }
-    Ok(GraspPlan { object, gripper, features, frames })
 }
 
 /// Which lab camera a single runtime camera is paired with.

@@ -28,12 +28,10 @@ pub struct PlannedGrasp {
     pub markers: usize,
     /// `grip_T_pregrasp`, when an approach was planned.
     pub approach: Option<Isometry3<f64>>,
-    /// Truth: the object and the gripper in the lab (identity when a plan
-    /// file carried no evaluation).
-    pub truth_world_T_obj_lab: Isometry3<f64>,
-    /// Truth: the gripper's pose at the grasp in the lab (identity when a
-    /// plan file carried no evaluation).
-    pub truth_world_T_grip_lab: Isometry3<f64>,
+    /// Truth for metrics: the object and the gripper at the grasp in the
+    /// lab; `None` for a plan made from photographs, or read from a file
+    /// without its evaluation (its runs then report no grasp error).
+    pub truth: Option<LabTruth>,
     /// What the lab found in its photographs, when it matched its own
     /// features (not kept in a plan file).
     pub lab_matching: Option<LabMatching>,
@@ -105,21 +103,29 @@ pub fn plan_grasp<R: Rng + ?Sized>(
         plan,
         markers: markers.len(),
         approach,
-        truth_world_T_obj_lab: part.world_T_obj,
-        truth_world_T_grip_lab: *world_T_grip,
+        truth: Some(LabTruth { world_T_obj: part.world_T_obj, world_T_grip: *world_T_grip }),
         lab_matching,
     })
+}
+
+/// Simulator truth kept with a plan, for metrics only.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LabTruth {
+    /// The object's pose in the lab.
+    pub world_T_obj: Isometry3<f64>,
+    /// The gripper's pose at the grasp in the lab.
+    pub world_T_grip: Isometry3<f64>,
 }
 
 impl PlannedGrasp {
     /// The phases the transferred gripper points hold: the grasp, then the
     /// pre-grasp if planned, each with its true goal for `part` where it is
-    /// now (for metrics).
-    pub fn phases(&self, part: &Object) -> Vec<(&'static str, Isometry3<f64>)> {
-        let at = super::true_goal(&self.truth_world_T_obj_lab, &self.truth_world_T_grip_lab, &part.world_T_obj);
+    /// now (for metrics; `None` without the plan's truth).
+    pub fn phases(&self, part: &Object) -> Vec<(&'static str, Option<Isometry3<f64>>)> {
+        let at = self.truth.map(|t| super::true_goal(&t.world_T_obj, &t.world_T_grip, &part.world_T_obj));
         let mut out = vec![("grasp", at)];
         if let Some(grip_T_pre) = self.approach {
-            out.push(("approach", at * grip_T_pre));
+            out.push(("approach", at.map(|at| at * grip_T_pre)));
         }
         out
     }
@@ -176,9 +182,9 @@ impl PlannedGrasp {
                 gripper: to_pixels(&self.plan.gripper),
                 features: (!self.plan.features.is_empty()).then(|| to_pixels(&self.plan.features)),
             },
-            evaluation: Some(Evaluation {
-                world_T_obj_lab: (&self.truth_world_T_obj_lab).into(),
-                world_T_grip_lab: (&self.truth_world_T_grip_lab).into(),
+            evaluation: self.truth.map(|t| Evaluation {
+                world_T_obj_lab: (&t.world_T_obj).into(),
+                world_T_grip_lab: (&t.world_T_grip).into(),
             }),
         };
         serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
@@ -218,19 +224,24 @@ impl PlannedGrasp {
             Some(_) => return Err(bad("approach is not finite".into())),
             None => None,
         };
-        let (obj, grip) = match &f.evaluation {
-            Some(e) => (
-                e.world_T_obj_lab.pose().ok_or_else(|| bad("evaluation.world_T_obj_lab is not a pose".into()))?,
-                e.world_T_grip_lab.pose().ok_or_else(|| bad("evaluation.world_T_grip_lab is not a pose".into()))?,
-            ),
-            None => (Isometry3::identity(), Isometry3::identity()),
+        let truth = match &f.evaluation {
+            Some(e) => Some(LabTruth {
+                world_T_obj: e
+                    .world_T_obj_lab
+                    .pose()
+                    .ok_or_else(|| bad("evaluation.world_T_obj_lab is not a pose".into()))?,
+                world_T_grip: e
+                    .world_T_grip_lab
+                    .pose()
+                    .ok_or_else(|| bad("evaluation.world_T_grip_lab is not a pose".into()))?,
+            }),
+            None => None,
         };
         Ok(PlannedGrasp {
             plan: GraspPlan { object, gripper, features, frames: f.frames },
             markers: f.markers,
             approach,
-            truth_world_T_obj_lab: obj,
-            truth_world_T_grip_lab: grip,
+            truth,
             lab_matching: None,
         })
     }
@@ -240,14 +251,14 @@ impl PlannedGrasp {
 fn checked(
     sensor: &Sensor,
     pixels: Vec<Vector2<f64>>,
-    goal: Isometry3<f64>,
+    goal: Option<Isometry3<f64>>,
     name: &str,
 ) -> Result<Setpoint, GraspError> {
     let k = &sensor.camera.intrinsics;
     if let Some((index, p)) = pixels.iter().enumerate().find(|(_, p)| !k.contains(p)) {
         return Err(GraspError::SetpointOutside { index, u: p.x, v: p.y, camera: name.to_string() });
     }
-    Ok(Setpoint { pixels, world_T_goal: Some(goal) })
+    Ok(Setpoint { pixels, world_T_goal: goal })
 }
 
 /// The `format` field of a plan file.
@@ -368,7 +379,7 @@ mod tests {
         assert_eq!(back.plan.gripper.right, g.plan.gripper.right);
         assert_eq!(back.plan.gripper.len(), 2 * markers.len());
         assert_eq!((back.markers, back.plan.frames), (6, 2));
-        assert!((back.truth_world_T_grip_lab.translation.vector - at.translation.vector).norm() < 1e-15);
+        assert!((back.truth.unwrap().world_T_grip.translation.vector - at.translation.vector).norm() < 1e-15);
         assert_eq!(back.approach.unwrap().translation.vector, Vector3::new(0.0, 0.0, -0.05));
         // Tampered files are refused with the reason.
         let text = g.to_json();

@@ -141,18 +141,90 @@ pub struct MarkerModel {
     pub nominal: Markers,
     /// What the world renders, gripper frame.
     pub truth: Markers,
+    /// When the markers are AprilTags' corners: the tags, tag `t`'s corners
+    /// markers `4t .. 4t + 3` ([`crate::world::tag`]'s corner order).
+    /// Empty for points (and dots).
+    pub tags: Vec<TagSpec>,
+}
+
+/// A printed AprilTag of family 36h11 on the gripper.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TagSpec {
+    /// Its id (0 to 586).
+    pub id: u16,
+    /// Its black square's side, m.
+    pub size: f64,
 }
 
 impl MarkerModel {
     /// Markers the controller knows exactly.
     pub fn exact(markers: Markers) -> Self {
-        MarkerModel { truth: markers.clone(), nominal: markers }
+        MarkerModel { truth: markers.clone(), nominal: markers, tags: Vec::new() }
+    }
+
+    /// AprilTags at `grip_T_tag` each (its frame: [`crate::world::tag`]),
+    /// their corners the markers, known exactly. Errors for no tag, an id
+    /// past 586 or used twice, a size not finite and > 0, or corners that
+    /// give no pose (one tag is four coplanar markers: enough).
+    pub fn apriltags(tags: &[(TagSpec, Isometry3<f64>)]) -> Result<Self, MarkerError> {
+        if tags.is_empty() {
+            return Err(MarkerError::TooFewMarkers { need: 3, got: 0 });
+        }
+        for (i, (t, _)) in tags.iter().enumerate() {
+            if t.id > 586 {
+                return Err(MarkerError::DegenerateMarkers { why: "a tag id past 586 (family 36h11 has 587)" });
+            }
+            if !(t.size.is_finite() && t.size > 0.0) {
+                return Err(MarkerError::NotFinite { index: 4 * i });
+            }
+            if tags[..i].iter().any(|(u, _)| u.id == t.id) {
+                return Err(MarkerError::DegenerateMarkers { why: "two tags with one id" });
+            }
+        }
+        let corners = tags
+            .iter()
+            .flat_map(|(t, grip_T_tag)| crate::world::tag::tag_corners(t.size).map(|p| grip_T_tag * p))
+            .collect();
+        let mut model = MarkerModel::exact(Markers::new(corners)?);
+        model.tags = tags.iter().map(|(t, _)| *t).collect();
+        Ok(model)
     }
 
     /// The nominal markers, with the world's displaced by up to `mm` each
-    /// ([`Markers::displaced`]).
+    /// ([`Markers::displaced`]); a tag's four corners move together (a
+    /// tag stuck on a little off).
     pub fn displaced<R: Rng + ?Sized>(&self, mm: f64, rng: &mut R) -> Result<Self, MarkerError> {
-        Ok(MarkerModel { nominal: self.nominal.clone(), truth: self.nominal.displaced(mm, rng)? })
+        let truth = if self.tags.is_empty() {
+            self.nominal.displaced(mm, rng)?
+        } else {
+            if !(mm.is_finite() && mm >= 0.0) {
+                return Err(MarkerError::InvalidDisplacement { mm });
+            }
+            use rand_distr::{Distribution, UnitSphere};
+            let shift: Vec<nalgebra::Vector3<f64>> = (0..self.tags.len())
+                .map(|_| {
+                    nalgebra::Vector3::from(<UnitSphere as Distribution<[f64; 3]>>::sample(&UnitSphere, rng))
+                        * (mm * 1e-3)
+                })
+                .collect();
+            Markers::new(self.nominal.points().iter().enumerate().map(|(j, p)| p + shift[j / 4]).collect())?
+        };
+        Ok(MarkerModel { nominal: self.nominal.clone(), truth, tags: self.tags.clone() })
+    }
+
+    /// Simulator side: the true tags as printed, in a camera's frame when
+    /// the markers' frame is `cam_T_grip` (each tag's frame fitted to its
+    /// true corners; empty for points).
+    pub fn printed_tags(&self, cam_T_grip: &Isometry3<f64>) -> Vec<crate::world::tag::Tag> {
+        self.tags
+            .iter()
+            .zip(self.truth.points().chunks(4))
+            .filter_map(|(t, c)| {
+                let corners = [c[0], c[1], c[2], c[3]].map(|p| cam_T_grip * p);
+                let cam_T_tag = crate::world::tag::tag_frame(&corners)?;
+                Some(crate::world::tag::Tag { cam_T_tag, size: t.size, id: t.id })
+            })
+            .collect()
     }
 
     /// The largest distance between a true marker and its nominal one (m).

@@ -43,6 +43,7 @@ mod arm;
 mod imaging;
 pub mod physics;
 pub mod render;
+pub mod tag;
 pub mod texture;
 
 pub use arm::WorldArm;

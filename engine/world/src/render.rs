@@ -264,8 +264,13 @@ pub fn render_dot<R: Rng + ?Sized>(
     if model.blur_sigma_px > 0.0 {
         blur(&mut grey, w, h, model.blur_sigma_px, model.background);
     }
-    let pixels = grey
-        .iter()
+    Ok(Patch { x0, y0, width: w, height: h, pixels: quantise(&grey, model, rng) })
+}
+
+/// The sensor's read and shot noise on expected grey levels `grey`, then
+/// 8-bit rounding: `round(clamp(e + sigma z))`, `sigma^2 = read^2 + e / gain`.
+pub(crate) fn quantise<R: Rng + ?Sized>(grey: &[f64], model: &SensorModel, rng: &mut R) -> Vec<u8> {
+    grey.iter()
         .map(|&e| {
             let var = model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 };
             let noisy = if var > 0.0 {
@@ -276,8 +281,7 @@ pub fn render_dot<R: Rng + ?Sized>(
             };
             noisy.round().clamp(0.0, 255.0) as u8
         })
-        .collect();
-    Ok(Patch { x0, y0, width: w, height: h, pixels })
+        .collect()
 }
 
 /// The disc's image through the pinhole `k` as a conic in pixels,

@@ -1,0 +1,419 @@
+//! Printed AprilTags of family 36h11, rendered through a camera's true
+//! intrinsics and lens: the second kind of physical marker beside the
+//! dots of [`crate::render`].
+//!
+//! ```text
+//! the tag's frame: origin at its centre, x along its columns, y down its
+//! rows, z into the surface it is printed on (a camera with cam_R_tag = I
+//! sees it as printed)
+//! s = size, the black square's side; c = s / 8 one cell
+//! cell (col, row) = floor(x / c + 4), floor(y / c + 4)
+//!     0..8 x 0..8, on the border (0 or 7)      black
+//!     0..8 x 0..8, inside: bit i of the code at (bit_x[i], bit_y[i]),
+//!         the most significant first           white where set
+//!     -1..9 x -1..9 otherwise                  white (the quiet zone)
+//!     beyond                                   the background
+//! corners (markers 4t .. 4t + 3 of tag t): the black square's, in the
+//! order (-s/2, -s/2), (s/2, -s/2), (s/2, s/2), (-s/2, s/2): top left,
+//! top right, bottom right, bottom left as printed
+//! ```
+//!
+//! A pixel is the mean of its area: every pixel whose corners, or its
+//! neighbours' corners, show different shades is sampled 16 x 16 (each
+//! sample's ray through the inverse lens met with the tag's plane), the
+//! rest take their one cell's level. Then blur, read and shot noise and
+//! 8-bit rounding as for dots. The codes and bit positions are the
+//! family's, as `kornia_apriltag` holds them.
+
+use crate::render::{blur, quantise, undistort, RenderError, SensorModel};
+use kornia_apriltag::family::TagFamily;
+use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
+use rand::Rng;
+use vgrasp_core::camera::{CameraError, Distortion, Intrinsics};
+use vgrasp_core::image::Patch;
+
+/// Samples per side of a pixel that straddles cells.
+const SAMPLES: usize = 16;
+/// The widest tag window rendered, px.
+const MAX_WINDOW_PX: f64 = 2048.0;
+/// Cells across the black square (36h11: 6 x 6 data bits in a 1-cell border).
+const CELLS: usize = 8;
+
+/// The 36h11 family's codes, unpacked: `cells[id][row][col]` is white
+/// where true, for the 8 x 8 black-bordered square.
+#[derive(Debug, Clone)]
+pub struct Family {
+    codes: Vec<[[bool; CELLS]; CELLS]>,
+}
+
+impl Family {
+    /// Tag family 36h11 (587 ids).
+    pub fn tag36h11() -> Self {
+        let fam = TagFamily::tag36_h11().expect("the 36h11 family is built in");
+        debug_assert_eq!(fam.width_at_border, CELLS);
+        let codes = fam
+            .code_data
+            .iter()
+            .map(|&code| {
+                let mut cells = [[false; CELLS]; CELLS];
+                for i in 0..fam.nbits {
+                    if code & (1usize << (fam.nbits - 1 - i)) != 0 {
+                        cells[fam.bit_y[i] as usize][fam.bit_x[i] as usize] = true;
+                    }
+                }
+                cells
+            })
+            .collect();
+        Family { codes }
+    }
+
+    /// The number of ids.
+    pub fn len(&self) -> usize {
+        self.codes.len()
+    }
+
+    /// Whether the family has no ids (never).
+    pub fn is_empty(&self) -> bool {
+        self.codes.is_empty()
+    }
+
+    /// Tag `id`'s cells, or `None` past the family's last id.
+    pub fn cells(&self, id: u16) -> Option<&[[bool; CELLS]; CELLS]> {
+        self.codes.get(id as usize)
+    }
+}
+
+/// A printed tag: id `id` of the family, its black square `size` m across,
+/// its frame (module doc) in the camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tag {
+    /// The tag's frame in the camera frame.
+    pub cam_T_tag: Isometry3<f64>,
+    /// The black square's side, m.
+    pub size: f64,
+    /// The tag's id in its family.
+    pub id: u16,
+}
+
+/// The black square's corners in the tag's frame, in the corner order of
+/// the module doc.
+pub fn tag_corners(size: f64) -> [Point3<f64>; 4] {
+    let h = size / 2.0;
+    [Point3::new(-h, -h, 0.0), Point3::new(h, -h, 0.0), Point3::new(h, h, 0.0), Point3::new(-h, h, 0.0)]
+}
+
+/// What a point of the tag's plane shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shade {
+    Black,
+    White,
+    Surround,
+}
+
+/// Pixel positions to points of the tag's plane: the inverse lens, then
+/// the plane's homography inverted, `(x, y, 1) ~ [r1 r2 t]^-1 ray`.
+struct PlaneMap {
+    k: Intrinsics,
+    lens: Distortion,
+    ray_to_plane: Matrix3<f64>,
+    cell: f64,
+}
+
+impl PlaneMap {
+    /// The cell `(col, row)` under pixel position `(u, v)`, as signed cell
+    /// indices (`None` where the ray misses the plane's front).
+    fn cell_at(&self, u: f64, v: f64) -> Option<(i64, i64)> {
+        let (xd, yd) = ((u - self.k.cx) / self.k.fx, (v - self.k.cy) / self.k.fy);
+        let (x, y) = undistort(&self.lens, xd, yd);
+        let q = self.ray_to_plane * Vector3::new(x, y, 1.0);
+        if !(q.z > 0.0) {
+            return None;
+        }
+        let (px, py) = (q.x / q.z, q.y / q.z);
+        let half = CELLS as f64 / 2.0;
+        Some(((px / self.cell + half).floor() as i64, (py / self.cell + half).floor() as i64))
+    }
+}
+
+fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Shade {
+    let Some((c, r)) = at else { return Shade::Surround };
+    let n = CELLS as i64;
+    if (0..n).contains(&c) && (0..n).contains(&r) {
+        if cells[r as usize][c as usize] {
+            Shade::White
+        } else {
+            Shade::Black
+        }
+    } else if (-1..=n).contains(&c) && (-1..=n).contains(&r) {
+        Shade::White
+    } else {
+        Shade::Surround
+    }
+}
+
+/// Renders `tag` through `k` and `lens` with `model` (black the darker of
+/// its two levels, white the brighter, the surround its background) into a
+/// patch holding the quiet zone's image grown by 3 blur sigmas and 2 px.
+/// Noise draws from `rng`.
+///
+/// # Errors
+/// [`RenderError::Camera`] if a corner of the quiet zone is at or behind
+/// the camera plane; [`RenderError::Invalid`] for a bad model or size, an
+/// id past the family's last, or a tag seen from behind.
+pub fn render_tag<R: Rng + ?Sized>(
+    tag: &Tag,
+    family: &Family,
+    k: &Intrinsics,
+    lens: &Distortion,
+    model: &SensorModel,
+    rng: &mut R,
+) -> Result<Patch, RenderError> {
+    model.validate()?;
+    if !(tag.size.is_finite() && tag.size > 0.0) {
+        return Err(RenderError::Invalid { what: "tag size", value: tag.size, why: "finite and > 0" });
+    }
+    let cells = family.cells(tag.id).ok_or(RenderError::Invalid {
+        what: "tag id",
+        value: tag.id as f64,
+        why: "an id of family 36h11 (0..=586)",
+    })?;
+    let normal = tag.cam_T_tag.rotation * Vector3::z();
+    if !(normal.dot(&tag.cam_T_tag.translation.vector) > 0.0) {
+        return Err(RenderError::Invalid {
+            what: "tag normal along the line of sight",
+            value: normal.dot(&tag.cam_T_tag.translation.vector),
+            why: "> 0 (a tag is printed on a surface: seen from its front only)",
+        });
+    }
+    // The quiet zone's outline, through the lens (its edges bow a little
+    // under distortion: 8 points a side).
+    let zone = tag.size * (CELLS as f64 + 2.0) / CELLS as f64;
+    let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+    for side in 0..4 {
+        for step in 0..8 {
+            let t = step as f64 / 8.0 - 0.5;
+            let (x, y) = match side {
+                0 => (t, -0.5),
+                1 => (0.5, t),
+                2 => (-t, 0.5),
+                _ => (-0.5, -t),
+            };
+            let px = lens.project(k, &(tag.cam_T_tag * Point3::new(x * zone, y * zone, 0.0)))?;
+            lo = lo.inf(&px);
+            hi = hi.sup(&px);
+        }
+    }
+    let margin = (3.0 * model.blur_sigma_px).ceil() + 2.0;
+    let across = (hi - lo).max() + 2.0 * margin;
+    if !(across <= MAX_WINDOW_PX) {
+        return Err(RenderError::Invalid { what: "tag's image across (px)", value: across, why: "at most 2048 px" });
+    }
+    let (x0, y0) = ((lo.x - margin).floor() as i64, (lo.y - margin).floor() as i64);
+    let (x1, y1) = ((hi.x + margin).ceil() as i64, (hi.y + margin).ceil() as i64);
+    let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+
+    let rot = tag.cam_T_tag.rotation.to_rotation_matrix();
+    let plane = Matrix3::from_columns(&[
+        rot.matrix().column(0).into_owned(),
+        rot.matrix().column(1).into_owned(),
+        tag.cam_T_tag.translation.vector,
+    ]);
+    let ray_to_plane = plane.try_inverse().ok_or(RenderError::Invalid {
+        what: "tag seen edge-on",
+        value: 0.0,
+        why: "a plane that does not contain the camera centre",
+    })?;
+    let map = PlaneMap { k: *k, lens: *lens, ray_to_plane, cell: tag.size / CELLS as f64 };
+
+    let (dark, bright) = (model.background.min(model.foreground), model.background.max(model.foreground));
+    let level = |s: Shade| match s {
+        Shade::Black => dark,
+        Shade::White => bright,
+        Shade::Surround => model.background,
+    };
+    // What each corner of the pixel grid (i - 1/2, j - 1/2) shows.
+    let grid: Vec<Shade> = (0..=h)
+        .flat_map(|r| (0..=w).map(move |c| (c, r)))
+        .map(|(c, r)| shade(cells, map.cell_at((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5)))
+        .collect();
+    // Cells under two pixels across can fall between corners: sample all.
+    let cell_px = tag.size / CELLS as f64 * k.fx.min(k.fy) / tag.cam_T_tag.translation.vector.norm();
+    let small = cell_px < 2.0;
+    let mut grey = vec![model.background; w * h];
+    for r in 0..h {
+        for c in 0..w {
+            let (ca, cb) = (c.saturating_sub(1), (c + 2).min(w));
+            let (ra, rb) = (r.saturating_sub(1), (r + 2).min(h));
+            let first = grid[ra * (w + 1) + ca];
+            let uniform = !small && (ra..=rb).all(|rr| (ca..=cb).all(|cc| grid[rr * (w + 1) + cc] == first));
+            grey[r * w + c] = if uniform {
+                level(first)
+            } else {
+                let (u0, v0) = ((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
+                let step = 1.0 / SAMPLES as f64;
+                let mut sum = 0.0;
+                for sv in 0..SAMPLES {
+                    for su in 0..SAMPLES {
+                        let (u, v) = (u0 + (su as f64 + 0.5) * step, v0 + (sv as f64 + 0.5) * step);
+                        sum += level(shade(cells, map.cell_at(u, v)));
+                    }
+                }
+                sum / (SAMPLES * SAMPLES) as f64
+            };
+        }
+    }
+    if model.blur_sigma_px > 0.0 {
+        blur(&mut grey, w, h, model.blur_sigma_px, model.background);
+    }
+    Ok(Patch { x0, y0, width: w, height: h, pixels: quantise(&grey, model, rng) })
+}
+
+/// The frame of a tag whose corners (module doc's order) are `corners`:
+/// their centroid, `x` along the top and bottom edges, `z = x` cross the
+/// left and right edges' direction, `y = z x x`; `None` when the corners
+/// are degenerate (coincide, or on a line).
+pub fn tag_frame(corners: &[Point3<f64>; 4]) -> Option<Isometry3<f64>> {
+    let centre = corners.iter().map(|p| p.coords).sum::<Vector3<f64>>() / 4.0;
+    let x = (corners[1] - corners[0]) + (corners[2] - corners[3]);
+    let down = (corners[3] - corners[0]) + (corners[2] - corners[1]);
+    let z = x.cross(&down).try_normalize(1e-12)?;
+    let x = x.try_normalize(1e-12)?;
+    let y = z.cross(&x);
+    let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+    Some(Isometry3::from_parts(
+        nalgebra::Translation3::from(centre),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+    ))
+}
+
+/// A whole frame of `k`'s size: the background with the sensor's noise,
+/// then each of `tags` rendered ([`render_tag`]) and laid over it (the
+/// brighter pixel of the two: a tag's margin does not cover another's
+/// white). Tags behind the camera or seen from behind are left out.
+pub fn render_tag_frame<R: Rng + ?Sized>(
+    tags: &[Tag],
+    family: &Family,
+    k: &Intrinsics,
+    lens: &Distortion,
+    model: &SensorModel,
+    rng: &mut R,
+) -> Result<vgrasp_core::image::Frame, RenderError> {
+    model.validate()?;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let mut frame = vgrasp_core::image::Frame::filled(w, h, 0);
+    crate::render::Background::new(model).fill(&mut frame.pixels, rng);
+    for tag in tags {
+        let facing = (tag.cam_T_tag.rotation * Vector3::z()).dot(&tag.cam_T_tag.translation.vector) > 0.0;
+        if !facing {
+            continue;
+        }
+        match render_tag(tag, family, k, lens, model, rng) {
+            Ok(patch) => {
+                let mut window = frame.window(patch.x0, patch.y0, patch.width, patch.height, 0);
+                crate::render::paste_patch(&mut window, &patch, true);
+                frame.paste(&window);
+            }
+            Err(RenderError::Camera(_)) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(frame)
+}
+
+/// Where `tag`'s corners fall in the image (the corner order of the module
+/// doc): the truth a detector is measured against.
+pub fn corner_pixels(tag: &Tag, k: &Intrinsics, lens: &Distortion) -> Result<[Vector2<f64>; 4], CameraError> {
+    let mut out = [Vector2::zeros(); 4];
+    for (o, p) in out.iter_mut().zip(tag_corners(tag.size)) {
+        *o = lens.project(k, &(tag.cam_T_tag * p))?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+    use rand::SeedableRng;
+
+    fn camera() -> Intrinsics {
+        Intrinsics::new(800.0, 800.0, 320.0, 240.0, 640.0, 480.0).unwrap()
+    }
+
+    /// Seen face on with 10 px cells, each cell's centre pixel has its
+    /// cell's level: the code read back from the image is the code printed.
+    #[test]
+    fn the_printed_code_reads_back_from_the_image() {
+        let family = Family::tag36h11();
+        assert_eq!(family.len(), 587);
+        let tag = Tag { cam_T_tag: Isometry3::translation(0.0, 0.0, 1.0), size: 0.1, id: 42 };
+        let m = SensorModel::ideal();
+        let patch =
+            render_tag(&tag, &family, &camera(), &Distortion::default(), &m, &mut rand::rngs::StdRng::seed_from_u64(0))
+                .unwrap();
+        let cells = family.cells(42).unwrap();
+        for row in -1..9i64 {
+            for col in -1..9i64 {
+                let (u, v) = (320.0 + (col as f64 - 3.5) * 10.0, 240.0 + (row as f64 - 3.5) * 10.0);
+                let g = patch.at(u.round() as i64, v.round() as i64).unwrap() as f64;
+                let white = !(0..8).contains(&row) || !(0..8).contains(&col) || cells[row as usize][col as usize];
+                assert_eq!(g, if white { m.foreground } else { m.background }, "cell ({col}, {row})");
+            }
+        }
+        // The border is black all round, and ids differ.
+        assert!((0..8).all(|i| !cells[0][i] && !cells[7][i] && !cells[i][0] && !cells[i][7]));
+        assert_ne!(family.cells(0), family.cells(1));
+        assert!(family.cells(587).is_none());
+    }
+
+    /// A pixel's level is its area's mean: the grey mass of a face-on tag
+    /// is the white area's, in px^2.
+    #[test]
+    fn grey_mass_is_the_white_area() {
+        let family = Family::tag36h11();
+        let cam_T_tag = Isometry3::from_parts(
+            Translation3::new(0.0123, -0.0071, 1.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3),
+        );
+        let tag = Tag { cam_T_tag, size: 0.08, id: 7 };
+        let m = SensorModel::ideal();
+        let patch =
+            render_tag(&tag, &family, &camera(), &Distortion::default(), &m, &mut rand::rngs::StdRng::seed_from_u64(0))
+                .unwrap();
+        let mass: f64 = patch.pixels.iter().map(|&g| (g as f64 - m.background) / (m.foreground - m.background)).sum();
+        let white_cells = 100 - 64 + family.cells(7).unwrap().iter().flatten().filter(|&&b| b).count();
+        let cell_px = 0.01 * 800.0;
+        let expected = white_cells as f64 * cell_px * cell_px;
+        // 8-bit rounding: at most half a level of 180 per pixel, unbiased.
+        assert!((mass - expected).abs() < 0.002 * expected, "mass {mass} vs {expected}");
+    }
+
+    #[test]
+    fn a_tags_frame_comes_back_from_its_corners() {
+        let cam_T_tag =
+            Isometry3::from_parts(Translation3::new(0.1, -0.2, 0.9), UnitQuaternion::from_euler_angles(0.3, -0.5, 2.0));
+        let corners = tag_corners(0.06).map(|p| cam_T_tag * p);
+        let back = tag_frame(&corners).unwrap();
+        assert!((back.to_homogeneous() - cam_T_tag.to_homogeneous()).abs().max() < 1e-12);
+        assert!(tag_frame(&[Point3::origin(); 4]).is_none());
+    }
+
+    #[test]
+    fn bad_tags_are_refused() {
+        let (family, k, lens, m) = (Family::tag36h11(), camera(), Distortion::default(), SensorModel::ideal());
+        let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+        let front = Isometry3::translation(0.0, 0.0, 1.0);
+        let back = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 1.0),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        );
+        assert!(render_tag(&Tag { cam_T_tag: front, size: 0.05, id: 587 }, &family, &k, &lens, &m, &mut rng).is_err());
+        assert!(render_tag(&Tag { cam_T_tag: front, size: f64::NAN, id: 0 }, &family, &k, &lens, &m, &mut rng).is_err());
+        assert!(render_tag(&Tag { cam_T_tag: back, size: 0.05, id: 0 }, &family, &k, &lens, &m, &mut rng).is_err());
+        let behind = Isometry3::translation(0.0, 0.0, 0.01);
+        assert!(matches!(
+            render_tag(&Tag { cam_T_tag: behind, size: 0.05, id: 0 }, &family, &k, &lens, &m, &mut rng),
+            Err(RenderError::Camera(_)) | Err(RenderError::Invalid { .. })
+        ));
+    }
+}
