@@ -408,7 +408,10 @@ fn tracking_stage(acquire: bool) -> Result<f64, String> {
         Point3::new(-h, -h, -h),
     ])
     .map_err(|e| e.to_string())?;
-    let images = ImageRun { radii: (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect(), model: SensorModel::default() };
+    let images = ImageRun {
+        printed: vgrasp_engine::world::Printed::Dots((0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect()),
+        model: SensorModel::default(),
+    };
     let start =
         Isometry3::from_parts(Vector3::new(0.02, -0.01, 1.0).into(), UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4));
     let cameras = [CellCamera::exact(Sensor::new(Camera::new(k), PixelNoise::none()))];

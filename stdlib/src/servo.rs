@@ -156,8 +156,13 @@ enum Dots {
     Each(Vec<f64>),
 }
 
-/// The images of a servo's options, for `markers` markers (`None`: points).
-fn image_run(images: Option<Dynamic>, markers: usize) -> Fallible<Option<sim::ImageRun>> {
+/// The images of a servo's options, for `markers` markers, the corners of
+/// `tags` when there are tags (`None`: points).
+fn image_run(
+    images: Option<Dynamic>,
+    markers: usize,
+    tags: &[vgrasp_engine::scene::TagSpec],
+) -> Fallible<Option<sim::ImageRun>> {
     let Some(images) = images else { return Ok(None) };
     let opts: ImageOptions = if let Some(on) = images.clone().try_cast::<bool>() {
         if !on {
@@ -169,11 +174,6 @@ fn image_run(images: Option<Dynamic>, markers: usize) -> Fallible<Option<sim::Im
     } else {
         return Err(error("servo: images must be true, false or a map (#{ dots: 0.005, blur_px: 0.5, .. })"));
     };
-    let radii = match opts.dots {
-        None => (0..markers).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect(),
-        Some(Dots::One(r)) => vec![r; markers],
-        Some(Dots::Each(r)) => r,
-    };
     let model = crate::image::SensorOptions {
         background: opts.background,
         foreground: opts.foreground,
@@ -182,21 +182,36 @@ fn image_run(images: Option<Dynamic>, markers: usize) -> Fallible<Option<sim::Im
         gain: opts.gain,
     }
     .model("servo images")?;
+    if !tags.is_empty() {
+        if opts.dots.is_some() {
+            return Err(error("servo images: these markers are AprilTags' corners: `dots` does not apply"));
+        }
+        return Ok(Some(sim::ImageRun { printed: vgrasp_engine::world::Printed::Tags(tags.to_vec()), model }));
+    }
+    let radii = match opts.dots {
+        None => (0..markers).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect(),
+        Some(Dots::One(r)) => vec![r; markers],
+        Some(Dots::Each(r)) => r,
+    };
     if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
         return Err(error(format!("servo images: invalid dot radius = {r}: must be finite and > 0 (m)")));
     }
-    Ok(Some(sim::ImageRun { radii, model }))
+    Ok(Some(sim::ImageRun { printed: vgrasp_engine::world::Printed::Dots(radii), model }))
 }
 
 /// The servo's settings, obstacles and images from its option map.
-fn settings_and_obstacles(m: &Map, markers: usize) -> Fallible<(ServoSettings, Cell, Option<sim::ImageRun>)> {
+fn settings_and_obstacles(
+    m: &Map,
+    markers: Option<&MarkerModel>,
+) -> Fallible<(ServoSettings, Cell, Option<sim::ImageRun>)> {
     let (mut rest, obstacles) = split_obstacles(m, "servo")?;
-    let images = image_run(rest.remove("images"), markers)?;
+    let (n, tags) = markers.map_or((0, &[][..]), |m| (m.nominal.len(), m.tags.as_slice()));
+    let images = image_run(rest.remove("images"), n, tags)?;
     Ok((options(&rest, "servo")?, obstacles, images))
 }
 
 fn servo_free(session: &Session, g: &mut FreeHand, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
-    let (settings, obstacles, images) = settings_and_obstacles(m, g.markers.nominal.len())?;
+    let (settings, obstacles, images) = settings_and_obstacles(m, Some(&g.markers))?;
     if settings.has_arm_settings() {
         return Err(error("servo: resolve, damping, margin and dampers apply to arms, not to a free gripper"));
     }
@@ -205,8 +220,7 @@ fn servo_free(session: &Session, g: &mut FreeHand, cams: &[CellCamera], sps: &[S
 
 fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
     let arm = &mut *arm.state_mut()?;
-    let markers = arm.markers.as_ref().map_or(0, |m| m.nominal.len());
-    let (settings, obstacles, images) = settings_and_obstacles(m, markers)?;
+    let (settings, obstacles, images) = settings_and_obstacles(m, arm.markers.as_ref())?;
     record(session, images.as_ref(), |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))
 }
 

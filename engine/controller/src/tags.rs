@@ -18,11 +18,14 @@
 //! mean corner error over random poses is under 0.03 px on each axis (the
 //! half-pixel shift would be 0.5), every corner lands on its own.
 
+use crate::track::{TrackError, TrackStats};
 use kornia_apriltag::family::TagFamilyKind;
 use kornia_apriltag::{AprilTagDecoder, DecodeTagsConfig};
 use kornia_image::{Image, ImageSize};
 use nalgebra::Vector2;
-use vgrasp_core::image::Frame;
+use rand::Rng;
+use vgrasp_core::image::{Frame, Patch};
+use vgrasp_core::signals::{Imager, Observation, Visibility};
 
 /// A detected tag.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,4 +170,144 @@ impl TagDetector {
 /// Every 36h11 tag in `frame` (a detector built for its size once).
 pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
     TagDetector::new(frame.width, frame.height)?.detect(frame)
+}
+
+/// Tracking AprilTags through the images of an [`Imager`]: each cycle,
+/// each camera's whole frame read and every tag found; tag `t`'s corners
+/// are markers `4t .. 4t + 3`, so identity is the tag's id and there is no
+/// search. A tag not found this cycle leaves its four markers unseen (the
+/// law drops their rows) until it is found again.
+///
+/// Whole frames each cycle: a window around each tag, as the dots'
+/// tracker has, would be cheaper; `vgrasp bench` times the whole-frame
+/// detection (`full_frame_find_6_tags_640x480`).
+#[derive(Debug)]
+pub struct TagTracker {
+    ids: Vec<u16>,
+    cameras: Vec<TagCamera>,
+    observations: Vec<Observation>,
+    stats: TrackStats,
+    residual_sum: f64,
+}
+
+#[derive(Debug)]
+struct TagCamera {
+    detector: TagDetector,
+    frame: Patch,
+    /// Each tag seen last cycle.
+    seen: Vec<bool>,
+    /// Each tag seen at some cycle of this run.
+    ever: Vec<bool>,
+    /// Any tag found since the run began.
+    acquired: bool,
+}
+
+impl TagTracker {
+    /// A tracker of the tags `ids` (tag `t`'s corners the markers `4t ..
+    /// 4t + 3`) in cameras of image sizes `sizes`.
+    pub fn new(ids: &[u16], sizes: &[(usize, usize)]) -> Result<Self, TrackError> {
+        if ids.is_empty() {
+            return Err(TrackError::Markers("no tags to track".into()));
+        }
+        if let Some((i, id)) = ids.iter().enumerate().find(|(i, id)| ids[..*i].contains(id)) {
+            return Err(TrackError::Markers(format!("tag {i} repeats id {id}: each tag's id must be its own")));
+        }
+        let cameras = sizes
+            .iter()
+            .map(|&(w, h)| {
+                let detector = TagDetector::new(w, h).map_err(|e| TrackError::Markers(e.to_string()))?;
+                Ok(TagCamera {
+                    detector,
+                    frame: Patch::filled(0, 0, w, h, 0),
+                    seen: vec![false; ids.len()],
+                    ever: vec![false; ids.len()],
+                    acquired: false,
+                })
+            })
+            .collect::<Result<Vec<_>, TrackError>>()?;
+        Ok(TagTracker {
+            observations: vec![Observation::new(4 * ids.len()); cameras.len()],
+            ids: ids.to_vec(),
+            cameras,
+            stats: TrackStats::default(),
+            residual_sum: 0.0,
+        })
+    }
+
+    /// Forgets what was seen: the next update starts the run afresh.
+    pub fn reset(&mut self) {
+        for cam in &mut self.cameras {
+            cam.seen.iter_mut().for_each(|s| *s = false);
+            cam.ever.iter_mut().for_each(|s| *s = false);
+            cam.acquired = false;
+        }
+    }
+
+    /// The counts so far (`mean_residual_px`: the mean distance of a
+    /// corner from where it was the cycle before).
+    pub fn stats(&self) -> TrackStats {
+        let mut s = self.stats;
+        s.mean_residual_px = if s.detected > 0 { self.residual_sum / s.detected as f64 } else { f64::NAN };
+        s
+    }
+
+    /// Camera `c`'s labelled pixels after the last [`TagTracker::update`].
+    pub fn observation(&self, c: usize) -> &Observation {
+        &self.observations[c]
+    }
+
+    /// Reads this cycle's whole frames from `imager` (already exposed) and
+    /// updates every camera's observation.
+    pub fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
+        for c in 0..self.cameras.len().min(imager.cameras()) {
+            let cam = &mut self.cameras[c];
+            imager.read(c, &mut cam.frame, rng)?;
+            let frame = Frame {
+                width: cam.frame.width,
+                height: cam.frame.height,
+                pixels: std::mem::take(&mut cam.frame.pixels),
+            };
+            // A frame the detector cannot take (its size is the camera's, so
+            // never): no tag this cycle.
+            let found = cam.detector.detect(&frame).unwrap_or_default();
+            cam.frame.pixels = frame.pixels;
+            let obs = &mut self.observations[c];
+            obs.t_s = imager.taken_s(c);
+            let first = !cam.acquired;
+            for (t, id) in self.ids.iter().enumerate() {
+                let markers = 4 * t..4 * t + 4;
+                match found.iter().find(|d| d.id == *id) {
+                    Some(d) => {
+                        for (j, corner) in markers.zip(&d.corners) {
+                            if cam.seen[t] {
+                                self.residual_sum += (corner - obs.pixels[j]).norm();
+                            }
+                            obs.pixels[j] = *corner;
+                            obs.visibility[j] = Visibility::Visible;
+                        }
+                        self.stats.detected += 4;
+                        if !cam.seen[t] && cam.ever[t] {
+                            self.stats.reacquired += 1;
+                        }
+                        cam.seen[t] = true;
+                        cam.ever[t] = true;
+                    }
+                    None => {
+                        for j in markers {
+                            obs.visibility[j] = Visibility::Hidden;
+                        }
+                        if cam.seen[t] {
+                            self.stats.lost += 1;
+                        }
+                        cam.seen[t] = false;
+                    }
+                }
+            }
+            if first && cam.seen.iter().any(|&s| s) {
+                cam.acquired = true;
+                self.stats.acquisitions += 1;
+            }
+        }
+        Ok(())
+    }
 }

@@ -147,14 +147,7 @@ pub struct MarkerModel {
     pub tags: Vec<TagSpec>,
 }
 
-/// A printed AprilTag of family 36h11 on the gripper.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TagSpec {
-    /// Its id (0 to 586).
-    pub id: u16,
-    /// Its black square's side, m.
-    pub size: f64,
-}
+pub use crate::world::tag::TagSpec;
 
 impl MarkerModel {
     /// Markers the controller knows exactly.

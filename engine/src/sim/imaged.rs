@@ -1,31 +1,33 @@
 //! Images in the loop: the world renders each camera's image of the dots
-//! ([`crate::world::Imaging`]), the controller's [`Tracker`] reads them and
-//! delivers the labelled pixels the law runs on. Points stay the default;
-//! this cell is the second [`Sensor`](crate::signals::Sensor).
+//! or tags ([`crate::world::Imaging`]), the controller's tracker
+//! ([`Tracker`] for dots, [`TagTracker`] for tags) reads them and delivers
+//! the labelled pixels the law runs on. Points stay the default; this cell
+//! is the second [`Sensor`](crate::signals::Sensor).
 
 use super::Cell;
+use crate::controller::tags::TagTracker;
 use crate::controller::track::{TrackError, TrackStats, Tracker};
 use crate::signals::{Command, Imager, Observation, Plant, Sensor, Stop, Visibility};
 use crate::world::render::SensorModel;
-use crate::world::{Imaging, World, WorldError};
+use crate::world::{Imaging, Printed, World, WorldError};
 use nalgebra::Isometry3;
 use rand::Rng;
 
-/// A servo run with images in the loop: the dots' radii (m, one per marker;
-/// the controller is told the same, as it is told the marker layout) and
-/// the cameras' sensor.
+/// A servo run with images in the loop: what is printed on the gripper
+/// (dots of given radii, or tags; the controller is told the same, as it
+/// is told the marker layout) and the cameras' sensor.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImageRun {
-    /// Each marker's dot radius, m.
-    pub radii: Vec<f64>,
+    /// The markers as dots, or as tags' corners.
+    pub printed: Printed,
     /// Grey levels, blur and noise of every camera.
     pub model: SensorModel,
 }
 
 impl ImageRun {
-    /// The world's dots for this run.
+    /// The world's printed markers for this run.
     pub fn imaging(&self) -> Imaging {
-        Imaging { radii: self.radii.clone(), model: self.model }
+        Imaging { printed: self.printed.clone(), model: self.model }
     }
 
     /// Whether the dots are brighter than the background.
@@ -34,16 +36,59 @@ impl ImageRun {
     }
 }
 
+/// The controller's tracker of the run's markers.
+#[derive(Debug)]
+pub enum MarkerTracker {
+    /// Dots: windows, identity by a pose-hypothesis search.
+    Dots(Box<Tracker>),
+    /// Tags: whole frames, identity by the tags' ids.
+    Tags(TagTracker),
+}
+
+impl MarkerTracker {
+    /// Forgets every track: the next update starts from whole frames.
+    pub fn reset(&mut self) {
+        match self {
+            MarkerTracker::Dots(t) => t.reset(),
+            MarkerTracker::Tags(t) => t.reset(),
+        }
+    }
+
+    /// Reads this cycle's images and updates every camera's observation.
+    pub fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
+        match self {
+            MarkerTracker::Dots(t) => t.update(imager, rng),
+            MarkerTracker::Tags(t) => t.update(imager, rng),
+        }
+    }
+
+    /// Camera `c`'s labelled pixels after the last update.
+    pub fn observation(&self, c: usize) -> &Observation {
+        match self {
+            MarkerTracker::Dots(t) => t.observation(c),
+            MarkerTracker::Tags(t) => t.observation(c),
+        }
+    }
+
+    /// The counts so far.
+    pub fn stats(&self) -> TrackStats {
+        match self {
+            MarkerTracker::Dots(t) => t.stats(),
+            MarkerTracker::Tags(t) => t.stats(),
+        }
+    }
+}
+
 /// The world seen through images: its plant and truth as they are, its
 /// observations from the tracker.
 pub struct Imaged<'w> {
     world: &'w mut World,
-    tracker: Tracker,
+    tracker: MarkerTracker,
 }
 
 impl<'w> Imaged<'w> {
-    /// `world` (which renders dots) seen by `tracker`.
-    pub fn new(world: &'w mut World, tracker: Tracker) -> Self {
+    /// `world` (which renders dots or tags) seen by `tracker`.
+    pub fn new(world: &'w mut World, tracker: MarkerTracker) -> Self {
         Imaged { world, tracker }
     }
 
@@ -53,9 +98,26 @@ impl<'w> Imaged<'w> {
     }
 }
 
-/// A tracker for `run`'s dots, told the nominal markers and intrinsics.
-pub fn tracker(run: &ImageRun, nominal: &super::Nominal) -> Result<Tracker, TrackError> {
-    Tracker::new(nominal.markers.points(), &run.radii, run.bright(), &nominal.intrinsics)
+/// A tracker for `run`'s markers, told the nominal markers and intrinsics
+/// (tags: their ids; the image sizes from the intrinsics).
+pub fn tracker(run: &ImageRun, nominal: &super::Nominal) -> Result<MarkerTracker, TrackError> {
+    match &run.printed {
+        Printed::Dots(radii) => Tracker::new(nominal.markers.points(), radii, run.bright(), &nominal.intrinsics)
+            .map(|t| MarkerTracker::Dots(Box::new(t))),
+        Printed::Tags(tags) => {
+            if 4 * tags.len() != nominal.markers.len() {
+                return Err(TrackError::Markers(format!(
+                    "{} tags for {} markers: a tag's 4 corners are 4 markers",
+                    tags.len(),
+                    nominal.markers.len()
+                )));
+            }
+            let ids: Vec<u16> = tags.iter().map(|t| t.id).collect();
+            let sizes: Vec<(usize, usize)> =
+                nominal.intrinsics.iter().map(|k| (k.width as usize, k.height as usize)).collect();
+            TagTracker::new(&ids, &sizes).map(MarkerTracker::Tags)
+        }
+    }
 }
 
 impl Sensor for Imaged<'_> {

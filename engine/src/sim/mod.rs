@@ -37,7 +37,7 @@ use crate::world::WorldError;
 
 mod imaged;
 mod replay;
-pub use imaged::{tracker, ImageRun, Imaged};
+pub use imaged::{tracker, ImageRun, Imaged, MarkerTracker};
 use nalgebra::{Isometry3, Vector2};
 use rand::Rng;
 pub use replay::{Recorder, Replay};

@@ -8,6 +8,7 @@ use crate::controller::{CameraSetup, Controller, ControllerSetup};
 use crate::robot::{KinematicError, RobotModel};
 use crate::servo::Stacking;
 use crate::signals::Command;
+use crate::world::Printed;
 use nalgebra::{Point3, Unit, UnitQuaternion, Vector3, Vector6};
 use rand::SeedableRng;
 use std::path::Path;
@@ -798,7 +799,7 @@ fn a_replayed_recording_reproduces_the_run() {
 fn imaged_run(mode: JacobianMode, radii: &[f64], model: crate::world::render::SensorModel, seed: u64) -> ServoRun {
     let (start, sensor, sp) = scenario(30.0, 0.7);
     let settings = ServoSettings { jacobian: mode, ..Default::default() };
-    let images = ImageRun { radii: radii.to_vec(), model };
+    let images = ImageRun { printed: Printed::Dots(radii.to_vec()), model };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
         .unwrap()
         .with_imaging(images.imaging())
@@ -855,7 +856,7 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
         ObstacleShape::Sphere { radius: 0.012 },
     );
     let images = ImageRun {
-        radii: (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect(),
+        printed: Printed::Dots((0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect()),
         model: crate::world::render::SensorModel::default(),
     };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
@@ -907,6 +908,72 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
     let stats = tracker.stats();
     // Marker 0 starts behind the ball and comes out: found, and kept.
     assert!(hidden >= 3 && stats.reacquired >= 1 && was_visible[0], "{hidden} hidden, {stats:?}");
+}
+
+#[test]
+fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_whole() {
+    // Two 6 cm tags (eight corners) slide from the occlusion start to the
+    // goal, a ball standing on tag 0's first corner's line of sight. Each
+    // cycle: a tag whose corners the world shows (this cycle and the last)
+    // is reported at its corners' true pixels within 0.5 px; a tag with a
+    // corner the world hid is reported not at all (tags are dropped whole).
+    use crate::world::tag::{tag_corners, TagSpec};
+    let specs = [TagSpec { id: 4, size: 0.06 }, TagSpec { id: 9, size: 0.06 }];
+    let places = [
+        Isometry3::translation(-0.045, 0.0, 0.0),
+        Isometry3::from_parts(Vector3::new(0.045, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0)),
+    ];
+    let corners: Vec<Point3<f64>> =
+        specs.iter().zip(&places).flat_map(|(t, at)| tag_corners(t.size).map(|p| at * p)).collect();
+    let m = Markers::new(corners).unwrap();
+    let (start, sensor, sp) = scenario(15.0, 0.35);
+    let goal = sp.world_T_goal.unwrap();
+    let post_at = Point3::from((start * m.points()[0]).coords * 0.5);
+    let post = Obstacle::new(
+        "post",
+        Isometry3::translation(post_at.x, post_at.y, post_at.z),
+        ObstacleShape::Sphere { radius: 0.01 },
+    );
+    let images =
+        ImageRun { printed: Printed::Tags(specs.to_vec()), model: crate::world::render::SensorModel::default() };
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
+        .unwrap()
+        .with_imaging(images.imaging())
+        .unwrap();
+    let nominal = Nominal::exact(&world);
+    let mut tracker = tracker(&images, &nominal).unwrap();
+    assert!(matches!(tracker, MarkerTracker::Tags(_)));
+    let cycles = 40;
+    let screw = crate::se3::log(&(start.inverse() * goal)) / (cycles as f64 * 0.1);
+    world.begin(0.1);
+    let mut rng = rng(4);
+    let (mut dropped, mut was_shown) = (0, [false; 2]);
+    for cycle in 0..=cycles {
+        crate::signals::Imager::expose(&mut world, &mut rng).unwrap();
+        tracker.update(&mut world, &mut rng).unwrap();
+        let truth = world.delivered(0).visibility.clone();
+        let seen = tracker.observation(0);
+        for t in 0..2 {
+            let shown = (4 * t..4 * t + 4).all(|j| truth[j] == Visibility::Visible);
+            for j in 4 * t..4 * t + 4 {
+                if !shown {
+                    assert!(!seen.visibility[j].is_visible(), "cycle {cycle}: tag {t} hidden, corner {j} reported");
+                } else if was_shown[t] {
+                    let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
+                    assert!(seen.visibility[j].is_visible(), "cycle {cycle}: tag {t} shown, not found");
+                    let off = (seen.pixels[j] - px).norm();
+                    assert!(off < 0.5, "cycle {cycle}: corner {j} {off} px off");
+                }
+            }
+            dropped += usize::from(!shown);
+            was_shown[t] = shown;
+        }
+        let command = Command::Screw { screw, frame: ScrewFrame::Initial };
+        assert_eq!(world.apply(command, 0.1).unwrap(), Ok(()));
+    }
+    let stats = tracker.stats();
+    // Tag 0 starts behind the ball and comes out: found from then on.
+    assert!(dropped >= 1 && was_shown == [true, true] && stats.acquisitions == 1, "{dropped} dropped, {stats:?}");
 }
 
 #[test]

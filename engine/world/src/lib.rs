@@ -47,7 +47,7 @@ pub mod tag;
 pub mod texture;
 
 pub use arm::WorldArm;
-pub use imaging::Imaging;
+pub use imaging::{Imaging, Printed};
 use physics::{FreeSolid, Physics};
 
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};

@@ -19,7 +19,9 @@
 //! ```
 //!
 //! A pixel is the mean of its area: every pixel whose corners, or its
-//! neighbours' corners, show different shades is sampled 16 x 16 (each
+//! neighbours' corners, show different shades is sampled 16 x 16 (one
+//! whose own corners agree first 4 x 4: if those agree too, it is taken as
+//! whole) (each
 //! sample's ray through the inverse lens met with the tag's plane), the
 //! rest take their one cell's level. Then blur, read and shot noise and
 //! 8-bit rounding as for dots. The codes and bit positions are the
@@ -83,6 +85,17 @@ impl Family {
     }
 }
 
+/// A tag of family 36h11 on a body: its id (0 to 586) and its black
+/// square's side, m. Where it sits is its four corners' business (markers
+/// `4t .. 4t + 3` of tag `t`, in the module doc's order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TagSpec {
+    /// Its id (0 to 586).
+    pub id: u16,
+    /// Its black square's side, m.
+    pub size: f64,
+}
+
 /// A printed tag: id `id` of the family, its black square `size` m across,
 /// its frame (module doc) in the camera frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,27 +124,50 @@ enum Shade {
 }
 
 /// Pixel positions to points of the tag's plane: the inverse lens, then
-/// the plane's homography inverted, `(x, y, 1) ~ [r1 r2 t]^-1 ray`.
+/// the plane's homography inverted, `(x, y, 1) ~ [r1 r2 t]^-1 ray`; for a
+/// pinhole both in one matrix, `[r1 r2 t]^-1 K^-1`.
 struct PlaneMap {
     k: Intrinsics,
     lens: Distortion,
     ray_to_plane: Matrix3<f64>,
+    /// `ray_to_plane K^-1`, pixels straight to the plane (no lens).
+    pixel_to_plane: Option<Matrix3<f64>>,
     cell: f64,
 }
 
 impl PlaneMap {
+    fn new(k: &Intrinsics, lens: &Distortion, ray_to_plane: Matrix3<f64>, cell: f64) -> Self {
+        let pixel_to_plane = k.matrix().try_inverse().filter(|_| lens.is_none()).map(|k_inv| ray_to_plane * k_inv);
+        PlaneMap { k: *k, lens: *lens, ray_to_plane, pixel_to_plane, cell }
+    }
+
     /// The cell `(col, row)` under pixel position `(u, v)`, as signed cell
     /// indices (`None` where the ray misses the plane's front).
     fn cell_at(&self, u: f64, v: f64) -> Option<(i64, i64)> {
-        let (xd, yd) = ((u - self.k.cx) / self.k.fx, (v - self.k.cy) / self.k.fy);
-        let (x, y) = undistort(&self.lens, xd, yd);
-        let q = self.ray_to_plane * Vector3::new(x, y, 1.0);
+        let q = match &self.pixel_to_plane {
+            Some(m) => m * Vector3::new(u, v, 1.0),
+            None => {
+                let (xd, yd) = ((u - self.k.cx) / self.k.fx, (v - self.k.cy) / self.k.fy);
+                let (x, y) = undistort(&self.lens, xd, yd);
+                self.ray_to_plane * Vector3::new(x, y, 1.0)
+            }
+        };
         if !(q.z > 0.0) {
             return None;
         }
-        let (px, py) = (q.x / q.z, q.y / q.z);
-        let half = CELLS as f64 / 2.0;
-        Some(((px / self.cell + half).floor() as i64, (py / self.cell + half).floor() as i64))
+        // floor by truncation past an offset: every index below -2 is the
+        // surround alike (and `as` saturates far out).
+        const OFFSET: f64 = 16.0;
+        let half = CELLS as f64 / 2.0 + OFFSET;
+        let index = |p: f64| {
+            let x = p / (q.z * self.cell) + half;
+            if x >= 0.0 {
+                x as i64 - OFFSET as i64
+            } else {
+                i64::MIN / 2
+            }
+        };
+        Some((index(q.x), index(q.y)))
     }
 }
 
@@ -223,7 +259,7 @@ pub fn render_tag<R: Rng + ?Sized>(
         value: 0.0,
         why: "a plane that does not contain the camera centre",
     })?;
-    let map = PlaneMap { k: *k, lens: *lens, ray_to_plane, cell: tag.size / CELLS as f64 };
+    let map = PlaneMap::new(k, lens, ray_to_plane, tag.size / CELLS as f64);
 
     let (dark, bright) = (model.background.min(model.foreground), model.background.max(model.foreground));
     let level = |s: Shade| match s {
@@ -246,19 +282,29 @@ pub fn render_tag<R: Rng + ?Sized>(
             let (ra, rb) = (r.saturating_sub(1), (r + 2).min(h));
             let first = grid[ra * (w + 1) + ca];
             let uniform = !small && (ra..=rb).all(|rr| (ca..=cb).all(|cc| grid[rr * (w + 1) + cc] == first));
-            grey[r * w + c] = if uniform {
-                level(first)
-            } else {
-                let (u0, v0) = ((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
-                let step = 1.0 / SAMPLES as f64;
+            let (u0, v0) = ((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
+            let mean_of = |n: usize| {
+                let step = 1.0 / n as f64;
                 let mut sum = 0.0;
-                for sv in 0..SAMPLES {
-                    for su in 0..SAMPLES {
+                for sv in 0..n {
+                    for su in 0..n {
                         let (u, v) = (u0 + (su as f64 + 0.5) * step, v0 + (sv as f64 + 0.5) * step);
                         sum += level(shade(cells, map.cell_at(u, v)));
                     }
                 }
-                sum / (SAMPLES * SAMPLES) as f64
+                sum / (n * n) as f64
+            };
+            // Its own corners alike, only a neighbour's differ: most such
+            // pixels lie wholly in one cell, which 4 x 4 samples show.
+            let own = grid[r * (w + 1) + c];
+            let own_alike =
+                [(c + 1, r), (c, r + 1), (c + 1, r + 1)].iter().all(|&(cc, rr)| grid[rr * (w + 1) + cc] == own);
+            grey[r * w + c] = if uniform {
+                level(first)
+            } else if !small && own_alike && mean_of(4) == level(own) {
+                level(own)
+            } else {
+                mean_of(SAMPLES)
             };
         }
     }
