@@ -393,7 +393,10 @@ fn lab_features_stage() -> Result<f64, String> {
 /// tracker's windows, the tracker detects and checks; the gripper moving
 /// 1 mm a cycle), or a whole-frame acquisition (the frame rendered, every
 /// dot found, the identity searched).
-fn tracking_stage(acquire: bool) -> Result<f64, String> {
+///
+/// With `tags`: two 5 cm AprilTags instead (eight corners), the whole frame
+/// rendered and searched each cycle (the tag tracker has no windows).
+fn tracking_stage(acquire: bool, tags: bool) -> Result<f64, String> {
     use vgrasp_engine::signals::{Command, Imager, ScrewFrame};
     use vgrasp_engine::sim::ImageRun;
     use vgrasp_engine::world::render::SensorModel;
@@ -408,14 +411,30 @@ fn tracking_stage(acquire: bool) -> Result<f64, String> {
         Point3::new(-h, -h, -h),
     ])
     .map_err(|e| e.to_string())?;
-    let images = ImageRun {
-        printed: vgrasp_engine::world::Printed::Dots((0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect()),
-        model: SensorModel::default(),
+    let (markers, printed) = if tags {
+        use vgrasp_engine::scene::TagSpec;
+        let layout = [
+            (TagSpec { id: 4, size: 0.05 }, Isometry3::translation(-0.035, 0.0, 0.0)),
+            (
+                TagSpec { id: 9, size: 0.05 },
+                Isometry3::from_parts(
+                    Vector3::new(0.035, 0.0, 0.02).into(),
+                    UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0),
+                ),
+            ),
+        ];
+        let model = MarkerModel::apriltags(&layout).map_err(|e| e.to_string())?;
+        (model.clone(), vgrasp_engine::world::Printed::Tags(model.tags))
+    } else {
+        let radii = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
+        (MarkerModel::exact(markers), vgrasp_engine::world::Printed::Dots(radii))
     };
+    let n = markers.nominal.len();
+    let images = ImageRun { printed, model: SensorModel::default() };
     let start =
         Isometry3::from_parts(Vector3::new(0.02, -0.01, 1.0).into(), UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4));
     let cameras = [CellCamera::exact(Sensor::new(Camera::new(k), PixelNoise::none()))];
-    let hand = vgrasp_engine::scene::FreeHand { markers: MarkerModel::exact(markers), world_T_grip: start };
+    let hand = vgrasp_engine::scene::FreeHand { markers, world_T_grip: start };
     let scene = Scene { cameras: &cameras, carrier: Carrier::Free(&hand), obstacles: vec![], free: vec![] };
     let (world, nominal) = scene.build().map_err(|e| e.to_string())?;
     let mut world = world.with_imaging(images.imaging()).map_err(|e| e.to_string())?;
@@ -424,8 +443,8 @@ fn tracking_stage(acquire: bool) -> Result<f64, String> {
     world.begin(0.1);
     world.expose(&mut rng).map_err(|e| e.to_string())?;
     tracker.update(&mut world, &mut rng).map_err(|e| e.to_string())?;
-    if tracker.observation(0).visible_count() != 6 {
-        return Err("the bench's first frame does not give six identified dots".into());
+    if tracker.observation(0).visible_count() != n {
+        return Err("the bench's first frame does not give every marker identified".into());
     }
     // 1 cm/s and 0.05 rad/s, back and forth every 20 cycles.
     let mut cycle = 0usize;
@@ -440,10 +459,10 @@ fn tracking_stage(acquire: bool) -> Result<f64, String> {
             tracker.reset();
         }
         failed |= world.expose(&mut rng).is_err() || tracker.update(&mut world, &mut rng).is_err();
-        failed |= tracker.observation(0).visible_count() != 6;
+        failed |= tracker.observation(0).visible_count() != n;
     });
     if failed {
-        return Err("the bench's dots were lost".into());
+        return Err("the bench's markers were lost".into());
     }
     Ok(us)
 }
@@ -564,8 +583,9 @@ fn stage_list() -> Vec<Stage> {
         ("full_frame_render_640x480", Box::new(|| full_frame_stage(false))),
         ("full_frame_find_6_dots", Box::new(|| full_frame_stage(true))),
         ("full_frame_find_6_tags_640x480", Box::new(tags_stage)),
-        ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false))),
-        ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true))),
+        ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false, false))),
+        ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true, false))),
+        ("track_cycle_2_tags_640x480", Box::new(|| tracking_stage(false, true))),
         ("lab_features_match_640x480", Box::new(lab_features_stage)),
     ];
     stages
