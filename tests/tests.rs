@@ -416,6 +416,7 @@ let img = load_image("tests/images/tags.png");
     let cases = [
         ("id_range", "apriltags([#{ id: 587, size: 0.05 }]);", "an integer in 0..=586"),
         ("id_twice", "apriltags([#{ id: 3, size: 0.05 }, #{ id: 3, size: 0.05, at: pose([0.1, 0.0, 0.0]) }]);", "two tags with one id"),
+        ("bad_size", "apriltags([#{ id: 3, size: -0.05 }]);", "tag 0: its size"),
         ("no_size", "apriltags([#{ id: 3 }]);", "`size`"),
         ("bad_key", "apriltags([#{ id: 3, size: 0.05, pos: pose([0, 0, 0]) }]);", "unknown"),
         ("not_a_map", "apriltags([3]);", "must be a map"),

@@ -99,12 +99,11 @@ impl TagDetector {
         let mut config = DecodeTagsConfig::new(vec![TagFamilyKind::Tag36H11]).map_err(|e| bad(e.to_string()))?;
         if width * height < 640 * 480 {
             config.downscale_factor = 1;
-            config.min_tag_width = config.min_tag_width.max(3);
         }
         // The classic AprilTag midpoint between each tile's extremes, not
         // kornia's 0.33: at 0.33 a blurred black border binarises thinner,
         // and the corners came out pulled towards the tag's centre by 0.34
-        // px at 1.5 px blur (8 px cells; 0.014 px at 0.5, docs/detector.md).
+        // px at 1.5 px blur (8 px cells; 0.017 px at 0.5, docs/detector.md).
         config.threshold_split = 0.5;
         let decoder = AprilTagDecoder::new(config, ImageSize { width, height }).map_err(|e| bad(e.to_string()))?;
         Ok(TagDetector { decoder, size: (width, height), image: None })
@@ -121,6 +120,9 @@ impl TagDetector {
         let bad = |why: String| TagError::Frame { width: frame.width, height: frame.height, why };
         if (frame.width, frame.height) != self.size {
             return Err(bad(format!("the detector was built for {width} x {height}")));
+        }
+        if frame.pixels.len() != width * height {
+            return Err(bad(format!("{} pixels for {width} x {height}", frame.pixels.len())));
         }
         let image = match &mut self.image {
             Some(image) => {
@@ -188,6 +190,7 @@ pub struct TagTracker {
     observations: Vec<Observation>,
     stats: TrackStats,
     residual_sum: f64,
+    residual_count: usize,
 }
 
 #[derive(Debug)]
@@ -198,6 +201,10 @@ struct TagCamera {
     seen: Vec<bool>,
     /// Each tag seen at some cycle of this run.
     ever: Vec<bool>,
+    /// Each tag seen the cycle before last too.
+    seen_before: Vec<bool>,
+    /// Each marker's pixel the cycle before last.
+    previous: Vec<Vector2<f64>>,
     /// Any tag found since the run began.
     acquired: bool,
 }
@@ -221,6 +228,8 @@ impl TagTracker {
                     frame: Patch::filled(0, 0, w, h, 0),
                     seen: vec![false; ids.len()],
                     ever: vec![false; ids.len()],
+                    seen_before: vec![false; ids.len()],
+                    previous: vec![Vector2::zeros(); 4 * ids.len()],
                     acquired: false,
                 })
             })
@@ -231,6 +240,7 @@ impl TagTracker {
             cameras,
             stats: TrackStats::default(),
             residual_sum: 0.0,
+            residual_count: 0,
         })
     }
 
@@ -239,15 +249,19 @@ impl TagTracker {
         for cam in &mut self.cameras {
             cam.seen.iter_mut().for_each(|s| *s = false);
             cam.ever.iter_mut().for_each(|s| *s = false);
+            cam.seen_before.iter_mut().for_each(|s| *s = false);
             cam.acquired = false;
         }
     }
 
     /// The counts so far (`mean_residual_px`: the mean distance of a
-    /// corner from where it was the cycle before).
+    /// corner from its constant-velocity prediction, `last + (last -
+    /// previous)`, over corners seen three cycles running, as the dots'
+    /// tracker measures it).
     pub fn stats(&self) -> TrackStats {
         let mut s = self.stats;
-        s.mean_residual_px = if s.detected > 0 { self.residual_sum / s.detected as f64 } else { f64::NAN };
+        s.mean_residual_px =
+            if self.residual_count > 0 { self.residual_sum / self.residual_count as f64 } else { f64::NAN };
         s
     }
 
@@ -279,9 +293,12 @@ impl TagTracker {
                 match found.iter().find(|d| d.id == *id) {
                     Some(d) => {
                         for (j, corner) in markers.zip(&d.corners) {
-                            if cam.seen[t] {
-                                self.residual_sum += (corner - obs.pixels[j]).norm();
+                            if cam.seen[t] && cam.seen_before[t] {
+                                let predicted = 2.0 * obs.pixels[j] - cam.previous[j];
+                                self.residual_sum += (corner - predicted).norm();
+                                self.residual_count += 1;
                             }
+                            cam.previous[j] = obs.pixels[j];
                             obs.pixels[j] = *corner;
                             obs.visibility[j] = Visibility::Visible;
                         }
@@ -289,6 +306,7 @@ impl TagTracker {
                         if !cam.seen[t] && cam.ever[t] {
                             self.stats.reacquired += 1;
                         }
+                        cam.seen_before[t] = cam.seen[t];
                         cam.seen[t] = true;
                         cam.ever[t] = true;
                     }
@@ -299,6 +317,7 @@ impl TagTracker {
                         if cam.seen[t] {
                             self.stats.lost += 1;
                         }
+                        cam.seen_before[t] = cam.seen[t];
                         cam.seen[t] = false;
                     }
                 }

@@ -32,6 +32,14 @@ pub enum MarkerError {
         /// The first such marker's index.
         index: usize,
     },
+    /// An AprilTag layout's tag that cannot be printed.
+    #[error("tag {index}: {why}")]
+    Tag {
+        /// The tag's index in its layout.
+        index: usize,
+        /// What is wrong with it.
+        why: &'static str,
+    },
     /// A displacement for [`Markers::displaced`] that is negative or not finite.
     #[error("marker displacement must be finite and >= 0 mm, got {mm}")]
     InvalidDisplacement {

@@ -163,15 +163,19 @@ impl MarkerModel {
         if tags.is_empty() {
             return Err(MarkerError::TooFewMarkers { need: 3, got: 0 });
         }
-        for (i, (t, _)) in tags.iter().enumerate() {
+        for (index, (t, at)) in tags.iter().enumerate() {
+            let bad = |why| Err(MarkerError::Tag { index, why });
             if t.id > 586 {
-                return Err(MarkerError::DegenerateMarkers { why: "a tag id past 586 (family 36h11 has 587)" });
+                return bad("its id is past 586 (family 36h11 has 587)");
             }
             if !(t.size.is_finite() && t.size > 0.0) {
-                return Err(MarkerError::NotFinite { index: 4 * i });
+                return bad("its size (the black square's side, m) must be finite and > 0");
             }
-            if tags[..i].iter().any(|(u, _)| u.id == t.id) {
-                return Err(MarkerError::DegenerateMarkers { why: "two tags with one id" });
+            if !at.to_homogeneous().iter().all(|v| v.is_finite()) {
+                return bad("its pose is not finite");
+            }
+            if tags[..index].iter().any(|(u, _)| u.id == t.id) {
+                return bad("two tags with one id: each tag's id must be its own");
             }
         }
         let corners = tags
