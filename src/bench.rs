@@ -1,4 +1,4 @@
-//! `vgrasp bench [--json]`: a quick in-process measurement of each stage of
+//! `vgrasp bench [--json] [--only PATTERN]`: a quick in-process measurement of each stage of
 //! the loop, as medians (microseconds) over batches of at least 2 ms. The
 //! criterion benches (`cargo bench`) are the careful measurement; this one
 //! takes about a minute and needs no build of the benches.
@@ -549,6 +549,8 @@ fn recording_overhead() -> Result<f64, String> {
 }
 
 type Stage = (&'static str, Box<dyn Fn() -> Result<f64, String>>);
+/// A ratio's name, how it is measured, and where the report keeps it.
+type Ratio<'a> = (&'static str, fn() -> Result<f64, String>, &'a mut f64);
 
 /// Every stage's median, microseconds.
 pub fn stages() -> Result<BTreeMap<String, f64>, String> {
@@ -591,8 +593,11 @@ fn stage_list() -> Vec<Stage> {
     stages
 }
 
-pub fn run(json: bool) -> u8 {
-    let stages = stage_list();
+/// Runs the stages whose names contain `only` (all without it), then the
+/// two ratios, each when its name matches.
+pub fn run(json: bool, only: Option<&str>) -> u8 {
+    let wanted = |name: &str| only.is_none_or(|o| name.contains(o));
+    let stages: Vec<Stage> = stage_list().into_iter().filter(|(name, _)| wanted(name)).collect();
     let bar = indicatif::ProgressBar::new(stages.len() as u64 + 1);
     let mut report =
         Report { stages: BTreeMap::new(), script_overhead_ratio: f64::NAN, recording_overhead_ratio: f64::NAN };
@@ -610,20 +615,21 @@ pub fn run(json: bool) -> u8 {
         }
         bar.inc(1);
     }
-    match script_overhead() {
-        Ok(r) => report.script_overhead_ratio = r,
-        Err(e) => {
-            bar.finish_and_clear();
-            eprintln!("vgrasp bench: script overhead: {e}");
-            return 1;
+    let ratios: [Ratio; 2] = [
+        ("script_overhead_ratio", script_overhead, &mut report.script_overhead_ratio),
+        ("recording_overhead_ratio", recording_overhead, &mut report.recording_overhead_ratio),
+    ];
+    for (name, f, slot) in ratios {
+        if !wanted(name) {
+            continue;
         }
-    }
-    match recording_overhead() {
-        Ok(r) => report.recording_overhead_ratio = r,
-        Err(e) => {
-            bar.finish_and_clear();
-            eprintln!("vgrasp bench: recording overhead: {e}");
-            return 1;
+        match f() {
+            Ok(r) => *slot = r,
+            Err(e) => {
+                bar.finish_and_clear();
+                eprintln!("vgrasp bench: {name}: {e}");
+                return 1;
+            }
         }
     }
     bar.finish_and_clear();
@@ -633,8 +639,14 @@ pub fn run(json: bool) -> u8 {
         for (name, us) in &report.stages {
             println!("{name:<28} {us:>10.2} us");
         }
-        println!("{:<28} {:>10.3}", "script_overhead_ratio", report.script_overhead_ratio);
-        println!("{:<28} {:>10.3}", "recording_overhead_ratio", report.recording_overhead_ratio);
+        for (name, r) in [
+            ("script_overhead_ratio", report.script_overhead_ratio),
+            ("recording_overhead_ratio", report.recording_overhead_ratio),
+        ] {
+            if wanted(name) {
+                println!("{name:<28} {r:>10.3}");
+            }
+        }
     }
     0
 }

@@ -13,6 +13,7 @@ mod plot;
 mod record;
 mod report;
 mod reproduce;
+mod spool;
 mod study;
 mod sweep;
 mod testrun;
@@ -165,6 +166,10 @@ enum Command {
         /// Print {"stages": {NAME: us}, "script_overhead_ratio": x}.
         #[arg(long)]
         json: bool,
+        /// Only the stages (and ratios) whose names contain this
+        /// (`--only recording`).
+        #[arg(long, value_name = "PATTERN")]
+        only: Option<String>,
     },
     /// Print Rhai definitions of every primitive for editors
     /// (`vgrasp defs > vgrasp.d.rhai`), or with --markdown the primitives'
@@ -277,7 +282,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Check { script } => check(&script),
-        Command::Bench { json } => bench::run(json),
+        Command::Bench { json, only } => bench::run(json, only.as_deref()),
         Command::Reproduce { quick, out, trials, jobs, seed } => {
             let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             reproduce::run(&reproduce::Options { quick, trials, out, jobs, seed })

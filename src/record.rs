@@ -11,7 +11,7 @@
 //! | `/camera_C/calibration` | `foxglove.CameraCalibration` | each servo run's start |
 //! | `/camera_C/image` | `foxglove.CompressedImage` (PNG) | every servo cycle: the camera's frame with the set-point drawn |
 //! | `/camera_C/annotations` | `foxglove.ImageAnnotations` | every servo cycle: markers, error vectors to the set-point, the run and `‖e‖` |
-//! | `/servo` | JSON | every cycle: error, screw, joint rates, the QP's limit status, visible markers |
+//! | `/servo` | `vgrasp.ServoCycle` (protobuf, [`servo_schema`]) | every cycle: error, screw, joint rates, the QP's limit status, visible markers |
 //! | `/log` | `foxglove.Log` | phases, grasp / release / contact events, each run's stop |
 //!
 //! Log time is the task's simulated time (`t = 0` at the script's start).
@@ -33,9 +33,9 @@
 
 // Frame names keep their capital T (`world_T_grip`).
 #![allow(non_snake_case)]
+use crate::spool::Spool;
 use foxglove::messages as fg;
 use std::collections::BTreeMap;
-use std::io::BufWriter;
 use std::path::Path;
 use std::sync::Arc;
 use vgrasp_engine::collision::{Obstacle, ObstacleShape};
@@ -50,13 +50,6 @@ const WORLD: &str = "world";
 /// The gripper (marker) frame's id.
 const GRIPPER: &str = "gripper";
 
-/// The JSON schema of `/servo`.
-const SERVO_SCHEMA: &str = r#"{"type":"object","properties":{
-"run":{"type":"integer"},"label":{"type":"string"},"cycle":{"type":"integer"},"t_s":{"type":"number"},
-"error_px":{"type":["number","null"]},"visible":{"type":"integer"},
-"screw":{"type":"array","items":{"type":"number"}},
-"joint_rates":{"type":"array","items":{"type":"number"}},
-"limits_bound":{"type":"boolean"}}}"#;
 /// The JSON schema of `/robot_description` (ROS's `std_msgs/String`).
 const STRING_SCHEMA: &str = r#"{"type":"object","properties":{"data":{"type":"string"}}}"#;
 
@@ -67,7 +60,8 @@ pub fn write(path: &Path, outcome: &Outcome) -> Result<(), Box<dyn std::error::E
 }
 
 fn record(path: &Path, outcome: &Outcome) -> Result<(), Box<dyn std::error::Error>> {
-    let file = std::fs::File::create(path)?;
+    // The file system's work runs on the spool's thread, beside the encoding.
+    let spool = Spool::new(std::fs::File::create(path)?);
     // Uncompressed chunks: LZ4 halved the file (2 MB for pick_and_place)
     // and doubled the cost of recording it.
     // No CRCs (MCAP's zero: "not computed"; readers skip the check): the
@@ -77,12 +71,13 @@ fn record(path: &Path, outcome: &Outcome) -> Result<(), Box<dyn std::error::Erro
         .compression(None)
         .calculate_chunk_crcs(false)
         .calculate_data_section_crc(false)
-        .create(BufWriter::new(file))?;
+        .create(spool)?;
     let mut rec = Recorder::new(Out { writer, buf: Vec::new(), sequence: 0, schemas: BTreeMap::new() })?;
     for item in timeline(outcome) {
         rec.emit(outcome, &item)?;
     }
     rec.out.writer.finish()?;
+    rec.out.writer.into_inner().finish()?;
     Ok(())
 }
 
@@ -146,7 +141,7 @@ fn ns(t_s: f64) -> u64 {
 /// a recording has several messages a cycle. The `foxglove` crate gives the
 /// message types and their schemas (file descriptor sets).
 struct Out {
-    writer: mcap::Writer<BufWriter<std::fs::File>>,
+    writer: mcap::Writer<Spool>,
     buf: Vec<u8>,
     sequence: u32,
     /// Schema id by name.
@@ -163,6 +158,12 @@ impl Out {
             None => 0,
         };
         self.writer.add_channel(id, topic, &T::get_message_encoding(), &BTreeMap::new())
+    }
+
+    /// A protobuf channel of our own: `name`'s file descriptor set.
+    fn proto_channel(&mut self, topic: &str, name: &str, descriptor: &[u8]) -> Result<u16, mcap::McapError> {
+        let id = self.schema(name, "protobuf", descriptor)?;
+        self.writer.add_channel(id, topic, "protobuf", &BTreeMap::new())
     }
 
     /// A JSON channel with a JSON schema.
@@ -183,10 +184,18 @@ impl Out {
     /// Writes `msg` on `channel` at `t_ns`.
     fn write(&mut self, channel: u16, t_ns: u64, msg: &impl prost::Message) -> Written {
         let mut buf = std::mem::take(&mut self.buf);
-        buf.clear();
-        // Encoding into a Vec only fails for want of room, which it grows.
-        let _ = msg.encode(&mut buf);
-        let written = self.raw(channel, t_ns, &buf);
+        // Into a slice of the reused buffer: prost's byte-at-a-time writes
+        // into a slice cost a fraction of its writes into a Vec (each a
+        // capacity check and a length update). A message too long for the
+        // buffer grows it to the message's length.
+        let len = msg.encoded_len();
+        if buf.len() < len {
+            buf.resize(len, 0);
+        }
+        let mut room = &mut buf[..len];
+        // The slice has exactly the room the message needs.
+        let _ = msg.encode(&mut room);
+        let written = self.raw(channel, t_ns, &buf[..len]);
         self.buf = buf;
         written
     }
@@ -219,25 +228,89 @@ struct Recorder {
     /// Entities of the last run's scene (deleted when the next begins).
     run_entities: Vec<String>,
     /// A `/servo` message, reused.
-    json: Vec<u8>,
+    servo_msg: ServoCycle,
     /// A `/tf` message and an annotation set, reused.
     tf_msg: fg::FrameTransforms,
     annotations_msg: fg::ImageAnnotations,
     t_ns: u64,
 }
 
-/// One `/servo` message.
-#[derive(serde::Serialize)]
-struct ServoCycle<'a> {
-    run: usize,
-    label: &'a str,
-    cycle: usize,
+/// One `/servo` message: protobuf `vgrasp.ServoCycle`, described by
+/// [`servo_schema`] (a viewer decodes it from the descriptor in the file).
+/// Protobuf rather than JSON: writing each cycle's sixteen numbers as JSON
+/// text was a sixth of the recording's instructions.
+#[derive(Clone, PartialEq, prost::Message)]
+struct ServoCycle {
+    #[prost(uint32, tag = "1")]
+    run: u32,
+    #[prost(string, tag = "2")]
+    label: String,
+    #[prost(uint32, tag = "3")]
+    cycle: u32,
+    #[prost(double, tag = "4")]
     t_s: f64,
+    /// Absent when no error was measured (no marker seen).
+    #[prost(double, optional, tag = "5")]
     error_px: Option<f64>,
-    visible: usize,
-    screw: [f64; 6],
-    joint_rates: &'a [f64],
+    #[prost(uint32, tag = "6")]
+    visible: u32,
+    /// `[v; w]`, the camera frame's screw.
+    #[prost(double, repeated, tag = "7")]
+    screw: Vec<f64>,
+    /// The commanded joint rates.
+    #[prost(double, repeated, tag = "8")]
+    joint_rates: Vec<f64>,
+    /// A joint limit bound the QP's rates.
+    #[prost(bool, tag = "9")]
     limits_bound: bool,
+}
+
+/// `vgrasp.ServoCycle`'s file descriptor set (proto3), as MCAP's protobuf
+/// schema encoding wants it; the fields of [`ServoCycle`], by number.
+pub fn servo_schema() -> Vec<u8> {
+    use prost::Message as _;
+    use prost_types::field_descriptor_proto::{Label, Type};
+    use prost_types::{
+        DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet, OneofDescriptorProto,
+    };
+    let field = |name: &str, number: i32, ty: Type, label: Label| FieldDescriptorProto {
+        name: Some(name.into()),
+        number: Some(number),
+        label: Some(label as i32),
+        r#type: Some(ty as i32),
+        json_name: Some(name.into()),
+        ..Default::default()
+    };
+    // proto3 `optional`: a synthetic one-field oneof gives it presence.
+    let error_px = FieldDescriptorProto {
+        oneof_index: Some(0),
+        proto3_optional: Some(true),
+        ..field("error_px", 5, Type::Double, Label::Optional)
+    };
+    let message = DescriptorProto {
+        name: Some("ServoCycle".into()),
+        field: vec![
+            field("run", 1, Type::Uint32, Label::Optional),
+            field("label", 2, Type::String, Label::Optional),
+            field("cycle", 3, Type::Uint32, Label::Optional),
+            field("t_s", 4, Type::Double, Label::Optional),
+            error_px,
+            field("visible", 6, Type::Uint32, Label::Optional),
+            field("screw", 7, Type::Double, Label::Repeated),
+            field("joint_rates", 8, Type::Double, Label::Repeated),
+            field("limits_bound", 9, Type::Bool, Label::Optional),
+        ],
+        oneof_decl: vec![OneofDescriptorProto { name: Some("_error_px".into()), ..Default::default() }],
+        ..Default::default()
+    };
+    let file = FileDescriptorProto {
+        name: Some("vgrasp/ServoCycle.proto".into()),
+        package: Some("vgrasp".into()),
+        message_type: vec![message],
+        syntax: Some("proto3".into()),
+        ..Default::default()
+    };
+    FileDescriptorSet { file: vec![file] }.encode_to_vec()
 }
 
 struct CameraChannels {
@@ -255,13 +328,13 @@ impl Recorder {
             tf_static: out.channel::<fg::FrameTransforms>("/tf_static")?,
             scene: out.channel::<fg::SceneUpdate>("/scene")?,
             log: out.channel::<fg::Log>("/log")?,
-            servo: out.json_channel("/servo", "vgrasp.ServoCycle", SERVO_SCHEMA)?,
+            servo: out.proto_channel("/servo", "vgrasp.ServoCycle", &servo_schema())?,
             robot_description: out.json_channel("/robot_description", "std_msgs/String", STRING_SCHEMA)?,
             out,
             cameras: Vec::new(),
             arms_written: Vec::new(),
             run_entities: Vec::new(),
-            json: Vec::new(),
+            servo_msg: ServoCycle::default(),
             tf_msg: fg::FrameTransforms::default(),
             annotations_msg: fg::ImageAnnotations::default(),
             t_ns: 0,
@@ -441,20 +514,22 @@ impl Recorder {
         self.tf_msg = tf;
         written?;
 
-        let cycle = ServoCycle {
-            run: index,
-            label: &run.label,
-            cycle: trace.step,
-            t_s: trace.t_s,
-            error_px: trace.error_px.is_finite().then_some(trace.error_px),
-            visible: trace.visible,
-            screw: trace.screw,
-            joint_rates: run.trace_rates(row).unwrap_or(&[]),
-            limits_bound: trace.limits_bound,
-        };
-        self.json.clear();
-        serde_json::to_writer(&mut self.json, &cycle)?;
-        self.out.raw(self.servo, t, &self.json)?;
+        let mut msg = std::mem::take(&mut self.servo_msg);
+        msg.run = index as u32;
+        msg.label.clear();
+        msg.label.push_str(&run.label);
+        msg.cycle = trace.step as u32;
+        msg.t_s = trace.t_s;
+        msg.error_px = trace.error_px.is_finite().then_some(trace.error_px);
+        msg.visible = trace.visible as u32;
+        msg.screw.clear();
+        msg.screw.extend_from_slice(&trace.screw);
+        msg.joint_rates.clear();
+        msg.joint_rates.extend_from_slice(run.trace_rates(row).unwrap_or(&[]));
+        msg.limits_bound = trace.limits_bound;
+        let written = self.out.write(self.servo, t, &msg);
+        self.servo_msg = msg;
+        written?;
 
         for (c, image) in run.images.iter().enumerate() {
             let mut annotations = std::mem::take(&mut self.annotations_msg);
@@ -731,12 +806,20 @@ fn object_entity(
 
 /// A run's camera frame as a 1-bit PNG: black, the set-point's squares
 /// (11 px) white. (One bit a pixel: an eighth of the bytes to deflate.)
+///
+/// The image is sent every servo cycle, so its size counts. The png crate
+/// deflates row by row, and fdeflate (its fast mode: runs of zeros, fixed
+/// codes) then pays a few bytes a row, 1.7 kB for 640 x 480; flate2's
+/// levels pay a call a row and 0.5 M instructions to set up. So the rows,
+/// unfiltered, go to fdeflate in one call, one run of zeros crossing rows,
+/// and png writes them as the IDAT chunk.
 fn setpoint_frame(w: usize, h: usize, setpoint: &[[f64; 2]]) -> Result<Vec<u8>, png::EncodingError> {
-    let stride = w.div_ceil(8);
-    let mut bits = vec![0u8; stride * h];
+    // Each row: filter type 0 (none), then the row's bits.
+    let stride = 1 + w.div_ceil(8);
+    let mut rows = vec![0u8; stride * h];
     let mut put = |u: i64, v: i64| {
         if (0..w as i64).contains(&u) && (0..h as i64).contains(&v) {
-            bits[v as usize * stride + u as usize / 8] |= 0x80 >> (u % 8);
+            rows[v as usize * stride + 1 + u as usize / 8] |= 0x80 >> (u % 8);
         }
     };
     for s in setpoint.iter().filter(|s| s[0].is_finite() && s[1].is_finite()) {
@@ -747,18 +830,13 @@ fn setpoint_frame(w: usize, h: usize, setpoint: &[[f64; 2]]) -> Result<Vec<u8>, 
             }
         }
     }
+    let idat = fdeflate::compress_to_vec(&rows);
     let mut out = Vec::new();
     let mut encoder = png::Encoder::new(&mut out, w as u32, h as u32);
     encoder.set_color(png::ColorType::Grayscale);
     encoder.set_depth(png::BitDepth::One);
-    // fdeflate's (miniz's levels cost 30 M instructions on these long
-    // runs of zeros), unfiltered: a filter's type byte at each row's start
-    // would break the image's one run of zeros into a run a row (1.7 kB
-    // instead of a few hundred bytes, sent every cycle).
-    encoder.set_compression(png::Compression::Fast);
-    encoder.set_filter(png::Filter::NoFilter);
     let mut writer = encoder.write_header()?;
-    writer.write_image_data(&bits)?;
+    writer.write_chunk(png::chunk::IDAT, &idat)?;
     writer.finish()?;
     Ok(out)
 }

@@ -15,6 +15,31 @@ struct Message {
     encoding: String,
     log_time: u64,
     data: Vec<u8>,
+    /// The schema's bytes (for protobuf, a file descriptor set).
+    schema_data: Vec<u8>,
+}
+
+/// `/servo`'s message as docs/recording.md gives its fields, by number.
+#[derive(Clone, PartialEq, prost::Message)]
+struct ServoCycle {
+    #[prost(uint32, tag = "1")]
+    run: u32,
+    #[prost(string, tag = "2")]
+    label: String,
+    #[prost(uint32, tag = "3")]
+    cycle: u32,
+    #[prost(double, tag = "4")]
+    t_s: f64,
+    #[prost(double, optional, tag = "5")]
+    error_px: Option<f64>,
+    #[prost(uint32, tag = "6")]
+    visible: u32,
+    #[prost(double, repeated, tag = "7")]
+    screw: Vec<f64>,
+    #[prost(double, repeated, tag = "8")]
+    joint_rates: Vec<f64>,
+    #[prost(bool, tag = "9")]
+    limits_bound: bool,
 }
 
 fn read(path: &std::path::Path) -> Vec<Message> {
@@ -29,6 +54,7 @@ fn read(path: &std::path::Path) -> Vec<Message> {
                 encoding: m.channel.message_encoding.clone(),
                 log_time: m.log_time,
                 data: m.data.into_owned(),
+                schema_data: m.channel.schema.as_ref().map_or(Vec::new(), |s| s.data.to_vec()),
             }
         })
         .collect()
@@ -89,7 +115,7 @@ fn pick_and_place_records_every_cycle_and_changes_no_result() {
         ("/camera_0/calibration", "foxglove.CameraCalibration", "protobuf"),
         ("/camera_0/image", "foxglove.CompressedImage", "protobuf"),
         ("/camera_0/annotations", "foxglove.ImageAnnotations", "protobuf"),
-        ("/servo", "vgrasp.ServoCycle", "json"),
+        ("/servo", "vgrasp.ServoCycle", "protobuf"),
         ("/log", "foxglove.Log", "protobuf"),
     ];
     for (topic, schema, encoding) in expected {
@@ -166,6 +192,26 @@ fn pick_and_place_records_every_cycle_and_changes_no_result() {
         .filter(|r: &Vec<&str>| !r[col("cam0_m0_u")].is_empty())
         .collect();
     assert_eq!(rows.len(), servo_cycles);
+    // The first run's frame: its pixels are the set-point's 11 px squares
+    // (an outline 5 px from each set-point pixel), black elsewhere.
+    let mut reader = png::Decoder::new(std::io::Cursor::new(&images[0].data[..])).read_info().unwrap();
+    let mut bits = vec![0u8; reader.output_buffer_size().unwrap()];
+    let line = reader.next_frame(&mut bits).unwrap().line_size;
+    let white = |u: i64, v: i64| bits[v as usize * line + u as usize / 8] & (0x80 >> (u % 8)) != 0;
+    let mut drawn = std::collections::BTreeSet::new();
+    for j in 0..6 {
+        let su: f64 = rows[0][col(&format!("cam0_m{j}_target_u"))].parse().unwrap();
+        let sv: f64 = rows[0][col(&format!("cam0_m{j}_target_v"))].parse().unwrap();
+        let (u, v) = (su.round() as i64, sv.round() as i64);
+        for d in -5..=5 {
+            for (du, dv) in [(d, -5), (d, 5), (-5, d), (5, d)] {
+                assert!(white(u + du, v + dv), "set-point {j}'s square at ({}, {})", u + du, v + dv);
+                drawn.insert((u + du, v + dv));
+            }
+        }
+    }
+    let lit = (0..480).flat_map(|v| (0..640).map(move |u| (u, v))).filter(|&(u, v)| white(u, v)).count();
+    assert_eq!(lit, drawn.len(), "only the squares are white");
     for (a, row) in annotations.iter().zip(&rows).step_by(37) {
         assert!(a.texts[0].text.contains("|e|"), "{}", a.texts[0].text);
         assert_eq!(a.points[0].points.len(), 6);
@@ -208,15 +254,42 @@ fn pick_and_place_records_every_cycle_and_changes_no_result() {
     }
     assert_eq!(logs.iter().filter(|l| l.name == "run").count(), runs.len());
 
-    // /servo: one per cycle, with the trace's error.
-    let servo: Vec<serde_json::Value> =
-        messages.iter().filter(|m| m.topic == "/servo").map(|m| serde_json::from_slice(&m.data).unwrap()).collect();
+    // /servo: its schema is the file descriptor set of the fields above
+    // (proto3; the error optional, so a cycle without one says so).
+    let servo_msgs: Vec<&Message> = messages.iter().filter(|m| m.topic == "/servo").collect();
+    let set = <prost_types::FileDescriptorSet as prost::Message>::decode(&servo_msgs[0].schema_data[..]).unwrap();
+    let file = &set.file[0];
+    assert_eq!((file.package(), file.syntax()), ("vgrasp", "proto3"));
+    let fields: Vec<(&str, i32, prost_types::field_descriptor_proto::Type)> =
+        file.message_type[0].field.iter().map(|f| (f.name(), f.number(), f.r#type())).collect();
+    use prost_types::field_descriptor_proto::Type as T;
+    assert_eq!(
+        fields,
+        [
+            ("run", 1, T::Uint32),
+            ("label", 2, T::String),
+            ("cycle", 3, T::Uint32),
+            ("t_s", 4, T::Double),
+            ("error_px", 5, T::Double),
+            ("visible", 6, T::Uint32),
+            ("screw", 7, T::Double),
+            ("joint_rates", 8, T::Double),
+            ("limits_bound", 9, T::Bool),
+        ]
+    );
+    assert!(file.message_type[0].field[4].proto3_optional());
+    // One per cycle, with the trace's error, screw and seven joint rates.
+    let servo: Vec<ServoCycle> =
+        servo_msgs.iter().map(|m| <ServoCycle as prost::Message>::decode(&m.data[..]).unwrap()).collect();
     assert_eq!(servo.len(), cycles);
     let first_servo = runs.iter().position(|r| r["kind"] == "servo").unwrap();
     let before: usize = runs[..first_servo].iter().map(|r| r["trace"].as_array().unwrap().len()).sum();
-    let e0 = runs[first_servo]["trace"][0]["error_px"].as_f64().unwrap();
-    assert_eq!(servo[before]["error_px"].as_f64().unwrap(), e0);
-    assert_eq!(servo[before]["joint_rates"].as_array().unwrap().len(), 7);
+    let row0 = &runs[first_servo]["trace"][0];
+    assert_eq!(servo[before].error_px, row0["error_px"].as_f64());
+    assert_eq!(servo[before].label, runs[first_servo]["label"].as_str().unwrap());
+    assert_eq!((servo[before].cycle, servo[before].joint_rates.len(), servo[before].screw.len()), (0, 7, 6));
+    let screw: Vec<f64> = row0["screw"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(servo[before].screw, screw);
 }
 
 #[test]

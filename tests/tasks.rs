@@ -203,6 +203,13 @@ fn bench_and_reproduce_write_their_reports() {
         assert!(v["stages"][stage].as_f64().is_some_and(|us| us > 0.0), "{stage}: {v}");
     }
     assert!(v["script_overhead_ratio"].as_f64().is_some_and(|r| r > 0.5));
+    // `--only` runs the stages it names and no ratio it does not.
+    let o = vgrasp(&["bench", "--json", "--only", "pose_n"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v = json(&o);
+    let names: Vec<&String> = v["stages"].as_object().unwrap().keys().collect();
+    assert_eq!(names, ["pose_n20", "pose_n4", "pose_n8"], "{v}");
+    assert!(v["script_overhead_ratio"].is_null() && v["recording_overhead_ratio"].is_null(), "{v}");
     let dir = scratch("reproduce");
     let o = vgrasp(&["reproduce", "--trials", "2", "--out", dir.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
