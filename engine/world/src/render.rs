@@ -372,10 +372,16 @@ pub fn render_frame<R: Rng + ?Sized>(
 
 /// The background's grey levels with the sensor's noise: `round(clamp(e +
 /// sigma z))` for the background level `e`, `sigma^2 = read^2 + e / gain`,
-/// drawn by the inverse CDF of the 256 levels (built once).
+/// drawn by the inverse CDF of the 256 levels, tabulated once at 2^16
+/// points: a pixel is 16 random bits and a look-up, four pixels a 64-bit
+/// draw. (Each level's probability is kept to 2^-16: levels rarer than
+/// that, beyond about 4.3 sigma, are not drawn.) The background is most of
+/// every window and frame rendered, and one uniform and a search of the
+/// CDF a pixel was a third of a tracking cycle.
 #[derive(Debug, Clone)]
 pub struct Background {
-    cdf: [f64; 256],
+    /// `level[i]`: the level of the uniform `(i + 1/2) / 2^16`.
+    level: Box<[u8]>,
 }
 
 impl Background {
@@ -383,14 +389,36 @@ impl Background {
     pub fn new(model: &SensorModel) -> Self {
         let e = model.background;
         let sigma = (model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 }).sqrt();
-        Background { cdf: level_cdf(e, sigma) }
+        let cdf = level_cdf(e, sigma);
+        // The uniforms rise, so the level only climbs: one walk up the CDF.
+        let mut g = 0;
+        let level = (0..1usize << 16)
+            .map(|i| {
+                let u = (i as f64 + 0.5) / 65536.0;
+                while g < 255 && cdf[g] <= u {
+                    g += 1;
+                }
+                g as u8
+            })
+            .collect();
+        Background { level }
     }
 
-    /// Fills `pixels` with background levels, one uniform draw each.
+    /// Fills `pixels` with background levels.
     pub fn fill<R: Rng + ?Sized>(&self, pixels: &mut [u8], rng: &mut R) {
-        for p in pixels {
-            let u: f64 = rng.random();
-            *p = self.cdf.partition_point(|&c| c <= u).min(255) as u8;
+        let mut quads = pixels.chunks_exact_mut(4);
+        for quad in &mut quads {
+            let bits = rng.next_u64();
+            for (k, p) in quad.iter_mut().enumerate() {
+                *p = self.level[(bits >> (16 * k)) as usize & 0xffff];
+            }
+        }
+        let rest = quads.into_remainder();
+        if !rest.is_empty() {
+            let bits = rng.next_u64();
+            for (k, p) in rest.iter_mut().enumerate() {
+                *p = self.level[(bits >> (16 * k)) as usize & 0xffff];
+            }
         }
     }
 }
@@ -643,6 +671,25 @@ mod tests {
         assert!((var - (11.0 + 1.0 / 12.0)).abs() < 0.15, "{var}");
         let flat = render_frame(&[], &camera(), &Distortion::default(), &SensorModel::ideal(), rng).unwrap();
         assert!(flat.pixels.iter().all(|&g| g == 40));
+    }
+
+    /// The table draws each level with its probability under the sensor's
+    /// law (the normal CDF's steps) to the table's resolution, 2^-16.
+    #[test]
+    fn the_background_table_keeps_each_levels_probability() {
+        for model in [SensorModel::default(), SensorModel { read_noise: 4.0, gain: 0.5, ..SensorModel::default() }] {
+            let e = model.background;
+            let sigma = (model.read_noise.powi(2) + e / model.gain).sqrt();
+            let table = Background::new(&model);
+            let mut counts = [0usize; 256];
+            table.level.iter().for_each(|&g| counts[g as usize] += 1);
+            for g in 0..256 {
+                let below = |x: f64| if x <= 0.0 { 0.0 } else { normal_cdf((x - 0.5 - e) / sigma) };
+                let p = if g == 255 { 1.0 - below(255.0) } else { below(g as f64 + 1.0) - below(g as f64) };
+                let drawn = counts[g] as f64 / 65536.0;
+                assert!((drawn - p).abs() <= 1.0 / 65536.0 + 1e-9, "level {g}: {drawn} vs {p}");
+            }
+        }
     }
 
     /// The window from the conic's tangents is the one 64 rim points give
