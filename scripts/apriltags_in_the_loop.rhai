@@ -2,7 +2,8 @@
 // carries two tags of family 36h11 (their eight corners are the markers),
 // the camera renders what it sees (true intrinsics, a little defocus, read
 // and shot noise, 8-bit levels), and each cycle the controller finds the
-// tags in the whole frame. A tag's id says which four markers its corners
+// tags (in the whole frame, then each in a window around where it is
+// predicted). A tag's id says which four markers its corners
 // are: no identity search, nothing to confuse.
 
 let cam = camera(#{ fx: 1500.0, fy: 1000.0, cx: 256.0, cy: 256.0, width: 512, height: 512 });

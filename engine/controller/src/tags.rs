@@ -174,15 +174,21 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
     TagDetector::new(frame.width, frame.height)?.detect(frame)
 }
 
-/// Tracking AprilTags through the images of an [`Imager`]: each cycle,
-/// each camera's whole frame read and every tag found; tag `t`'s corners
-/// are markers `4t .. 4t + 3`, so identity is the tag's id and there is no
-/// search. A tag not found this cycle leaves its four markers unseen (the
-/// law drops their rows) until it is found again.
+/// Tracking AprilTags through the images of an [`Imager`]: tag `t`'s
+/// corners are markers `4t .. 4t + 3`, so identity is the tag's id and
+/// there is no search.
 ///
-/// Whole frames each cycle: a window around each tag, as the dots'
-/// tracker has, would be cheaper; `vgrasp bench` times the whole-frame
-/// detection (`full_frame_find_6_tags_640x480`).
+/// ```text
+/// every tag seen last cycle: a square window per tag around its corners
+///   predicted at constant velocity (last + (last - previous)), grown by a
+///   quarter of the tag's extent, its motion and 8 px, its side rounded up
+///   to 32 px and kept inside the frame; the tag sought there by its id
+/// otherwise, or a tag not in its window: the whole frame, every tag
+/// ```
+///
+/// A tag not found this cycle leaves its four markers unseen (the law
+/// drops their rows) until it is found again; while one is unseen every
+/// cycle reads the whole frame.
 #[derive(Debug)]
 pub struct TagTracker {
     ids: Vec<u16>,
@@ -197,6 +203,10 @@ pub struct TagTracker {
 struct TagCamera {
     detector: TagDetector,
     frame: Patch,
+    /// The windows' detectors, by side (made on first use).
+    window_detectors: Vec<(usize, TagDetector)>,
+    /// A window's pixels, reused.
+    window: Patch,
     /// Each tag seen last cycle.
     seen: Vec<bool>,
     /// Each tag seen at some cycle of this run.
@@ -226,6 +236,8 @@ impl TagTracker {
                 Ok(TagCamera {
                     detector,
                     frame: Patch::filled(0, 0, w, h, 0),
+                    window_detectors: Vec::new(),
+                    window: Patch::filled(0, 0, 0, 0, 0),
                     seen: vec![false; ids.len()],
                     ever: vec![false; ids.len()],
                     seen_before: vec![false; ids.len()],
@@ -274,17 +286,27 @@ impl TagTracker {
     /// updates every camera's observation.
     pub fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
         for c in 0..self.cameras.len().min(imager.cameras()) {
-            let cam = &mut self.cameras[c];
-            imager.read(c, &mut cam.frame, rng)?;
-            let frame = Frame {
-                width: cam.frame.width,
-                height: cam.frame.height,
-                pixels: std::mem::take(&mut cam.frame.pixels),
+            let windowed = match self.cameras[c].acquired && self.cameras[c].seen.iter().all(|&s| s) {
+                true => self.in_windows(imager, c, rng)?,
+                false => None,
             };
-            // A frame the detector cannot take (its size is the camera's, so
-            // never): no tag this cycle.
-            let found = cam.detector.detect(&frame).unwrap_or_default();
-            cam.frame.pixels = frame.pixels;
+            let cam = &mut self.cameras[c];
+            let found = match windowed {
+                Some(found) => found,
+                None => {
+                    imager.read(c, &mut cam.frame, rng)?;
+                    let frame = Frame {
+                        width: cam.frame.width,
+                        height: cam.frame.height,
+                        pixels: std::mem::take(&mut cam.frame.pixels),
+                    };
+                    // A frame the detector cannot take (its size is the
+                    // camera's, so never): no tag this cycle.
+                    let found = cam.detector.detect(&frame).unwrap_or_default();
+                    cam.frame.pixels = frame.pixels;
+                    found
+                }
+            };
             let obs = &mut self.observations[c];
             obs.t_s = imager.taken_s(c);
             let first = !cam.acquired;
@@ -328,5 +350,63 @@ impl TagTracker {
             }
         }
         Ok(())
+    }
+
+    /// Each tag of camera `c` sought in a window around its predicted
+    /// corners (the type's doc); `None` when one is not found there, or its
+    /// window would not fit in the frame: then the whole frame is read.
+    fn in_windows<I: Imager, R: Rng + ?Sized>(
+        &mut self,
+        imager: &mut I,
+        c: usize,
+        rng: &mut R,
+    ) -> Result<Option<Vec<TagDetection>>, I::Error> {
+        let obs = &self.observations[c];
+        let cam = &mut self.cameras[c];
+        let (w, h) = cam.detector.size();
+        let mut found = Vec::with_capacity(self.ids.len());
+        for (t, &id) in self.ids.iter().enumerate() {
+            let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
+            let mut motion = 0.0f64;
+            for j in 4 * t..4 * t + 4 {
+                let step = if cam.seen_before[t] { obs.pixels[j] - cam.previous[j] } else { Vector2::zeros() };
+                let predicted = obs.pixels[j] + step;
+                lo = lo.inf(&predicted);
+                hi = hi.sup(&predicted);
+                motion = motion.max(step.norm());
+            }
+            let extent = (hi - lo).max();
+            let side = extent + 2.0 * (0.25 * extent + motion + 8.0);
+            if !side.is_finite() {
+                return Ok(None);
+            }
+            let side = (side / 32.0).ceil() as usize * 32;
+            if side > w || side > h {
+                return Ok(None);
+            }
+            let centre = (lo + hi) / 2.0;
+            let place = |mid: f64, span: usize| (mid.round() as i64 - side as i64 / 2).clamp(0, (span - side) as i64);
+            let window = &mut cam.window;
+            (window.x0, window.y0, window.width, window.height) = (place(centre.x, w), place(centre.y, h), side, side);
+            imager.read(c, window, rng)?;
+            let at = match cam.window_detectors.iter().position(|(s, _)| *s == side) {
+                Some(i) => i,
+                None => match TagDetector::new(side, side) {
+                    Ok(d) => {
+                        cam.window_detectors.push((side, d));
+                        cam.window_detectors.len() - 1
+                    }
+                    Err(_) => return Ok(None),
+                },
+            };
+            let frame = Frame { width: side, height: side, pixels: std::mem::take(&mut window.pixels) };
+            let detections = cam.window_detectors[at].1.detect(&frame).unwrap_or_default();
+            window.pixels = frame.pixels;
+            let Some(mut d) = detections.into_iter().find(|d| d.id == id) else { return Ok(None) };
+            let offset = Vector2::new(window.x0 as f64, window.y0 as f64);
+            d.corners.iter_mut().for_each(|p| *p += offset);
+            found.push(d);
+        }
+        Ok(Some(found))
     }
 }

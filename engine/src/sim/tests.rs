@@ -943,14 +943,49 @@ fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_wh
     let nominal = Nominal::exact(&world);
     let mut tracker = tracker(&images, &nominal).unwrap();
     assert!(matches!(tracker, MarkerTracker::Tags(_)));
+    // The world, counting the whole frames read.
+    struct Counting<'a>(&'a mut World, usize);
+    impl crate::signals::Imager for Counting<'_> {
+        type Error = crate::world::WorldError;
+        fn cameras(&self) -> usize {
+            crate::signals::Imager::cameras(self.0)
+        }
+        fn size(&self, c: usize) -> (usize, usize) {
+            crate::signals::Imager::size(self.0, c)
+        }
+        fn expose<R: rand::Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), Self::Error> {
+            crate::signals::Imager::expose(self.0, rng)
+        }
+        fn taken_s(&self, c: usize) -> f64 {
+            crate::signals::Imager::taken_s(self.0, c)
+        }
+        fn read<R: rand::Rng + ?Sized>(
+            &mut self,
+            c: usize,
+            window: &mut crate::image::Patch,
+            rng: &mut R,
+        ) -> Result<(), Self::Error> {
+            self.1 += usize::from((window.width, window.height) == self.size(c));
+            crate::signals::Imager::read(self.0, c, window, rng)
+        }
+    }
     let cycles = 40;
     let screw = crate::se3::log(&(start.inverse() * goal)) / (cycles as f64 * 0.1);
     world.begin(0.1);
     let mut rng = rng(4);
     let (mut dropped, mut was_shown) = (0, [false; 2]);
+    // Cycles after one with both tags reported, and of those, the ones
+    // that read a whole frame (a tag not in its window).
+    let (mut both_reported, mut whole_after_both) = (0, 0);
     for cycle in 0..=cycles {
-        crate::signals::Imager::expose(&mut world, &mut rng).unwrap();
-        tracker.update(&mut world, &mut rng).unwrap();
+        let reported = (0..8).all(|j| tracker.observation(0).visibility[j].is_visible());
+        let mut counting = Counting(&mut world, 0);
+        crate::signals::Imager::expose(&mut counting, &mut rng).unwrap();
+        tracker.update(&mut counting, &mut rng).unwrap();
+        if reported && cycle > 0 {
+            both_reported += 1;
+            whole_after_both += usize::from(counting.1 > 0);
+        }
         let truth = world.delivered(0).visibility.clone();
         let seen = tracker.observation(0);
         for t in 0..2 {
@@ -974,6 +1009,11 @@ fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_wh
     let stats = tracker.stats();
     // Tag 0 starts behind the ball and comes out: found from then on.
     assert!(dropped >= 1 && was_shown == [true, true] && stats.acquisitions == 1, "{dropped} dropped, {stats:?}");
+    // Once both are tracked, each is sought in its window: a whole frame
+    // only where one was not in its window (none seen here; at most one in
+    // ten allowed: it is a fallback, not an error).
+    assert!(both_reported >= 10, "{both_reported} cycles with both tags tracked");
+    assert!(whole_after_both * 10 <= both_reported, "{whole_after_both} whole frames in {both_reported} cycles");
 }
 
 #[test]
