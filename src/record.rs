@@ -61,7 +61,7 @@ pub fn write(path: &Path, outcome: &Outcome) -> Result<(), Box<dyn std::error::E
 
 fn record(path: &Path, outcome: &Outcome) -> Result<(), Box<dyn std::error::Error>> {
     // The file system's work runs on the spool's thread, beside the encoding.
-    let spool = Spool::new(std::fs::File::create(path)?);
+    let spool = Spool::new(std::fs::File::create(path)?)?;
     // Uncompressed chunks: LZ4 halved the file (2 MB for pick_and_place)
     // and doubled the cost of recording it.
     // No CRCs (MCAP's zero: "not computed"; readers skip the check): the
@@ -267,7 +267,7 @@ struct ServoCycle {
 
 /// `vgrasp.ServoCycle`'s file descriptor set (proto3), as MCAP's protobuf
 /// schema encoding wants it; the fields of [`ServoCycle`], by number.
-pub fn servo_schema() -> Vec<u8> {
+fn servo_schema() -> Vec<u8> {
     use prost::Message as _;
     use prost_types::field_descriptor_proto::{Label, Type};
     use prost_types::{

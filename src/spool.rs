@@ -48,12 +48,13 @@ pub struct Spool {
 
 impl Spool {
     /// Spools writes to `file` from where it stands (a new file: offset 0).
-    pub fn new(mut file: File) -> Self {
+    /// Fails only if the thread cannot be started.
+    pub fn new(mut file: File) -> io::Result<Self> {
         // A few blocks in flight at most: the spool never holds much more
         // than the file system is behind by.
         let (to_thread, ops) = sync_channel::<Op>(4);
         let (back, written) = channel();
-        let thread = std::thread::spawn(move || {
+        let thread = std::thread::Builder::new().name("vgrasp-spool".into()).spawn(move || {
             for op in ops {
                 match op {
                     Op::Append(mut block) => {
@@ -70,15 +71,15 @@ impl Spool {
                 }
             }
             file.flush()
-        });
-        Spool {
+        })?;
+        Ok(Spool {
             block: Vec::with_capacity(2 * BLOCK),
             block_at: 0,
             pos: 0,
             to_thread: Some(to_thread),
             written,
             thread: Some(thread),
-        }
+        })
     }
 
     /// The file's length as written so far (handed over and held).
@@ -218,7 +219,7 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
         for trial in 0..8 {
             let path = scratch(&format!("random_{trial}"));
-            let mut spool = Spool::new(File::create(&path).unwrap());
+            let mut spool = Spool::new(File::create(&path).unwrap()).unwrap();
             let mut cursor = Cursor::new(Vec::new());
             for _ in 0..400 {
                 let len = cursor.get_ref().len() as u64;
@@ -256,7 +257,7 @@ mod tests {
     #[test]
     fn seeking_past_the_end_is_refused() {
         let path = scratch("past_end");
-        let mut spool = Spool::new(File::create(&path).unwrap());
+        let mut spool = Spool::new(File::create(&path).unwrap()).unwrap();
         spool.write_all(b"abc").unwrap();
         assert!(spool.seek(SeekFrom::Start(4)).is_err());
         assert!(spool.seek(SeekFrom::Current(-4)).is_err());
@@ -273,7 +274,7 @@ mod tests {
     fn the_threads_error_comes_back() {
         let path = scratch("read_only");
         std::fs::write(&path, b"").unwrap();
-        let mut spool = Spool::new(File::open(&path).unwrap());
+        let mut spool = Spool::new(File::open(&path).unwrap()).unwrap();
         let mut failed = false;
         for _ in 0..16 {
             if spool.write_all(&[7u8; BLOCK]).is_err() {

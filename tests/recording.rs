@@ -19,7 +19,9 @@ struct Message {
     schema_data: Vec<u8>,
 }
 
-/// `/servo`'s message as docs/recording.md gives its fields, by number.
+/// `/servo`'s message as docs/recording.md gives its fields, by number:
+/// written here from the docs, not taken from src/record.rs, so that the
+/// test checks the wire format rather than agreeing with the writer.
 #[derive(Clone, PartialEq, prost::Message)]
 struct ServoCycle {
     #[prost(uint32, tag = "1")]
