@@ -80,8 +80,14 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
         return None;
     }
     // Pixels past a quarter contrast; the blob is the one nearest the
-    // window's centre (a neighbour's dot in the window is left out).
-    let past = |g: u8| (g as f64 - b) / (f_any - b) > 0.25;
+    // window's centre (a neighbour's dot in the window is left out). A
+    // table by grey level: the same test, 256 divisions instead of one a
+    // pixel.
+    let mut is_past = [false; 256];
+    for (g, p) in is_past.iter_mut().enumerate() {
+        *p = (g as f64 - b) / (f_any - b) > 0.25;
+    }
+    let past = |g: u8| is_past[g as usize];
     let (mid_c, mid_r) = ((w - 1) as f64 / 2.0, (h - 1) as f64 / 2.0);
     let seed = (0..w * h).filter(|&k| past(window.pixels[k])).min_by(|&x, &y| {
         let d = |k: usize| ((k % w) as f64 - mid_c).powi(2) + ((k / w) as f64 - mid_r).powi(2);
@@ -114,6 +120,10 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     }
     let (c0, c1) = (c0.saturating_sub(GROW), (c1 + GROW).min(w - 1));
     let (r0, r1) = (r0.saturating_sub(GROW), (r1 + GROW).min(h - 1));
+    let mut weights = [0.0; 256];
+    for (g, weight) in weights.iter_mut().enumerate() {
+        *weight = ((g as f64 - b) / (f - b)).clamp(0.0, 1.0);
+    }
     let (mut sw, mut su, mut sv) = (0.0, 0.0, 0.0);
     for r in r0..=r1 {
         for c in c0..=c1 {
@@ -122,7 +132,7 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
             if past(g) && !seen[r * w + c] {
                 continue;
             }
-            let weight = ((g as f64 - b) / (f - b)).clamp(0.0, 1.0);
+            let weight = weights[g as usize];
             let (u, v) = window.centre(c, r);
             sw += weight;
             su += weight * u;

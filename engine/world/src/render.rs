@@ -279,9 +279,21 @@ pub(crate) fn quantise<R: Rng + ?Sized>(grey: &[f64], model: &SensorModel, rng: 
             } else {
                 e
             };
-            noisy.round().clamp(0.0, 255.0) as u8
+            to_level(noisy)
         })
         .collect()
+}
+
+/// `round(clamp(x, 0, 255))` as an 8-bit level, without `f64::round` (a
+/// call into libm without SSE 4.1: a twentieth of a tracking cycle): the
+/// clamped value truncated, plus one if its fraction (exact) is half or
+/// more. (Truncating `x + 1/2` would not do: `0.5 - 2^-54 + 0.5` rounds
+/// to 1.)
+#[inline]
+pub(crate) fn to_level(x: f64) -> u8 {
+    let y = x.clamp(0.0, 255.0);
+    let whole = y as u8;
+    whole + u8::from(y - whole as f64 >= 0.5)
 }
 
 /// The disc's image through the pinhole `k` as a conic in pixels,
@@ -545,28 +557,48 @@ pub(crate) fn blur(grey: &mut [f64], w: usize, h: usize, sigma: f64, outside: f6
 /// One direction of [`blur`]: `dst = src * kernel` along rows or columns.
 #[allow(clippy::too_many_arguments)]
 fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], radius: i64, rows: bool, outside: f64) {
-    let (len, step) = if rows { (w, 1) } else { (h, w) };
-    let taps = kernel.len();
-    for r in 0..h {
-        for c in 0..w {
-            let at = if rows { c } else { r } as i64;
-            if at >= radius && at + radius < len as i64 {
-                // Every tap inside: the same sum, in the same order, without
-                // the edge test.
-                let first = r * w + c - radius as usize * step;
-                let src = &src[first..first + (taps - 1) * step + 1];
-                dst[r * w + c] = kernel.iter().zip(src.iter().step_by(step)).map(|(g, v)| g * v).sum();
-                continue;
+    // Each output pixel is `sum_k g_k v_k`, taps in order from 0.0 (as
+    // `Iterator::sum`), neighbours past the edge `outside`. The interior
+    // is summed a whole run at a time, tap by tap (the compiler vectorises
+    // the runs); each pixel's sum is the same operations in the same order.
+    let r = radius.max(0) as usize;
+    if rows {
+        for (s_row, d_row) in src.chunks_exact(w).zip(dst.chunks_exact_mut(w)) {
+            if w > 2 * r {
+                let inner = &mut d_row[r..w - r];
+                inner.fill(0.0);
+                for (k, g) in kernel.iter().enumerate() {
+                    for (d, v) in inner.iter_mut().zip(&s_row[k..k + w - 2 * r]) {
+                        *d += g * v;
+                    }
+                }
             }
-            dst[r * w + c] = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, g)| {
-                    let n = at + k as i64 - radius;
-                    let neighbour = (r * w + c) as i64 + (n - at) * step as i64;
-                    g * if (0..len as i64).contains(&n) { src[neighbour as usize] } else { outside }
-                })
-                .sum();
+            for c in (0..w).filter(|&c| c < r || c + r >= w) {
+                d_row[c] = kernel
+                    .iter()
+                    .enumerate()
+                    .map(|(k, g)| {
+                        let n = c as i64 + k as i64 - radius;
+                        g * if (0..w as i64).contains(&n) { s_row[n as usize] } else { outside }
+                    })
+                    .sum();
+            }
+        }
+    } else {
+        for (row, d_row) in dst.chunks_exact_mut(w).enumerate() {
+            d_row.fill(0.0);
+            for (k, g) in kernel.iter().enumerate() {
+                let n = row as i64 + k as i64 - radius;
+                if (0..h as i64).contains(&n) {
+                    let s_row = &src[n as usize * w..(n as usize + 1) * w];
+                    for (d, v) in d_row.iter_mut().zip(s_row) {
+                        *d += g * v;
+                    }
+                } else {
+                    let gv = g * outside;
+                    d_row.iter_mut().for_each(|d| *d += gv);
+                }
+            }
         }
     }
 }
@@ -671,6 +703,64 @@ mod tests {
         assert!((var - (11.0 + 1.0 / 12.0)).abs() < 0.15, "{var}");
         let flat = render_frame(&[], &camera(), &Distortion::default(), &SensorModel::ideal(), rng).unwrap();
         assert!(flat.pixels.iter().all(|&g| g == 40));
+    }
+
+    /// The blur's runs give, bit for bit, what a tap-by-tap sum per pixel
+    /// gives (neighbours past the edge `outside`), on patches narrower
+    /// than the kernel too.
+    #[test]
+    fn the_blur_is_the_per_pixel_sum() {
+        let rng = &mut rand::rngs::StdRng::seed_from_u64(8);
+        for (w, h, sigma) in [(17, 13, 0.7f64), (5, 40, 1.5), (3, 3, 2.0), (64, 9, 0.4)] {
+            let grey: Vec<f64> = (0..w * h).map(|_| rng.random_range(0.0..255.0)).collect();
+            let outside = 40.0;
+            let radius = (3.0 * sigma).ceil() as i64;
+            let kernel: Vec<f64> =
+                (-radius..=radius).map(|d| (-(d * d) as f64 / (2.0 * sigma * sigma)).exp()).collect();
+            let sum: f64 = kernel.iter().sum();
+            let kernel: Vec<f64> = kernel.iter().map(|k| k / sum).collect();
+            let pass = |src: &[f64], rows: bool| -> Vec<f64> {
+                let mut out = vec![0.0; w * h];
+                for r in 0..h as i64 {
+                    for c in 0..w as i64 {
+                        let mut acc = 0.0;
+                        for (k, g) in kernel.iter().enumerate() {
+                            let (rr, cc) = if rows { (r, c + k as i64 - radius) } else { (r + k as i64 - radius, c) };
+                            let inside = (0..h as i64).contains(&rr) && (0..w as i64).contains(&cc);
+                            acc += g * if inside { src[(rr * w as i64 + cc) as usize] } else { outside };
+                        }
+                        out[(r * w as i64 + c) as usize] = acc;
+                    }
+                }
+                out
+            };
+            let reference = pass(&pass(&grey, true), false);
+            let mut blurred = grey.clone();
+            blur(&mut blurred, w, h, sigma, outside);
+            assert!(
+                blurred.iter().zip(&reference).all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w} x {h}, sigma {sigma}"
+            );
+        }
+    }
+
+    /// `to_level` is `round(x)` clamped to 0..=255: at every half-level
+    /// (and either side of it) and on random values past both ends.
+    #[test]
+    fn to_level_rounds_and_clamps() {
+        let reference = |x: f64| x.round().clamp(0.0, 255.0) as u8;
+        let mut xs: Vec<f64> = (-3..=260)
+            .flat_map(|k| {
+                let h = k as f64 + 0.5;
+                [h, h.next_down(), h.next_up(), k as f64]
+            })
+            .collect();
+        let rng = &mut rand::rngs::StdRng::seed_from_u64(3);
+        xs.extend((0..100_000).map(|_| rng.random_range(-20.0..280.0)));
+        for x in xs {
+            assert_eq!(to_level(x), reference(x), "{x}");
+        }
+        assert_eq!(to_level(f64::NAN), 0);
     }
 
     /// The table draws each level with its probability under the sensor's

@@ -249,7 +249,7 @@ pub fn render_texture<R: Rng + ?Sized>(
         .map(|&level| {
             let var = model.read_noise * model.read_noise + if model.gain > 0.0 { level / model.gain } else { 0.0 };
             let z: f64 = if var > 0.0 { StandardNormal.sample(rng) } else { 0.0 };
-            (level + var.sqrt() * z).round().clamp(0.0, 255.0) as u8
+            crate::render::to_level(level + var.sqrt() * z)
         })
         .collect();
     Ok(Frame { width: w, height: h, pixels })
