@@ -269,6 +269,9 @@ pub fn render_dot<R: Rng + ?Sized>(
 
 /// The sensor's read and shot noise on expected grey levels `grey`, then
 /// 8-bit rounding: `round(clamp(e + sigma z))`, `sigma^2 = read^2 + e / gain`.
+/// (A table of 2^16 normal quantiles, as the background has for its one
+/// level, 16 bits a pixel, gained 5 % of a tracking cycle, within the
+/// machine's noise: not worth a second noise stream.)
 pub(crate) fn quantise<R: Rng + ?Sized>(grey: &[f64], model: &SensorModel, rng: &mut R) -> Vec<u8> {
     grey.iter()
         .map(|&e| {

@@ -26,7 +26,6 @@ use crate::render::{blur, undistort, RenderError, SensorModel};
 use crate::Sensor;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 use vgrasp_core::image::Frame;
 
 /// Most cells per tile side.
@@ -244,15 +243,7 @@ pub fn render_texture<R: Rng + ?Sized>(
     if model.blur_sigma_px > 0.0 {
         blur(&mut e, w, h, model.blur_sigma_px, texture.surround);
     }
-    let pixels = e
-        .iter()
-        .map(|&level| {
-            let var = model.read_noise * model.read_noise + if model.gain > 0.0 { level / model.gain } else { 0.0 };
-            let z: f64 = if var > 0.0 { StandardNormal.sample(rng) } else { 0.0 };
-            crate::render::to_level(level + var.sqrt() * z)
-        })
-        .collect();
-    Ok(Frame { width: w, height: h, pixels })
+    Ok(Frame { width: w, height: h, pixels: crate::render::quantise(&e, model, rng) })
 }
 
 #[cfg(test)]
