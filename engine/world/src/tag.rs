@@ -18,14 +18,18 @@
 //! top right, bottom right, bottom left as printed
 //! ```
 //!
-//! A pixel is the mean of its area: every pixel whose corners, or its
-//! neighbours' corners, show different shades is sampled 16 x 16 (one
-//! whose own corners agree first 4 x 4: if those agree too, it is taken as
-//! whole) (each
-//! sample's ray through the inverse lens met with the tag's plane), the
-//! rest take their one cell's level. Then blur, read and shot noise and
-//! 8-bit rounding as for dots. The codes and bit positions are the
-//! family's, as `kornia_apriltag` holds them.
+//! A pixel is the mean of its area. A pixel whose corners and its
+//! neighbours' corners all show one shade takes that cell's level. Any
+//! other, through a pinhole, takes its cells' levels weighed by their
+//! areas under it: the pixel's square is a quadrilateral on the tag's
+//! plane (a homography keeps lines straight), clipped to each cell it
+//! touches (`pixel_mean`; the plane's areas stand for the image's, within
+//! 0.002 of the contrast against 256 x 256 rays). Through a lens, edges
+//! bow, so it is sampled 16 x 16 (one whose own corners agree first 4 x 4:
+//! if those agree too, it is taken as whole), each sample's ray through
+//! the inverse lens met with the tag's plane. Then blur, read and shot
+//! noise and 8-bit rounding as for dots. The codes and bit positions are
+//! the family's, as `kornia_apriltag` holds them.
 
 use crate::render::{blur, quantise, undistort, RenderError, SensorModel};
 use kornia_apriltag::family::TagFamily;
@@ -141,6 +145,16 @@ impl PlaneMap {
         PlaneMap { k: *k, lens: *lens, ray_to_plane, pixel_to_plane, cell }
     }
 
+    /// Pixel position `(u, v)` on the tag's plane in cell units, `x / c +
+    /// CELLS / 2` and `y / c + CELLS / 2` (cell `(i, j)` is the unit square
+    /// at `(i, j)`): through a pinhole only, and `None` where the ray misses
+    /// the plane's front.
+    fn in_cells(&self, u: f64, v: f64) -> Option<Vector2<f64>> {
+        let q = self.pixel_to_plane? * Vector3::new(u, v, 1.0);
+        let half = CELLS as f64 / 2.0;
+        (q.z > 0.0).then(|| Vector2::new(q.x / (q.z * self.cell) + half, q.y / (q.z * self.cell) + half))
+    }
+
     /// The cell `(col, row)` under pixel position `(u, v)`, as signed cell
     /// indices (`None` where the ray misses the plane's front).
     fn cell_at(&self, u: f64, v: f64) -> Option<(i64, i64)> {
@@ -185,6 +199,96 @@ fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Shade {
     } else {
         Shade::Surround
     }
+}
+
+/// The mean level of the pixel whose top-left corner is `(u0, v0)`, from
+/// the areas of the cells under it (through a pinhole; `None` through a
+/// lens, or where a corner's ray misses the plane).
+///
+/// ```text
+/// the pixel's square on the plane: the quadrilateral of its corners'
+///   images (a homography keeps lines straight), in cell units
+/// each cell (i, j) it touches: a_ij = area(quad clipped to the cell's unit
+///   square) (Sutherland-Hodgman, then the shoelace formula)
+/// mean = (sum a_ij level_ij + (A - sum a_ij) background) / A,  A = area(quad)
+/// ```
+///
+/// Areas are the plane's: across one pixel the homography's scale changes
+/// only by its projective term, so a pixel's mean is the image area's to
+/// well under a grey level (the test compares 64 x 64 samples).
+fn pixel_mean(
+    map: &PlaneMap,
+    cells: &[[bool; CELLS]; CELLS],
+    level: impl Fn(Shade) -> f64,
+    u0: f64,
+    v0: f64,
+) -> Option<f64> {
+    let mut quad = [Vector2::zeros(); 4];
+    for (q, (du, dv)) in quad.iter_mut().zip([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]) {
+        *q = map.in_cells(u0 + du, v0 + dv)?;
+    }
+    let whole = polygon_area(&quad);
+    if !(whole > 0.0) {
+        return None;
+    }
+    let (lo, hi) =
+        quad.iter().fold((Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY)), |(lo, hi), q| {
+            (lo.inf(q), hi.sup(q))
+        });
+    // Only the tag's cells and its quiet zone differ from the surround.
+    let n = CELLS as i64;
+    let span = |a: f64, b: f64| (a.floor().max(-1.0) as i64)..=(b.floor().min(n as f64) as i64);
+    let (mut sum, mut covered) = (0.0, 0.0);
+    for j in span(lo.y, hi.y) {
+        for i in span(lo.x, hi.x) {
+            let a = clipped_area(&quad, i as f64, j as f64);
+            if a > 0.0 {
+                sum += a * level(shade(cells, Some((i, j))));
+                covered += a;
+            }
+        }
+    }
+    Some((sum + (whole - covered).max(0.0) * level(Shade::Surround)) / whole)
+}
+
+/// The area of a simple polygon (the shoelace formula, unsigned).
+fn polygon_area(p: &[Vector2<f64>]) -> f64 {
+    let n = p.len();
+    (0..n).map(|k| p[k].x * p[(k + 1) % n].y - p[(k + 1) % n].x * p[k].y).sum::<f64>().abs() / 2.0
+}
+
+/// The area of convex `quad` within the unit square at `(x0, y0)`: the
+/// quad clipped by the square's four sides in turn (Sutherland-Hodgman).
+fn clipped_area(quad: &[Vector2<f64>; 4], x0: f64, y0: f64) -> f64 {
+    // A convex quad clipped by four half-planes keeps at most 8 vertices.
+    let mut poly = [Vector2::zeros(); 8];
+    let mut next = [Vector2::zeros(); 8];
+    poly[..4].copy_from_slice(quad);
+    let mut n = 4;
+    // Inside: s(p) >= 0 for s = x - x0, x0 + 1 - x, y - y0, y0 + 1 - y.
+    let sides: [fn(&Vector2<f64>, f64, f64) -> f64; 4] =
+        [|p, x0, _| p.x - x0, |p, x0, _| x0 + 1.0 - p.x, |p, _, y0| p.y - y0, |p, _, y0| y0 + 1.0 - p.y];
+    for side in sides {
+        let mut m = 0;
+        for k in 0..n {
+            let (a, b) = (poly[k], poly[(k + 1) % n]);
+            let (sa, sb) = (side(&a, x0, y0), side(&b, x0, y0));
+            if sa >= 0.0 {
+                next[m] = a;
+                m += 1;
+            }
+            if (sa >= 0.0) != (sb >= 0.0) {
+                next[m] = a + (b - a) * (sa / (sa - sb));
+                m += 1;
+            }
+        }
+        if m < 3 {
+            return 0.0;
+        }
+        poly[..m].copy_from_slice(&next[..m]);
+        n = m;
+    }
+    polygon_area(&poly[..n])
 }
 
 /// Renders `tag` through `k` and `lens` with `model` (black the darker of
@@ -299,8 +403,11 @@ pub fn render_tag<R: Rng + ?Sized>(
             let own = grid[r * (w + 1) + c];
             let own_alike =
                 [(c + 1, r), (c, r + 1), (c + 1, r + 1)].iter().all(|&(cc, rr)| grid[rr * (w + 1) + cc] == own);
+            let exact = if uniform { None } else { pixel_mean(&map, cells, level, u0, v0) };
             grey[r * w + c] = if uniform {
                 level(first)
+            } else if let Some(mean) = exact {
+                mean
             } else if !small && own_alike && mean_of(4) == level(own) {
                 level(own)
             } else {
@@ -432,6 +539,76 @@ mod tests {
         let expected = white_cells as f64 * cell_px * cell_px;
         // 8-bit rounding: at most half a level of 180 per pixel, unbiased.
         assert!((mass - expected).abs() < 0.002 * expected, "mass {mass} vs {expected}");
+    }
+
+    /// A pixel's mean from its cells' areas on the plane is the mean of 256
+    /// x 256 rays over its area in the image, at tilts up to 60 degrees and
+    /// cells of 1.5 to 12 px: within 0.002 of the contrast (the plane's
+    /// areas standing for the image's; the rays' own error along an edge
+    /// is up to 1/512).
+    #[test]
+    fn a_pixels_mean_from_areas_is_the_sampled_mean() {
+        let family = Family::tag36h11();
+        let cells = family.cells(11).unwrap();
+        let k = camera();
+        let level = |s: Shade| match s {
+            Shade::Black => 0.0,
+            Shade::White => 1.0,
+            Shade::Surround => 0.5,
+        };
+        let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+        let (mut worst, mut edge_pixels) = (0.0f64, 0);
+        for trial in 0..12 {
+            let tilt = 1.05 * trial as f64 / 11.0;
+            let cam_T_tag = Isometry3::from_parts(
+                Translation3::new(0.01, -0.02, 0.4 + 0.1 * trial as f64),
+                UnitQuaternion::from_euler_angles(tilt, 0.3 * tilt, 0.4 * trial as f64),
+            );
+            let size = [0.02, 0.05, 0.12][trial % 3];
+            let rot = cam_T_tag.rotation.to_rotation_matrix();
+            let plane = Matrix3::from_columns(&[
+                rot.matrix().column(0).into_owned(),
+                rot.matrix().column(1).into_owned(),
+                cam_T_tag.translation.vector,
+            ]);
+            let map = PlaneMap::new(&k, &Distortion::default(), plane.try_inverse().unwrap(), size / CELLS as f64);
+            let centre = k.project(&Point3::from(cam_T_tag.translation.vector)).unwrap();
+            let reach = size * 800.0 / cam_T_tag.translation.z;
+            let mut found = 0;
+            for _ in 0..4000 {
+                if found == 40 {
+                    break;
+                }
+                let u0 = (centre.x + rng.random_range(-reach..reach)).floor() - 0.5;
+                let v0 = (centre.y + rng.random_range(-reach..reach)).floor() - 0.5;
+                // Pixels across an edge only (8 x 8 rays disagree).
+                let coarse: Vec<f64> = (0..64)
+                    .map(|s| {
+                        level(shade(
+                            cells,
+                            map.cell_at(u0 + ((s % 8) as f64 + 0.5) / 8.0, v0 + ((s / 8) as f64 + 0.5) / 8.0),
+                        ))
+                    })
+                    .collect();
+                if coarse.iter().all(|&l| l == coarse[0]) {
+                    continue;
+                }
+                found += 1;
+                let n = 256;
+                let sampled = (0..n * n)
+                    .map(|s| {
+                        let (u, v) = (u0 + ((s % n) as f64 + 0.5) / n as f64, v0 + ((s / n) as f64 + 0.5) / n as f64);
+                        level(shade(cells, map.cell_at(u, v)))
+                    })
+                    .sum::<f64>()
+                    / (n * n) as f64;
+                let exact = pixel_mean(&map, cells, level, u0, v0).unwrap();
+                edge_pixels += 1;
+                worst = worst.max((exact - sampled).abs());
+            }
+        }
+        assert!(edge_pixels >= 400, "{edge_pixels} pixels across an edge");
+        assert!(worst < 0.002, "worst {worst}");
     }
 
     #[test]
