@@ -22,9 +22,11 @@ use crate::track::{TrackError, TrackStats};
 use kornia_apriltag::family::TagFamilyKind;
 use kornia_apriltag::{AprilTagDecoder, DecodeTagsConfig};
 use kornia_image::{Image, ImageSize};
-use nalgebra::Vector2;
+use nalgebra::{Point3, Vector2};
 use rand::Rng;
+use vgrasp_core::camera::Intrinsics;
 use vgrasp_core::image::{Frame, Patch};
+use vgrasp_core::pose::{PoseEstimator, PoseSettings};
 use vgrasp_core::signals::{Imager, Observation, Visibility};
 
 /// A detected tag.
@@ -189,6 +191,15 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
 /// A tag not found this cycle leaves its four markers unseen (the law
 /// drops their rows) until it is found again; while one is unseen every
 /// cycle reads the whole frame.
+///
+/// **Consistency.** An id is only as sure as its decoding (the detector
+/// study read one tag in 36,000 as another), and a tag stuck on the wrong
+/// face reads right but lies: so when two or more tags are found, one pose
+/// is fitted to all their corners (warm from the first tag's own pose). If
+/// it misses them by more than [`TAG_GATE_PX`] RMS, the tag whose leaving
+/// out fits the rest best is dropped, while three or more remain; two that
+/// disagree cannot say which is wrong, and both are dropped as ambiguous
+/// (counted in `ambiguous`), not servoed on.
 #[derive(Debug)]
 pub struct TagTracker {
     ids: Vec<u16>,
@@ -197,7 +208,21 @@ pub struct TagTracker {
     stats: TrackStats,
     residual_sum: f64,
     residual_count: usize,
+    /// Each tag's pose from its own four corners (a warm start).
+    tag_poses: Vec<PoseEstimator>,
+    /// The pose from every corner found (the consistency check).
+    all_poses: PoseEstimator,
+    /// The cameras' nominal intrinsics.
+    intrinsics: Vec<Intrinsics>,
+    /// A consistency check's corners and which of them are in it.
+    pixels: Vec<Vector2<f64>>,
+    included: Vec<bool>,
 }
+
+/// The RMS reprojection distance past which tags found together are not
+/// one rigid layout, px (their corners' errors are 0.05-0.9 px RMS over
+/// the detector study; a tag in another's place is off by its spacing).
+pub const TAG_GATE_PX: f64 = 3.0;
 
 #[derive(Debug)]
 struct TagCamera {
@@ -220,18 +245,28 @@ struct TagCamera {
 }
 
 impl TagTracker {
-    /// A tracker of the tags `ids` (tag `t`'s corners the markers `4t ..
-    /// 4t + 3`) in cameras of image sizes `sizes`.
-    pub fn new(ids: &[u16], sizes: &[(usize, usize)]) -> Result<Self, TrackError> {
+    /// A tracker of the tags `ids`, tag `t`'s corners the markers `4t .. 4t
+    /// + 3` at `corners[4t .. 4t + 4]` (gripper frame, nominal), in cameras
+    /// of nominal intrinsics `intrinsics` (their image sizes the frames').
+    pub fn new(ids: &[u16], corners: &[Point3<f64>], intrinsics: &[Intrinsics]) -> Result<Self, TrackError> {
         if ids.is_empty() {
             return Err(TrackError::Markers("no tags to track".into()));
         }
         if let Some((i, id)) = ids.iter().enumerate().find(|(i, id)| ids[..*i].contains(id)) {
             return Err(TrackError::Markers(format!("tag {i} repeats id {id}: each tag's id must be its own")));
         }
-        let cameras = sizes
+        if corners.len() != 4 * ids.len() {
+            return Err(TrackError::Markers(format!("{} corners for {} tags: 4 a tag", corners.len(), ids.len())));
+        }
+        let pose = |points: &[Point3<f64>]| {
+            PoseEstimator::new(points, PoseSettings::default()).map_err(|e| TrackError::Markers(e.to_string()))
+        };
+        let tag_poses = corners.chunks_exact(4).map(pose).collect::<Result<Vec<_>, _>>()?;
+        let all_poses = pose(corners)?;
+        let cameras = intrinsics
             .iter()
-            .map(|&(w, h)| {
+            .map(|k| (k.width as usize, k.height as usize))
+            .map(|(w, h)| {
                 let detector = TagDetector::new(w, h).map_err(|e| TrackError::Markers(e.to_string()))?;
                 Ok(TagCamera {
                     detector,
@@ -253,7 +288,67 @@ impl TagTracker {
             stats: TrackStats::default(),
             residual_sum: 0.0,
             residual_count: 0,
+            tag_poses,
+            all_poses,
+            intrinsics: intrinsics.to_vec(),
+            pixels: vec![Vector2::zeros(); corners.len()],
+            included: vec![false; corners.len()],
         })
+    }
+
+    /// Drops from `found` (camera `c`'s detections) the tags that do not fit
+    /// one pose with the rest (the type's doc).
+    fn keep_consistent(&mut self, c: usize, found: &mut Vec<TagDetection>) {
+        // Each of our tags found: (tag index, its detection's index).
+        let mut ours: Vec<(usize, usize)> = self
+            .ids
+            .iter()
+            .enumerate()
+            .filter_map(|(t, id)| found.iter().position(|d| d.id == *id).map(|i| (t, i)))
+            .collect();
+        let k = self.intrinsics[c];
+        while ours.len() >= 2 {
+            if self.fit_rms(k, found, &ours).is_some_and(|rms| rms <= TAG_GATE_PX) {
+                break;
+            }
+            if ours.len() == 2 {
+                self.stats.ambiguous += 1;
+                ours.clear();
+                break;
+            }
+            // The tag whose leaving out fits the others best.
+            let worst = (0..ours.len())
+                .map(|drop| {
+                    let rest: Vec<(usize, usize)> = (0..ours.len()).filter(|&i| i != drop).map(|i| ours[i]).collect();
+                    (drop, self.fit_rms(k, found, &rest).unwrap_or(f64::INFINITY))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(drop, _)| drop);
+            match worst {
+                Some(drop) => {
+                    ours.remove(drop);
+                }
+                None => break,
+            }
+        }
+        let kept: Vec<u16> = ours.iter().map(|&(t, _)| self.ids[t]).collect();
+        found.retain(|d| kept.contains(&d.id) || !self.ids.contains(&d.id));
+    }
+
+    /// The RMS distance of one pose fitted to the corners of tags `tags`
+    /// (tag index, detection index), warm from the first's own pose.
+    fn fit_rms(&mut self, k: Intrinsics, found: &[TagDetection], tags: &[(usize, usize)]) -> Option<f64> {
+        let (t0, i0) = tags[0];
+        let warm = self.tag_poses[t0].estimate(&k, &found[i0].corners, None).ok()?.cam_T_grip;
+        self.included.iter_mut().for_each(|f| *f = false);
+        for &(t, i) in tags {
+            for (j, corner) in (4 * t..4 * t + 4).zip(&found[i].corners) {
+                self.pixels[j] = *corner;
+                self.included[j] = true;
+            }
+        }
+        let est = self.all_poses.estimate_visible(&k, &self.pixels, &self.included, &warm).ok()?;
+        Some(est.rms_px)
     }
 
     /// Forgets what was seen: the next update starts the run afresh.
@@ -291,7 +386,7 @@ impl TagTracker {
                 false => None,
             };
             let cam = &mut self.cameras[c];
-            let found = match windowed {
+            let mut found = match windowed {
                 Some(found) => found,
                 None => {
                     imager.read(c, &mut cam.frame, rng)?;
@@ -307,6 +402,8 @@ impl TagTracker {
                     found
                 }
             };
+            self.keep_consistent(c, &mut found);
+            let cam = &mut self.cameras[c];
             let obs = &mut self.observations[c];
             obs.t_s = imager.taken_s(c);
             let first = !cam.acquired;

@@ -113,9 +113,7 @@ pub fn tracker(run: &ImageRun, nominal: &super::Nominal) -> Result<MarkerTracker
                 )));
             }
             let ids: Vec<u16> = tags.iter().map(|t| t.id).collect();
-            let sizes: Vec<(usize, usize)> =
-                nominal.intrinsics.iter().map(|k| (k.width as usize, k.height as usize)).collect();
-            TagTracker::new(&ids, &sizes).map(MarkerTracker::Tags)
+            TagTracker::new(&ids, nominal.markers.points(), &nominal.intrinsics).map(MarkerTracker::Tags)
         }
     }
 }

@@ -1016,6 +1016,71 @@ fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_wh
     assert!(whole_after_both * 10 <= both_reported, "{whole_after_both} whole frames in {both_reported} cycles");
 }
 
+/// Tags that do not fit one layout are not servoed on: two tags printed
+/// with each other's ids (a swapped pair) are both dropped as ambiguous;
+/// of three, one stuck on turned a quarter from the layout's is dropped and
+/// the two others kept, at their corners.
+#[test]
+fn tags_that_disagree_with_the_layout_are_dropped() {
+    use crate::world::tag::{tag_corners, TagSpec};
+    let at = |x: f64| Isometry3::translation(x, 0.0, 0.0);
+    let layout = |specs: &[TagSpec], places: &[Isometry3<f64>]| -> Markers {
+        Markers::new(specs.iter().zip(places).flat_map(|(t, p)| tag_corners(t.size).map(|q| p * q)).collect()).unwrap()
+    };
+    let (start, sensor, _) = scenario(15.0, 0.35);
+    let run =
+        |printed: Vec<TagSpec>, true_places: &[Isometry3<f64>], told: Vec<TagSpec>, told_places: &[Isometry3<f64>]| {
+            let truth = layout(&printed, true_places);
+            let model = crate::world::render::SensorModel::default();
+            let shown = ImageRun { printed: Printed::Tags(printed), model };
+            let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), truth, vec![])
+                .unwrap()
+                .with_imaging(shown.imaging())
+                .unwrap();
+            let mut nominal = Nominal::exact(&world);
+            nominal.markers = layout(&told, told_places);
+            let mut tracker = tracker(&ImageRun { printed: Printed::Tags(told), model }, &nominal).unwrap();
+            world.begin(0.1);
+            let mut rng = rng(6);
+            crate::signals::Imager::expose(&mut world, &mut rng).unwrap();
+            tracker.update(&mut world, &mut rng).unwrap();
+            let px: Vec<Option<Vector2<f64>>> = (0..world.markers().len())
+                .map(|j| {
+                    let seen = &tracker.observation(0);
+                    seen.visibility[j].is_visible().then_some(seen.pixels[j])
+                })
+                .collect();
+            let truth_px: Vec<Vector2<f64>> = world
+                .markers()
+                .points()
+                .iter()
+                .map(|p| sensor.project_world(&(world.world_T_grip() * p)).unwrap())
+                .collect();
+            (px, truth_px, tracker.stats())
+        };
+    let spec = |id| TagSpec { id, size: 0.05 };
+    // A swapped pair: each tag is where the other should be.
+    let places = [at(-0.04), at(0.04)];
+    let (px, _, stats) = run(vec![spec(9), spec(4)], &places, vec![spec(4), spec(9)], &places);
+    assert!(px.iter().all(|p| p.is_none()) && stats.ambiguous == 1, "{px:?} {stats:?}");
+    // Told right, it is found.
+    let (px, _, stats) = run(vec![spec(4), spec(9)], &places, vec![spec(4), spec(9)], &places);
+    assert!(px.iter().all(|p| p.is_some()) && stats.ambiguous == 0, "{stats:?}");
+    // Three tags, the last stuck on turned a quarter (its corners each a
+    // place round: 3.5 cm off).
+    let told = [at(-0.06), at(0.0), at(0.06)];
+    let quarter = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+    let stuck = [at(-0.06), at(0.0), Isometry3::from_parts(Vector3::new(0.06, 0.0, 0.0).into(), quarter)];
+    let specs = vec![spec(4), spec(9), spec(17)];
+    let (px, truth_px, stats) = run(specs.clone(), &stuck, specs, &told);
+    assert!(px[8..].iter().all(|p| p.is_none()), "the misplaced tag kept: {px:?}");
+    for j in 0..8 {
+        let off = (px[j].expect("a consistent tag dropped") - truth_px[j]).norm();
+        assert!(off < 0.5, "corner {j} {off} px off");
+    }
+    assert_eq!(stats.ambiguous, 0);
+}
+
 #[test]
 fn a_tracking_cycle_allocates_nothing() {
     // A still frame of six dots (rendered once), read window by window with
