@@ -421,7 +421,13 @@ let img = load_image("tests/images/tags.png");
         ("bad_key", "apriltags([#{ id: 3, size: 0.05, pos: pose([0, 0, 0]) }]);", "unknown"),
         ("not_a_map", "apriltags([3]);", "must be a map"),
         ("points_layout", "let h = 0.04; detect_markers(img, markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]));", "not tags"),
-        ("photo_points", "let h = 0.04; lab.left.photograph([[markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]), pose([0.6, 0, 0.3])]]);", "only AprilTags are printed"),
+        ("photo_dots", "let h = 0.04; lab.left.photograph([[markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]), pose([0.6, 0, 0.3])]], #{ dots: [0.004, 0.005] });", "2 dot radii for 4 markers"),
+        ("dots_frame", "let h = 0.04; detect_markers(img, markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]), lab.left);", "a 320 x 240 frame for a 640 x 480 camera"),
+        ("dots_option", "let h = 0.04; detect_markers(img, markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]), lab.left, #{ size: 3 });", "unknown option `size`"),
+        ("dots_radius", "let h = 0.04; detect_markers(img, markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]), lab.left, #{ dots: -0.01 });", "dot radius -0.01"),
+        ("dots_alike", "let h = 0.04; let m = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
+let cam = camera(#{ fx: 900.0, fy: 900.0, width: 640, height: 480 }).look_at([0.0, 0.0, 1.0], [0.0, 0.0, 0.0]);
+detect_markers(cam.photograph([[m, pose([0, 0, 0])]], #{ dots: 0.006 }), m, cam, #{ dots: 0.006 });", "ambiguous"),
         ("photo_item", "lab.left.photograph([grip]);", "must be [markers, pose]"),
         ("photo_blur", "lab.left.photograph([[grip, pose([0.6, 0, 0.3])]], #{ blur_px: -1.0 });", "blur_px"),
         ("missing_tag", "let scene = [[part_tags, pose([0.6, 0.0, 0.1])]];

@@ -281,3 +281,54 @@ fn the_committed_tag_image_reads_as_written() {
         }
     }
 }
+
+/// A still frame of six coded dots (4 mm, each a quarter bigger than the
+/// last) on the scripts' cube-corner layout, the gripper turned and 1 m
+/// off: `identify_dots` names every marker, at the image of its centre
+/// within 0.3 px (the default sensor's noise and blur). Alike dots on the
+/// same layout (its half-turn maps it onto itself) are refused as
+/// ambiguous, and a frame of another size than the camera's is refused.
+#[test]
+fn dots_in_a_still_frame_are_identified_or_refused_as_ambiguous() {
+    use vgrasp_engine::controller::track::{identify_dots, TrackError};
+    use vgrasp_engine::world::render::render_frame;
+    let k = camera();
+    let h = 0.03;
+    let p_grip = [
+        Point3::new(h, h, h),
+        Point3::new(h, -h, -h),
+        Point3::new(-h, h, -h),
+        Point3::new(-h, -h, h),
+        Point3::new(h, h, -h),
+        Point3::new(-h, -h, -h),
+    ];
+    let cam_T_grip =
+        Isometry3::from_parts(Translation3::new(0.02, -0.01, 1.0), UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4));
+    let frame_of = |radii: &[f64], seed: u64| {
+        // Each disc faces the camera, centred on its marker.
+        let dots: Vec<Dot> = p_grip
+            .iter()
+            .zip(radii)
+            .map(|(p, &radius)| Dot {
+                cam_T_dot: Isometry3::from_parts((cam_T_grip * p).coords.into(), UnitQuaternion::identity()),
+                radius,
+            })
+            .collect();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        render_frame(&dots, &k, &Distortion::default(), &SensorModel::default(), &mut rng).unwrap()
+    };
+    let coded: Vec<f64> = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
+    for seed in 0..5 {
+        let found = identify_dots(&frame_of(&coded, seed), &p_grip, &coded, true, &k).unwrap();
+        for (j, p) in p_grip.iter().enumerate() {
+            let truth = k.project(&(cam_T_grip * p)).unwrap();
+            let off = (found[j].expect("every dot is in view") - truth).norm();
+            assert!(off < 0.3, "seed {seed}, marker {j}: {off} px off");
+        }
+    }
+    let alike = vec![0.006; 6];
+    assert!(matches!(identify_dots(&frame_of(&alike, 0), &p_grip, &alike, true, &k), Err(TrackError::Ambiguous)));
+    let small = vgrasp_engine::image::Frame::filled(320, 240, 40);
+    let e = identify_dots(&small, &p_grip, &coded, true, &k).unwrap_err();
+    assert!(e.to_string().contains("320 x 240 frame for a 640 x 480 camera"), "{e}");
+}

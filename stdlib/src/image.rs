@@ -21,7 +21,7 @@ use vgrasp_engine::controller::tags::{find_tags, TagDetection};
 use vgrasp_engine::image::Frame;
 use vgrasp_engine::random::Purpose;
 use vgrasp_engine::scene::{CellCamera, MarkerModel};
-use vgrasp_engine::world::render::SensorModel;
+use vgrasp_engine::world::render::{paste_patch, render_dot, Dot, RenderError, SensorModel};
 
 /// A grey frame (script type `Image`).
 #[derive(Debug, Clone)]
@@ -58,8 +58,8 @@ fn tags(img: &Image, what: &str) -> Fallible<Vec<TagDetection>> {
 fn detect(img: &Image, markers: &MarkerModel) -> Fallible<Array> {
     if markers.tags.is_empty() {
         return Err(error(
-            "detect_markers: these markers are points, not tags: give a layout from apriltags([...]), \
-             or use find_dots(image) for dots",
+            "detect_markers: these markers are points, not tags: for dots give the camera that took the image \
+             (detect_markers(image, markers, camera)), or use find_dots(image)",
         ));
     }
     let found = tags(img, "detect_markers")?;
@@ -74,6 +74,39 @@ fn detect(img: &Image, markers: &MarkerModel) -> Fallible<Array> {
         }
     }
     Ok(out)
+}
+
+/// `markers` printed as dots, identified in `img` as camera `cam` (its
+/// nominal intrinsics) sees them: each marker's `[u, v]`, or `()` where it
+/// was not found. `options`: `dots` (a radius for all, or one per marker,
+/// m; default 4 mm, each a quarter bigger than the last, as `servo`'s
+/// images), `dark` (dark dots on a light ground).
+fn detect_dots(img: &Image, markers: &MarkerModel, cam: &CellCamera, options: &Map) -> Fallible<Array> {
+    if !markers.tags.is_empty() {
+        return detect(img, markers);
+    }
+    let n = markers.nominal.len();
+    let mut bright = true;
+    for (k, v) in options {
+        match k.as_str() {
+            "dots" => {}
+            "dark" => {
+                bright = !v.as_bool().map_err(|t| error(format!("detect_markers: `dark` must be a bool, got {t}")))?
+            }
+            other => return Err(error(format!("detect_markers: unknown option `{other}` (known: dots, dark)"))),
+        }
+    }
+    let radii = dot_radii(options.get("dots"), n, "detect_markers")?;
+    let found =
+        vgrasp_engine::controller::track::identify_dots(&img.0, markers.nominal.points(), &radii, bright, &cam.told())
+            .map_err(|e| error(format!("detect_markers: {e}")))?;
+    Ok(found
+        .iter()
+        .map(|p| match p {
+            Some(p) => Dynamic::from_array(crate::convert::float_array([p.x, p.y])),
+            None => Dynamic::UNIT,
+        })
+        .collect())
 }
 
 /// A camera sensor's grey levels, blur and noise as scripts spell them
@@ -106,31 +139,93 @@ impl SensorOptions {
     }
 }
 
-/// Simulator side: what `cam` sees of the tags of each `[markers, pose]`
-/// in `items` (the markers' frame at `pose` in the world), rendered
-/// through its true intrinsics and lens with the sensor of `options`.
+/// Simulator side: what `cam` sees of each `[markers, pose]` in `items`
+/// (the markers' frame at `pose` in the world), rendered through its true
+/// intrinsics and lens with the sensor of `options`: AprilTags as printed,
+/// and points as dots facing the camera, of the radii of `options.dots` (a
+/// radius for all, or one per marker, m; default 4 mm, each a quarter
+/// bigger than the last, as `servo`'s images), bright on the background.
 fn photograph(session: &Session, cam: &CellCamera, items: Array, options: &Map) -> Fallible<Image> {
-    let model = crate::convert::options::<SensorOptions>(options, "photograph")?.model("photograph")?;
+    let mut options = options.clone();
+    let radii_option = options.remove("dots");
+    let model = crate::convert::options::<SensorOptions>(&options, "photograph")?.model("photograph")?;
     let cam_T_world = cam.truth.camera.world_T_cam.inverse();
-    let mut tags = Vec::new();
+    let (mut tags, mut dots) = (Vec::new(), Vec::new());
     for (i, item) in items.into_iter().enumerate() {
-        let bad = || error(format!("photograph: item [{i}] must be [markers, pose] (markers from apriltags([...]))"));
+        let bad = || {
+            error(format!(
+                "photograph: item [{i}] must be [markers, pose] (markers from markers([...]) or apriltags([...]))"
+            ))
+        };
         let pair = item.try_cast::<Array>().filter(|a| a.len() == 2).ok_or_else(bad)?;
         let markers = pair[0].clone().try_cast::<MarkerModel>().ok_or_else(bad)?;
         let at = pair[1].clone().try_cast::<crate::geometry::Pose>().ok_or_else(bad)?;
-        if markers.tags.is_empty() {
-            return Err(error(format!(
-                "photograph: item [{i}]'s markers are points, not tags: only AprilTags are printed (apriltags([...]))"
-            )));
+        let cam_T_grip = cam_T_world * at.0;
+        if !markers.tags.is_empty() {
+            tags.extend(markers.printed_tags(&cam_T_grip));
+            continue;
         }
-        tags.extend(markers.printed_tags(&(cam_T_world * at.0)));
+        let n = markers.truth.len();
+        let radii = dot_radii(radii_option.as_ref(), n, "photograph")?;
+        for (p, radius) in markers.truth.points().iter().zip(radii) {
+            let centre = cam_T_grip * p;
+            dots.push(Dot {
+                cam_T_dot: vgrasp_engine::nalgebra::Isometry3::translation(centre.x, centre.y, centre.z),
+                radius,
+            });
+        }
     }
     let family = vgrasp_engine::world::tag::Family::tag36h11();
     let mut rng = session.borrow_mut().streams.next(Purpose::LabNoise);
-    let k = &cam.truth.camera.intrinsics;
-    vgrasp_engine::world::tag::render_tag_frame(&tags, &family, k, &cam.truth.distortion, &model, &mut rng)
-        .map(Image)
-        .map_err(|e| error(format!("photograph: {e}")))
+    let (k, lens) = (&cam.truth.camera.intrinsics, &cam.truth.distortion);
+    let mut frame = vgrasp_engine::world::tag::render_tag_frame(&tags, &family, k, lens, &model, &mut rng)
+        .map_err(|e| error(format!("photograph: {e}")))?;
+    for dot in &dots {
+        match render_dot(dot, k, lens, &model, &mut rng) {
+            Ok(patch) => {
+                let mut window = frame.window(patch.x0, patch.y0, patch.width, patch.height, 0);
+                paste_patch(&mut window, &patch, model.foreground > model.background);
+                frame.paste(&window);
+            }
+            // Reaching behind the camera: not in the photograph.
+            Err(RenderError::Camera(_)) => {}
+            Err(e) => return Err(error(format!("photograph: {e}"))),
+        }
+    }
+    Ok(Image(frame))
+}
+
+/// Dot radii from a script's `dots` option (a radius, or one per marker,
+/// m), or the default: 4 mm, each a quarter bigger than the last.
+fn dot_radii(option: Option<&Dynamic>, n: usize, what: &str) -> Fallible<Vec<f64>> {
+    let radii: Vec<f64> = match option {
+        None => return Ok((0..n).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect()),
+        Some(v) => {
+            if let Ok(r) = v.as_float() {
+                vec![r; n]
+            } else if let Some(a) = v.clone().try_cast::<Array>() {
+                a.iter()
+                    .map(|r| r.as_float().or_else(|_| r.as_int().map(|i| i as f64)))
+                    .collect::<Result<_, _>>()
+                    .map_err(|t| error(format!("{what}: `dots` must hold numbers (m), got {t}")))?
+            } else {
+                return Err(error(format!(
+                    "{what}: `dots` must be a radius or one per marker (m), got {}",
+                    v.type_name()
+                )));
+            }
+        }
+    };
+    if radii.len() != n {
+        return Err(error(format!(
+            "{what}: {} dot radii for {n} markers: give one per marker, or one for all",
+            radii.len()
+        )));
+    }
+    if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        return Err(error(format!("{what}: dot radius {r}: must be finite and > 0 (m)")));
+    }
+    Ok(radii)
 }
 
 fn find(img: &Image, bright: bool) -> Array {
@@ -165,6 +260,8 @@ pub fn register(engine: &mut Engine, session: &Session) {
             Ok(tags(&i, "find_tags")?.iter().map(tag_map).collect())
         })
         .register_fn("detect_markers", |i: Image, m: MarkerModel| detect(&i, &m))
+        .register_fn("detect_markers", |i: Image, m: MarkerModel, c: CellCamera| detect_dots(&i, &m, &c, &Map::new()))
+        .register_fn("detect_markers", |i: Image, m: MarkerModel, c: CellCamera, o: Map| detect_dots(&i, &m, &c, &o))
         .register_fn("to_string", |i: &mut Image| format!("image {} x {} px", i.0.width, i.0.height))
         .register_fn("to_debug", |i: &mut Image| format!("image {} x {} px", i.0.width, i.0.height));
     let s = session.clone();

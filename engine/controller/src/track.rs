@@ -80,6 +80,48 @@ pub enum TrackError {
     /// The markers cannot give a pose (too few, collinear).
     #[error("markers: {0}")]
     Markers(String),
+    /// More than one assignment of the dots found to the markers fits.
+    #[error(
+        "the dots' identity is ambiguous: another assignment of the dots to the markers fits as well \
+         (alike dots on a symmetric layout: give the dots sizes of their own)"
+    )]
+    Ambiguous,
+}
+
+/// The markers `p_grip` (nominal, gripper frame), printed as dots of
+/// `radii`, identified in one `frame` of a camera of intrinsics `k`: each
+/// marker's pixel, or `None` where it was not found. The tracker's
+/// whole-frame acquisition (the module doc's pose-hypothesis search), run
+/// once on a still frame.
+///
+/// # Errors
+/// [`TrackError::Dots`] or [`TrackError::Markers`] for a bad layout; an
+/// [`TrackError::Ambiguous`] identity (alike dots on a symmetric layout:
+/// another assignment scores within the gap of the best), and a frame not
+/// of the camera's size.
+pub fn identify_dots(
+    frame: &Frame,
+    p_grip: &[Point3<f64>],
+    radii: &[f64],
+    bright: bool,
+    k: &Intrinsics,
+) -> Result<Vec<Option<Vector2<f64>>>, TrackError> {
+    if (frame.width, frame.height) != (k.width as usize, k.height as usize) {
+        return Err(TrackError::Markers(format!(
+            "a {} x {} frame for a {} x {} camera",
+            frame.width, frame.height, k.width, k.height
+        )));
+    }
+    let mut tracker = Tracker::new(p_grip, radii, bright, std::slice::from_ref(k))?;
+    let mut stills = vgrasp_core::signals::Stills { frames: vec![frame.clone()], outside: 0 };
+    // A still frame draws no noise: any generator does.
+    let mut unused = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+    let Ok(()) = tracker.update(&mut stills, &mut unused);
+    if tracker.stats().ambiguous > 0 {
+        return Err(TrackError::Ambiguous);
+    }
+    let obs = tracker.observation(0);
+    Ok((0..p_grip.len()).map(|j| obs.visibility[j].is_visible().then_some(obs.pixels[j])).collect())
 }
 
 /// What the tracker counted over a run.

@@ -230,6 +230,55 @@ pub trait Imager {
     ) -> Result<(), Self::Error>;
 }
 
+/// An [`Imager`] of still frames (photographs, frames loaded from files):
+/// camera `c` delivers `frames[c]` at every exposure, taken at `t = 0`; a
+/// window's pixels outside the frame read `outside`.
+#[derive(Debug, Clone)]
+pub struct Stills {
+    /// One frame per camera.
+    pub frames: Vec<crate::image::Frame>,
+    /// The grey level read outside a frame.
+    pub outside: u8,
+}
+
+impl Imager for Stills {
+    type Error = std::convert::Infallible;
+
+    fn cameras(&self) -> usize {
+        self.frames.len()
+    }
+
+    fn size(&self, c: usize) -> (usize, usize) {
+        (self.frames[c].width, self.frames[c].height)
+    }
+
+    fn expose<R: rand::Rng + ?Sized>(&mut self, _: &mut R) -> Result<(), Self::Error> {
+        Ok(())
+    }
+
+    fn taken_s(&self, _: usize) -> f64 {
+        0.0
+    }
+
+    fn read<R: rand::Rng + ?Sized>(
+        &mut self,
+        c: usize,
+        window: &mut crate::image::Patch,
+        _: &mut R,
+    ) -> Result<(), Self::Error> {
+        let f = &self.frames[c];
+        window.pixels.clear();
+        for r in 0..window.height as i64 {
+            for col in 0..window.width as i64 {
+                let (i, j) = (window.x0 + col, window.y0 + r);
+                let inside = (0..f.width as i64).contains(&i) && (0..f.height as i64).contains(&j);
+                window.pixels.push(if inside { f.pixels[j as usize * f.width + i as usize] } else { self.outside });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// What executes the controller's commands and reports the joint encoders:
 /// the simulated free gripper or arm of the world, later a real arm's
 /// driver.
