@@ -1086,38 +1086,6 @@ fn a_tracking_cycle_allocates_nothing() {
     // A still frame of six dots (rendered once), read window by window with
     // no allocation: after the acquisition and a few cycles, the tracker's
     // update allocates nothing.
-    use crate::image::{Frame, Patch};
-    struct Still(Frame);
-    #[derive(Debug, thiserror::Error)]
-    #[error("never")]
-    struct Never;
-    impl crate::signals::Imager for Still {
-        type Error = Never;
-        fn cameras(&self) -> usize {
-            1
-        }
-        fn size(&self, _: usize) -> (usize, usize) {
-            (self.0.width, self.0.height)
-        }
-        fn expose<R: Rng + ?Sized>(&mut self, _: &mut R) -> Result<(), Never> {
-            Ok(())
-        }
-        fn taken_s(&self, _: usize) -> f64 {
-            0.0
-        }
-        fn read<R: Rng + ?Sized>(&mut self, _: usize, w: &mut Patch, _: &mut R) -> Result<(), Never> {
-            w.pixels.resize(w.width * w.height, 40);
-            for r in 0..w.height {
-                for c in 0..w.width {
-                    let (i, j) = (w.x0 + c as i64, w.y0 + r as i64);
-                    let inside = i >= 0 && j >= 0 && (i as usize) < self.0.width && (j as usize) < self.0.height;
-                    w.pixels[r * w.width + c] =
-                        if inside { self.0.pixels[j as usize * self.0.width + i as usize] } else { 40 };
-                }
-            }
-            Ok(())
-        }
-    }
     let m = six_markers(0.05);
     let (start, sensor, _) = scenario(15.0, 0.35);
     let radii: Vec<f64> = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
@@ -1137,7 +1105,7 @@ fn a_tracking_cycle_allocates_nothing() {
         .collect();
     let k = sensor.camera.intrinsics;
     let frame = crate::world::render::render_frame(&dots, &k, &Distortion::default(), &model, &mut rng(0)).unwrap();
-    let mut imager = Still(frame);
+    let mut imager = crate::signals::Stills { frames: vec![frame], outside: 40 };
     let mut tracker = crate::controller::track::Tracker::new(m.points(), &radii, true, &[k]).unwrap();
     let mut r = rng(1);
     for _ in 0..4 {
