@@ -265,14 +265,13 @@ fn clipped_area(quad: &[Vector2<f64>; 4], x0: f64, y0: f64) -> f64 {
     let mut next = [Vector2::zeros(); 8];
     poly[..4].copy_from_slice(quad);
     let mut n = 4;
-    // Inside: s(p) >= 0 for s = x - x0, x0 + 1 - x, y - y0, y0 + 1 - y.
-    let sides: [fn(&Vector2<f64>, f64, f64) -> f64; 4] =
-        [|p, x0, _| p.x - x0, |p, x0, _| x0 + 1.0 - p.x, |p, _, y0| p.y - y0, |p, _, y0| y0 + 1.0 - p.y];
-    for side in sides {
+    // Inside each side: sign (p[axis] - bound) >= 0.
+    for (axis, sign, bound) in [(0, 1.0, x0), (0, -1.0, x0 + 1.0), (1, 1.0, y0), (1, -1.0, y0 + 1.0)] {
+        let side = |p: &Vector2<f64>| sign * (p[axis] - bound);
         let mut m = 0;
         for k in 0..n {
             let (a, b) = (poly[k], poly[(k + 1) % n]);
-            let (sa, sb) = (side(&a, x0, y0), side(&b, x0, y0));
+            let (sa, sb) = (side(&a), side(&b));
             if sa >= 0.0 {
                 next[m] = a;
                 m += 1;
