@@ -676,3 +676,24 @@ fn robot_flags_and_xacro() {
     let o = vgrasp(&["run", &s]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// `images: #{ cameras: [...] }` takes one flag per camera: a wrong count
+/// is an error at the servo's line.
+#[test]
+fn images_per_camera_need_one_flag_each() {
+    let dir = scratch("images_cameras");
+    let src = r#"
+let cam = camera(#{ fx: 1500.0, fy: 1000.0, cx: 256.0, cy: 256.0, width: 512, height: 512 });
+let rig = stereo_rig(cam, cam.look_at([0.3, 0.0, 0.0], [0.0, 0.0, 1.0]));
+let h = 0.05;
+let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
+let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
+let sp = stereo_setpoint(setpoint(rig.left, grip, goal), setpoint(rig.right, grip, goal));
+servo(free_gripper(grip, goal.translated([0.0, 0.0, 0.2])), rig, sp, #{ images: #{ cameras: [true] } });
+"#;
+    let s = script(&dir, "flags.rhai", src);
+    let o = vgrasp(&["run", &s]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("flags.rhai:8:") && err.contains("1 camera flags for 2 cameras"), "{err}");
+}

@@ -289,6 +289,7 @@ fn the_committed_tag_image_reads_as_written() {
 /// same layout (its half-turn maps it onto itself) are refused as
 /// ambiguous, and a frame of another size than the camera's is refused.
 #[test]
+#[allow(non_snake_case)] // cam_T_grip
 fn dots_in_a_still_frame_are_identified_or_refused_as_ambiguous() {
     use vgrasp_engine::controller::track::{identify_dots, TrackError};
     use vgrasp_engine::world::render::render_frame;

@@ -147,6 +147,9 @@ struct ImageOptions {
     blur_px: Option<f64>,
     read_noise: Option<f64>,
     gain: Option<f64>,
+    /// Which cameras take images, in the servo's camera order (default:
+    /// all); the others see labelled points.
+    cameras: Option<Vec<bool>>,
 }
 
 #[derive(Debug, serde::Deserialize)]
@@ -168,7 +171,15 @@ fn image_run(
         if !on {
             return Ok(None);
         }
-        ImageOptions { dots: None, background: None, foreground: None, blur_px: None, read_noise: None, gain: None }
+        ImageOptions {
+            dots: None,
+            background: None,
+            foreground: None,
+            blur_px: None,
+            read_noise: None,
+            gain: None,
+            cameras: None,
+        }
     } else if let Some(m) = images.try_cast::<Map>() {
         options(&m, "servo images")?
     } else {
@@ -186,7 +197,11 @@ fn image_run(
         if opts.dots.is_some() {
             return Err(error("servo images: these markers are AprilTags' corners: `dots` does not apply"));
         }
-        return Ok(Some(sim::ImageRun { printed: vgrasp_engine::world::Printed::Tags(tags.to_vec()), model }));
+        return Ok(Some(sim::ImageRun {
+            printed: vgrasp_engine::world::Printed::Tags(tags.to_vec()),
+            model,
+            cameras: opts.cameras,
+        }));
     }
     let radii = match opts.dots {
         None => (0..markers).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect(),
@@ -196,7 +211,7 @@ fn image_run(
     if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
         return Err(error(format!("servo images: invalid dot radius = {r}: must be finite and > 0 (m)")));
     }
-    Ok(Some(sim::ImageRun { printed: vgrasp_engine::world::Printed::Dots(radii), model }))
+    Ok(Some(sim::ImageRun { printed: vgrasp_engine::world::Printed::Dots(radii), model, cameras: opts.cameras }))
 }
 
 /// The servo's settings, obstacles and images from its option map.

@@ -80,6 +80,9 @@ pub enum TrackError {
     /// The markers cannot give a pose (too few, collinear).
     #[error("markers: {0}")]
     Markers(String),
+    /// Which cameras take images does not fit the cameras.
+    #[error("{0}")]
+    Cameras(String),
     /// More than one assignment of the dots found to the markers fits.
     #[error(
         "the dots' identity is ambiguous: another assignment of the dots to the markers fits as well \

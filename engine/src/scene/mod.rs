@@ -360,7 +360,7 @@ impl Scene<'_> {
             Some(images) => {
                 world = world.with_imaging(images.imaging())?;
                 let tracker = sim::tracker(images, &nominal).map_err(|e| SceneError::Images(e.to_string()))?;
-                let mut cell = sim::Imaged::new(&mut world, tracker);
+                let mut cell = sim::Imaged::new(&mut world, tracker, images);
                 let mut run = sim::servo_cell(&mut cell, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
                 run.tracking = Some(cell.stats());
                 run

@@ -5,6 +5,7 @@
 //! is the second [`Sensor`](crate::signals::Sensor).
 
 use super::Cell;
+use crate::camera::Intrinsics;
 use crate::controller::tags::TagTracker;
 use crate::controller::track::{TrackError, TrackStats, Tracker};
 use crate::signals::{Command, Imager, Observation, Plant, Sensor, Stop, Visibility};
@@ -22,6 +23,9 @@ pub struct ImageRun {
     pub printed: Printed,
     /// Grey levels, blur and noise of every camera.
     pub model: SensorModel,
+    /// Which cameras deliver images, in the world's camera order (`None`:
+    /// every one); the others deliver the world's labelled points.
+    pub cameras: Option<Vec<bool>>,
 }
 
 impl ImageRun {
@@ -80,16 +84,25 @@ impl MarkerTracker {
 }
 
 /// The world seen through images: its plant and truth as they are, its
-/// observations from the tracker.
+/// observations from the tracker (for the cameras that take images; the
+/// others' from the world's labelled points).
 pub struct Imaged<'w> {
     world: &'w mut World,
     tracker: MarkerTracker,
+    /// The tracker's cameras: its camera `i` is the world's `imaged[i]`.
+    imaged: Vec<usize>,
+    /// Each world camera's index among the tracker's, if it takes images.
+    slot: Vec<Option<usize>>,
 }
 
 impl<'w> Imaged<'w> {
-    /// `world` (which renders dots or tags) seen by `tracker`.
-    pub fn new(world: &'w mut World, tracker: MarkerTracker) -> Self {
-        Imaged { world, tracker }
+    /// `world` (which renders dots or tags) seen by `tracker` (made by
+    /// [`tracker`] for `run`: its cameras the ones `run` images).
+    pub fn new(world: &'w mut World, tracker: MarkerTracker, run: &ImageRun) -> Self {
+        let n = Imager::cameras(&*world);
+        let imaged: Vec<usize> = (0..n).filter(|&c| run.cameras.as_ref().is_none_or(|m| m[c])).collect();
+        let slot = (0..n).map(|c| imaged.iter().position(|&i| i == c)).collect();
+        Imaged { world, tracker, imaged, slot }
     }
 
     /// What the tracker counted.
@@ -101,8 +114,22 @@ impl<'w> Imaged<'w> {
 /// A tracker for `run`'s markers, told the nominal markers and intrinsics
 /// (tags: their ids; the image sizes from the intrinsics).
 pub fn tracker(run: &ImageRun, nominal: &super::Nominal) -> Result<MarkerTracker, TrackError> {
+    let intrinsics: Vec<Intrinsics> = match &run.cameras {
+        None => nominal.intrinsics.clone(),
+        Some(mask) if mask.len() != nominal.intrinsics.len() => {
+            return Err(TrackError::Cameras(format!(
+                "{} camera flags for {} cameras: one per camera, in order",
+                mask.len(),
+                nominal.intrinsics.len()
+            )))
+        }
+        Some(mask) if !mask.iter().any(|&m| m) => {
+            return Err(TrackError::Cameras("no camera takes images: leave `images` out for points".into()))
+        }
+        Some(mask) => nominal.intrinsics.iter().zip(mask).filter(|(_, &m)| m).map(|(k, _)| *k).collect(),
+    };
     match &run.printed {
-        Printed::Dots(radii) => Tracker::new(nominal.markers.points(), radii, run.bright(), &nominal.intrinsics)
+        Printed::Dots(radii) => Tracker::new(nominal.markers.points(), radii, run.bright(), &intrinsics)
             .map(|t| MarkerTracker::Dots(Box::new(t))),
         Printed::Tags(tags) => {
             if 4 * tags.len() != nominal.markers.len() {
@@ -113,7 +140,7 @@ pub fn tracker(run: &ImageRun, nominal: &super::Nominal) -> Result<MarkerTracker
                 )));
             }
             let ids: Vec<u16> = tags.iter().map(|t| t.id).collect();
-            TagTracker::new(&ids, nominal.markers.points(), &nominal.intrinsics).map(MarkerTracker::Tags)
+            TagTracker::new(&ids, nominal.markers.points(), &intrinsics).map(MarkerTracker::Tags)
         }
     }
 }
@@ -126,12 +153,16 @@ impl Sensor for Imaged<'_> {
     }
 
     fn acquire<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), WorldError> {
+        // Exposing also takes the labelled points the other cameras deliver.
         self.world.expose(rng)?;
-        self.tracker.update(&mut *self.world, rng)
+        self.tracker.update(&mut Subset { world: &mut *self.world, cameras: &self.imaged }, rng)
     }
 
     fn image(&self, c: usize) -> &Observation {
-        self.tracker.observation(c)
+        match self.slot[c] {
+            Some(i) => self.tracker.observation(i),
+            None => Sensor::image(&*self.world, c),
+        }
     }
 }
 
@@ -177,5 +208,41 @@ impl Cell for Imaged<'_> {
 
     fn limit_violations(&self) -> Option<usize> {
         Cell::limit_violations(&*self.world)
+    }
+}
+
+/// The world's cameras `cameras` as an [`Imager`] of their own: its
+/// camera `i` is the world's `cameras[i]`.
+struct Subset<'a> {
+    world: &'a mut World,
+    cameras: &'a [usize],
+}
+
+impl Imager for Subset<'_> {
+    type Error = WorldError;
+
+    fn cameras(&self) -> usize {
+        self.cameras.len()
+    }
+
+    fn size(&self, i: usize) -> (usize, usize) {
+        Imager::size(&*self.world, self.cameras[i])
+    }
+
+    fn expose<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), WorldError> {
+        Imager::expose(&mut *self.world, rng)
+    }
+
+    fn taken_s(&self, i: usize) -> f64 {
+        Imager::taken_s(&*self.world, self.cameras[i])
+    }
+
+    fn read<R: Rng + ?Sized>(
+        &mut self,
+        i: usize,
+        window: &mut crate::image::Patch,
+        rng: &mut R,
+    ) -> Result<(), WorldError> {
+        Imager::read(&mut *self.world, self.cameras[i], window, rng)
     }
 }

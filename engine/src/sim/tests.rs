@@ -799,20 +799,64 @@ fn a_replayed_recording_reproduces_the_run() {
 fn imaged_run(mode: JacobianMode, radii: &[f64], model: crate::world::render::SensorModel, seed: u64) -> ServoRun {
     let (start, sensor, sp) = scenario(30.0, 0.7);
     let settings = ServoSettings { jacobian: mode, ..Default::default() };
-    let images = ImageRun { printed: Printed::Dots(radii.to_vec()), model };
+    let images = ImageRun { printed: Printed::Dots(radii.to_vec()), model, cameras: None };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
         .unwrap()
         .with_imaging(images.imaging())
         .unwrap();
     let nominal = Nominal::exact(&world);
     let tracker = tracker(&images, &nominal).unwrap();
-    let mut cell = Imaged::new(&mut world, tracker);
+    let mut cell = Imaged::new(&mut world, tracker, &images);
     let mut run = servo_cell(&mut cell, &nominal, &[sp], &settings, &mut rng(seed), None).unwrap();
     run.tracking = Some(cell.stats());
     run
 }
 
 const CODED: [f64; 4] = [0.005, 0.0065, 0.004, 0.0075];
+
+/// Images on one camera of two: camera 0 delivers the world's labelled
+/// points (exactly the markers' projections, no noise asked), camera 1
+/// the tracker's detections (within 0.5 px, never exactly), the tracker
+/// counts one camera's markers, and the run converges.
+#[test]
+fn images_on_one_camera_points_on_the_other() {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let model = crate::world::render::SensorModel::default();
+    let images = ImageRun { printed: Printed::Dots(CODED.to_vec()), model, cameras: Some(vec![false, true]) };
+    let mut world = World::new(vec![sensor, sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
+        .unwrap()
+        .with_imaging(images.imaging())
+        .unwrap();
+    let nominal = Nominal::exact(&world);
+    let mut wrong = images.clone();
+    wrong.cameras = Some(vec![true]);
+    assert!(tracker(&wrong, &nominal).unwrap_err().to_string().contains("1 camera flags for 2 cameras"));
+    wrong.cameras = Some(vec![false, false]);
+    assert!(tracker(&wrong, &nominal).unwrap_err().to_string().contains("no camera takes images"));
+    let tracker = tracker(&images, &nominal).unwrap();
+    let mut cell = Imaged::new(&mut world, tracker, &images);
+    let mut rng = rng(2);
+    cell.begin(0.1);
+    let truth: Vec<Point3<f64>> = tetrahedron().points().to_vec();
+    for cycle in 0..5 {
+        cell.acquire(&mut rng).unwrap();
+        let world_T_grip = cell.world_T_grip();
+        for (j, p) in truth.iter().enumerate() {
+            let px = sensor.project_world(&(world_T_grip * p)).unwrap();
+            let (points, imaged) = (cell.image(0), cell.image(1));
+            assert!(points.visibility[j].is_visible() && imaged.visibility[j].is_visible(), "cycle {cycle}");
+            assert!((points.pixels[j] - px).norm() < 1e-9, "cycle {cycle}: camera 0 is not the points");
+            let off = (imaged.pixels[j] - px).norm();
+            assert!(off > 0.0 && off < 0.5, "cycle {cycle}: camera 1 {off} px off");
+        }
+        let screw = Vector6::new(0.002, 0.0, 0.0, 0.0, 0.01, 0.0);
+        assert_eq!(cell.execute(Command::Screw { screw, frame: ScrewFrame::Initial }, 0.1).unwrap(), Ok(()));
+    }
+    assert_eq!(cell.stats().detected, 5 * truth.len(), "{:?}", cell.stats());
+    let settings = ServoSettings::default();
+    let run = servo_cell(&mut cell, &nominal, &[sp.clone(), sp], &settings, &mut rng, None).unwrap();
+    assert!(run.converged, "{:?}", run.stop_reason);
+}
 
 #[test]
 fn paper_figure_with_images_in_the_loop() {
@@ -858,6 +902,7 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
     let images = ImageRun {
         printed: Printed::Dots((0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect()),
         model: crate::world::render::SensorModel::default(),
+        cameras: None,
     };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
         .unwrap()
@@ -934,8 +979,11 @@ fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_wh
         Isometry3::translation(post_at.x, post_at.y, post_at.z),
         ObstacleShape::Sphere { radius: 0.01 },
     );
-    let images =
-        ImageRun { printed: Printed::Tags(specs.to_vec()), model: crate::world::render::SensorModel::default() };
+    let images = ImageRun {
+        printed: Printed::Tags(specs.to_vec()),
+        model: crate::world::render::SensorModel::default(),
+        cameras: None,
+    };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
         .unwrap()
         .with_imaging(images.imaging())
@@ -1032,14 +1080,15 @@ fn tags_that_disagree_with_the_layout_are_dropped() {
         |printed: Vec<TagSpec>, true_places: &[Isometry3<f64>], told: Vec<TagSpec>, told_places: &[Isometry3<f64>]| {
             let truth = layout(&printed, true_places);
             let model = crate::world::render::SensorModel::default();
-            let shown = ImageRun { printed: Printed::Tags(printed), model };
+            let shown = ImageRun { printed: Printed::Tags(printed), model, cameras: None };
             let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), truth, vec![])
                 .unwrap()
                 .with_imaging(shown.imaging())
                 .unwrap();
             let mut nominal = Nominal::exact(&world);
             nominal.markers = layout(&told, told_places);
-            let mut tracker = tracker(&ImageRun { printed: Printed::Tags(told), model }, &nominal).unwrap();
+            let mut tracker =
+                tracker(&ImageRun { printed: Printed::Tags(told), model, cameras: None }, &nominal).unwrap();
             world.begin(0.1);
             let mut rng = rng(6);
             crate::signals::Imager::expose(&mut world, &mut rng).unwrap();
