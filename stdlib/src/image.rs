@@ -195,11 +195,17 @@ fn photograph(session: &Session, cam: &CellCamera, items: Array, options: &Map) 
     Ok(Image(frame))
 }
 
+/// The default printed dots for `n` markers: 4 mm, each a quarter bigger
+/// than the last (sizes that tell the markers apart), cycling after six.
+pub(crate) fn default_dot_radii(n: usize) -> Vec<f64> {
+    (0..n).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect()
+}
+
 /// Dot radii from a script's `dots` option (a radius, or one per marker,
-/// m), or the default: 4 mm, each a quarter bigger than the last.
+/// m), or [`default_dot_radii`].
 fn dot_radii(option: Option<&Dynamic>, n: usize, what: &str) -> Fallible<Vec<f64>> {
     let radii: Vec<f64> = match option {
-        None => return Ok((0..n).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect()),
+        None => return Ok(default_dot_radii(n)),
         Some(v) => {
             if let Ok(r) = v.as_float() {
                 vec![r; n]

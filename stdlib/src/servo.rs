@@ -204,7 +204,7 @@ fn image_run(
         }));
     }
     let radii = match opts.dots {
-        None => (0..markers).map(|j| 0.004 * 1.25f64.powi((j % 6) as i32)).collect(),
+        None => crate::image::default_dot_radii(markers),
         Some(Dots::One(r)) => vec![r; markers],
         Some(Dots::Each(r)) => r,
     };
