@@ -8,6 +8,11 @@
 //! frame on stderr says how many markers and set-point pixels fall inside
 //! the image: "00_pre-grasp_cam0_start.png: markers 6 of 6 in the image,
 //! set-point 6 of 6".
+//!
+//! A run with images in the loop also saves, beside each, the grey levels
+//! the world rendered for that camera (`..._cam0_start_image.png`): the
+//! dots or tags, the obstacles and links in front of them, the noise. That
+//! is what the tracker read, but for the noise (drawn apart).
 
 // Frame names keep their capital T (`world_T_grip`).
 #![allow(non_snake_case)]
@@ -87,6 +92,15 @@ pub fn write(dir: &Path, runs: &[ServoRun]) -> Result<Vec<PathBuf>, Box<dyn std:
                     image.setpoint.len()
                 );
                 written.push(path);
+                let rendered = run.views.iter().find(|v| v.camera == c);
+                if let Some(frame) = rendered.map(|v| if row == 0 { &v.start } else { &v.end }) {
+                    let name = format!("{k:02}_{label}_cam{c}_{when}_image.png");
+                    let path = dir.join(&name);
+                    let png = crate::record::png_bytes(&frame.pixels, frame.width, frame.height)?;
+                    vgrasp_stdlib::atomic::write(&path, &png)?;
+                    eprintln!("{name}: what the world rendered (occluders drawn, the noise drawn apart)");
+                    written.push(path);
+                }
             }
         }
     }

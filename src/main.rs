@@ -99,6 +99,7 @@ impl ScriptFlags {
             strict: self.strict,
             params: self.params.clone(),
             only_trial: self.trial,
+            keep_views: false,
         })
     }
 }
@@ -278,7 +279,11 @@ fn main() -> ExitCode {
         Command::Run { script, flags, json, trace, plot, plot_image, record, html, frames } => {
             match flags.config("run", None) {
                 Err(e) => usage(e),
-                Ok(config) => run(&script, config, &RunOutputs { json, trace, plot, plot_image, record, html, frames }),
+                Ok(config) => {
+                    // The image runs keep what their cameras saw, for the frames.
+                    let config = RunConfig { keep_views: frames.is_some(), ..config };
+                    run(&script, config, &RunOutputs { json, trace, plot, plot_image, record, html, frames })
+                }
             }
         }
         Command::Check { script } => check(&script),

@@ -368,6 +368,51 @@ fn frames_show_each_camera_at_start_and_end() {
     }
 }
 
+#[test]
+fn frames_of_runs_on_images_add_what_the_world_rendered() {
+    // The paper's figure on images: two servo runs, one camera. Beside each
+    // schematic frame, the rendered one; at the end of each run every
+    // marker's dot (white on 40) lies on its set-point pixel, at the start
+    // not all of them do.
+    let dir = scratch("frames_images");
+    let frames = dir.join("frames");
+    let csv = dir.join("paper.csv");
+    let script = "scripts/paper/images_in_the_loop.rhai";
+    let o = vgrasp(&["run", script, "--frames", frames.to_str().unwrap(), "--trace", csv.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut names: Vec<String> =
+        std::fs::read_dir(&frames).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    assert_eq!(names.len(), 8, "{names:?}");
+    assert!(stderr(&o).contains("00_exact_cam0_end_image.png: what the world rendered"), "{}", stderr(&o));
+    let decode = |name: &str| {
+        let mut reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(frames.join(name)).unwrap()))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        reader.next_frame(&mut buf).unwrap();
+        buf
+    };
+    let trace = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let row: Vec<&str> = trace.lines().nth(1).unwrap().split(',').collect();
+    let (end, start) = (decode("00_exact_cam0_end_image.png"), decode("00_exact_cam0_start_image.png"));
+    let (mut on_start, markers) = (0, 4);
+    for j in 0..markers {
+        let u: f64 = row[col(&format!("cam0_m{j}_target_u"))].parse().unwrap();
+        let v: f64 = row[col(&format!("cam0_m{j}_target_v"))].parse().unwrap();
+        let at = v.round() as usize * 512 + u.round() as usize;
+        assert!(end[at] > 150, "marker {j}'s dot not on its set-point at the end ({})", end[at]);
+        on_start += usize::from(start[at] > 150);
+    }
+    assert!(on_start < markers, "every dot on its set-point at the start");
+    // The background's level, as the sensor model has it.
+    let mut sorted = end.clone();
+    sorted.sort_unstable();
+    assert!((38..=42).contains(&sorted[sorted.len() / 2]), "median {}", sorted[sorted.len() / 2]);
+}
+
 /// Debian's chromium, if this machine has it.
 fn chromium() -> Option<&'static str> {
     ["/usr/bin/chromium", "/usr/bin/chromium-browser", "/usr/bin/google-chrome"]

@@ -430,6 +430,7 @@ let cam = camera(#{ fx: 900.0, fy: 900.0, width: 640, height: 480 }).look_at([0.
 detect_markers(cam.photograph([[m, pose([0, 0, 0])]], #{ dots: 0.006 }), m, cam, #{ dots: 0.006 });", "ambiguous"),
         ("photo_item", "lab.left.photograph([grip]);", "must be [markers, pose]"),
         ("photo_blur", "lab.left.photograph([[grip, pose([0.6, 0, 0.3])]], #{ blur_px: -1.0 });", "blur_px"),
+        ("photo_occluder", "lab.left.photograph([[grip, pose([0.6, 0, 0.3])]], #{ occluder: 90.0 });", "`occluder` does not apply"),
         ("missing_tag", "let scene = [[part_tags, pose([0.6, 0.0, 0.1])]];
 plan_grasp(lab.left.photograph(scene), lab.right.photograph(scene), part_tags, grip);", "tag 0 of the gripper is not in the left photograph (tags seen: 10, 11)"),
         ("one_plane", "let top = apriltags([#{ id: 10, size: 0.07, at: pose([0.05, -0.05, 0.1], up) }]);\nlet scene = [[top, pose([0.6, 0.0, 0.1])], [grip, pose([0.64, 0.1, 0.2])]];\nplan_grasp(lab.left.photograph(scene), lab.right.photograph(scene), top, grip);", "one plane"),

@@ -119,6 +119,7 @@ pub(crate) struct SensorOptions {
     pub blur_px: Option<f64>,
     pub read_noise: Option<f64>,
     pub gain: Option<f64>,
+    pub occluder: Option<f64>,
 }
 
 impl SensorOptions {
@@ -131,6 +132,7 @@ impl SensorOptions {
             blur_sigma_px: self.blur_px.unwrap_or(d.blur_sigma_px),
             read_noise: self.read_noise.unwrap_or(d.read_noise),
             gain: self.gain.unwrap_or(d.gain),
+            occluder: self.occluder.unwrap_or(d.occluder),
         };
         model
             .validate()
@@ -148,6 +150,9 @@ impl SensorOptions {
 fn photograph(session: &Session, cam: &CellCamera, items: Array, options: &Map) -> Fallible<Image> {
     let mut options = options.clone();
     let radii_option = options.remove("dots");
+    if options.contains_key("occluder") {
+        return Err(error("photograph: it draws the markers only, no obstacle or link: `occluder` does not apply"));
+    }
     let model = crate::convert::options::<SensorOptions>(&options, "photograph")?.model("photograph")?;
     let cam_T_world = cam.truth.camera.world_T_cam.inverse();
     let (mut tags, mut dots) = (Vec::new(), Vec::new());

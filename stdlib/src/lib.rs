@@ -86,6 +86,9 @@ pub struct SessionState {
     pub trial_sets: Vec<String>,
     /// See [`RunConfig::strict`].
     pub strict: bool,
+    /// Image runs keep each camera's first and last whole frame
+    /// (`ServoRun::views`, for `vgrasp run --frames`).
+    pub keep_views: bool,
     /// The script's `print` and `debug` lines when kept ([`RunConfig::quiet`]);
     /// `None`: they go to stderr.
     pub output: Option<String>,
@@ -195,6 +198,7 @@ fn fresh_state(seed: u64) -> SessionState {
         deadline: None,
         trial_sets: Vec::new(),
         strict: false,
+        keep_views: false,
         output: None,
     }
 }
@@ -219,6 +223,9 @@ pub struct RunConfig {
     pub timeout: Option<std::time::Duration>,
     /// Loading warnings (missing meshes, missing limits) are errors.
     pub strict: bool,
+    /// Image runs keep each camera's first and last whole frame
+    /// (`ServoRun::views`, for `vgrasp run --frames`).
+    pub keep_views: bool,
     /// `--set name=value`: the script reads them as `params.name` (a
     /// number, `true`/`false`, or else a string).
     pub params: Vec<(String, String)>,
@@ -577,6 +584,7 @@ pub fn run(source: &str, config: &RunConfig) -> Outcome {
         search_dir: config.search_dir.clone(),
         deadline: config.timeout.map(|t| std::time::Instant::now() + t),
         strict: config.strict,
+        keep_views: config.keep_views,
         only_trial: config.only_trial,
         output: config.quiet.then(String::new),
         ..fresh_state(config.seed)

@@ -71,11 +71,13 @@ fn record(
     images: Option<&sim::ImageRun>,
     run: impl FnOnce(RunContext<'_, rand::rngs::StdRng>) -> Result<ServoRun, SceneError>,
 ) -> Fallible<Run> {
-    let (mut rng, deadline) = {
+    let (mut rng, deadline, keep_views) = {
         let mut state = session.borrow_mut();
-        (state.streams.next(Purpose::ServoNoise), state.deadline)
+        (state.streams.next(Purpose::ServoNoise), state.deadline, state.keep_views)
     };
-    let run = run(RunContext { rng: &mut rng, deadline, images }).map_err(scene_error("servo"))?;
+    // `vgrasp run --frames`: the runs keep what the cameras saw.
+    let kept = images.map(|i| sim::ImageRun { keep_views, ..i.clone() });
+    let run = run(RunContext { rng: &mut rng, deadline, images: kept.as_ref() }).map_err(scene_error("servo"))?;
     session.borrow_mut().record_run(run.clone());
     Ok(Run(run))
 }
@@ -147,6 +149,8 @@ struct ImageOptions {
     blur_px: Option<f64>,
     read_noise: Option<f64>,
     gain: Option<f64>,
+    /// The obstacles' and links' grey level (square to the camera).
+    occluder: Option<f64>,
     /// Which cameras take images, in the servo's camera order (default:
     /// all); the others see labelled points.
     cameras: Option<Vec<bool>>,
@@ -178,6 +182,7 @@ fn image_run(
             blur_px: None,
             read_noise: None,
             gain: None,
+            occluder: None,
             cameras: None,
         }
     } else if let Some(m) = images.try_cast::<Map>() {
@@ -191,6 +196,7 @@ fn image_run(
         blur_px: opts.blur_px,
         read_noise: opts.read_noise,
         gain: opts.gain,
+        occluder: opts.occluder,
     }
     .model("servo images")?;
     if !tags.is_empty() {
@@ -201,6 +207,7 @@ fn image_run(
             printed: vgrasp_engine::world::Printed::Tags(tags.to_vec()),
             model,
             cameras: opts.cameras,
+            keep_views: false,
         }));
     }
     let radii = match opts.dots {
@@ -211,7 +218,12 @@ fn image_run(
     if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
         return Err(error(format!("servo images: invalid dot radius = {r}: must be finite and > 0 (m)")));
     }
-    Ok(Some(sim::ImageRun { printed: vgrasp_engine::world::Printed::Dots(radii), model, cameras: opts.cameras }))
+    Ok(Some(sim::ImageRun {
+        printed: vgrasp_engine::world::Printed::Dots(radii),
+        model,
+        cameras: opts.cameras,
+        keep_views: false,
+    }))
 }
 
 /// The servo's settings, obstacles and images from its option map.

@@ -4,11 +4,19 @@
 //! ```text
 //! b  = median of the window's border            (the background)
 //! f  = the window's extreme on the dot's side   (its level)
-//! w(i, j) = clamp((I(i, j) - b) / (f - b), 0, 1) over the blob's box grown
-//!           by 3 px (the blob: pixels past b + (f - b) / 4, 4-connected to
-//!           the one nearest the window's centre; other blobs weigh 0)
+//! w(i, j) = clamp((I(i, j) - b) / (f - b), 0, 1) over the blob and the
+//!           pixels next to it (the blob: pixels past b + (f - b) / 4,
+//!           4-connected to the one nearest the window's centre; its rim
+//!           the pixels 8-adjacent to it; all else weighs 0)
 //! centre = sum w (i, j) / sum w
 //! ```
+//!
+//! Only the blob and its rim weigh: the rest of the window is background,
+//! and where that background is not flat (a link or an obstacle behind or
+//! beside the dot, drawn at its own grey level) its pixels would pull the
+//! centre towards it. A rim of one pixel holds what a blur of half a pixel
+//! spreads past the blob's quarter-contrast edge; a wider blur loses a
+//! little area, evenly round the dot.
 //!
 //! With clean edges the weights are the pixels' coverage, so the centre is
 //! the centroid of the dot's image: for a disc facing the camera, the
@@ -34,8 +42,8 @@ pub struct DotDetection {
 /// The least contrast, grey levels, that is a dot and not noise.
 pub const MIN_CONTRAST: f64 = 12.0;
 
-/// Pixels the weighted box reaches past the blob (the rim and a blur
-/// of up to one pixel sigma).
+/// Pixels a whole-frame blob's window reaches past it (2 more are added:
+/// the window's border must be background).
 const GROW: usize = 3;
 
 /// The dot in `window` nearest its centre, if there is one: its weighted
@@ -118,8 +126,8 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     if (f - b).abs() < MIN_CONTRAST {
         return None;
     }
-    let (c0, c1) = (c0.saturating_sub(GROW), (c1 + GROW).min(w - 1));
-    let (r0, r1) = (r0.saturating_sub(GROW), (r1 + GROW).min(h - 1));
+    // The blob touches no border, so its rim lies inside the window.
+    let (c0, c1, r0, r1) = (c0 - 1, c1 + 1, r0 - 1, r1 + 1);
     let mut weights = [0.0; 256];
     for (g, weight) in weights.iter_mut().enumerate() {
         *weight = ((g as f64 - b) / (f - b)).clamp(0.0, 1.0);
@@ -127,9 +135,12 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     let (mut sw, mut su, mut sv) = (0.0, 0.0, 0.0);
     for r in r0..=r1 {
         for c in c0..=c1 {
-            let g = window.pixels[r * w + c];
-            // Another blob's pixels weigh nothing.
-            if past(g) && !seen[r * w + c] {
+            let k = r * w + c;
+            let g = window.pixels[k];
+            // The blob's own pixels and its rim; another blob's pixels, and
+            // the background past the rim, weigh nothing.
+            let own = seen[k];
+            if !own && (past(g) || !next_to(seen, w, h, c, r)) {
                 continue;
             }
             let weight = weights[g as usize];
@@ -142,16 +153,27 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     (sw > 0.0).then(|| DotDetection { pixel: Vector2::new(su / sw, sv / sw), area_px: sw, contrast: f - b })
 }
 
+/// Whether a pixel 8-adjacent to `(c, r)` is marked in `seen` (`w x h`).
+fn next_to(seen: &[bool], w: usize, h: usize, c: usize, r: usize) -> bool {
+    let (c0, c1) = (c.saturating_sub(1), (c + 1).min(w - 1));
+    let (r0, r1) = (r.saturating_sub(1), (r + 1).min(h - 1));
+    (r0..=r1).any(|rr| seen[rr * w + c0..=rr * w + c1].iter().any(|&s| s))
+}
+
 /// Every dot in a whole frame (first acquisition, or a photograph), in
 /// reading order (by row, then column, of the centres rounded).
 ///
 /// ```text
 /// b = median of every 7th pixel, s = 1.4826 MAD of the same  (robust noise)
-/// blobs: 4-connected pixels past b +- max(MIN_CONTRAST, 6 s)
+/// e = the frame's extreme level on the dots' side
+/// blobs: 4-connected pixels past b +- max(MIN_CONTRAST, 6 s, |e - b| / 3)
 /// each blob's box grown by 3 + 2 px: detect_dot on that window
 /// ```
 ///
-/// A blob under 2 px, or one whose window cuts it, is not a dot.
+/// A blob under 2 px, or one whose window cuts it, is not a dot. The
+/// third of the way to the extreme keeps out what is lit but is not a dot
+/// (links and obstacles, drawn nearer the background's level than the
+/// dots': a dot in front of one stays a blob of its own).
 pub fn find_dots(frame: &Frame, bright: bool) -> Vec<DotDetection> {
     let (w, h) = (frame.width, frame.height);
     if w < 3 || h < 3 || frame.pixels.len() != w * h {
@@ -177,7 +199,9 @@ pub fn find_dots(frame: &Frame, bright: bool) -> Vec<DotDetection> {
         dev[(g as f64 - b).abs() as usize] += c;
     }
     let s = 1.4826 * median_of(&dev).unwrap_or(0) as f64;
-    let step = MIN_CONTRAST.max(6.0 * s);
+    let extreme = if bright { frame.pixels.iter().max() } else { frame.pixels.iter().min() };
+    let third = extreme.map_or(0.0, |&e| (e as f64 - b).abs() / 3.0);
+    let step = MIN_CONTRAST.max(6.0 * s).max(third);
     let past = |g: u8| if bright { g as f64 > b + step } else { (g as f64) < b - step };
     let mut seen = vec![false; w * h];
     let mut found = Vec::new();

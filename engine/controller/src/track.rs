@@ -9,6 +9,9 @@
 //!     4 blobs for its markers
 //!         pose from the 4 (the nominal intrinsics and markers)
 //!         the other markers projected, each to the nearest free blob
+//!         a blob whose d_j (below) is more than 0.81 (50 % in radius) off
+//!         the median of the matched: that marker unmatched (an
+//!         occluder's blob, a dot half hidden)
 //!         score = sum |e|^2 / sg^2  +  sum (d_j - mean d)^2 / sa^2
 //!                 (d_j = ln(area_j / (pi fx fy r_j^2 / z_j^2)): the dots' sizes)
 //!     the fewest markers unmatched first, then the least score; ambiguous
@@ -358,7 +361,9 @@ impl Tracker {
                                 used[i] = true;
                             }
                             let gate = 4.0 + 3.0 * est.rms_px;
-                            let (mut geo, mut logs, mut unmatched) = (0.0, Vec::with_capacity(n), 0usize);
+                            let (mut geo, mut unmatched) = (0.0, 0usize);
+                            // (marker, its squared residual, its log size).
+                            let mut matched = Vec::with_capacity(n);
                             let mut behind = false;
                             for j in 0..n {
                                 let p_cam = est.cam_T_grip * self.p_grip[j];
@@ -379,15 +384,34 @@ impl Tracker {
                                 }
                                 match assignment[j] {
                                     Some(i) => {
-                                        geo += (blobs[i].pixel - pred).norm_squared();
                                         let r = self.radii[j] / p_cam.z;
                                         let predicted_area = std::f64::consts::PI * k.fx * k.fy * r * r;
-                                        logs.push((blobs[i].area_px / predicted_area).ln());
+                                        let log = (blobs[i].area_px / predicted_area).ln();
+                                        matched.push((j, (blobs[i].pixel - pred).norm_squared(), log));
                                     }
                                     None => unmatched += 1,
                                 }
                             }
                             if behind {
+                                continue;
+                            }
+                            // A blob far off the others' size is not that
+                            // marker (an occluder's blob, half a dot): the
+                            // marker counts as unmatched.
+                            let mut sizes: Vec<f64> = matched.iter().map(|x| x.2).collect();
+                            sizes.sort_by(f64::total_cmp);
+                            let median = sizes[sizes.len() / 2];
+                            let mut logs = Vec::with_capacity(matched.len());
+                            for &(j, e2, log) in &matched {
+                                if (log - median).abs() > 2.0 * SIZE_GATE {
+                                    assignment[j] = None;
+                                    unmatched += 1;
+                                } else {
+                                    geo += e2;
+                                    logs.push(log);
+                                }
+                            }
+                            if logs.len() < 4 {
                                 continue;
                             }
                             let mean = logs.iter().sum::<f64>() / logs.len() as f64;

@@ -219,9 +219,27 @@ impl ConvexShape {
         }
     }
 
+    /// The first point where the ray `origin + t dir` (`dir` a unit
+    /// vector, `0 <= t <= max`) meets the solid shape placed at
+    /// `frame_T_shape`: its distance `t` and the surface's outward unit
+    /// normal there, both in the frame of `origin`. An origin inside the
+    /// shape hits at `t = 0` (the normal then is zero).
+    pub fn first_hit(
+        &self,
+        frame_T_shape: &Isometry3<f64>,
+        origin: &Point3<f64>,
+        dir: &Vector3<f64>,
+        max: f64,
+    ) -> Option<(f64, Vector3<f64>)> {
+        let ray = Ray::new(*origin, *dir);
+        self.ray_cast()
+            .cast_ray_and_get_normal(frame_T_shape, &ray, max, true)
+            .map(|hit| (hit.time_of_impact, hit.normal))
+    }
+
     /// The radius of a ball about the shape's origin that holds it: a cheap
     /// first test for rays and distances.
-    fn bounding_radius(&self) -> f64 {
+    pub fn bounding_radius(&self) -> f64 {
         match self {
             ConvexShape::Ball(b) => b.radius,
             ConvexShape::Cuboid(c) => c.half_extents.norm(),

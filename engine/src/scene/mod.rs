@@ -363,6 +363,7 @@ impl Scene<'_> {
                 let mut cell = sim::Imaged::new(&mut world, tracker, images);
                 let mut run = sim::servo_cell(&mut cell, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
                 run.tracking = Some(cell.stats());
+                run.views = cell.views()?;
                 run
             }
         };

@@ -8,11 +8,12 @@ use super::Cell;
 use crate::camera::Intrinsics;
 use crate::controller::tags::TagTracker;
 use crate::controller::track::{TrackError, TrackStats, Tracker};
+use crate::image::Frame;
 use crate::signals::{Command, Imager, Observation, Plant, Sensor, Stop, Visibility};
 use crate::world::render::SensorModel;
 use crate::world::{Imaging, Printed, World, WorldError};
 use nalgebra::Isometry3;
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 
 /// A servo run with images in the loop: what is printed on the gripper
 /// (dots of given radii, or tags; the controller is told the same, as it
@@ -26,7 +27,26 @@ pub struct ImageRun {
     /// Which cameras deliver images, in the world's camera order (`None`:
     /// every one); the others deliver the world's labelled points.
     pub cameras: Option<Vec<bool>>,
+    /// Keep each imaged camera's whole frame at the first and last cycle
+    /// ([`ServoRun::views`](super::ServoRun::views); `vgrasp run --frames`).
+    pub keep_views: bool,
 }
+
+/// What one camera saw at a run's first and last cycle, as the world
+/// rendered it (occluders and all). The frames' noise is drawn from a
+/// stream of their own: keeping them changes nothing in the run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraView {
+    /// The world's camera index.
+    pub camera: usize,
+    /// The first cycle's frame.
+    pub start: Frame,
+    /// The last cycle's frame.
+    pub end: Frame,
+}
+
+/// The seed of the kept views' noise (and camera `c`'s: this xor `c`).
+const VIEW_SEED: u64 = 0x7669_6577;
 
 impl ImageRun {
     /// The world's printed markers for this run.
@@ -93,6 +113,9 @@ pub struct Imaged<'w> {
     imaged: Vec<usize>,
     /// Each world camera's index among the tracker's, if it takes images.
     slot: Vec<Option<usize>>,
+    keep_views: bool,
+    /// The imaged cameras' frames at the run's first cycle, once taken.
+    first: Vec<Frame>,
 }
 
 impl<'w> Imaged<'w> {
@@ -102,7 +125,33 @@ impl<'w> Imaged<'w> {
         let n = Imager::cameras(&*world);
         let imaged: Vec<usize> = (0..n).filter(|&c| run.cameras.as_ref().is_none_or(|m| m[c])).collect();
         let slot = (0..n).map(|c| imaged.iter().position(|&i| i == c)).collect();
-        Imaged { world, tracker, imaged, slot }
+        Imaged { world, tracker, imaged, slot, keep_views: run.keep_views, first: Vec::new() }
+    }
+
+    /// Each imaged camera's whole frame now (`rng` a stream of its own).
+    fn frames(&mut self) -> Result<Vec<Frame>, WorldError> {
+        let mut frames = Vec::with_capacity(self.imaged.len());
+        for &c in &self.imaged {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(VIEW_SEED ^ c as u64);
+            frames.push(self.world.view(c, &mut rng)?);
+        }
+        Ok(frames)
+    }
+
+    /// After a run with [`ImageRun::keep_views`]: what each imaged camera
+    /// saw at its first cycle and sees now, at its last (empty without).
+    pub fn views(&mut self) -> Result<Vec<CameraView>, WorldError> {
+        if !self.keep_views || self.first.is_empty() {
+            return Ok(Vec::new());
+        }
+        let end = self.frames()?;
+        let start = std::mem::take(&mut self.first);
+        Ok(self
+            .imaged
+            .iter()
+            .zip(start.into_iter().zip(end))
+            .map(|(&camera, (start, end))| CameraView { camera, start, end })
+            .collect())
     }
 
     /// What the tracker counted.
@@ -155,7 +204,11 @@ impl Sensor for Imaged<'_> {
     fn acquire<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), WorldError> {
         // Exposing also takes the labelled points the other cameras deliver.
         self.world.expose(rng)?;
-        self.tracker.update(&mut Subset { world: &mut *self.world, cameras: &self.imaged }, rng)
+        self.tracker.update(&mut Subset { world: &mut *self.world, cameras: &self.imaged }, rng)?;
+        if self.keep_views && self.first.is_empty() {
+            self.first = self.frames()?;
+        }
+        Ok(())
     }
 
     fn image(&self, c: usize) -> &Observation {
@@ -173,6 +226,7 @@ impl Plant for Imaged<'_> {
         Plant::begin(&mut *self.world, dt);
         // A run starts from whole frames.
         self.tracker.reset();
+        self.first.clear();
     }
 
     fn encoders(&self) -> Option<&[f64]> {

@@ -37,7 +37,7 @@ use crate::world::WorldError;
 
 mod imaged;
 mod replay;
-pub use imaged::{tracker, ImageRun, Imaged, MarkerTracker};
+pub use imaged::{tracker, CameraView, ImageRun, Imaged, MarkerTracker};
 use nalgebra::{Isometry3, Vector2};
 use rand::Rng;
 pub use replay::{Recorder, Replay};
@@ -342,6 +342,9 @@ pub struct ServoRun {
     pub view: Option<std::sync::Arc<crate::scene::CellView>>,
     /// Images in the loop: what the tracker counted.
     pub tracking: Option<crate::controller::track::TrackStats>,
+    /// Images in the loop, when [`ImageRun::keep_views`]: each imaged
+    /// camera's whole frame at the run's first and last cycle.
+    pub views: Vec<CameraView>,
 }
 
 /// One camera's image plane over a servo run: its size, the set-point and
@@ -703,6 +706,7 @@ fn report<C: Cell>(
         images: Vec::new(),
         view: None,
         tracking: None,
+        views: Vec::new(),
     }
 }
 
@@ -829,6 +833,7 @@ pub fn move_arm(
         images: Vec::new(),
         view: None,
         tracking: None,
+        views: Vec::new(),
     })
 }
 

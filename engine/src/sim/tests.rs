@@ -799,7 +799,7 @@ fn a_replayed_recording_reproduces_the_run() {
 fn imaged_run(mode: JacobianMode, radii: &[f64], model: crate::world::render::SensorModel, seed: u64) -> ServoRun {
     let (start, sensor, sp) = scenario(30.0, 0.7);
     let settings = ServoSettings { jacobian: mode, ..Default::default() };
-    let images = ImageRun { printed: Printed::Dots(radii.to_vec()), model, cameras: None };
+    let images = ImageRun { printed: Printed::Dots(radii.to_vec()), model, cameras: None, keep_views: false };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
         .unwrap()
         .with_imaging(images.imaging())
@@ -814,6 +814,43 @@ fn imaged_run(mode: JacobianMode, radii: &[f64], model: crate::world::render::Se
 
 const CODED: [f64; 4] = [0.005, 0.0065, 0.004, 0.0075];
 
+/// Keeping the camera's first and last frames (`vgrasp run --frames`)
+/// changes nothing in the run: the same errors cycle by cycle, with a ball
+/// drawn in view. The frames are the camera's size, and the ball is in
+/// them (pixels at its shade, which the background and dots never take).
+#[test]
+fn keeping_the_views_changes_nothing_in_the_run() {
+    let run = |keep_views: bool| {
+        let (start, sensor, sp) = scenario(30.0, 0.7);
+        let ball =
+            Obstacle::new("ball", Isometry3::translation(0.05, 0.05, 0.6), ObstacleShape::Sphere { radius: 0.02 });
+        let settings = ServoSettings::default();
+        let images =
+            ImageRun { printed: Printed::Dots(CODED.to_vec()), model: Default::default(), cameras: None, keep_views };
+        let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![ball])
+            .unwrap()
+            .with_imaging(images.imaging())
+            .unwrap();
+        let nominal = Nominal::exact(&world);
+        let tracker = tracker(&images, &nominal).unwrap();
+        let mut cell = Imaged::new(&mut world, tracker, &images);
+        let mut run = servo_cell(&mut cell, &nominal, &[sp], &settings, &mut rng(3), None).unwrap();
+        run.views = cell.views().unwrap();
+        run
+    };
+    let (plain, kept) = (run(false), run(true));
+    assert!(plain.converged && plain.views.is_empty());
+    assert_eq!(plain.error_norm_px, kept.error_norm_px);
+    assert_eq!(plain.world_T_grip_final, kept.world_T_grip_final);
+    assert_eq!(kept.views.len(), 1);
+    for frame in [&kept.views[0].start, &kept.views[0].end] {
+        assert_eq!((frame.width, frame.height), (512, 512));
+        // The ball's shade: 80 (0.3 + 0.7 |n . d|), 24 to 80 (noise aside).
+        let ball = frame.pixels.iter().filter(|&&g| (60..=100).contains(&g)).count();
+        assert!(ball > 1000, "{ball} pixels of the ball");
+    }
+}
+
 /// Images on one camera of two: camera 0 delivers the world's labelled
 /// points (exactly the markers' projections, no noise asked), camera 1
 /// the tracker's detections (within 0.5 px, never exactly), the tracker
@@ -822,7 +859,8 @@ const CODED: [f64; 4] = [0.005, 0.0065, 0.004, 0.0075];
 fn images_on_one_camera_points_on_the_other() {
     let (start, sensor, sp) = scenario(30.0, 0.7);
     let model = crate::world::render::SensorModel::default();
-    let images = ImageRun { printed: Printed::Dots(CODED.to_vec()), model, cameras: Some(vec![false, true]) };
+    let images =
+        ImageRun { printed: Printed::Dots(CODED.to_vec()), model, cameras: Some(vec![false, true]), keep_views: false };
     let mut world = World::new(vec![sensor, sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
         .unwrap()
         .with_imaging(images.imaging())
@@ -883,13 +921,39 @@ fn alike_dots_on_a_symmetric_layout_are_refused_as_ambiguous() {
     assert!(r.tracking.unwrap().ambiguous >= 1);
 }
 
+/// Where a ball at `c` of radius `r` (camera frame, the camera at the
+/// origin) stands against a thing at `p` whose image lies within `reach`
+/// (m, about `p`) of it: `Covered` if all of it is behind the ball's image,
+/// `Clear` if none of it is, `Cut` between (the ball nearer than `p`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Against {
+    Covered,
+    Cut,
+    Clear,
+}
+
+fn against_ball(c: &Vector3<f64>, r: f64, p: &Vector3<f64>, reach: f64) -> Against {
+    let ball = (r / c.norm()).asin();
+    let own = (reach / p.norm()).min(1.0).asin();
+    let apart = c.angle(p);
+    if apart - own > ball || c.norm() > p.norm() {
+        Against::Clear
+    } else if apart + own < ball {
+        Against::Covered
+    } else {
+        Against::Cut
+    }
+}
+
 #[test]
 fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
     // The occlusion scene (a ball on marker 0's line of sight at the start,
     // halfway to the camera) on images: the gripper slides from the start
-    // to the goal. Each cycle the tracker reports no marker the world hid
-    // (the ball stands in front of its dot, not drawn), and every marker
-    // the world showed in this cycle and the last at its true pixel.
+    // to the goal. The ball is drawn, and hides what it covers of each dot.
+    // Each cycle the tracker reports no marker whose dot the ball covers
+    // whole, and every marker whose dot it leaves whole (in this cycle and
+    // the last) at its true pixel; a dot it cuts, if reported, within the
+    // tracker's 3 px gate.
     let m = six_markers(0.05);
     let (start, sensor, sp4) = scenario(15.0, 0.35);
     let goal = sp4.world_T_goal.unwrap();
@@ -903,6 +967,7 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
         printed: Printed::Dots((0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect()),
         model: crate::world::render::SensorModel::default(),
         cameras: None,
+        keep_views: false,
     };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
         .unwrap()
@@ -914,25 +979,29 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
     let screw = crate::se3::log(&(start.inverse() * goal)) / (cycles as f64 * 0.1);
     world.begin(0.1);
     let mut rng = rng(4);
-    let (mut hidden, mut was_visible) = (0, vec![false; 6]);
+    let (mut hidden, mut cut, mut was_visible) = (0, 0, vec![false; 6]);
+    let radii = match &images.printed {
+        Printed::Dots(r) => r.clone(),
+        Printed::Tags(_) => unreachable!(),
+    };
     for cycle in 0..=cycles {
         crate::signals::Imager::expose(&mut world, &mut rng).unwrap();
         tracker.update(&mut world, &mut rng).unwrap();
         let truth = world.delivered(0).visibility.clone();
         let seen = tracker.observation(0);
         for j in 0..6 {
-            let shown = truth[j] == Visibility::Visible;
-            hidden += usize::from(!shown);
-            if !shown {
-                assert!(
-                    !seen.visibility[j].is_visible(),
-                    "cycle {cycle}: marker {j} hidden yet reported: {truth:?} {seen:?} {:?}",
-                    m.points()
-                        .iter()
-                        .map(|p| sensor.project_world(&(world.world_T_grip() * p)).unwrap())
-                        .collect::<Vec<_>>()
-                );
-            } else if was_visible[j] {
+            let p = (world.world_T_grip() * m.points()[j]).coords;
+            let against = against_ball(&post_at.coords, 0.012, &p, radii[j]);
+            let shown = against == Against::Clear && truth[j] == Visibility::Visible;
+            hidden += usize::from(against == Against::Covered);
+            if against == Against::Covered {
+                assert!(!seen.visibility[j].is_visible(), "cycle {cycle}: marker {j} covered yet reported: {seen:?}");
+            } else if against == Against::Cut && seen.visibility[j].is_visible() {
+                let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
+                let off = (seen.pixels[j] - px).norm();
+                assert!(off < 3.0, "cycle {cycle}: marker {j}, cut by the ball, {off} px off");
+                cut += 1;
+            } else if shown && was_visible[j] {
                 let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
                 assert!(
                     seen.visibility[j].is_visible(),
@@ -951,17 +1020,21 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
         assert_eq!(world.apply(command, 0.1).unwrap(), Ok(()));
     }
     let stats = tracker.stats();
-    // Marker 0 starts behind the ball and comes out: found, and kept.
-    assert!(hidden >= 3 && stats.reacquired >= 1 && was_visible[0], "{hidden} hidden, {stats:?}");
+    // Marker 0 starts behind the ball and comes out from under its edge:
+    // found while still cut by it (about the last 20 cycles), and kept.
+    let end = tracker.observation(0).visibility[0].is_visible();
+    assert!(hidden >= 3 && cut >= 5 && stats.reacquired >= 1 && end, "{hidden} hidden, {cut} cut, {stats:?}");
 }
 
 #[test]
-fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_whole() {
+fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or_not_at_all() {
     // Two 6 cm tags (eight corners) slide from the occlusion start to the
-    // goal, a ball standing on tag 0's first corner's line of sight. Each
-    // cycle: a tag whose corners the world shows (this cycle and the last)
-    // is reported at its corners' true pixels within 0.5 px; a tag with a
-    // corner the world hid is reported not at all (tags are dropped whole).
+    // goal, a ball (drawn) standing on tag 0's first corner's line of
+    // sight at the goal: the tag slides under it. Each cycle: a tag clear of the ball's image (this cycle and
+    // the last) is reported at its corners' true pixels within 0.5 px; a
+    // tag the ball covers in part, at them within the tag gate's 3 px or
+    // not at all (a corner under the ball's rim comes out up to about 2 px
+    // off: it moves the edges the corner is fitted to).
     use crate::world::tag::{tag_corners, TagSpec};
     let specs = [TagSpec { id: 4, size: 0.06 }, TagSpec { id: 9, size: 0.06 }];
     let places = [
@@ -973,16 +1046,17 @@ fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_wh
     let m = Markers::new(corners).unwrap();
     let (start, sensor, sp) = scenario(15.0, 0.35);
     let goal = sp.world_T_goal.unwrap();
-    let post_at = Point3::from((start * m.points()[0]).coords * 0.5);
+    let post_at = Point3::from((goal * m.points()[0]).coords * 0.5);
     let post = Obstacle::new(
         "post",
         Isometry3::translation(post_at.x, post_at.y, post_at.z),
-        ObstacleShape::Sphere { radius: 0.01 },
+        ObstacleShape::Sphere { radius: 0.005 },
     );
     let images = ImageRun {
         printed: Printed::Tags(specs.to_vec()),
         model: crate::world::render::SensorModel::default(),
         cameras: None,
+        keep_views: false,
     };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
         .unwrap()
@@ -1037,11 +1111,22 @@ fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_wh
         let truth = world.delivered(0).visibility.clone();
         let seen = tracker.observation(0);
         for t in 0..2 {
-            let shown = (4 * t..4 * t + 4).all(|j| truth[j] == Visibility::Visible);
+            // The tag's image lies within 1.25 x its corners' farthest from
+            // their mean (its white quiet zone).
+            let p: Vec<Vector3<f64>> =
+                (4 * t..4 * t + 4).map(|j| (world.world_T_grip() * m.points()[j]).coords).collect();
+            let centre = p.iter().sum::<Vector3<f64>>() / 4.0;
+            let reach = 1.25 * p.iter().map(|q| (q - centre).norm()).fold(0.0, f64::max);
+            let clear = against_ball(&post_at.coords, 0.005, &centre, reach) == Against::Clear;
+            let shown = clear && (4 * t..4 * t + 4).all(|j| truth[j] == Visibility::Visible);
             for j in 4 * t..4 * t + 4 {
-                if !shown {
-                    assert!(!seen.visibility[j].is_visible(), "cycle {cycle}: tag {t} hidden, corner {j} reported");
-                } else if was_shown[t] {
+                if !clear {
+                    if seen.visibility[j].is_visible() {
+                        let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
+                        let off = (seen.pixels[j] - px).norm();
+                        assert!(off < 3.0, "cycle {cycle}: tag {t} under the ball, corner {j} {off} px off");
+                    }
+                } else if shown && was_shown[t] {
                     let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
                     assert!(seen.visibility[j].is_visible(), "cycle {cycle}: tag {t} shown, not found");
                     let off = (seen.pixels[j] - px).norm();
@@ -1055,8 +1140,8 @@ fn tags_in_the_loop_are_found_at_their_corners_and_an_occluded_tag_is_dropped_wh
         assert_eq!(world.apply(command, 0.1).unwrap(), Ok(()));
     }
     let stats = tracker.stats();
-    // Tag 0 starts behind the ball and comes out: found from then on.
-    assert!(dropped >= 1 && was_shown == [true, true] && stats.acquisitions == 1, "{dropped} dropped, {stats:?}");
+    // Tag 0 slides under the ball; tag 1 is found throughout.
+    assert!(dropped >= 1 && was_shown == [false, true] && stats.acquisitions == 1, "{dropped} dropped, {stats:?}");
     // Once both are tracked, each is sought in its window: a whole frame
     // only where one was not in its window (none seen here; at most one in
     // ten allowed: it is a fallback, not an error).
@@ -1080,7 +1165,7 @@ fn tags_that_disagree_with_the_layout_are_dropped() {
         |printed: Vec<TagSpec>, true_places: &[Isometry3<f64>], told: Vec<TagSpec>, told_places: &[Isometry3<f64>]| {
             let truth = layout(&printed, true_places);
             let model = crate::world::render::SensorModel::default();
-            let shown = ImageRun { printed: Printed::Tags(printed), model, cameras: None };
+            let shown = ImageRun { printed: Printed::Tags(printed), model, cameras: None, keep_views: false };
             let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), truth, vec![])
                 .unwrap()
                 .with_imaging(shown.imaging())
@@ -1088,7 +1173,8 @@ fn tags_that_disagree_with_the_layout_are_dropped() {
             let mut nominal = Nominal::exact(&world);
             nominal.markers = layout(&told, told_places);
             let mut tracker =
-                tracker(&ImageRun { printed: Printed::Tags(told), model, cameras: None }, &nominal).unwrap();
+                tracker(&ImageRun { printed: Printed::Tags(told), model, cameras: None, keep_views: false }, &nominal)
+                    .unwrap();
             world.begin(0.1);
             let mut rng = rng(6);
             crate::signals::Imager::expose(&mut world, &mut rng).unwrap();

@@ -3,34 +3,37 @@
 //!
 //! ```text
 //! expose, per camera and marker j (with the points' visibility):
-//!     behind the camera, hidden (its line of sight blocked), or turned away
-//!         -> no dot in this image
+//!     behind the camera, or turned away -> no dot in this image
 //!     else Dot { cam_T_dot: p_cam, normal cam_R_grip n_j; radius r_j }
+//!     and each obstacle and arm link that may reach the frame (occluders)
 //! read(window):
 //!     background levels with the sensor's noise over the window
+//!     the occluders reaching it, flat-shaded (occluders: one ray a pixel)
 //!     each dot whose image reaches the window: rendered once per exposure
 //!     (render::render_dot: true intrinsics, lens, blur, noise), laid over
-//!     it (the brighter pixel of the two, for bright dots: one dot's margin
-//!     does not cover its neighbour)
+//!     it where no occluder stands in front (the brighter pixel of the two,
+//!     for bright dots: one dot's margin does not cover its neighbour)
 //! ```
 //!
 //! A tag (markers 4t .. 4t + 3 its corners) is printed where its true
 //! corners are (its frame fitted to them, `tag::tag_frame`) and seen from
-//! its front only; a corner hidden or behind the camera hides the whole
-//! tag, as a hidden dot centre hides its dot.
+//! its front only; a corner behind the camera hides the whole tag.
 //!
 //! A dot is printed on the gripper facing camera 0 as the run begins
 //! (`n_j`, fixed in the gripper frame for the run): what a person placing
-//! the markers for that camera would do. A line of sight blocked at the
-//! dot's centre hides the whole dot, as the points' visibility does; a link
-//! cutting a dot in part is not modelled.
+//! the markers for that camera would do. An occluder hides what it covers
+//! in the image, pixel by pixel: a link cutting a dot leaves the rest of
+//! it to be seen (the points' visibility, a line of sight to the dot's
+//! centre, calls it hidden or not as a whole).
 
+use crate::occluders::{self, Seen, Source};
 use crate::render::{self, Background, Dot, RenderError, SensorModel};
 use crate::tag::{self as tags, Family, Tag, TagSpec};
-use crate::{World, WorldError};
+use crate::{Body, World, WorldError, SIGHT_CLEARANCE};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
-use vgrasp_core::image::Patch;
+use vgrasp_core::collision::ConvexShape;
+use vgrasp_core::image::{Frame, Patch};
 use vgrasp_core::signals::{Imager, Visibility};
 
 /// What is printed on the gripper, and the cameras' sensor.
@@ -58,6 +61,18 @@ enum Item {
     Tag(Tag),
 }
 
+impl Item {
+    /// The plane it is printed on, `n . p = offset` in the camera frame.
+    fn plane(&self) -> (Vector3<f64>, f64) {
+        let cam_T = match self {
+            Item::Dot(d) => &d.cam_T_dot,
+            Item::Tag(t) => &t.cam_T_tag,
+        };
+        let n = cam_T.rotation * Vector3::z();
+        (n, n.dot(&cam_T.translation.vector))
+    }
+}
+
 /// The world's imaging state: the settings, the background's noise, the
 /// dots' normals for the run, and one exposure per history slot and camera.
 #[derive(Debug, Clone)]
@@ -70,6 +85,11 @@ pub(crate) struct State {
     grip_n_dot: Vec<Vector3<f64>>,
     /// `exposures[slot][camera]`, as the points' history.
     exposures: Vec<Vec<Exposure>>,
+    /// The obstacles' shapes, in the world's order (refreshed each
+    /// exposure: a carried one may have been added).
+    obstacle_shapes: Vec<ConvexShape>,
+    /// The occluders' nearest hit per pixel of the window being read.
+    depth: Vec<f32>,
 }
 
 /// One camera's image in one slot: its dots or tags, each rendered when
@@ -81,6 +101,8 @@ struct Exposure {
     patches: Vec<Option<Patch>>,
     /// Each item's image bound: centre and a radius that covers it, px.
     reach: Vec<(f64, f64, f64)>,
+    /// The obstacles and arm links that may reach the frame.
+    occluders: Vec<Seen>,
 }
 
 impl State {
@@ -127,6 +149,8 @@ impl State {
             family,
             grip_n_dot: vec![Vector3::z(); markers],
             exposures: vec![vec![Exposure::default(); cameras]; slots],
+            obstacle_shapes: Vec::new(),
+            depth: Vec::new(),
         })
     }
 }
@@ -163,11 +187,36 @@ impl World {
     pub(crate) fn expose_dots(&mut self, slot: usize, c: usize, world_T_grip: &Isometry3<f64>) {
         let Some(state) = self.imaging.as_mut() else { return };
         let sensor = &self.sensors[c];
-        let cam_T_grip = sensor.camera.world_T_cam.inverse() * world_T_grip;
+        let cam_T_world = sensor.camera.world_T_cam.inverse();
+        let cam_T_grip = cam_T_world * world_T_grip;
         let k = &sensor.camera.intrinsics;
+        // Hidden markers are drawn too: what hides them is drawn over them.
         let seen = &self.history[slot][c].visibility;
-        let in_view = |j: usize| matches!(seen[j], Visibility::Visible | Visibility::OutsideImage);
+        let in_view = |j: usize| !matches!(seen[j], Visibility::BehindCamera);
+        state.obstacle_shapes.clear();
+        state.obstacle_shapes.extend(self.obstacles.iter().filter_map(|o| o.convex().ok().map(|(s, _)| s)));
         let exposure = &mut state.exposures[slot][c];
+        exposure.occluders.clear();
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let Ok((shape, world_T_shape)) = o.convex() else { continue };
+            let cam_T_shape = cam_T_world * world_T_shape;
+            if let Some(bound) = occluders::bound(&cam_T_shape, shape.bounding_radius(), k, &sensor.distortion) {
+                exposure.occluders.push(Seen { source: Source::Obstacle(i), cam_T_shape, bound });
+            }
+        }
+        if let Body::Arm(arm) = &self.body {
+            if let Some((model, world_T_shapes, hand)) = arm.sight_model() {
+                for (s, (ls, world_T_shape)) in model.shapes().iter().zip(world_T_shapes).enumerate() {
+                    if ls.chain_link >= hand {
+                        continue;
+                    }
+                    let cam_T_shape = cam_T_world * world_T_shape;
+                    if let Some(bound) = occluders::bound(&cam_T_shape, ls.bounding_radius, k, &sensor.distortion) {
+                        exposure.occluders.push(Seen { source: Source::Link(s), cam_T_shape, bound });
+                    }
+                }
+            }
+        }
         exposure.items.clear();
         exposure.patches.clear();
         exposure.reach.clear();
@@ -235,6 +284,27 @@ impl World {
     }
 }
 
+impl World {
+    /// Camera `c`'s whole frame as it renders its delivered exposure (the
+    /// image the tracker read from this cycle, occluders and all), the
+    /// noise drawn from `rng`. What the tracker read stays as it was: the
+    /// exposure's dots and tags rendered for the frame are not kept.
+    pub fn view<R: Rng + ?Sized>(&mut self, c: usize, rng: &mut R) -> Result<Frame, WorldError> {
+        let slot = self.delivered_slot(c);
+        let Some(kept) = self.imaging.as_ref().map(|s| s.exposures[slot][c].clone()) else {
+            return Err(WorldError::Start("this world renders no images (no dots or tags were given)".into()));
+        };
+        let (width, height) = Imager::size(self, c);
+        let mut window = Patch { x0: 0, y0: 0, width, height, pixels: Vec::new() };
+        let read = Imager::read(self, c, &mut window, rng);
+        if let Some(state) = self.imaging.as_mut() {
+            state.exposures[slot][c] = kept;
+        }
+        read?;
+        Ok(Frame { width, height, pixels: window.pixels })
+    }
+}
+
 impl Imager for World {
     type Error = WorldError;
 
@@ -266,9 +336,21 @@ impl Imager for World {
         };
         window.pixels.resize(window.width * window.height, 0);
         state.background.fill(&mut window.pixels, rng);
+        let (k, lens, model) = (&sensor.camera.intrinsics, &sensor.distortion, &state.settings.model);
+        let exposure = &mut state.exposures[slot][c];
+        let links = match &self.body {
+            Body::Arm(arm) => arm.sight_model().map(|(model, _, _)| model.shapes()),
+            Body::Free(_) => None,
+        };
+        let obstacle_shapes = &state.obstacle_shapes;
+        let shape = |source: Source| match source {
+            Source::Obstacle(i) => obstacle_shapes.get(i),
+            Source::Link(s) => links.and_then(|l| l.get(s)).map(|ls| &ls.shape),
+        };
+        let occluded = occluders::draw(window, &exposure.occluders, shape, k, lens, model, &mut state.depth, rng);
+        let bright = model.foreground > model.background;
         let (x0, y0) = (window.x0 as f64, window.y0 as f64);
         let (x1, y1) = (x0 + window.width as f64, y0 + window.height as f64);
-        let exposure = &mut state.exposures[slot][c];
         for j in 0..exposure.items.len() {
             let Some(item) = exposure.items[j] else { continue };
             let (u, v, reach) = exposure.reach[j];
@@ -276,8 +358,6 @@ impl Imager for World {
                 continue;
             }
             if exposure.patches[j].is_none() {
-                let k = &sensor.camera.intrinsics;
-                let (lens, model) = (&sensor.distortion, &state.settings.model);
                 let rendered = match (&item, &state.family) {
                     (Item::Dot(dot), _) => render::render_dot(dot, k, lens, model, rng),
                     (Item::Tag(tag), Some(family)) => tags::render_tag(tag, family, k, lens, model, rng),
@@ -294,7 +374,20 @@ impl Imager for World {
                 }
             }
             if let Some(patch) = &exposure.patches[j] {
-                render::paste_patch(window, patch, state.settings.model.foreground > state.settings.model.background);
+                if occluded {
+                    occluders::paste_in_front(
+                        window,
+                        patch,
+                        bright,
+                        &state.depth,
+                        item.plane(),
+                        SIGHT_CLEARANCE,
+                        k,
+                        lens,
+                    );
+                } else {
+                    render::paste_patch(window, patch, bright);
+                }
             }
         }
         Ok(())

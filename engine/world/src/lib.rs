@@ -41,6 +41,7 @@
 
 mod arm;
 mod imaging;
+mod occluders;
 pub mod physics;
 pub mod render;
 pub mod tag;
@@ -60,7 +61,7 @@ use vgrasp_core::signals::{Command, Observation, ScrewFrame, Stop, Visibility};
 
 /// A line of sight stops this far short of the marker (m), so the surface
 /// the marker sits on does not hide it.
-const SIGHT_CLEARANCE: f64 = 2e-3;
+pub(crate) const SIGHT_CLEARANCE: f64 = 2e-3;
 
 /// Most cycles of latency a camera may have.
 pub const MAX_LATENCY: usize = 100;

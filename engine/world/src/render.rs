@@ -53,14 +53,25 @@ pub struct SensorModel {
     pub read_noise: f64,
     /// Electrons per grey level for shot noise (0: none).
     pub gain: f64,
+    /// An occluder's grey level (an obstacle's or arm link's surface
+    /// square to the camera; shaded darker as it turns away).
+    pub occluder: f64,
 }
 
 impl Default for SensorModel {
     /// A white dot on a dark background, a little defocus, a machine-vision
     /// camera's noise (about 1 grey level read noise, shot noise at 4 e- per
-    /// level).
+    /// level), grey occluders (80: under the level a bright dot's blob
+    /// starts at on this background, 85).
     fn default() -> Self {
-        SensorModel { background: 40.0, foreground: 220.0, blur_sigma_px: 0.5, read_noise: 1.0, gain: 4.0 }
+        SensorModel {
+            background: 40.0,
+            foreground: 220.0,
+            blur_sigma_px: 0.5,
+            read_noise: 1.0,
+            gain: 4.0,
+            occluder: 80.0,
+        }
     }
 }
 
@@ -74,7 +85,7 @@ impl SensorModel {
     /// Errors for a grey level outside `[0, 255]`, equal levels, or a
     /// negative or non-finite blur or noise.
     pub fn validate(&self) -> Result<(), RenderError> {
-        let levels = [("background", self.background), ("foreground", self.foreground)];
+        let levels = [("background", self.background), ("foreground", self.foreground), ("occluder", self.occluder)];
         for (what, v) in levels {
             if !(0.0..=255.0).contains(&v) {
                 return Err(RenderError::Invalid { what, value: v, why: "a grey level in [0, 255]" });
