@@ -69,6 +69,7 @@
 
 use crate::robot::{ChainJoint, GeometryRole, JointKind, KinematicsData, RobotModel, Shape};
 use nalgebra::{DMatrix, DVector, Isometry3, Point3, Unit, UnitQuaternion, Vector3};
+use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::query::epa::EPA;
 use parry3d_f64::query::gjk::{self, CSOPoint, GJKResult, VoronoiSimplex};
 use parry3d_f64::query::{PointQuery, Ray, RayCast};
@@ -219,27 +220,40 @@ impl ConvexShape {
         }
     }
 
+    /// The box that holds the shape in its own frame (a cheap first test
+    /// for rays: [`LocalBox::entry`]).
+    pub fn local_box(&self) -> LocalBox {
+        let aabb = match self {
+            ConvexShape::Ball(s) => s.local_aabb(),
+            ConvexShape::Cuboid(s) => s.local_aabb(),
+            ConvexShape::Cylinder(s) => {
+                let half = Vector3::new(s.radius, s.half_height, s.radius);
+                Aabb::new(Point3::from(-half), Point3::from(half))
+            }
+            ConvexShape::Capsule(s) => s.local_aabb(),
+            ConvexShape::Hull(s) => s.local_aabb(),
+        };
+        LocalBox { aabb }
+    }
+
     /// The first point where the ray `origin + t dir` (`dir` a unit
-    /// vector, `0 <= t <= max`) meets the solid shape placed at
-    /// `frame_T_shape`: its distance `t` and the surface's outward unit
-    /// normal there, both in the frame of `origin`. An origin inside the
-    /// shape hits at `t = 0` (the normal then is zero).
-    pub fn first_hit(
-        &self,
-        frame_T_shape: &Isometry3<f64>,
-        origin: &Point3<f64>,
-        dir: &Vector3<f64>,
-        max: f64,
-    ) -> Option<(f64, Vector3<f64>)> {
+    /// vector, `0 <= t <= max`, the shape's own frame) meets the solid
+    /// shape: its distance `t` and the surface's outward unit normal there.
+    /// An origin inside the shape hits at `t = 0` (the normal then is
+    /// zero). Cylinders by their closed form ([`cylinder_hit`]: parry casts
+    /// them by GJK, which made the occluders of the Panda's pick and place
+    /// on images (cylinders mostly) 85 % of the run), the rest by parry.
+    pub fn first_local_hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max: f64) -> Option<(f64, Vector3<f64>)> {
+        if let ConvexShape::Cylinder(c) = self {
+            return cylinder_hit(c.radius, c.half_height, origin, dir, max);
+        }
         let ray = Ray::new(*origin, *dir);
-        self.ray_cast()
-            .cast_ray_and_get_normal(frame_T_shape, &ray, max, true)
-            .map(|hit| (hit.time_of_impact, hit.normal))
+        self.ray_cast().cast_local_ray_and_get_normal(&ray, max, true).map(|hit| (hit.time_of_impact, hit.normal))
     }
 
     /// The radius of a ball about the shape's origin that holds it: a cheap
     /// first test for rays and distances.
-    pub fn bounding_radius(&self) -> f64 {
+    fn bounding_radius(&self) -> f64 {
         match self {
             ConvexShape::Ball(b) => b.radius,
             ConvexShape::Cuboid(c) => c.half_extents.norm(),
@@ -291,6 +305,76 @@ impl ConvexShape {
             ConvexShape::Ball(b) => Some(b.radius),
             _ => None,
         }
+    }
+}
+
+/// The first hit of the ray `o + t d` (`0 <= t <= max`) on the solid
+/// cylinder `x^2 + z^2 <= r^2, |y| <= h` (parry's axis), and the outward
+/// normal there:
+///
+/// ```text
+/// side:  (o_x + t d_x)^2 + (o_z + t d_z)^2 = r^2, the smaller root, |o_y + t d_y| <= h
+///        n = (x, 0, z) / r
+/// caps:  t = (+-h - o_y) / d_y on the cap facing o, inside the disc;  n = (0, +-1, 0)
+/// ```
+///
+/// An origin inside hits at `t = 0` with a zero normal, as parry's solid
+/// casts do.
+pub fn cylinder_hit(r: f64, h: f64, o: &Point3<f64>, d: &Vector3<f64>, max: f64) -> Option<(f64, Vector3<f64>)> {
+    let radial = o.x * o.x + o.z * o.z - r * r;
+    if radial <= 0.0 && o.y.abs() <= h {
+        return Some((0.0, Vector3::zeros()));
+    }
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    let mut take = |t: f64, n: Vector3<f64>| {
+        if (0.0..=max).contains(&t) && best.is_none_or(|(b, _)| t < b) {
+            best = Some((t, n));
+        }
+    };
+    let a = d.x * d.x + d.z * d.z;
+    if a > 0.0 && radial > 0.0 {
+        let b = o.x * d.x + o.z * d.z;
+        let disc = b * b - a * radial;
+        if disc >= 0.0 {
+            let t = (-b - disc.sqrt()) / a;
+            let p = o + d * t;
+            if p.y.abs() <= h {
+                take(t, Vector3::new(p.x / r, 0.0, p.z / r));
+            }
+        }
+    }
+    if d.y != 0.0 && o.y.abs() > h {
+        let cap = h * o.y.signum();
+        let t = (cap - o.y) / d.y;
+        let p = o + d * t;
+        if p.x * p.x + p.z * p.z <= r * r {
+            take(t, Vector3::new(0.0, o.y.signum(), 0.0));
+        }
+    }
+    best
+}
+
+/// The axis-aligned box holding a [`ConvexShape`] in its own frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalBox {
+    aabb: Aabb,
+}
+
+impl LocalBox {
+    /// Its eight corners, shape frame.
+    pub fn corners(&self) -> [Point3<f64>; 8] {
+        let (lo, hi) = (self.aabb.mins, self.aabb.maxs);
+        std::array::from_fn(|i| {
+            let pick = |bit: usize, axis: usize| if i & bit == 0 { lo[axis] } else { hi[axis] };
+            Point3::new(pick(1, 0), pick(2, 1), pick(4, 2))
+        })
+    }
+
+    /// Where the ray `origin + t dir` (shape frame) enters the box, if it
+    /// does for some `0 <= t <= max` (0 from inside): no hit on the shape
+    /// is nearer.
+    pub fn entry(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max: f64) -> Option<f64> {
+        self.aabb.cast_local_ray(&Ray::new(*origin, *dir), max, true)
     }
 }
 
@@ -1193,7 +1277,52 @@ pub fn velocity_dampers(
 mod tests {
     use super::*;
     use crate::robot::forward_kinematics;
+    use rand::{Rng, SeedableRng};
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+
+    #[test]
+    fn the_cylinder_closed_form_hits_where_parry_does() {
+        // Random rays from around a cylinder (inside it too), aimed near it:
+        // hit or miss as parry's GJK cast says, at its distance and normal
+        // (away from the rims, where the normal is either face's). Also the
+        // LocalBox entry is never past the hit.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let (r, h) = (0.06, 0.1);
+        let cylinder = Cylinder::new(h, r);
+        let local = ConvexShape::Cylinder(cylinder).local_box();
+        let (mut hits, mut misses) = (0, 0);
+        for _ in 0..20_000 {
+            let o = Point3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
+            let aim =
+                Point3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.15..0.15), rng.random_range(-0.1..0.1));
+            let Some(d) = (aim - o).try_normalize(1e-9) else { continue };
+            let max = rng.random_range(0.05..1.0);
+            let ours = cylinder_hit(r, h, &o, &d, max);
+            let parry = cylinder.cast_local_ray_and_get_normal(&Ray::new(o, d), max, true);
+            match (ours, parry) {
+                (None, None) => misses += 1,
+                (Some((t, n)), Some(p)) => {
+                    assert!((t - p.time_of_impact).abs() < 1e-6, "{o} {d}: t {t} vs {}", p.time_of_impact);
+                    let at = o + d * t;
+                    let near_rim = (at.y.abs() - h).abs() < 1e-6 && ((at.x.hypot(at.z)) - r).abs() < 1e-6;
+                    if t > 0.0 && !near_rim {
+                        // GJK's normal is good to about 1e-4 (ours is the surface's own).
+                        assert!((n - p.normal).norm() < 1e-3, "{o:?} {d:?} t {t}: n {n:?} vs {:?}", p.normal);
+                    }
+                    assert!(local.entry(&o, &d, max).is_some_and(|e| e <= t + 1e-12));
+                    hits += 1;
+                }
+                (a, b) => {
+                    // Only a graze within GJK's tolerance may disagree.
+                    let t = a.map(|x| x.0).or(b.map(|x| x.time_of_impact)).unwrap();
+                    let at = o + d * t;
+                    let off = (at.x.hypot(at.z) - r).abs().min((at.y.abs() - h).abs());
+                    assert!(off < 1e-6 || (t - max).abs() < 1e-6, "{o} {d}: ours {a:?}, parry {b:?}");
+                }
+            }
+        }
+        assert!(hits > 3000 && misses > 3000, "{hits} hits, {misses} misses");
+    }
 
     fn robots_dir() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots")

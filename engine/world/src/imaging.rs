@@ -200,9 +200,7 @@ impl World {
         for (i, o) in self.obstacles.iter().enumerate() {
             let Ok((shape, world_T_shape)) = o.convex() else { continue };
             let cam_T_shape = cam_T_world * world_T_shape;
-            if let Some(bound) = occluders::bound(&cam_T_shape, shape.bounding_radius(), k, &sensor.distortion) {
-                exposure.occluders.push(Seen { source: Source::Obstacle(i), cam_T_shape, bound });
-            }
+            exposure.occluders.extend(Seen::new(Source::Obstacle(i), &shape, cam_T_shape, k, &sensor.distortion));
         }
         if let Body::Arm(arm) = &self.body {
             if let Some((model, world_T_shapes, hand)) = arm.sight_model() {
@@ -211,9 +209,13 @@ impl World {
                         continue;
                     }
                     let cam_T_shape = cam_T_world * world_T_shape;
-                    if let Some(bound) = occluders::bound(&cam_T_shape, ls.bounding_radius, k, &sensor.distortion) {
-                        exposure.occluders.push(Seen { source: Source::Link(s), cam_T_shape, bound });
-                    }
+                    exposure.occluders.extend(Seen::new(
+                        Source::Link(s),
+                        &ls.shape,
+                        cam_T_shape,
+                        k,
+                        &sensor.distortion,
+                    ));
                 }
             }
         }

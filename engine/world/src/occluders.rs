@@ -5,12 +5,15 @@
 //!
 //! ```text
 //! per exposure and camera, each shape:
-//!     cam_T_shape, and its image bound: the cube around its bounding ball
-//!     projected (through the lens: its outline sampled, grown by 2 px and
-//!     5 %); the whole frame when that ball reaches the camera plane
+//!     cam_T_shape, and its image bound: the box that holds it in its own
+//!     frame, projected (through the lens: the outline sampled, grown by
+//!     2 px and 5 %); the whole frame when that box reaches the camera
+//!     plane
 //! per pixel (u, v) of a window, inside some shape's bound:
 //!     d    = unit ray through the pixel's centre (the inverse lens)
-//!     t, n = the ray's first hit on those shapes (parry, solid)
+//!     t, n = the ray's first hit on those shapes (parry, solid), each
+//!            shape cast only if the ray enters its box nearer than the
+//!            nearest hit yet
 //!     E    = occluder (AMBIENT + (1 - AMBIENT) |n . d|)          a headlight
 //!     I    = round(clamp(E + N(0, read^2 + E / gain), 0, 255))
 //! a dot's or tag's pixel is laid over it only where the ray meets the
@@ -25,7 +28,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use vgrasp_core::camera::{Distortion, Intrinsics};
-use vgrasp_core::collision::ConvexShape;
+use vgrasp_core::collision::{ConvexShape, LocalBox};
 use vgrasp_core::image::Patch;
 
 use crate::render::{to_level, undistort, SensorModel};
@@ -47,31 +50,47 @@ pub(crate) enum Source {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Seen {
     pub source: Source,
-    /// The shape's frame in the camera's.
+    /// The shape's frame in the camera's, and back.
     pub cam_T_shape: Isometry3<f64>,
+    pub shape_T_cam: Isometry3<f64>,
+    /// The box that holds it, shape frame.
+    pub local: LocalBox,
     /// Frame pixels it may cover: columns `c0..c1`, rows `r0..r1`.
     pub bound: [i64; 4],
 }
 
-/// The image bound of a shape at `cam_T_shape` held by a ball of
-/// `radius` about its origin (module doc): `None` when it cannot reach the
-/// frame (behind the camera, or its bound outside).
-pub(crate) fn bound(cam_T_shape: &Isometry3<f64>, radius: f64, k: &Intrinsics, lens: &Distortion) -> Option<[i64; 4]> {
+impl Seen {
+    /// `shape` at `cam_T_shape` as camera `k` (through `lens`) sees it:
+    /// `None` when it cannot reach the frame.
+    pub(crate) fn new(
+        source: Source,
+        shape: &ConvexShape,
+        cam_T_shape: Isometry3<f64>,
+        k: &Intrinsics,
+        lens: &Distortion,
+    ) -> Option<Self> {
+        let local = shape.local_box();
+        let bound = bound(&local.corners().map(|p| cam_T_shape * p), k, lens)?;
+        Some(Seen { source, cam_T_shape, shape_T_cam: cam_T_shape.inverse(), local, bound })
+    }
+}
+
+/// The image bound of a box of camera-frame `corners` (module doc): `None`
+/// when it cannot reach the frame (behind the camera, or its bound
+/// outside).
+fn bound(corners: &[Point3<f64>; 8], k: &Intrinsics, lens: &Distortion) -> Option<[i64; 4]> {
     let (w, h) = (k.width as i64, k.height as i64);
-    let c = cam_T_shape.translation.vector;
-    if c.z + radius <= 0.0 {
+    if corners.iter().all(|p| p.z <= 0.0) {
         return None;
     }
-    // The ball reaches the camera plane: anywhere in the frame.
-    let near = c.z - radius;
-    if near <= 1e-3 * radius.max(1e-3) {
+    // The box reaches the camera plane: anywhere in the frame.
+    if corners.iter().any(|p| p.z <= 1e-6) {
         return Some([0, w, 0, h]);
     }
-    // The cube's corners on the normalised plane (all in front: z >= near).
+    // The corners on the normalised plane: the box's image lies in their
+    // hull (a pinhole maps the box's segments to segments).
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-    for corner in 0..8 {
-        let s = |bit: usize| if corner & bit == 0 { -radius } else { radius };
-        let p = c + Vector3::new(s(1), s(2), s(4));
+    for p in corners {
         let (x, y) = (p.x / p.z, p.y / p.z);
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -175,9 +194,15 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
                 let Some(geometry) = shape(s.source) else { continue };
                 let d = *ray.get_or_insert_with(|| pixel_ray(k, lens, u as f64, v as f64));
                 let max = nearest.map_or(f64::MAX, |(t, _)| t);
-                if let Some(hit) = geometry.first_hit(&s.cam_T_shape, &origin, &d, max) {
-                    if nearest.is_none_or(|(t, _)| hit.0 < t) {
-                        nearest = Some(hit);
+                // In the shape's frame; its box first (most rays in the
+                // bound miss the shape).
+                let (o, d_shape) = (s.shape_T_cam * origin, s.shape_T_cam.rotation * d);
+                if s.local.entry(&o, &d_shape, max).is_none() {
+                    continue;
+                }
+                if let Some((t, n)) = geometry.first_local_hit(&o, &d_shape, max) {
+                    if nearest.is_none_or(|(near, _)| t < near) {
+                        nearest = Some((t, s.cam_T_shape.rotation * n));
                     }
                 }
             }
