@@ -487,6 +487,75 @@ mod arm {
         servo(world, &nominal, std::slice::from_ref(sp), st, &mut rng(0)).unwrap()
     }
 
+    /// The UR5e's links hide exactly the dots they cover. Cameras on a ring
+    /// round the marker cube, some looking through the wrist: each whole
+    /// frame (the world's rendering, no noise or blur) is searched for dots
+    /// (find_dots, the tracker's whole-frame detector). A marker whose
+    /// line of sight a link blocks (the world's points, `hidden_by`), its
+    /// dot covered round its centre, is not found there; a visible one with
+    /// no link pixel near its dot is found within 0.05 px. The ring must
+    /// show both kinds, and the links in the frames.
+    #[test]
+    fn links_hide_exactly_the_dots_they_cover() {
+        use crate::collision::Occluder;
+        use crate::controller::perceive::find_dots;
+        use crate::world::render::SensorModel;
+        let model = load("ur5e.urdf", "tool0");
+        let (mut hidden, mut visible, mut link_pixels) = (0, 0, 0);
+        for k in 0..12 {
+            let arm = WorldArm::new(model.clone(), &UR5E_HOME, Isometry3::identity(), mount(), 0.0).unwrap();
+            let grip = arm.world_T_grip();
+            let target = grip.translation.vector;
+            let a = k as f64 * std::f64::consts::TAU / 12.0;
+            let eye = target + Vector3::new(0.8 * a.cos(), 0.8 * a.sin(), 0.25);
+            let k_px = Intrinsics::new(800.0, 800.0, 320.0, 240.0, 640.0, 480.0).unwrap();
+            let camera = Camera::look_at(k_px, &eye.into(), &target.into(), &Vector3::z()).unwrap();
+            let sensor = Sensor::new(camera, PixelNoise::none());
+            let model_px = SensorModel::ideal();
+            let imaging = crate::world::Imaging { printed: Printed::Dots(vec![0.006; 6]), model: model_px };
+            let mut world = World::new(vec![sensor], Body::Arm(Box::new(arm)), cube(), vec![])
+                .unwrap()
+                .with_imaging(imaging)
+                .unwrap();
+            world.begin(0.1);
+            let mut noise = rng(k);
+            crate::signals::Imager::expose(&mut world, &mut noise).unwrap();
+            let frame = world.view(0, &mut noise).unwrap();
+            let is_link = |g: u8| g != 40 && g < 100;
+            link_pixels += frame.pixels.iter().filter(|&&g| is_link(g)).count();
+            let dots = find_dots(&frame, true);
+            let truth = world.delivered(0).clone();
+            for j in 0..6 {
+                let px = sensor.project_world(&(grip * cube().points()[j])).unwrap();
+                if !k_px.contains(&px) {
+                    continue;
+                }
+                // The frame's pixels within 4 px of the dot's centre.
+                let around: Vec<u8> = (-4i64..=4)
+                    .flat_map(|dv| (-4i64..=4).map(move |du| (du, dv)))
+                    .filter_map(|(du, dv)| {
+                        let (u, v) = (px.x.round() as i64 + du, px.y.round() as i64 + dv);
+                        (u >= 0 && v >= 0 && u < 640 && v < 480).then(|| frame.pixels[v as usize * 640 + u as usize])
+                    })
+                    .collect();
+                let nearest = dots.iter().map(|d| (d.pixel - px).norm()).fold(f64::INFINITY, f64::min);
+                match (truth.visibility[j], world.hidden_by(0, j)) {
+                    (Visibility::Hidden, Some(Occluder::Link(_))) if around.iter().all(|&g| is_link(g)) => {
+                        assert!(nearest > 3.0, "camera {k}: marker {j} behind a link, found {nearest} px off");
+                        hidden += 1;
+                    }
+                    (Visibility::Visible, None) if !around.iter().any(|&g| is_link(g)) => {
+                        assert!(nearest < 0.05, "camera {k}: marker {j} in view, nearest dot {nearest} px off");
+                        visible += 1;
+                    }
+                    _ => {}
+                }
+            }
+        }
+        // Measured: 6 hidden, 22 seen (the frames are noise-free).
+        assert!(hidden >= 3 && visible >= 15 && link_pixels > 50_000, "{hidden} hidden, {visible} seen, {link_pixels}");
+    }
+
     /// A UR5e servoed by a fixed camera converges, never leaving its limits.
     #[test]
     fn ur5e_converges_within_limits() {
