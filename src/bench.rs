@@ -21,6 +21,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use vgrasp_engine::camera::{Camera, Intrinsics, PixelNoise};
+use vgrasp_engine::collision::{Obstacle, ObstacleShape};
 use vgrasp_engine::markers::Markers;
 use vgrasp_engine::nalgebra::{Isometry3, Point3, UnitQuaternion, Vector2, Vector3, Vector6};
 use vgrasp_engine::pose::{PoseEstimator, PoseSettings};
@@ -396,7 +397,10 @@ fn lab_features_stage() -> Result<f64, String> {
 ///
 /// With `tags`: two 5 cm AprilTags instead (eight corners), the whole frame
 /// rendered and searched each cycle (the tag tracker has no windows).
-fn tracking_stage(acquire: bool, tags: bool) -> Result<f64, String> {
+/// With `wall`: a wall 10 cm behind the cube fills the view, so every
+/// pixel read is also an occluder's (a ray cast on a box, shaded, its
+/// noise drawn): the occluders' worst case.
+fn tracking_stage(acquire: bool, tags: bool, wall: bool) -> Result<f64, String> {
     use vgrasp_engine::signals::{Command, Imager, ScrewFrame};
     use vgrasp_engine::sim::ImageRun;
     use vgrasp_engine::world::render::SensorModel;
@@ -435,7 +439,13 @@ fn tracking_stage(acquire: bool, tags: bool) -> Result<f64, String> {
         Isometry3::from_parts(Vector3::new(0.02, -0.01, 1.0).into(), UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4));
     let cameras = [CellCamera::exact(Sensor::new(Camera::new(k), PixelNoise::none()))];
     let hand = vgrasp_engine::scene::FreeHand { markers, world_T_grip: start };
-    let scene = Scene { cameras: &cameras, carrier: Carrier::Free(&hand), obstacles: vec![], free: vec![] };
+    let obstacles = if wall {
+        let at = Isometry3::translation(0.0, 0.0, 1.11);
+        vec![Obstacle::new("wall", at, ObstacleShape::Box { size: Vector3::new(3.0, 3.0, 0.02) })]
+    } else {
+        vec![]
+    };
+    let scene = Scene { cameras: &cameras, carrier: Carrier::Free(&hand), obstacles, free: vec![] };
     let (world, nominal) = scene.build().map_err(|e| e.to_string())?;
     let mut world = world.with_imaging(images.imaging()).map_err(|e| e.to_string())?;
     let mut tracker = sim::tracker(&images, &nominal).map_err(|e| e.to_string())?;
@@ -585,9 +595,10 @@ fn stage_list() -> Vec<Stage> {
         ("full_frame_render_640x480", Box::new(|| full_frame_stage(false))),
         ("full_frame_find_6_dots", Box::new(|| full_frame_stage(true))),
         ("full_frame_find_6_tags_640x480", Box::new(tags_stage)),
-        ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false, false))),
-        ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true, false))),
-        ("track_cycle_2_tags_640x480", Box::new(|| tracking_stage(false, true))),
+        ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false, false, false))),
+        ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true, false, false))),
+        ("track_cycle_6_dots_wall_640x480", Box::new(|| tracking_stage(false, false, true))),
+        ("track_cycle_2_tags_640x480", Box::new(|| tracking_stage(false, true, false))),
         ("lab_features_match_640x480", Box::new(lab_features_stage)),
     ];
     stages

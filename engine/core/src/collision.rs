@@ -240,12 +240,16 @@ impl ConvexShape {
     /// vector, `0 <= t <= max`, the shape's own frame) meets the solid
     /// shape: its distance `t` and the surface's outward unit normal there.
     /// An origin inside the shape hits at `t = 0` (the normal then is
-    /// zero). Cylinders by their closed form ([`cylinder_hit`]: parry casts
-    /// them by GJK, which made the occluders of the Panda's pick and place
-    /// on images (cylinders mostly) 85 % of the run), the rest by parry.
+    /// zero). Cylinders and boxes by their closed forms ([`cylinder_hit`]:
+    /// parry casts cylinders by GJK, which made the occluders of the
+    /// Panda's pick and place on images, cylinders mostly, 85 % of the run;
+    /// [`box_hit`]: parry's box normal clips a line, a fifth of a cycle
+    /// with a wall behind the dots), the rest by parry.
     pub fn first_local_hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max: f64) -> Option<(f64, Vector3<f64>)> {
-        if let ConvexShape::Cylinder(c) = self {
-            return cylinder_hit(c.radius, c.half_height, origin, dir, max);
+        match self {
+            ConvexShape::Cylinder(c) => return cylinder_hit(c.radius, c.half_height, origin, dir, max),
+            ConvexShape::Cuboid(c) => return box_hit(&c.half_extents, origin, dir, max),
+            _ => {}
         }
         let ray = Ray::new(*origin, *dir);
         self.ray_cast().cast_local_ray_and_get_normal(&ray, max, true).map(|hit| (hit.time_of_impact, hit.normal))
@@ -352,6 +356,45 @@ pub fn cylinder_hit(r: f64, h: f64, o: &Point3<f64>, d: &Vector3<f64>, max: f64)
         }
     }
     best
+}
+
+/// The first hit of the ray `o + t d` (`0 <= t <= max`) on the solid box
+/// `|p_i| <= half_i`, and the outward normal of the face it enters by
+/// (slabs: the ray is inside all three between the latest entry and the
+/// earliest exit):
+///
+/// ```text
+/// per axis i:  t = (-+half_i - o_i) / d_i      entry = max_i near_i,  exit = min_i far_i
+/// hit if entry <= exit;  n = -sign(d_i) e_i    for the axis of the latest entry
+/// ```
+///
+/// An origin inside hits at `t = 0` with a zero normal, as parry's solid
+/// casts do.
+pub fn box_hit(half: &Vector3<f64>, o: &Point3<f64>, d: &Vector3<f64>, max: f64) -> Option<(f64, Vector3<f64>)> {
+    let (mut entry, mut exit, mut axis) = (0.0f64, max, None);
+    for i in 0..3 {
+        if d[i] == 0.0 {
+            if o[i].abs() > half[i] {
+                return None;
+            }
+            continue;
+        }
+        let (a, b) = ((-half[i] - o[i]) / d[i], (half[i] - o[i]) / d[i]);
+        let (near, far) = if a < b { (a, b) } else { (b, a) };
+        if near > entry {
+            entry = near;
+            axis = Some(i);
+        }
+        exit = exit.min(far);
+        if entry > exit {
+            return None;
+        }
+    }
+    let mut n = Vector3::zeros();
+    if let Some(i) = axis {
+        n[i] = -d[i].signum();
+    }
+    Some((entry, n))
 }
 
 /// The axis-aligned box holding a [`ConvexShape`] in its own frame.
@@ -1322,6 +1365,42 @@ mod tests {
             }
         }
         assert!(hits > 3000 && misses > 3000, "{hits} hits, {misses} misses");
+    }
+
+    #[test]
+    fn the_box_closed_form_hits_where_parry_does() {
+        // As for the cylinder: random rays round and inside a box, against
+        // parry's cuboid cast (distance and normal; at an edge either
+        // face's normal).
+        let mut rng = rand::rngs::StdRng::seed_from_u64(6);
+        let half = Vector3::new(0.05, 0.12, 0.03);
+        let cuboid = Cuboid::new(half);
+        let (mut hits, mut misses, mut inside) = (0, 0, 0);
+        for _ in 0..20_000 {
+            let o = Point3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
+            let aim =
+                Point3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.15..0.15), rng.random_range(-0.05..0.05));
+            let Some(d) = (aim - o).try_normalize(1e-9) else { continue };
+            let max = rng.random_range(0.05..1.0);
+            let ours = box_hit(&half, &o, &d, max);
+            let parry = cuboid.cast_local_ray_and_get_normal(&Ray::new(o, d), max, true);
+            match (ours, parry) {
+                (None, None) => misses += 1,
+                (Some((t, n)), Some(p)) => {
+                    assert!((t - p.time_of_impact).abs() < 1e-12, "{o:?} {d:?}: t {t} vs {}", p.time_of_impact);
+                    if t == 0.0 {
+                        inside += 1;
+                    } else {
+                        let at = o + d * t;
+                        let faces = (0..3).filter(|&i| (at[i].abs() - half[i]).abs() < 1e-9).count();
+                        assert!(faces > 1 || (n - p.normal).norm() < 1e-12, "{o:?} {d:?}: n {n:?} vs {:?}", p.normal);
+                        hits += 1;
+                    }
+                }
+                (a, b) => panic!("{o:?} {d:?} max {max}: ours {a:?}, parry {b:?}"),
+            }
+        }
+        assert!(hits > 3000 && misses > 3000 && inside > 10, "{hits} hits, {misses} misses, {inside} inside");
     }
 
     fn robots_dir() -> PathBuf {

@@ -195,9 +195,10 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
                 let d = *ray.get_or_insert_with(|| pixel_ray(k, lens, u as f64, v as f64));
                 let max = nearest.map_or(f64::MAX, |(t, _)| t);
                 // In the shape's frame; its box first (most rays in the
-                // bound miss the shape).
+                // bound miss the shape), but for shapes as cheap to cast.
                 let (o, d_shape) = (s.shape_T_cam * origin, s.shape_T_cam.rotation * d);
-                if s.local.entry(&o, &d_shape, max).is_none() {
+                let cheap = matches!(geometry, ConvexShape::Ball(_) | ConvexShape::Cuboid(_));
+                if !cheap && s.local.entry(&o, &d_shape, max).is_none() {
                     continue;
                 }
                 if let Some((t, n)) = geometry.first_local_hit(&o, &d_shape, max) {
