@@ -19,10 +19,11 @@
 //
 // Over seeds 0-29, with images and with points (--set images=false), the
 // same camera: every task succeeds on the Panda (the part placed within
-// median 3.33 mm, p90 6.7 mm with images; 3.29 and 6.7 with points) and on
+// median 3.28 mm, p90 6.7 mm with images; 3.29 and 6.7 with points) and on
 // the UR5e (median 2.71 mm, p90 6.1 mm; 2.73 and 6.1 with points). The
 // links and the held part are drawn in the images (`vgrasp run --frames`
-// saves what the camera rendered).
+// saves what the camera rendered), and the dots are printed once, facing
+// the camera at the first leg.
 
 import "lib/pick_and_place" as task;
 

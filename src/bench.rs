@@ -434,7 +434,7 @@ fn tracking_stage(acquire: bool, tags: bool, wall: bool) -> Result<f64, String> 
         (MarkerModel::exact(markers), vgrasp_engine::world::Printed::Dots(radii))
     };
     let n = markers.nominal.len();
-    let images = ImageRun { printed, model: SensorModel::default(), cameras: None, keep_views: false };
+    let images = ImageRun { printed, model: SensorModel::default(), cameras: None, keep_views: false, facing: None };
     let start =
         Isometry3::from_parts(Vector3::new(0.02, -0.01, 1.0).into(), UnitQuaternion::from_euler_angles(0.5, -0.2, 0.4));
     let cameras = [CellCamera::exact(Sensor::new(Camera::new(k), PixelNoise::none()))];

@@ -64,6 +64,10 @@ pub struct SessionState {
     /// `vgrasp run --trial K`: every `trials(n, f)` runs its trial `K` alone.
     pub only_trial: Option<u64>,
     pub runs: Vec<ServoRun>,
+    /// Dots printed by a run on images, by the markers' true layout: later
+    /// runs with those markers print the same dots (each normal, gripper
+    /// frame), not dots turned afresh to the camera.
+    pub printed_dots: Vec<(Vec<vgrasp_engine::nalgebra::Point3<f64>>, Vec<vgrasp_engine::nalgebra::Vector3<f64>>)>,
     /// Gripper events, in order.
     pub events: Vec<Event>,
     /// The script's metrics, in order.
@@ -188,6 +192,7 @@ fn fresh_state(seed: u64) -> SessionState {
         streams: vgrasp_engine::random::Streams::new(seed),
         only_trial: None,
         runs: Vec::new(),
+        printed_dots: Vec::new(),
         events: Vec::new(),
         metrics: Vec::new(),
         phases: Vec::new(),
@@ -688,6 +693,31 @@ mod tests {
         let o = run("camera(#{ fx: 1000, fy: 1000, focal: 3 });", &RunConfig::default());
         let msg = o.error.unwrap().message;
         assert!(msg.contains("focal") && msg.contains("noise_px"), "{msg}");
+    }
+
+    #[test]
+    fn dots_are_printed_once_and_kept_across_runs() {
+        // Two servo runs on images with one set of markers, the gripper
+        // turned 40 degrees between them: the second run prints the dots the
+        // first printed (each normal, gripper frame, bit for bit), not dots
+        // turned afresh to the camera. Other markers get dots of their own.
+        let script = "let cam = camera(#{ fx: 1500.0, fy: 1000.0, cx: 256.0, cy: 256.0, width: 512, height: 512 });
+            let h = 0.05;
+            let grip = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]);
+            let goal = pose([0.0, 0.0, 1.0], rxyz(deg(10), deg(-20), deg(15)));
+            let turned = goal.rotated([1, 0, 0], deg(25));
+            let opts = #{ max_steps: 3, images: true };
+            let hand = free_gripper(grip, goal.translated([0.0, 0.0, 0.2]));
+            servo(hand, cam, setpoint(cam, grip, goal), opts);
+            servo(free_gripper(grip, turned), cam, setpoint(cam, grip, goal), opts);
+            let other = markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, 0.0]]);
+            servo(free_gripper(other, turned), cam, setpoint(cam, other, goal), opts);";
+        let o = run(script, &RunConfig::default());
+        assert!(o.error.is_none(), "{:?}", o.error);
+        let facing: Vec<_> = o.runs.iter().map(|r| r.dot_facing.clone().expect("dots")).collect();
+        assert_eq!(facing[0], facing[1]);
+        // Dots turned to the camera from the turned gripper differ.
+        assert!(facing[2].iter().zip(&facing[1]).any(|(a, b)| (a - b).norm() > 0.1), "{facing:?}");
     }
 
     #[test]

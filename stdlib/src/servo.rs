@@ -17,7 +17,7 @@ use crate::robot::ScriptArm;
 use crate::Session;
 use rhai::{Array, Dynamic, Engine, Map};
 use vgrasp_engine::collision::Obstacle;
-use vgrasp_engine::nalgebra::Isometry3;
+use vgrasp_engine::nalgebra::{Isometry3, Point3};
 use vgrasp_engine::random::Purpose;
 use vgrasp_engine::scene::{Cell, CellCamera, FreeHand, MarkerModel, Object, RunContext, SceneError};
 use vgrasp_engine::sim::{self, Markers, ServoRun, ServoSettings, Setpoint};
@@ -208,6 +208,7 @@ fn image_run(
             model,
             cameras: opts.cameras,
             keep_views: false,
+            facing: None,
         }));
     }
     let radii = match opts.dots {
@@ -223,6 +224,7 @@ fn image_run(
         model,
         cameras: opts.cameras,
         keep_views: false,
+        facing: None,
     }))
 }
 
@@ -242,13 +244,38 @@ fn servo_free(session: &Session, g: &mut FreeHand, cams: &[CellCamera], sps: &[S
     if settings.has_arm_settings() {
         return Err(error("servo: resolve, damping, margin and dampers apply to arms, not to a free gripper"));
     }
-    record(session, images.as_ref(), |ctx| g.servo(cams, obstacles, sps, &settings, ctx))
+    let truth = g.markers.truth.points().to_vec();
+    let images = images.map(|i| as_printed(session, &truth, i));
+    let run = record(session, images.as_ref(), |ctx| g.servo(cams, obstacles, sps, &settings, ctx))?;
+    keep_printed(session, truth, &run.0);
+    Ok(run)
 }
 
 fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
     let arm = &mut *arm.state_mut()?;
     let (settings, obstacles, images) = settings_and_obstacles(m, arm.markers.as_ref())?;
-    record(session, images.as_ref(), |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))
+    let truth = arm.markers.as_ref().map(|m| m.truth.points().to_vec()).unwrap_or_default();
+    let images = images.map(|i| as_printed(session, &truth, i));
+    let run = record(session, images.as_ref(), |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))?;
+    keep_printed(session, truth, &run.0);
+    Ok(run)
+}
+
+/// `images` with the dots an earlier run printed on markers laid out as
+/// `truth` (the same dots, however the gripper has turned since).
+fn as_printed(session: &Session, truth: &[Point3<f64>], images: sim::ImageRun) -> sim::ImageRun {
+    let state = session.borrow();
+    let facing = state.printed_dots.iter().find(|(layout, _)| layout.as_slice() == truth).map(|(_, n)| n.clone());
+    sim::ImageRun { facing: facing.or(images.facing.clone()), ..images }
+}
+
+/// The dots `run` printed, for the next runs with these markers.
+fn keep_printed(session: &Session, truth: Vec<Point3<f64>>, run: &ServoRun) {
+    let Some(facing) = &run.dot_facing else { return };
+    let mut state = session.borrow_mut();
+    if !state.printed_dots.iter().any(|(layout, _)| *layout == truth) {
+        state.printed_dots.push((truth, facing.clone()));
+    }
 }
 
 /// `apriltags([#{ id, size, at }, ..])`: tags of family 36h11 on the

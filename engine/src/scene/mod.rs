@@ -364,6 +364,8 @@ impl Scene<'_> {
                 let mut run = sim::servo_cell(&mut cell, &nominal, setpoints, settings, ctx.rng, ctx.deadline)?;
                 run.tracking = Some(cell.stats());
                 run.views = cell.views()?;
+                drop(cell);
+                run.dot_facing = world.dot_facing().map(|n| n.to_vec());
                 run
             }
         };

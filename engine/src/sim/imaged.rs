@@ -30,6 +30,9 @@ pub struct ImageRun {
     /// Keep each imaged camera's whole frame at the first and last cycle
     /// ([`ServoRun::views`](super::ServoRun::views); `vgrasp run --frames`).
     pub keep_views: bool,
+    /// The dots as printed by an earlier run ([`ServoRun::dot_facing`](super::ServoRun::dot_facing));
+    /// `None`: printed facing camera 0 as this run begins.
+    pub facing: Option<Vec<nalgebra::Vector3<f64>>>,
 }
 
 /// What one camera saw at a run's first and last cycle, as the world
@@ -51,7 +54,7 @@ const VIEW_SEED: u64 = 0x7669_6577;
 impl ImageRun {
     /// The world's printed markers for this run.
     pub fn imaging(&self) -> Imaging {
-        Imaging { printed: self.printed.clone(), model: self.model }
+        Imaging { printed: self.printed.clone(), model: self.model, facing: self.facing.clone() }
     }
 
     /// Whether the dots are brighter than the background.

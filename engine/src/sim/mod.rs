@@ -345,6 +345,9 @@ pub struct ServoRun {
     /// Images in the loop, when [`ImageRun::keep_views`]: each imaged
     /// camera's whole frame at the run's first and last cycle.
     pub views: Vec<CameraView>,
+    /// Images in the loop, dots: each dot's normal in the gripper frame as
+    /// printed, for a later run to print the same ([`ImageRun::facing`]).
+    pub dot_facing: Option<Vec<nalgebra::Vector3<f64>>>,
 }
 
 /// One camera's image plane over a servo run: its size, the set-point and
@@ -707,6 +710,7 @@ fn report<C: Cell>(
         view: None,
         tracking: None,
         views: Vec::new(),
+        dot_facing: None,
     }
 }
 
@@ -834,6 +838,7 @@ pub fn move_arm(
         view: None,
         tracking: None,
         views: Vec::new(),
+        dot_facing: None,
     })
 }
 

@@ -512,7 +512,8 @@ mod arm {
             let camera = Camera::look_at(k_px, &eye.into(), &target.into(), &Vector3::z()).unwrap();
             let sensor = Sensor::new(camera, PixelNoise::none());
             let model_px = SensorModel::ideal();
-            let imaging = crate::world::Imaging { printed: Printed::Dots(vec![0.006; 6]), model: model_px };
+            let imaging =
+                crate::world::Imaging { printed: Printed::Dots(vec![0.006; 6]), model: model_px, facing: None };
             let mut world = World::new(vec![sensor], Body::Arm(Box::new(arm)), cube(), vec![])
                 .unwrap()
                 .with_imaging(imaging)
@@ -868,7 +869,8 @@ fn a_replayed_recording_reproduces_the_run() {
 fn imaged_run(mode: JacobianMode, radii: &[f64], model: crate::world::render::SensorModel, seed: u64) -> ServoRun {
     let (start, sensor, sp) = scenario(30.0, 0.7);
     let settings = ServoSettings { jacobian: mode, ..Default::default() };
-    let images = ImageRun { printed: Printed::Dots(radii.to_vec()), model, cameras: None, keep_views: false };
+    let images =
+        ImageRun { printed: Printed::Dots(radii.to_vec()), model, cameras: None, keep_views: false, facing: None };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
         .unwrap()
         .with_imaging(images.imaging())
@@ -894,8 +896,13 @@ fn keeping_the_views_changes_nothing_in_the_run() {
         let ball =
             Obstacle::new("ball", Isometry3::translation(0.05, 0.05, 0.6), ObstacleShape::Sphere { radius: 0.02 });
         let settings = ServoSettings::default();
-        let images =
-            ImageRun { printed: Printed::Dots(CODED.to_vec()), model: Default::default(), cameras: None, keep_views };
+        let images = ImageRun {
+            printed: Printed::Dots(CODED.to_vec()),
+            model: Default::default(),
+            cameras: None,
+            keep_views,
+            facing: None,
+        };
         let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![ball])
             .unwrap()
             .with_imaging(images.imaging())
@@ -928,8 +935,13 @@ fn keeping_the_views_changes_nothing_in_the_run() {
 fn images_on_one_camera_points_on_the_other() {
     let (start, sensor, sp) = scenario(30.0, 0.7);
     let model = crate::world::render::SensorModel::default();
-    let images =
-        ImageRun { printed: Printed::Dots(CODED.to_vec()), model, cameras: Some(vec![false, true]), keep_views: false };
+    let images = ImageRun {
+        printed: Printed::Dots(CODED.to_vec()),
+        model,
+        cameras: Some(vec![false, true]),
+        keep_views: false,
+        facing: None,
+    };
     let mut world = World::new(vec![sensor, sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
         .unwrap()
         .with_imaging(images.imaging())
@@ -1037,6 +1049,7 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
         model: crate::world::render::SensorModel::default(),
         cameras: None,
         keep_views: false,
+        facing: None,
     };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
         .unwrap()
@@ -1126,6 +1139,7 @@ fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or
         model: crate::world::render::SensorModel::default(),
         cameras: None,
         keep_views: false,
+        facing: None,
     };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
         .unwrap()
@@ -1234,16 +1248,19 @@ fn tags_that_disagree_with_the_layout_are_dropped() {
         |printed: Vec<TagSpec>, true_places: &[Isometry3<f64>], told: Vec<TagSpec>, told_places: &[Isometry3<f64>]| {
             let truth = layout(&printed, true_places);
             let model = crate::world::render::SensorModel::default();
-            let shown = ImageRun { printed: Printed::Tags(printed), model, cameras: None, keep_views: false };
+            let shown =
+                ImageRun { printed: Printed::Tags(printed), model, cameras: None, keep_views: false, facing: None };
             let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), truth, vec![])
                 .unwrap()
                 .with_imaging(shown.imaging())
                 .unwrap();
             let mut nominal = Nominal::exact(&world);
             nominal.markers = layout(&told, told_places);
-            let mut tracker =
-                tracker(&ImageRun { printed: Printed::Tags(told), model, cameras: None, keep_views: false }, &nominal)
-                    .unwrap();
+            let mut tracker = tracker(
+                &ImageRun { printed: Printed::Tags(told), model, cameras: None, keep_views: false, facing: None },
+                &nominal,
+            )
+            .unwrap();
             world.begin(0.1);
             let mut rng = rng(6);
             crate::signals::Imager::expose(&mut world, &mut rng).unwrap();

@@ -19,9 +19,10 @@
 //! corners are (its frame fitted to them, `tag::tag_frame`) and seen from
 //! its front only; a corner behind the camera hides the whole tag.
 //!
-//! A dot is printed on the gripper facing camera 0 as the run begins
-//! (`n_j`, fixed in the gripper frame for the run): what a person placing
-//! the markers for that camera would do. An occluder hides what it covers
+//! A dot is printed on the gripper facing camera 0 as the first run begins
+//! (`n_j`, fixed in the gripper frame from then on: [`Imaging::facing`]
+//! carries it to later runs): what a person placing the markers for that
+//! camera would do. An occluder hides what it covers
 //! in the image, pixel by pixel: a link cutting a dot leaves the rest of
 //! it to be seen (the points' visibility, a line of sight to the dot's
 //! centre, calls it hidden or not as a whole).
@@ -43,6 +44,10 @@ pub struct Imaging {
     pub printed: Printed,
     /// Grey levels, blur and noise (every camera alike).
     pub model: SensorModel,
+    /// Dots: each one's normal in the gripper frame as printed (`None`:
+    /// printed facing camera 0 from where the gripper is as the run
+    /// begins; [`World::dot_facing`] then says how).
+    pub facing: Option<Vec<Vector3<f64>>>,
 }
 
 /// The physical markers.
@@ -81,8 +86,9 @@ pub(crate) struct State {
     background: Background,
     /// The tag family's codes (tags only).
     family: Option<Family>,
-    /// `n_j` in the gripper frame.
+    /// `n_j` in the gripper frame, once printed.
     grip_n_dot: Vec<Vector3<f64>>,
+    printed: bool,
     /// `exposures[slot][camera]`, as the points' history.
     exposures: Vec<Vec<Exposure>>,
     /// The obstacles' shapes, in the world's order (refreshed each
@@ -143,11 +149,28 @@ impl State {
             }
         };
         let background = Background::new(&settings.model);
+        let grip_n_dot = match &settings.facing {
+            None => vec![Vector3::z(); markers],
+            Some(n) if n.len() != markers => {
+                return Err(WorldError::Start(format!("{} dot normals for {markers} markers", n.len())))
+            }
+            // Unit vectors as given (a later run prints bit for bit the dots
+            // an earlier one did).
+            Some(n) => match n
+                .iter()
+                .map(|v| if (v.norm() - 1.0).abs() < 1e-12 { Some(*v) } else { v.try_normalize(1e-12) })
+                .collect::<Option<Vec<_>>>()
+            {
+                Some(unit) => unit,
+                None => return Err(WorldError::Start("a dot normal is zero or not finite".into())),
+            },
+        };
         Ok(State {
+            printed: settings.facing.is_some(),
             settings,
             background,
             family,
-            grip_n_dot: vec![Vector3::z(); markers],
+            grip_n_dot,
             exposures: vec![vec![Exposure::default(); cameras]; slots],
             obstacle_shapes: Vec::new(),
             depth: Vec::new(),
@@ -171,10 +194,23 @@ impl World {
         self.imaging.as_ref().map(|s| &s.settings)
     }
 
-    /// At a run's start: each dot faces camera 0 from where it is now.
+    /// The dots' normals in the gripper frame, as printed (dots only, once
+    /// a run has begun or they were given): what [`Imaging::facing`] takes
+    /// to print the same dots in a later run's world.
+    pub fn dot_facing(&self) -> Option<&[Vector3<f64>]> {
+        let state = self.imaging.as_ref()?;
+        (state.printed && matches!(state.settings.printed, Printed::Dots(_))).then_some(state.grip_n_dot.as_slice())
+    }
+
+    /// At the first run's start, unless given: each dot faces camera 0
+    /// from where it is now.
     pub(crate) fn face_dots(&mut self) {
         let world_T_grip = self.world_T_grip();
         let (Some(state), Some(sensor)) = (self.imaging.as_mut(), self.sensors.first()) else { return };
+        if state.printed {
+            return;
+        }
+        state.printed = true;
         let eye = sensor.camera.world_T_cam.translation.vector;
         for (n, m) in state.grip_n_dot.iter_mut().zip(self.markers.points()) {
             let to_camera = eye - (world_T_grip * m).coords;

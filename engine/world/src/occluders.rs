@@ -288,7 +288,7 @@ mod tests {
         ])
         .unwrap();
         let grip = FreeGripper::new(Isometry3::translation(0.0, 0.0, 0.5));
-        let imaging = Imaging { printed: Printed::Dots(vec![0.006; 4]), model: SensorModel::ideal() };
+        let imaging = Imaging { printed: Printed::Dots(vec![0.006; 4]), model: SensorModel::ideal(), facing: None };
         let mut world =
             World::new(vec![sensor], Body::Free(grip), markers, obstacles).unwrap().with_imaging(imaging).unwrap();
         world.begin(0.1);
