@@ -59,9 +59,11 @@ pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
 /// cycle (no allocation once they are as large as its windows).
 #[derive(Debug, Clone, Default)]
 pub struct DotScratch {
-    border: Vec<u8>,
     seen: Vec<bool>,
+    /// The blob's pixels and their 8-neighbours.
+    near: Vec<bool>,
     stack: Vec<usize>,
+    blob: Vec<usize>,
 }
 
 /// [`detect_dot`] with the caller's buffers.
@@ -70,18 +72,26 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     if w < 3 || h < 3 || window.pixels.len() != w * h {
         return None;
     }
-    let DotScratch { border, seen, stack } = scratch;
-    border.clear();
+    let DotScratch { seen, near, stack, blob } = scratch;
+    // The border's median, from its histogram (its element n / 2 sorted).
+    let mut hist = [0u32; 256];
     for c in 0..w {
-        border.push(window.pixels[c]);
-        border.push(window.pixels[(h - 1) * w + c]);
+        hist[window.pixels[c] as usize] += 1;
+        hist[window.pixels[(h - 1) * w + c] as usize] += 1;
     }
     for r in 1..h - 1 {
-        border.push(window.pixels[r * w]);
-        border.push(window.pixels[r * w + w - 1]);
+        hist[window.pixels[r * w] as usize] += 1;
+        hist[window.pixels[r * w + w - 1] as usize] += 1;
     }
-    border.sort_unstable();
-    let b = border[border.len() / 2] as f64;
+    let half = (2 * w + 2 * (h - 2)) as u32 / 2;
+    let mut below = 0;
+    let b = hist
+        .iter()
+        .position(|&n| {
+            below += n;
+            below > half
+        })
+        .unwrap_or(255) as f64;
     let f_any = if bright { window.pixels.iter().max() } else { window.pixels.iter().min() };
     let f_any = *f_any? as f64;
     if (f_any - b).abs() < MIN_CONTRAST {
@@ -104,6 +114,7 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     seen.clear();
     seen.resize(w * h, false);
     stack.clear();
+    blob.clear();
     stack.push(seed);
     seen[seed] = true;
     let (mut c0, mut c1, mut r0, mut r1) = (w, 0, h, 0);
@@ -113,6 +124,7 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
         if c == 0 || r == 0 || c == w - 1 || r == h - 1 {
             return None;
         }
+        blob.push(k);
         (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
         let g = window.pixels[k] as f64;
         f = if bright { f.max(g) } else { f.min(g) };
@@ -128,6 +140,13 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     }
     // The blob touches no border, so its rim lies inside the window.
     let (c0, c1, r0, r1) = (c0 - 1, c1 + 1, r0 - 1, r1 + 1);
+    near.clear();
+    near.resize(w * h, false);
+    for &k in blob.iter() {
+        for row in [k - w, k, k + w] {
+            near[row - 1..=row + 1].iter_mut().for_each(|n| *n = true);
+        }
+    }
     let mut weights = [0.0; 256];
     for (g, weight) in weights.iter_mut().enumerate() {
         *weight = ((g as f64 - b) / (f - b)).clamp(0.0, 1.0);
@@ -139,8 +158,7 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
             let g = window.pixels[k];
             // The blob's own pixels and its rim; another blob's pixels, and
             // the background past the rim, weigh nothing.
-            let own = seen[k];
-            if !own && (past(g) || !next_to(seen, w, h, c, r)) {
+            if !seen[k] && (past(g) || !near[k]) {
                 continue;
             }
             let weight = weights[g as usize];
@@ -151,13 +169,6 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
         }
     }
     (sw > 0.0).then(|| DotDetection { pixel: Vector2::new(su / sw, sv / sw), area_px: sw, contrast: f - b })
-}
-
-/// Whether a pixel 8-adjacent to `(c, r)` is marked in `seen` (`w x h`).
-fn next_to(seen: &[bool], w: usize, h: usize, c: usize, r: usize) -> bool {
-    let (c0, c1) = (c.saturating_sub(1), (c + 1).min(w - 1));
-    let (r0, r1) = (r.saturating_sub(1), (r + 1).min(h - 1));
-    (r0..=r1).any(|rr| seen[rr * w + c0..=rr * w + c1].iter().any(|&s| s))
 }
 
 /// Every dot in a whole frame (first acquisition, or a photograph), in

@@ -95,7 +95,7 @@ pub(crate) struct State {
     /// exposure: a carried one may have been added).
     obstacle_shapes: Vec<ConvexShape>,
     /// The occluders' nearest hit per pixel of the window being read.
-    depth: Vec<f32>,
+    occlusion: occluders::Scratch,
 }
 
 /// One camera's image in one slot: its dots or tags, each rendered when
@@ -173,7 +173,7 @@ impl State {
             grip_n_dot,
             exposures: vec![vec![Exposure::default(); cameras]; slots],
             obstacle_shapes: Vec::new(),
-            depth: Vec::new(),
+            occlusion: occluders::Scratch::default(),
         })
     }
 }
@@ -385,7 +385,7 @@ impl Imager for World {
             Source::Obstacle(i) => obstacle_shapes.get(i),
             Source::Link(s) => links.and_then(|l| l.get(s)).map(|ls| &ls.shape),
         };
-        let occluded = occluders::draw(window, &exposure.occluders, shape, k, lens, model, &mut state.depth, rng);
+        let occluded = occluders::draw(window, &exposure.occluders, shape, k, lens, model, &mut state.occlusion, rng);
         let bright = model.foreground > model.background;
         let (x0, y0) = (window.x0 as f64, window.y0 as f64);
         let (x1, y1) = (x0 + window.width as f64, y0 + window.height as f64);
@@ -417,7 +417,7 @@ impl Imager for World {
                         window,
                         patch,
                         bright,
-                        &state.depth,
+                        &state.occlusion.depth,
                         item.plane(),
                         SIGHT_CLEARANCE,
                         k,

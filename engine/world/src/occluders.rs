@@ -24,7 +24,7 @@
 //! nor blurred (the dots' and tags' are), and a dot cut by a link is cut
 //! along that outline, not hidden or shown whole.
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use vgrasp_core::camera::{Distortion, Intrinsics};
@@ -50,9 +50,12 @@ pub(crate) enum Source {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Seen {
     pub source: Source,
-    /// The shape's frame in the camera's, and back.
+    /// The shape's frame in the camera's.
     pub cam_T_shape: Isometry3<f64>,
-    pub shape_T_cam: Isometry3<f64>,
+    /// The camera's centre and axes in the shape's frame (each pixel's ray
+    /// is taken there).
+    pub centre_shape: Point3<f64>,
+    pub shape_R_cam: Matrix3<f64>,
     /// The box that holds it, shape frame.
     pub local: LocalBox,
     /// Frame pixels it may cover: columns `c0..c1`, rows `r0..r1`.
@@ -71,7 +74,15 @@ impl Seen {
     ) -> Option<Self> {
         let local = shape.local_box();
         let bound = bound(&local.corners().map(|p| cam_T_shape * p), k, lens)?;
-        Some(Seen { source, cam_T_shape, shape_T_cam: cam_T_shape.inverse(), local, bound })
+        let shape_T_cam = cam_T_shape.inverse();
+        Some(Seen {
+            source,
+            cam_T_shape,
+            centre_shape: shape_T_cam * Point3::origin(),
+            shape_R_cam: shape_T_cam.rotation.to_rotation_matrix().into_inner(),
+            local,
+            bound,
+        })
     }
 }
 
@@ -147,10 +158,20 @@ pub(crate) fn pixel_ray(k: &Intrinsics, lens: &Distortion, u: f64, v: f64) -> Ve
     Vector3::new(x, y, 1.0).normalize()
 }
 
+/// The buffers of [`draw`], kept by the world (no allocation once they are
+/// as large as its windows).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Scratch {
+    /// Each pixel's nearest hit, m (infinite where none).
+    pub depth: Vec<f32>,
+    /// The seen occluders whose bound reaches the window.
+    reaching: Vec<usize>,
+}
+
 /// Draws the occluders `seen` that reach `window` over it (module doc):
-/// `depth` (resized to the window) gets each pixel's nearest hit, infinite
-/// where none. `shape(source)` gives a seen occluder's geometry (`None`:
-/// gone since, not drawn). Returns whether any pixel was drawn.
+/// `scratch.depth` (resized to the window) gets each pixel's nearest hit,
+/// infinite where none. `shape(source)` gives a seen occluder's geometry
+/// (`None`: gone since, not drawn). Returns whether any pixel was drawn.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn draw<'s, R: Rng + ?Sized>(
     window: &mut Patch,
@@ -159,34 +180,34 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
     k: &Intrinsics,
     lens: &Distortion,
     model: &SensorModel,
-    depth: &mut Vec<f32>,
+    scratch: &mut Scratch,
     rng: &mut R,
 ) -> bool {
     let (x0, y0) = (window.x0, window.y0);
     let (x1, y1) = (x0 + window.width as i64, y0 + window.height as i64);
     let overlap = |b: &[i64; 4]| [b[0].max(x0), b[1].min(x1), b[2].max(y0), b[3].min(y1)];
-    let reaching = |s: &&Seen| {
-        let o = overlap(&s.bound);
-        o[0] < o[1] && o[2] < o[3]
-    };
-    if !seen.iter().any(|s| reaching(&s)) {
-        return false;
-    }
+    let Scratch { depth, reaching } = scratch;
+    reaching.clear();
     // The rows and columns any reaching occluder may cover.
     let mut span = [i64::MAX, i64::MIN, i64::MAX, i64::MIN];
-    for s in seen.iter().filter(reaching) {
+    for (i, s) in seen.iter().enumerate() {
         let o = overlap(&s.bound);
-        span = [span[0].min(o[0]), span[1].max(o[1]), span[2].min(o[2]), span[3].max(o[3])];
+        if o[0] < o[1] && o[2] < o[3] {
+            reaching.push(i);
+            span = [span[0].min(o[0]), span[1].max(o[1]), span[2].min(o[2]), span[3].max(o[3])];
+        }
+    }
+    if reaching.is_empty() {
+        return false;
     }
     depth.clear();
     depth.resize(window.pixels.len(), f32::INFINITY);
-    let origin = Point3::origin();
     let mut drawn = false;
     for v in span[2]..span[3] {
         for u in span[0]..span[1] {
             let mut nearest: Option<(f64, Vector3<f64>)> = None;
             let mut ray = None;
-            for s in seen.iter() {
+            for s in reaching.iter().map(|&i| &seen[i]) {
                 let b = &s.bound;
                 if !(u >= b[0] && u < b[1] && v >= b[2] && v < b[3]) {
                     continue;
@@ -196,7 +217,7 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
                 let max = nearest.map_or(f64::MAX, |(t, _)| t);
                 // In the shape's frame; its box first (most rays in the
                 // bound miss the shape), but for shapes as cheap to cast.
-                let (o, d_shape) = (s.shape_T_cam * origin, s.shape_T_cam.rotation * d);
+                let (o, d_shape) = (s.centre_shape, s.shape_R_cam * d);
                 let cheap = matches!(geometry, ConvexShape::Ball(_) | ConvexShape::Cuboid(_));
                 if !cheap && s.local.entry(&o, &d_shape, max).is_none() {
                     continue;
