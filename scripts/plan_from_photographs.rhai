@@ -43,9 +43,15 @@ let at_grasp = part.pose * pose([0.0, 0.0, 0.16]);
 let scene = [[part_tags, part.pose], [grip, at_grasp]];
 let left = lab.left.photograph(scene);
 let right = lab.right.photograph(scene);
-let seen = find_tags(left);
-print(`left photograph: tags ${seen.map(|t| t.id)}`);
-assert(seen.len() == 6, `the left photograph shows ${seen.len()} tags, not 6`);
+let seen = find_tags(left).map(|t| t.id);
+print(`left photograph: tags ${seen}`);
+// Every tag of both layouts. (Noise can make a phantom: in 1 of 1,000
+// seeds a hamming-2 "tag 75" with a decision margin of 4, the real ones'
+// being about 160, at the frame's edge. The plan takes tags by their ids
+// and never sees it.)
+for id in [0, 1, 10, 11, 12, 13] {
+    assert(seen.contains(id), `the left photograph does not show tag ${id}: ${seen}`);
+}
 
 // The plan sees only the two images. It carries no truth; the simulator
 // tells it where things were, for the run's grasp error alone.
@@ -63,9 +69,13 @@ let start = goal_guess.rotated([0, 1, 1], deg(25)).translated([0.12, -0.1, 0.12]
 let run = servo(free_gripper(grip, start), cam.with_noise(0.0), target, #{ label: "photographs", max_steps: 500 });
 print(run);
 assert(run.converged, run.stop_reason + " " + run.stop_detail);
-// Over CLI seeds 0-11: 135-201 cycles, grasp errors 0.5-10.8 mm (median
-// 3.3). The bound catches a broken pipeline, not a noisy seed.
-assert(run.position_error_mm < 25.0, `grasp error ${run.position_error_mm} mm`);
+// Over CLI seeds 10000-10999 (a sweep): every run converged in 134-207
+// cycles; the grasp error's median was 7.8 mm, p90 19.2, p99 28.9, the
+// worst 38.2 (seeds 0-11 alone had given a median of 3.3: a lucky dozen).
+// Most of it is the runtime camera's 0.5 px over 10 frames, not the
+// photographs: with 1 frame the median of 20 seeds is 21 mm. The bound
+// catches a broken pipeline, not a noisy seed.
+assert(run.position_error_mm < 60.0, `grasp error ${run.position_error_mm} mm`);
 
 // What holds over seeds: photographs, plan, transfer and servo again in 20
 // trials, each with its own sensor and pixel noise.
@@ -78,7 +88,9 @@ fn photo_trial(lab, scene, part, part_tags, grip, at_grasp, moved, cam, start) {
 let t = trials(20, |seed| photo_trial(lab, scene, part, part_tags, grip, at_grasp, moved, cam, start));
 print(t);
 // Over CLI seeds 0, 1, 2, 3, 7, 23 and 41 every trial converged; the median
-// grasp error was 6.7-11.3 mm and the 90th percentile 17.3-19.3 mm. As in
+// grasp error was 6.7-11.3 mm and the 90th percentile 17.3-19.3 mm: the
+// single run's law (a trial is that run under its own seed; rerun alone at
+// seed 0's 20 trial seeds, the single run gives their median, 11.6 mm). As in
 // grasp_transfer.rhai, the checks are what 20 trials can show at 95 %
 // confidence: each fails only when the trials show the claim false.
 t.expect_rate(|r| r.converged, 0.8);
