@@ -318,6 +318,15 @@ fn recording_errors_are_clear() {
     assert!(stdout(&o).contains("1 passed"), "{}", stdout(&o));
 }
 
+/// A grey PNG's pixels.
+fn grey_png(path: &std::path::Path) -> Vec<u8> {
+    let mut reader =
+        png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap())).read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    reader.next_frame(&mut buf).unwrap();
+    buf
+}
+
 #[test]
 fn frames_show_each_camera_at_start_and_end() {
     let dir = scratch("frames");
@@ -345,14 +354,7 @@ fn frames_show_each_camera_at_start_and_end() {
     );
     // At the end of the pre-grasp leg each marker disc covers its set-point
     // pixel; at the start the set-point's centre is background.
-    let decode = |name: &str| {
-        let mut reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(frames.join(name)).unwrap()))
-            .read_info()
-            .unwrap();
-        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-        reader.next_frame(&mut buf).unwrap();
-        buf
-    };
+    let decode = |name: &str| grey_png(&frames.join(name));
     let (end, start) = (decode("00_pre-grasp_cam0_end.png"), decode("00_pre-grasp_cam0_start.png"));
     assert_eq!(end.len(), 640 * 480);
     let trace = std::fs::read_to_string(&csv).unwrap();
@@ -385,14 +387,7 @@ fn frames_of_runs_on_images_add_what_the_world_rendered() {
     names.sort();
     assert_eq!(names.len(), 8, "{names:?}");
     assert!(stderr(&o).contains("00_exact_cam0_end_image.png: what the world rendered"), "{}", stderr(&o));
-    let decode = |name: &str| {
-        let mut reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(frames.join(name)).unwrap()))
-            .read_info()
-            .unwrap();
-        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-        reader.next_frame(&mut buf).unwrap();
-        buf
-    };
+    let decode = |name: &str| grey_png(&frames.join(name));
     let trace = std::fs::read_to_string(&csv).unwrap();
     let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
