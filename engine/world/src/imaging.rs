@@ -158,7 +158,11 @@ impl State {
             // an earlier one did).
             Some(n) => match n
                 .iter()
-                .map(|v| if (v.norm() - 1.0).abs() < 1e-12 { Some(*v) } else { v.try_normalize(1e-12) })
+                .map(|v| match v.norm() {
+                    norm if !norm.is_finite() => None,
+                    norm if (norm - 1.0).abs() < 1e-12 => Some(*v),
+                    _ => v.try_normalize(1e-12),
+                })
                 .collect::<Option<Vec<_>>>()
             {
                 Some(unit) => unit,
