@@ -7,6 +7,8 @@
 //!     identity: for each basis (4 well-spread markers; several, so that a
 //!     hidden marker leaves some basis whole) and every ordered choice of
 //!     4 blobs for its markers
+//!         skipped if a blob's ln(area / r^2) is more than 1.01 off the 4's
+//!         median (coded sizes: most choices, before any pose)
 //!         pose from the 4 (the nominal intrinsics and markers)
 //!         the other markers projected, each to the nearest free blob
 //!         a blob whose d_j (below) is more than 0.81 (50 % in radius) off
@@ -73,6 +75,10 @@ const FRESH_REACH: f64 = 16.0;
 /// (the default sizes step by 25 %, and tilt shrinks each dot a little
 /// differently); the pose fit catches the rest.
 const SIZE_GATE: f64 = 0.405;
+/// What the identity search's size check before a basis's pose allows
+/// past the check after it (log area): the markers' depths, and a median
+/// over four blobs instead of over every matched one.
+const PREFILTER_SLACK: f64 = 0.2;
 
 /// Errors building a tracker.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -350,6 +356,18 @@ impl Tracker {
                                 *p = blobs[i].pixel;
                             }
                             let (slots, estimator) = &mut self.bases[basis];
+                            // The four blobs' sizes against their markers'
+                            // radii, before any pose: one far off the others
+                            // would leave this basis unmatched below (the
+                            // markers' depths differ little).
+                            let sizes = pick.map(|i| blobs[i].area_px.ln());
+                            let logs: [f64; 4] = std::array::from_fn(|q| sizes[q] - 2.0 * self.radii[slots[q]].ln());
+                            let mut sorted = logs;
+                            sorted.sort_by(f64::total_cmp);
+                            let mid = 0.5 * (sorted[1] + sorted[2]);
+                            if logs.iter().any(|l| (l - mid).abs() > 2.0 * SIZE_GATE + PREFILTER_SLACK) {
+                                continue;
+                            }
                             let Ok(est) = estimator.estimate(&k, &px, None) else { continue };
                             if !(est.rms_px < 3.0) {
                                 continue;
