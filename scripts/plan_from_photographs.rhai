@@ -45,10 +45,10 @@ let left = lab.left.photograph(scene);
 let right = lab.right.photograph(scene);
 let seen = find_tags(left).map(|t| t.id);
 print(`left photograph: tags ${seen}`);
-// Every tag of both layouts. (Noise can make a phantom: in 1 of 1,000
-// seeds a hamming-2 "tag 75" with a decision margin of 4, the real ones'
-// being about 160, at the frame's edge. The plan takes tags by their ids
-// and never sees it.)
+// Every tag of both layouts. (Noise once made a phantom, in 1 of 1,000
+// seeds: a "tag 75", 2 bits corrected, decision margin 4 where the real
+// ones read about 160, at the frame's edge. The detector now drops
+// margins under 20; the plan takes tags by their ids in any case.)
 for id in [0, 1, 10, 11, 12, 13] {
     assert(seen.contains(id), `the left photograph does not show tag ${id}: ${seen}`);
 }

@@ -400,6 +400,17 @@ let cam = camera(#{ fx: 1500.0, fy: 1000.0 }).look_at([0.2, 1.1, 0.8], [0.55, 0.
     }
 }
 
+/// Noise read as a code is not a tag: at this seed the left lab
+/// photograph's noise once gave a "tag 75" (2 bits corrected, decision
+/// margin 3.9, the real tags' about 160) at the frame's edge.
+#[test]
+fn a_noise_phantom_is_not_a_tag() {
+    // One trial (the script's statistics then refuse to judge: not the
+    // point here), after the photographs are taken.
+    let o = vgrasp(&["run", "scripts/plan_from_photographs.rhai", "--seed", "10888", "--trial", "0"]);
+    assert!(stderr(&o).contains("left photograph: tags [0, 1, 10, 11, 12, 13]\n"), "{}", stderr(&o));
+}
+
 /// AprilTag layouts, detection and planning from photographs: each misuse
 /// reaches the script with its reason and position.
 #[test]

@@ -12,6 +12,7 @@
 //! right, bottom left] = (-1, -1), (1, -1), (1, 1), (-1, 1); then moved by
 //! -1/2 px: AprilTag puts a pixel's centre at (i + 1/2, j + 1/2), vgrasp
 //! (as OpenCV and ViSP) at (i, j)
+//! a decision margin under MIN_MARGIN: noise read as a code, not a tag
 //! ```
 //!
 //! `engine/tests/perception.rs` checks both against rendered tags: the
@@ -28,6 +29,12 @@ use vgrasp_core::camera::Intrinsics;
 use vgrasp_core::image::{Frame, Patch};
 use vgrasp_core::pose::{PoseEstimator, PoseSettings};
 use vgrasp_core::signals::{Imager, Observation, Visibility};
+
+/// The least decision margin of a tag (grey levels). Rendered tags of 4.5
+/// px cells under 1.5 px blur and read noise 5 read at 64 or more, sharp
+/// ones at about 150; noise at a frame's edge once read as tag 75 (2 bits
+/// corrected) at 3.9.
+pub const MIN_MARGIN: f64 = 20.0;
 
 /// A detected tag.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,7 +165,7 @@ impl TagDetector {
                     let c = d.quad.corners[i];
                     *corner = Vector2::new(c.x as f64 - 0.5, c.y as f64 - 0.5);
                 }
-                taken.iter().all(|&t| t).then_some(TagDetection {
+                (taken.iter().all(|&t| t) && d.decision_margin as f64 >= MIN_MARGIN).then_some(TagDetection {
                     id: d.id,
                     corners,
                     hamming: d.hamming,
