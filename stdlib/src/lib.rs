@@ -733,6 +733,7 @@ mod tests {
             ("#{ blur_px: -1.0 }", "invalid blur_px = -1"),
             ("#{ dots: 0.0 }", "invalid dot radius = 0"),
             ("#{ background: 300.0 }", "invalid background = 300"),
+            ("#{ occluder: -5.0 }", "invalid occluder = -5: must be a grey level in [0, 255]"),
         ];
         for (images, want) in cases {
             let source = format!("{scene}servo(hand, cam, setpoint(cam, grip, goal), #{{ images: {images} }});\n");
