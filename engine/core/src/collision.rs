@@ -1323,6 +1323,15 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
+    /// A ray from anywhere in a 60 cm cube (a shape's inside too) aimed at
+    /// a point within `aim` of the origin, and a length to cast it.
+    fn random_ray(rng: &mut impl Rng, aim: &Vector3<f64>) -> Option<(Point3<f64>, Vector3<f64>, f64)> {
+        let o = Point3::from(Vector3::from_fn(|_, _| rng.random_range(-0.3..0.3)));
+        let at = Point3::from(Vector3::from_fn(|i, _| rng.random_range(-aim[i]..aim[i])));
+        let d = (at - o).try_normalize(1e-9)?;
+        Some((o, d, rng.random_range(0.05..1.0)))
+    }
+
     #[test]
     fn the_cylinder_closed_form_hits_where_parry_does() {
         // Random rays from around a cylinder (inside it too), aimed near it:
@@ -1335,11 +1344,7 @@ mod tests {
         let local = ConvexShape::Cylinder(cylinder).local_box();
         let (mut hits, mut misses) = (0, 0);
         for _ in 0..20_000 {
-            let o = Point3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
-            let aim =
-                Point3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.15..0.15), rng.random_range(-0.1..0.1));
-            let Some(d) = (aim - o).try_normalize(1e-9) else { continue };
-            let max = rng.random_range(0.05..1.0);
+            let Some((o, d, max)) = random_ray(&mut rng, &Vector3::new(0.1, 0.15, 0.1)) else { continue };
             let ours = cylinder_hit(r, h, &o, &d, max);
             let parry = cylinder.cast_local_ray_and_get_normal(&Ray::new(o, d), max, true);
             match (ours, parry) {
@@ -1377,11 +1382,7 @@ mod tests {
         let cuboid = Cuboid::new(half);
         let (mut hits, mut misses, mut inside) = (0, 0, 0);
         for _ in 0..20_000 {
-            let o = Point3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
-            let aim =
-                Point3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.15..0.15), rng.random_range(-0.05..0.05));
-            let Some(d) = (aim - o).try_normalize(1e-9) else { continue };
-            let max = rng.random_range(0.05..1.0);
+            let Some((o, d, max)) = random_ray(&mut rng, &Vector3::new(0.1, 0.15, 0.05)) else { continue };
             let ours = box_hit(&half, &o, &d, max);
             let parry = cuboid.cast_local_ray_and_get_normal(&Ray::new(o, d), max, true);
             match (ours, parry) {
