@@ -92,8 +92,9 @@ pub(crate) struct State {
     /// `exposures[slot][camera]`, as the points' history.
     exposures: Vec<Vec<Exposure>>,
     /// The obstacles' shapes, in the world's order (refreshed each
-    /// exposure: a carried one may have been added).
-    obstacle_shapes: Vec<ConvexShape>,
+    /// exposure: a carried one may have been added; `None` for one with a
+    /// bad dimension, which the lines of sight refuse).
+    obstacle_shapes: Vec<Option<ConvexShape>>,
     /// The occluders' nearest hit per pixel of the window being read.
     occlusion: occluders::Scratch,
 }
@@ -234,7 +235,7 @@ impl World {
         let seen = &self.history[slot][c].visibility;
         let in_view = |j: usize| !matches!(seen[j], Visibility::BehindCamera);
         state.obstacle_shapes.clear();
-        state.obstacle_shapes.extend(self.obstacles.iter().filter_map(|o| o.convex().ok().map(|(s, _)| s)));
+        state.obstacle_shapes.extend(self.obstacles.iter().map(|o| o.convex().ok().map(|(s, _)| s)));
         let exposure = &mut state.exposures[slot][c];
         exposure.occluders.clear();
         for (i, o) in self.obstacles.iter().enumerate() {
@@ -386,7 +387,7 @@ impl Imager for World {
         };
         let obstacle_shapes = &state.obstacle_shapes;
         let shape = |source: Source| match source {
-            Source::Obstacle(i) => obstacle_shapes.get(i),
+            Source::Obstacle(i) => obstacle_shapes.get(i).and_then(Option::as_ref),
             Source::Link(s) => links.and_then(|l| l.get(s)).map(|ls| &ls.shape),
         };
         let occluded = occluders::draw(window, &exposure.occluders, shape, k, lens, model, &mut state.occlusion, rng);
