@@ -23,8 +23,9 @@
 //!     window    = predicted +- (2 r_px + |v| + 3), 16 px wider the cycle
 //!                 after an acquisition, 6 px wider each cycle it is lost
 //!     detect_dot in it; lost if none, or if its size is not the one
-//!         expected (within 50 % in radius of r_j / z_j times the seen
-//!         dots' median scale: with dots of coded sizes, another dot)
+//!         expected (within 50 % larger or 20 % smaller in radius than
+//!         r_j / z_j times the seen dots' median scale: with dots of coded
+//!         sizes, another dot; smaller, a dot cut by an occluder)
 //!     two markers on one blob, or a pair nearer each other's predictions
 //!         than their own (a swap): both lost this cycle
 //!     a marker found again: within 3 px + 3 rms of the pose fitted to the
@@ -75,6 +76,10 @@ const FRESH_REACH: f64 = 16.0;
 /// (the default sizes step by 25 %, and tilt shrinks each dot a little
 /// differently); the pose fit catches the rest.
 const SIZE_GATE: f64 = 0.405;
+/// A detection smaller than the one expected by more than this (as a log:
+/// 20 % in radius, a third of its area) is not taken: a dot cut by a link
+/// or an obstacle, whose centre has moved towards what is left of it.
+const SHRINK_GATE: f64 = 0.223;
 /// What the identity search's size check before a basis's pose allows
 /// past the check after it (log area): the markers' depths, and a median
 /// over four blobs instead of over every matched one.
@@ -502,7 +507,7 @@ impl Tracker {
             // something else: not this marker.
             let fits = |d: &DotDetection| {
                 let r = (d.area_px / std::f64::consts::PI).sqrt();
-                expected_r <= 0.0 || (r / expected_r).ln().abs() <= SIZE_GATE
+                expected_r <= 0.0 || (-SHRINK_GATE..=SIZE_GATE).contains(&(r / expected_r).ln())
             };
             self.detections[j] = if t.seen && !t.fresh {
                 detect_dot_in(&window, self.bright, &mut self.scratch).filter(|d| {

@@ -1033,8 +1033,9 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
     // to the goal. The ball is drawn, and hides what it covers of each dot.
     // Each cycle the tracker reports no marker whose dot the ball covers
     // whole, and every marker whose dot it leaves whole (in this cycle and
-    // the last) at its true pixel; a dot it cuts, if reported, within the
-    // tracker's 3 px gate.
+    // the last) at its true pixel; a dot it cuts, if reported, within 2 px
+    // (the tracker takes none that has lost more than a third of its area;
+    // the worst taken here was 1.54 px off).
     let m = six_markers(0.05);
     let (start, sensor, sp4) = scenario(15.0, 0.35);
     let goal = sp4.world_T_goal.unwrap();
@@ -1057,11 +1058,12 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
         .unwrap();
     let nominal = Nominal::exact(&world);
     let mut tracker = tracker(&images, &nominal).unwrap();
-    let cycles = 60;
-    let screw = crate::se3::log(&(start.inverse() * goal)) / (cycles as f64 * 0.1);
+    // Past the goal by half the way again, so that marker 0 comes clear.
+    let cycles = 90;
+    let screw = crate::se3::log(&(start.inverse() * goal)) / (60.0 * 0.1);
     world.begin(0.1);
     let mut rng = rng(4);
-    let (mut hidden, mut cut, mut was_visible) = (0, 0, vec![false; 6]);
+    let (mut hidden, mut cut, mut clear0, mut was_visible) = (0, 0, 0, vec![false; 6]);
     let radii = match &images.printed {
         Printed::Dots(r) => r.clone(),
         Printed::Tags(_) => unreachable!(),
@@ -1076,12 +1078,13 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
             let against = against_ball(&post_at.coords, 0.012, &p, radii[j]);
             let shown = against == Against::Clear && truth[j] == Visibility::Visible;
             hidden += usize::from(against == Against::Covered);
+            clear0 += usize::from(j == 0 && shown);
             if against == Against::Covered {
                 assert!(!seen.visibility[j].is_visible(), "cycle {cycle}: marker {j} covered yet reported: {seen:?}");
             } else if against == Against::Cut && seen.visibility[j].is_visible() {
                 let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
                 let off = (seen.pixels[j] - px).norm();
-                assert!(off < 3.0, "cycle {cycle}: marker {j}, cut by the ball, {off} px off");
+                assert!(off < 2.0, "cycle {cycle}: marker {j}, cut by the ball, {off} px off");
                 cut += 1;
             } else if shown && was_visible[j] {
                 let px = sensor.project_world(&(world.world_T_grip() * m.points()[j])).unwrap();
@@ -1102,10 +1105,15 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
         assert_eq!(world.apply(command, 0.1).unwrap(), Ok(()));
     }
     let stats = tracker.stats();
-    // Marker 0 starts behind the ball and comes out from under its edge:
-    // found while still cut by it (about the last 20 cycles), and kept.
+    // Marker 0 starts behind the ball and comes out from under its edge;
+    // while the ball hides more than a third of its area it is not taken
+    // (the tracker's shrink gate), then it is found again, and kept once
+    // clear. (Without that gate it was taken cut, up to 3 px off.)
     let end = tracker.observation(0).visibility[0].is_visible();
-    assert!(hidden >= 3 && cut >= 5 && stats.reacquired >= 1 && end, "{hidden} hidden, {cut} cut, {stats:?}");
+    assert!(
+        hidden >= 3 && clear0 >= 5 && stats.reacquired >= 1 && end,
+        "{hidden} hidden, {cut} cut, {clear0} clear, {stats:?}"
+    );
 }
 
 #[test]
