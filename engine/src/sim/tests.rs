@@ -867,19 +867,26 @@ fn a_replayed_recording_reproduces_the_run() {
 /// The paper's scenario with the markers as printed dots of `radii` (m),
 /// rendered and tracked: the loop on images.
 fn imaged_run(mode: JacobianMode, radii: &[f64], model: crate::world::render::SensorModel, seed: u64) -> ServoRun {
-    let (start, sensor, sp) = scenario(30.0, 0.7);
-    let settings = ServoSettings { jacobian: mode, ..Default::default() };
     let images =
         ImageRun { printed: Printed::Dots(radii.to_vec()), model, cameras: None, keep_views: false, facing: None };
-    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![])
+    run_on_images(&images, vec![], mode, seed)
+}
+
+/// The paper's scenario on `images` among `obstacles`: the run, with what
+/// the tracker counted and the views it kept.
+fn run_on_images(images: &ImageRun, obstacles: Vec<Obstacle>, mode: JacobianMode, seed: u64) -> ServoRun {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let settings = ServoSettings { jacobian: mode, ..Default::default() };
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), obstacles)
         .unwrap()
         .with_imaging(images.imaging())
         .unwrap();
     let nominal = Nominal::exact(&world);
-    let tracker = tracker(&images, &nominal).unwrap();
-    let mut cell = Imaged::new(&mut world, tracker, &images);
+    let tracker = tracker(images, &nominal).unwrap();
+    let mut cell = Imaged::new(&mut world, tracker, images);
     let mut run = servo_cell(&mut cell, &nominal, &[sp], &settings, &mut rng(seed), None).unwrap();
     run.tracking = Some(cell.stats());
+    run.views = cell.views().unwrap();
     run
 }
 
@@ -892,27 +899,11 @@ const CODED: [f64; 4] = [0.005, 0.0065, 0.004, 0.0075];
 #[test]
 fn keeping_the_views_changes_nothing_in_the_run() {
     let run = |keep_views: bool| {
-        let (start, sensor, sp) = scenario(30.0, 0.7);
         let ball =
             Obstacle::new("ball", Isometry3::translation(0.05, 0.05, 0.6), ObstacleShape::Sphere { radius: 0.02 });
-        let settings = ServoSettings::default();
-        let images = ImageRun {
-            printed: Printed::Dots(CODED.to_vec()),
-            model: Default::default(),
-            cameras: None,
-            keep_views,
-            facing: None,
-        };
-        let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![ball])
-            .unwrap()
-            .with_imaging(images.imaging())
-            .unwrap();
-        let nominal = Nominal::exact(&world);
-        let tracker = tracker(&images, &nominal).unwrap();
-        let mut cell = Imaged::new(&mut world, tracker, &images);
-        let mut run = servo_cell(&mut cell, &nominal, &[sp], &settings, &mut rng(3), None).unwrap();
-        run.views = cell.views().unwrap();
-        run
+        let printed = Printed::Dots(CODED.to_vec());
+        let images = ImageRun { printed, model: Default::default(), cameras: None, keep_views, facing: None };
+        run_on_images(&images, vec![ball], JacobianMode::Exact, 3)
     };
     let (plain, kept) = (run(false), run(true));
     assert!(plain.converged && plain.views.is_empty());
