@@ -234,14 +234,16 @@ impl World {
         // Hidden markers are drawn too: what hides them is drawn over them.
         let seen = &self.history[slot][c].visibility;
         let in_view = |j: usize| !matches!(seen[j], Visibility::BehindCamera);
-        state.obstacle_shapes.clear();
-        state.obstacle_shapes.extend(self.obstacles.iter().map(|o| o.convex().ok().map(|(s, _)| s)));
         let exposure = &mut state.exposures[slot][c];
         exposure.occluders.clear();
+        state.obstacle_shapes.clear();
         for (i, o) in self.obstacles.iter().enumerate() {
-            let Ok((shape, world_T_shape)) = o.convex() else { continue };
-            let cam_T_shape = cam_T_world * world_T_shape;
-            exposure.occluders.extend(Seen::new(Source::Obstacle(i), &shape, cam_T_shape, k, &sensor.distortion));
+            let convex = o.convex().ok();
+            if let Some((shape, world_T_shape)) = &convex {
+                let cam_T_shape = cam_T_world * world_T_shape;
+                exposure.occluders.extend(Seen::new(Source::Obstacle(i), shape, cam_T_shape, k, &sensor.distortion));
+            }
+            state.obstacle_shapes.push(convex.map(|(shape, _)| shape));
         }
         if let Body::Arm(arm) = &self.body {
             if let Some((model, world_T_shapes, hand)) = arm.sight_model() {

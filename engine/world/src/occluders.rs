@@ -26,12 +26,11 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use rand::Rng;
-use rand_distr::StandardNormal;
 use vgrasp_core::camera::{Distortion, Intrinsics};
 use vgrasp_core::collision::{ConvexShape, LocalBox};
 use vgrasp_core::image::Patch;
 
-use crate::render::{to_level, undistort, SensorModel};
+use crate::render::{noisy_level, undistort, SensorModel};
 
 /// An occluder's shade at grazing view, as a fraction of its level square
 /// to the camera.
@@ -230,10 +229,8 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
             }
             let (Some((t, n)), Some(d)) = (nearest, ray) else { continue };
             let e = model.occluder * (AMBIENT + (1.0 - AMBIENT) * n.dot(&d).abs());
-            let var = model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 };
-            let noise = if var > 0.0 { var.sqrt() * rng.sample::<f64, _>(StandardNormal) } else { 0.0 };
             let i = (v - y0) as usize * window.width + (u - x0) as usize;
-            window.pixels[i] = to_level(e + noise);
+            window.pixels[i] = noisy_level(e, model, rng);
             depth[i] = t as f32;
             drawn = true;
         }
@@ -284,6 +281,7 @@ pub(crate) fn paste_in_front(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::to_level;
     use crate::{Body, FreeGripper, Imaging, Printed, Sensor, World};
     use rand::SeedableRng;
     use vgrasp_core::camera::{Camera, PixelNoise};

@@ -284,18 +284,20 @@ pub fn render_dot<R: Rng + ?Sized>(
 /// level, 16 bits a pixel, gained 5 % of a tracking cycle, within the
 /// machine's noise: not worth a second noise stream.)
 pub(crate) fn quantise<R: Rng + ?Sized>(grey: &[f64], model: &SensorModel, rng: &mut R) -> Vec<u8> {
-    grey.iter()
-        .map(|&e| {
-            let var = model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 };
-            let noisy = if var > 0.0 {
-                let z: f64 = StandardNormal.sample(rng);
-                e + var.sqrt() * z
-            } else {
-                e
-            };
-            to_level(noisy)
-        })
-        .collect()
+    grey.iter().map(|&e| noisy_level(e, model, rng)).collect()
+}
+
+/// One pixel of [`quantise`]: expected level `e` with the sensor's noise,
+/// rounded to 8 bits.
+pub(crate) fn noisy_level<R: Rng + ?Sized>(e: f64, model: &SensorModel, rng: &mut R) -> u8 {
+    let var = model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 };
+    let noisy = if var > 0.0 {
+        let z: f64 = StandardNormal.sample(rng);
+        e + var.sqrt() * z
+    } else {
+        e
+    };
+    to_level(noisy)
 }
 
 /// `round(clamp(x, 0, 255))` as an 8-bit level, without `f64::round` (a
