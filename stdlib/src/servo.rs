@@ -65,20 +65,33 @@ pub(crate) fn scene_error(what: &'static str) -> impl Fn(SceneError) -> Box<rhai
 }
 
 /// Runs one servo leg (`run` given the session's servo noise and deadline,
-/// and images in the loop if asked for) and records it.
+/// and images in the loop if asked for, on the dots printed on `markers`,
+/// the true layout) and records it, and the dots it printed.
 fn record(
     session: &Session,
-    images: Option<&sim::ImageRun>,
+    images: Option<sim::ImageRun>,
+    markers: &[Point3<f64>],
     run: impl FnOnce(RunContext<'_, rand::rngs::StdRng>) -> Result<ServoRun, SceneError>,
 ) -> Fallible<Run> {
-    let (mut rng, deadline, keep_views) = {
+    let (mut rng, deadline, images) = {
         let mut state = session.borrow_mut();
-        (state.streams.next(Purpose::ServoNoise), state.deadline, state.keep_views)
+        // The dots an earlier run printed on these markers (by their true
+        // layout), however the gripper has turned since; with `vgrasp run
+        // --frames`, the runs keep what the cameras saw.
+        let printed =
+            state.printed_dots.iter().find(|(layout, _)| layout.as_slice() == markers).map(|(_, n)| n.clone());
+        let images =
+            images.map(|i| sim::ImageRun { keep_views: state.keep_views, facing: printed.or(i.facing.clone()), ..i });
+        (state.streams.next(Purpose::ServoNoise), state.deadline, images)
     };
-    // `vgrasp run --frames`: the runs keep what the cameras saw.
-    let kept = images.map(|i| sim::ImageRun { keep_views, ..i.clone() });
-    let run = run(RunContext { rng: &mut rng, deadline, images: kept.as_ref() }).map_err(scene_error("servo"))?;
-    session.borrow_mut().record_run(run.clone());
+    let run = run(RunContext { rng: &mut rng, deadline, images: images.as_ref() }).map_err(scene_error("servo"))?;
+    let mut state = session.borrow_mut();
+    if let Some(facing) = &run.dot_facing {
+        if !state.printed_dots.iter().any(|(layout, _)| layout.as_slice() == markers) {
+            state.printed_dots.push((markers.to_vec(), facing.clone()));
+        }
+    }
+    state.record_run(run.clone());
     Ok(Run(run))
 }
 
@@ -245,37 +258,14 @@ fn servo_free(session: &Session, g: &mut FreeHand, cams: &[CellCamera], sps: &[S
         return Err(error("servo: resolve, damping, margin and dampers apply to arms, not to a free gripper"));
     }
     let truth = g.markers.truth.points().to_vec();
-    let images = images.map(|i| as_printed(session, &truth, i));
-    let run = record(session, images.as_ref(), |ctx| g.servo(cams, obstacles, sps, &settings, ctx))?;
-    keep_printed(session, truth, &run.0);
-    Ok(run)
+    record(session, images, &truth, |ctx| g.servo(cams, obstacles, sps, &settings, ctx))
 }
 
 fn servo_arm(session: &Session, arm: &ScriptArm, cams: &[CellCamera], sps: &[Setpoint], m: &Map) -> Fallible<Run> {
     let arm = &mut *arm.state_mut()?;
     let (settings, obstacles, images) = settings_and_obstacles(m, arm.markers.as_ref())?;
     let truth = arm.markers.as_ref().map(|m| m.truth.points().to_vec()).unwrap_or_default();
-    let images = images.map(|i| as_printed(session, &truth, i));
-    let run = record(session, images.as_ref(), |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))?;
-    keep_printed(session, truth, &run.0);
-    Ok(run)
-}
-
-/// `images` with the dots an earlier run printed on markers laid out as
-/// `truth` (the same dots, however the gripper has turned since).
-fn as_printed(session: &Session, truth: &[Point3<f64>], images: sim::ImageRun) -> sim::ImageRun {
-    let state = session.borrow();
-    let facing = state.printed_dots.iter().find(|(layout, _)| layout.as_slice() == truth).map(|(_, n)| n.clone());
-    sim::ImageRun { facing: facing.or(images.facing.clone()), ..images }
-}
-
-/// The dots `run` printed, for the next runs with these markers.
-fn keep_printed(session: &Session, truth: Vec<Point3<f64>>, run: &ServoRun) {
-    let Some(facing) = &run.dot_facing else { return };
-    let mut state = session.borrow_mut();
-    if !state.printed_dots.iter().any(|(layout, _)| *layout == truth) {
-        state.printed_dots.push((truth, facing.clone()));
-    }
+    record(session, images, &truth, |ctx| arm.servo(cams, obstacles, sps, &settings, ctx))
 }
 
 /// `apriltags([#{ id, size, at }, ..])`: tags of family 36h11 on the
