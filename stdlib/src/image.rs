@@ -21,7 +21,7 @@ use vgrasp_engine::controller::tags::{find_tags, TagDetection};
 use vgrasp_engine::image::Frame;
 use vgrasp_engine::random::Purpose;
 use vgrasp_engine::scene::{CellCamera, MarkerModel};
-use vgrasp_engine::world::render::{paste_patch, render_dot, Dot, RenderError, SensorModel};
+use vgrasp_engine::world::render::{frame_of, shade_dot, Dot, FrameNoise, RenderError, SensorModel};
 
 /// A grey frame (script type `Image`).
 #[derive(Debug, Clone)]
@@ -183,20 +183,17 @@ fn photograph(session: &Session, cam: &CellCamera, items: Array, options: &Map) 
     let family = vgrasp_engine::world::tag::Family::tag36h11();
     let mut rng = session.borrow_mut().streams.next(Purpose::LabNoise);
     let (k, lens) = (&cam.truth.camera.intrinsics, &cam.truth.distortion);
-    let mut frame = vgrasp_engine::world::tag::render_tag_frame(&tags, &family, k, lens, &model, &mut rng)
-        .map_err(|e| error(format!("photograph: {e}")))?;
+    let fail = |e: RenderError| error(format!("photograph: {e}"));
+    let mut shades = vgrasp_engine::world::tag::tag_shades(&tags, &family, k, lens, &model).map_err(fail)?;
     for dot in &dots {
-        match render_dot(dot, k, lens, &model, &mut rng) {
-            Ok(patch) => {
-                let mut window = frame.window(patch.x0, patch.y0, patch.width, patch.height, 0);
-                paste_patch(&mut window, &patch, model.foreground > model.background);
-                frame.paste(&window);
-            }
+        match shade_dot(dot, k, lens, &model) {
+            Ok(shade) => shades.push(shade),
             // Reaching behind the camera: not in the photograph.
             Err(RenderError::Camera(_)) => {}
-            Err(e) => return Err(error(format!("photograph: {e}"))),
+            Err(e) => return Err(fail(e)),
         }
     }
+    let frame = frame_of(&shades, k, &model, FrameNoise::draw(&mut rng)).map_err(fail)?;
     Ok(Image(frame))
 }
 

@@ -62,7 +62,8 @@ pub struct DotScratch {
     seen: Vec<bool>,
     /// The blob's pixels and their 8-neighbours.
     near: Vec<bool>,
-    stack: Vec<usize>,
+    /// The flood's pixels to visit, (column, row).
+    stack: Vec<(usize, usize)>,
     blob: Vec<usize>,
 }
 
@@ -92,46 +93,79 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
             below > half
         })
         .unwrap_or(255) as f64;
-    let f_any = if bright { window.pixels.iter().max() } else { window.pixels.iter().min() };
-    let f_any = *f_any? as f64;
+    let f_any = if bright {
+        window.pixels.iter().fold(0u8, |m, &g| m.max(g))
+    } else {
+        window.pixels.iter().fold(255u8, |m, &g| m.min(g))
+    } as f64;
     if (f_any - b).abs() < MIN_CONTRAST {
         return None;
     }
-    // Pixels past a quarter contrast; the blob is the one nearest the
-    // window's centre (a neighbour's dot in the window is left out). A
-    // table by grey level: the same test, 256 divisions instead of one a
-    // pixel.
-    let mut is_past = [false; 256];
-    for (g, p) in is_past.iter_mut().enumerate() {
-        *p = (g as f64 - b) / (f_any - b) > 0.25;
+    // Pixels past a quarter contrast, (g - b) / (f_any - b) > 1/4: a
+    // level past `b + (f_any - b) / 4` (exact in these small integers). The
+    // blob is the one nearest the window's centre (a neighbour's dot in the
+    // window is left out).
+    // As a whole level: past it for a bright dot, short of it for a dark.
+    let quarter = b + (f_any - b) / 4.0;
+    let threshold = if bright { quarter.floor() } else { quarter.ceil() }.clamp(0.0, 255.0) as u8;
+    let past = |g: u8| if bright { g > threshold } else { g < threshold };
+    let row_has_past = |row: &[u8]| {
+        if bright {
+            row.iter().fold(0u8, |m, &g| m.max(g)) > threshold
+        } else {
+            row.iter().fold(255u8, |m, &g| m.min(g)) < threshold
+        }
+    };
+    // The seed: the past pixel nearest the centre, the first in reading
+    // order among equals (distances doubled, so exact in integers). Rows
+    // from the middle out: once a row is farther than the nearest found,
+    // so are the rest.
+    let mut seed: Option<(usize, usize)> = None;
+    let mut nearest = usize::MAX;
+    let (mid_lo, mid_hi) = ((h - 1) / 2, h / 2);
+    for step in 0..=mid_lo {
+        let dr = (2 * (mid_lo - step)).abs_diff(h - 1).pow(2);
+        if dr > nearest {
+            break;
+        }
+        let down = mid_hi + step;
+        for r in [mid_lo - step, down].into_iter().take(if down == mid_lo - step { 1 } else { 2 }) {
+            let row = &window.pixels[r * w..(r + 1) * w];
+            if !row_has_past(row) {
+                continue;
+            }
+            for (c, &g) in row.iter().enumerate() {
+                if past(g) {
+                    let d = dr + (2 * c).abs_diff(w - 1).pow(2);
+                    if d < nearest || (d == nearest && seed.is_some_and(|s| (r, c) < (s.1, s.0))) {
+                        (nearest, seed) = (d, Some((c, r)));
+                    }
+                }
+            }
+        }
     }
-    let past = |g: u8| is_past[g as usize];
-    let (mid_c, mid_r) = ((w - 1) as f64 / 2.0, (h - 1) as f64 / 2.0);
-    let seed = (0..w * h).filter(|&k| past(window.pixels[k])).min_by(|&x, &y| {
-        let d = |k: usize| ((k % w) as f64 - mid_c).powi(2) + ((k / w) as f64 - mid_r).powi(2);
-        d(x).total_cmp(&d(y))
-    })?;
+    let (seed_c, seed_r) = seed?;
     seen.clear();
     seen.resize(w * h, false);
     stack.clear();
     blob.clear();
-    stack.push(seed);
-    seen[seed] = true;
+    stack.push((seed_c, seed_r));
+    seen[seed_r * w + seed_c] = true;
     let (mut c0, mut c1, mut r0, mut r1) = (w, 0, h, 0);
-    let mut f = window.pixels[seed] as f64;
-    while let Some(k) = stack.pop() {
-        let (c, r) = (k % w, k / w);
+    let mut f = window.pixels[seed_r * w + seed_c] as f64;
+    while let Some((c, r)) = stack.pop() {
         if c == 0 || r == 0 || c == w - 1 || r == h - 1 {
             return None;
         }
+        let k = r * w + c;
         blob.push(k);
         (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
         let g = window.pixels[k] as f64;
         f = if bright { f.max(g) } else { f.min(g) };
-        for n in [k - 1, k + 1, k - w, k + w] {
+        for (n, at) in [(k - 1, (c - 1, r)), (k + 1, (c + 1, r)), (k - w, (c, r - 1)), (k + w, (c, r + 1))] {
             if !seen[n] && past(window.pixels[n]) {
                 seen[n] = true;
-                stack.push(n);
+                stack.push(at);
             }
         }
     }
@@ -147,9 +181,16 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
             near[row - 1..=row + 1].iter_mut().for_each(|n| *n = true);
         }
     }
+    // Each level's weight; those on b's far side weigh 0, those past f 1.
     let mut weights = [0.0; 256];
-    for (g, weight) in weights.iter_mut().enumerate() {
+    let (low, high) = (b.min(f) as usize, b.max(f) as usize);
+    for (g, weight) in weights.iter_mut().enumerate().take(high + 1).skip(low) {
         *weight = ((g as f64 - b) / (f - b)).clamp(0.0, 1.0);
+    }
+    if bright {
+        weights[high + 1..].fill(1.0);
+    } else {
+        weights[..low].fill(1.0);
     }
     let (mut sw, mut su, mut sv) = (0.0, 0.0, 0.0);
     for r in r0..=r1 {
@@ -289,6 +330,43 @@ mod tests {
         q.pixels[7 * 15 + 7] = 20;
         let d = detect_dot(&q, false).unwrap();
         assert!((d.pixel.x - 7.0).abs() < 1e-9 && (d.pixel.y - 7.0).abs() < 1e-9);
+    }
+
+    /// Of two alike dots as near the window's centre, the first in reading
+    /// order is measured: above before below, left before right; and a
+    /// nearer one wins wherever it is.
+    #[test]
+    fn the_dot_nearest_the_centre_is_measured() {
+        let square = |p: &mut Patch, c0: usize, r0: usize| {
+            for r in r0..r0 + 3 {
+                for c in c0..c0 + 3 {
+                    p.pixels[r * p.width + c] = 230;
+                }
+            }
+        };
+        for (w, h) in [(21, 21), (22, 20)] {
+            let (mc, mr) = ((w - 1) as f64 / 2.0, (h - 1) as f64 / 2.0);
+            // Above and below the centre, 6 rows off (centres at mr -+ 6).
+            let mut p = Patch::filled(0, 0, w, h, 30);
+            let (c0, up, down) = ((w - 3) / 2, (mr - 6.0 - 1.0).round() as usize, (mr + 6.0 - 1.0).round() as usize);
+            square(&mut p, c0, up);
+            square(&mut p, c0, down);
+            let d = detect_dot(&p, true).unwrap();
+            assert!(d.pixel.y < mr, "{w} x {h}: {:?}", d.pixel);
+            // Left and right.
+            let mut p = Patch::filled(0, 0, w, h, 30);
+            let r0 = (h - 3) / 2;
+            square(&mut p, (mc - 7.0).round() as usize, r0);
+            square(&mut p, (mc + 5.0).round() as usize, r0);
+            let d = detect_dot(&p, true).unwrap();
+            assert!(d.pixel.x < mc, "{w} x {h}: {:?}", d.pixel);
+            // A nearer one below and right beats a farther one above.
+            let mut p = Patch::filled(0, 0, w, h, 30);
+            square(&mut p, 2, 2);
+            square(&mut p, c0 + 1, r0 + 1);
+            let d = detect_dot(&p, true).unwrap();
+            assert!(d.pixel.x > mc && d.pixel.y > mr, "{w} x {h}: {:?}", d.pixel);
+        }
     }
 
     #[test]

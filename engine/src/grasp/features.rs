@@ -334,7 +334,9 @@ mod tests {
         let refused = plan_grasp([&wide[0], &wide[1]], &part, &markers, &at, None, 10, Some(&settings), &mut rng);
         match refused {
             Err(GraspError::Features(why)) => {
-                assert!(why.contains("0 matches") && why.contains("closer together"), "{why}")
+                // (Too few matches for a fundamental matrix: none, or a
+                // chance one or two among some 400 corners a side.)
+                assert!(why.contains("matches between its images") && why.contains("closer together"), "{why}")
             }
             other => panic!("a wide lab planned: {:?}", other.map(|g| g.lab_matching)),
         }

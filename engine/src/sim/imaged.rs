@@ -13,7 +13,7 @@ use crate::signals::{Command, Imager, Observation, Plant, Sensor, Stop, Visibili
 use crate::world::render::SensorModel;
 use crate::world::{Imaging, Printed, World, WorldError};
 use nalgebra::Isometry3;
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 
 /// A servo run with images in the loop: what is printed on the gripper
 /// (dots of given radii, or tags; the controller is told the same, as it
@@ -47,9 +47,6 @@ pub struct CameraView {
     /// The last cycle's frame.
     pub end: Frame,
 }
-
-/// The seed of the kept views' noise (and camera `c`'s: this xor `c`).
-const VIEW_SEED: u64 = 0x7669_6577;
 
 impl ImageRun {
     /// The world's printed markers for this run.
@@ -131,14 +128,10 @@ impl<'w> Imaged<'w> {
         Imaged { world, tracker, imaged, slot, keep_views: run.keep_views, first: Vec::new() }
     }
 
-    /// Each imaged camera's whole frame now (`rng` a stream of its own).
+    /// Each imaged camera's whole frame now: the one its windows were
+    /// read from.
     fn frames(&mut self) -> Result<Vec<Frame>, WorldError> {
-        let mut frames = Vec::with_capacity(self.imaged.len());
-        for &c in &self.imaged {
-            let mut rng = rand::rngs::StdRng::seed_from_u64(VIEW_SEED ^ c as u64);
-            frames.push(self.world.view(c, &mut rng)?);
-        }
-        Ok(frames)
+        self.imaged.iter().map(|&c| self.world.view(c)).collect()
     }
 
     /// After a run with [`ImageRun::keep_views`]: what each imaged camera

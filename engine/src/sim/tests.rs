@@ -521,7 +521,7 @@ mod arm {
             world.begin(0.1);
             let mut noise = rng(k);
             crate::signals::Imager::expose(&mut world, &mut noise).unwrap();
-            let frame = world.view(0, &mut noise).unwrap();
+            let frame = world.view(0).unwrap();
             let is_link = |g: u8| g != 40 && g < 100;
             link_pixels += frame.pixels.iter().filter(|&&g| is_link(g)).count();
             let dots = find_dots(&frame, true);

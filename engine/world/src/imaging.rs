@@ -9,10 +9,12 @@
 //! read(window):
 //!     background levels with the sensor's noise over the window
 //!     the occluders reaching it, flat-shaded (occluders: one ray a pixel)
-//!     each dot whose image reaches the window: rendered once per exposure
-//!     (render::render_dot: true intrinsics, lens, blur, noise), laid over
-//!     it where no occluder stands in front (the brighter pixel of the two,
-//!     for bright dots: one dot's margin does not cover its neighbour)
+//!     each dot whose image reaches the window: its expected levels
+//!     rendered once per exposure (render::shade_dot: true intrinsics,
+//!     lens, blur), laid over it with the sensor's noise drawn there, where
+//!     no occluder stands in front (the brighter pixel of the two, for
+//!     bright dots: a neighbouring dot's stays); a tag rendered once per
+//!     exposure with its noise (render_tag), laid over it alike
 //! ```
 //!
 //! A tag (markers 4t .. 4t + 3 its corners) is printed where its true
@@ -28,7 +30,7 @@
 //! centre, calls it hidden or not as a whole).
 
 use crate::occluders::{self, Seen, Source};
-use crate::render::{self, Background, Dot, RenderError, SensorModel};
+use crate::render::{self, Background, Dot, FrameNoise, Grain, RenderError, SensorModel, Shade, ShadeScratch};
 use crate::tag::{self as tags, Family, Tag, TagSpec};
 use crate::{Body, World, WorldError, SIGHT_CLEARANCE};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -84,6 +86,10 @@ impl Item {
 pub(crate) struct State {
     settings: Imaging,
     background: Background,
+    /// The noise drawn on what is laid over the background.
+    grain: Grain,
+    /// The dots' rendering buffers.
+    shading: ShadeScratch,
     /// The tag family's codes (tags only).
     family: Option<Family>,
     /// `n_j` in the gripper frame, once printed.
@@ -104,8 +110,16 @@ pub(crate) struct State {
 #[derive(Debug, Clone, Default)]
 struct Exposure {
     items: Vec<Option<Item>>,
-    /// The item's patch once rendered this exposure.
-    patches: Vec<Option<Patch>>,
+    /// The noise of this exposure's frame.
+    noise: FrameNoise,
+    /// Whether the item's shade was rendered this exposure.
+    rendered: Vec<bool>,
+    /// Each item's expected levels (buffers kept from one exposure to the
+    /// next).
+    shades: Vec<Shade>,
+    /// Each item's levels with the frame's noise, drawn once it is
+    /// rendered (the noise is the frame's: the same in every window).
+    levels: Vec<Vec<u8>>,
     /// Each item's image bound: centre and a radius that covers it, px.
     reach: Vec<(f64, f64, f64)>,
     /// The obstacles and arm links that may reach the frame.
@@ -172,6 +186,8 @@ impl State {
         };
         Ok(State {
             printed: settings.facing.is_some(),
+            grain: Grain::new(&settings.model),
+            shading: ShadeScratch::default(),
             settings,
             background,
             family,
@@ -224,9 +240,17 @@ impl World {
     }
 
     /// Slot `slot`'s exposure of camera `c`, from the points just rendered
-    /// there (their visibility says which dots or tags can be seen).
-    pub(crate) fn expose_dots(&mut self, slot: usize, c: usize, world_T_grip: &Isometry3<f64>) {
+    /// there (their visibility says which dots or tags can be seen); its
+    /// noise key drawn from `rng`.
+    pub(crate) fn expose_dots<R: Rng + ?Sized>(
+        &mut self,
+        slot: usize,
+        c: usize,
+        world_T_grip: &Isometry3<f64>,
+        rng: &mut R,
+    ) {
         let Some(state) = self.imaging.as_mut() else { return };
+        let noise = FrameNoise::draw(rng);
         let sensor = &self.sensors[c];
         let cam_T_world = sensor.camera.world_T_cam.inverse();
         let cam_T_grip = cam_T_world * world_T_grip;
@@ -262,8 +286,9 @@ impl World {
                 }
             }
         }
+        exposure.noise = noise;
         exposure.items.clear();
-        exposure.patches.clear();
+        exposure.rendered.clear();
         exposure.reach.clear();
         let project = |p: &Vector3<f64>| (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
         let margin = 3.0 * state.settings.model.blur_sigma_px + 4.0;
@@ -325,28 +350,81 @@ impl World {
                 }
             }
         }
-        exposure.patches.resize(exposure.items.len(), None);
+        let n = exposure.items.len();
+        exposure.rendered.resize(n, false);
+        exposure.shades.resize_with(n, Shade::default);
+        exposure.levels.resize_with(n, Vec::new);
     }
 }
 
 impl World {
-    /// Camera `c`'s whole frame as it renders its delivered exposure (the
-    /// image the tracker read from this cycle, occluders and all), the
-    /// noise drawn from `rng`. What the tracker read stays as it was: the
-    /// exposure's dots and tags rendered for the frame are not kept.
-    pub fn view<R: Rng + ?Sized>(&mut self, c: usize, rng: &mut R) -> Result<Frame, WorldError> {
-        let slot = self.delivered_slot(c);
-        let Some(kept) = self.imaging.as_ref().map(|s| s.exposures[slot][c].clone()) else {
-            return Err(WorldError::Start("this world renders no images (no dots or tags were given)".into()));
-        };
+    /// Camera `c`'s whole frame of its delivered exposure: the image the
+    /// tracker read its windows from this cycle, pixel for pixel (the noise
+    /// is the exposure's, whichever window reads a pixel).
+    pub fn view(&mut self, c: usize) -> Result<Frame, WorldError> {
         let (width, height) = Imager::size(self, c);
         let mut window = Patch { x0: 0, y0: 0, width, height, pixels: Vec::new() };
-        let read = Imager::read(self, c, &mut window, rng);
-        if let Some(state) = self.imaging.as_mut() {
-            state.exposures[slot][c] = kept;
-        }
-        read?;
+        self.read_window(c, &mut window)?;
         Ok(Frame { width, height, pixels: window.pixels })
+    }
+
+    /// Camera `c`'s delivered exposure over `window` (module doc).
+    fn read_window(&mut self, c: usize, window: &mut Patch) -> Result<(), WorldError> {
+        let slot = self.delivered_slot(c);
+        let sensor = self.sensors[c];
+        let Some(state) = self.imaging.as_mut() else {
+            return Err(WorldError::Start("this world renders no images (no dots or tags were given)".into()));
+        };
+        let exposure = &mut state.exposures[slot][c];
+        let noise = exposure.noise;
+        state.background.fill_keyed(window, &noise);
+        let (k, lens, model) = (&sensor.camera.intrinsics, &sensor.distortion, &state.settings.model);
+        let links = match &self.body {
+            Body::Arm(arm) => arm.sight_model().map(|(model, _, _)| model.shapes()),
+            Body::Free(_) => None,
+        };
+        let obstacle_shapes = &state.obstacle_shapes;
+        let shape = |source: Source| match source {
+            Source::Obstacle(i) => obstacle_shapes.get(i).and_then(Option::as_ref),
+            Source::Link(s) => links.and_then(|l| l.get(s)).map(|ls| &ls.shape),
+        };
+        let occluded =
+            occluders::draw(window, &exposure.occluders, shape, k, lens, model, &mut state.occlusion, &noise);
+        let bright = model.foreground > model.background;
+        let (x0, y0) = (window.x0 as f64, window.y0 as f64);
+        let (x1, y1) = (x0 + window.width as f64, y0 + window.height as f64);
+        for j in 0..exposure.items.len() {
+            let Some(item) = exposure.items[j] else { continue };
+            let (u, v, reach) = exposure.reach[j];
+            if !(u + reach >= x0 && u - reach <= x1 && v + reach >= y0 && v - reach <= y1) {
+                continue;
+            }
+            if !exposure.rendered[j] {
+                let shade = &mut exposure.shades[j];
+                let rendered = match (&item, &state.family) {
+                    (Item::Dot(dot), _) => render::shade_dot_into(dot, k, lens, model, shade, &mut state.shading),
+                    (Item::Tag(tag), Some(family)) => tags::shade_tag(tag, family, k, lens, model).map(|s| *shade = s),
+                    (Item::Tag(_), None) => continue,
+                };
+                match rendered {
+                    Ok(()) => {
+                        exposure.shades[j].draw_noise(&state.grain, &noise, &mut exposure.levels[j]);
+                        exposure.rendered[j] = true;
+                    }
+                    // It reaches behind the camera: not in the image.
+                    Err(RenderError::Camera(_)) => {
+                        exposure.items[j] = None;
+                        continue;
+                    }
+                    Err(e) => return Err(WorldError::Render(e)),
+                }
+            }
+            let depth = &state.occlusion.depth;
+            let seen = occluders::in_front(depth, item.plane(), SIGHT_CLEARANCE, k, lens);
+            let visible = |u: i64, v: i64, i: usize| !occluded || seen(u, v, i);
+            exposure.shades[j].lay_levels(&exposure.levels[j], window, bright, visible);
+        }
+        Ok(())
     }
 }
 
@@ -373,68 +451,9 @@ impl Imager for World {
         self.delivered(c).t_s
     }
 
-    fn read<R: Rng + ?Sized>(&mut self, c: usize, window: &mut Patch, rng: &mut R) -> Result<(), WorldError> {
-        let slot = self.delivered_slot(c);
-        let sensor = self.sensors[c];
-        let Some(state) = self.imaging.as_mut() else {
-            return Err(WorldError::Start("this world renders no images (no dots or tags were given)".into()));
-        };
-        window.pixels.resize(window.width * window.height, 0);
-        state.background.fill(&mut window.pixels, rng);
-        let (k, lens, model) = (&sensor.camera.intrinsics, &sensor.distortion, &state.settings.model);
-        let exposure = &mut state.exposures[slot][c];
-        let links = match &self.body {
-            Body::Arm(arm) => arm.sight_model().map(|(model, _, _)| model.shapes()),
-            Body::Free(_) => None,
-        };
-        let obstacle_shapes = &state.obstacle_shapes;
-        let shape = |source: Source| match source {
-            Source::Obstacle(i) => obstacle_shapes.get(i).and_then(Option::as_ref),
-            Source::Link(s) => links.and_then(|l| l.get(s)).map(|ls| &ls.shape),
-        };
-        let occluded = occluders::draw(window, &exposure.occluders, shape, k, lens, model, &mut state.occlusion, rng);
-        let bright = model.foreground > model.background;
-        let (x0, y0) = (window.x0 as f64, window.y0 as f64);
-        let (x1, y1) = (x0 + window.width as f64, y0 + window.height as f64);
-        for j in 0..exposure.items.len() {
-            let Some(item) = exposure.items[j] else { continue };
-            let (u, v, reach) = exposure.reach[j];
-            if !(u + reach >= x0 && u - reach <= x1 && v + reach >= y0 && v - reach <= y1) {
-                continue;
-            }
-            if exposure.patches[j].is_none() {
-                let rendered = match (&item, &state.family) {
-                    (Item::Dot(dot), _) => render::render_dot(dot, k, lens, model, rng),
-                    (Item::Tag(tag), Some(family)) => tags::render_tag(tag, family, k, lens, model, rng),
-                    (Item::Tag(_), None) => continue,
-                };
-                match rendered {
-                    Ok(patch) => exposure.patches[j] = Some(patch),
-                    // It reaches behind the camera: not in the image.
-                    Err(RenderError::Camera(_)) => {
-                        exposure.items[j] = None;
-                        continue;
-                    }
-                    Err(e) => return Err(WorldError::Render(e)),
-                }
-            }
-            if let Some(patch) = &exposure.patches[j] {
-                if occluded {
-                    occluders::paste_in_front(
-                        window,
-                        patch,
-                        bright,
-                        &state.occlusion.depth,
-                        item.plane(),
-                        SIGHT_CLEARANCE,
-                        k,
-                        lens,
-                    );
-                } else {
-                    render::paste_patch(window, patch, bright);
-                }
-            }
-        }
-        Ok(())
+    /// The window of the delivered exposure ([`World::view`] holds the
+    /// same pixels): its noise is the exposure's, so `rng` is not drawn.
+    fn read<R: Rng + ?Sized>(&mut self, c: usize, window: &mut Patch, _rng: &mut R) -> Result<(), WorldError> {
+        self.read_window(c, window)
     }
 }

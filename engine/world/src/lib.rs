@@ -369,7 +369,7 @@ impl World {
             self.history[now][c] = image;
             self.hidden_by[now][c] = hidden;
             rendered?;
-            self.expose_dots(now, c, &world_T_grip);
+            self.expose_dots(now, c, &world_T_grip, rng);
         }
         self.step += 1;
         Ok(())

@@ -25,12 +25,12 @@
 //! along that outline, not hidden or shown whole.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
-use rand::Rng;
+
 use vgrasp_core::camera::{Distortion, Intrinsics};
 use vgrasp_core::collision::{ConvexShape, LocalBox};
 use vgrasp_core::image::Patch;
 
-use crate::render::{noisy_level, undistort, SensorModel};
+use crate::render::{undistort, FrameNoise, Grain, SensorModel};
 
 /// An occluder's shade at grazing view, as a fraction of its level square
 /// to the camera.
@@ -170,9 +170,10 @@ pub(crate) struct Scratch {
 /// Draws the occluders `seen` that reach `window` over it (module doc):
 /// `scratch.depth` (resized to the window) gets each pixel's nearest hit,
 /// infinite where none. `shape(source)` gives a seen occluder's geometry
-/// (`None`: gone since, not drawn). Returns whether any pixel was drawn.
+/// (`None`: gone since, not drawn); each pixel's noise is the frame's.
+/// Returns whether any pixel was drawn.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn draw<'s, R: Rng + ?Sized>(
+pub(crate) fn draw<'s>(
     window: &mut Patch,
     seen: &[Seen],
     shape: impl Fn(Source) -> Option<&'s ConvexShape>,
@@ -180,7 +181,7 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
     lens: &Distortion,
     model: &SensorModel,
     scratch: &mut Scratch,
-    rng: &mut R,
+    noise: &FrameNoise,
 ) -> bool {
     let (x0, y0) = (window.x0, window.y0);
     let (x1, y1) = (x0 + window.width as i64, y0 + window.height as i64);
@@ -201,6 +202,7 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
     }
     depth.clear();
     depth.resize(window.pixels.len(), f32::INFINITY);
+    let grain = Grain::new(model);
     let mut drawn = false;
     for v in span[2]..span[3] {
         for u in span[0]..span[1] {
@@ -230,7 +232,7 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
             let (Some((t, n)), Some(d)) = (nearest, ray) else { continue };
             let e = model.occluder * (AMBIENT + (1.0 - AMBIENT) * n.dot(&d).abs());
             let i = (v - y0) as usize * window.width + (u - x0) as usize;
-            window.pixels[i] = noisy_level(e, model, rng);
+            window.pixels[i] = grain.level(e, noise.bits(u, v));
             depth[i] = t as f32;
             drawn = true;
         }
@@ -238,43 +240,28 @@ pub(crate) fn draw<'s, R: Rng + ?Sized>(
     drawn
 }
 
-/// Lays `from` (a dot's or tag's rendered patch) over `into` as
-/// [`render::paste_patch`](crate::render::paste_patch) does, except where
-/// an occluder drawn by [`draw`] (its hits in `depth`) stands in front: the
-/// item lies on the plane `n . p = offset` (camera frame), and a pixel is
-/// kept where the ray meets that plane nearer than the occluder's hit plus
-/// `clearance`.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn paste_in_front(
-    into: &mut Patch,
-    from: &Patch,
-    bright: bool,
-    depth: &[f32],
+/// Whether frame pixel `(u, v)` of an item on the plane `n . p = offset`
+/// (camera frame) is seen past the occluders drawn by [`draw`] (their hits
+/// in `depth`, by window index `i`): where none was hit, or where the ray
+/// meets the plane nearer than the occluder's hit plus `clearance`.
+pub(crate) fn in_front<'a>(
+    depth: &'a [f32],
     (n, offset): (Vector3<f64>, f64),
     clearance: f64,
-    k: &Intrinsics,
-    lens: &Distortion,
-) {
-    let (c0, c1) = (from.x0.max(into.x0), (from.x0 + from.width as i64).min(into.x0 + into.width as i64));
-    let (r0, r1) = (from.y0.max(into.y0), (from.y0 + from.height as i64).min(into.y0 + into.height as i64));
-    for r in r0..r1 {
-        for c in c0..c1 {
-            let src = (r - from.y0) as usize * from.width + (c - from.x0) as usize;
-            let dst = (r - into.y0) as usize * into.width + (c - into.x0) as usize;
-            let hit = depth[dst];
-            if hit.is_finite() {
-                let d = pixel_ray(k, lens, c as f64, r as f64);
-                let along = n.dot(&d);
-                // Seen edge on, or the plane behind the camera along this
-                // ray: the item's pixel is the occluder's.
-                let t = if along.abs() > 1e-12 { offset / along } else { f64::INFINITY };
-                if !(t > 0.0 && t < hit as f64 + clearance) {
-                    continue;
-                }
-            }
-            let (a, b) = (&mut into.pixels[dst], from.pixels[src]);
-            *a = if bright { (*a).max(b) } else { (*a).min(b) };
+    k: &'a Intrinsics,
+    lens: &'a Distortion,
+) -> impl Fn(i64, i64, usize) -> bool + 'a {
+    move |u, v, i| {
+        let hit = depth[i];
+        if !hit.is_finite() {
+            return true;
         }
+        let d = pixel_ray(k, lens, u as f64, v as f64);
+        let along = n.dot(&d);
+        // Seen edge on, or the plane behind the camera along this ray: the
+        // item's pixel is the occluder's.
+        let t = if along.abs() > 1e-12 { offset / along } else { f64::INFINITY };
+        t > 0.0 && t < hit as f64 + clearance
     }
 }
 

@@ -29,7 +29,6 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 use vgrasp_core::camera::{CameraError, Distortion, Intrinsics};
 use vgrasp_core::image::{Frame, Patch};
 
@@ -137,7 +136,8 @@ pub struct Dot {
 
 /// Renders `dot` through `k` and `lens` with `model`, into a patch holding
 /// its window (bounding box through the lens grown by 3 blur sigmas and 2
-/// px). Noise draws from `rng`.
+/// px): [`shade_dot`]'s expected levels with the sensor's noise on every
+/// pixel ([`quantise`]). Noise draws from `rng`.
 ///
 /// # Errors
 /// [`RenderError::Camera`] if a point of the disc's rim is at or behind
@@ -149,6 +149,67 @@ pub fn render_dot<R: Rng + ?Sized>(
     model: &SensorModel,
     rng: &mut R,
 ) -> Result<Patch, RenderError> {
+    let shade = shade_dot(dot, k, lens, model)?;
+    let pixels = quantise(&shade.grey, model, rng);
+    Ok(Patch { x0: shade.x0, y0: shade.y0, width: shade.width, height: shade.height, pixels })
+}
+
+/// A dot's expected grey levels over its window, before noise (the
+/// module's `E` after the blur): what [`render_dot`] quantises, and what
+/// the world lays over each window it reads ([`Shade::lay`]: the noise
+/// drawn there, once a pixel).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Shade {
+    /// The frame column of the window's first column.
+    pub x0: i64,
+    /// The frame row of its first row.
+    pub y0: i64,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Expected levels, `height` rows of `width`.
+    pub grey: Vec<f64>,
+    /// Each row's columns `[first, end)` holding the dot: outside them the
+    /// level is the background's (to 1e-9 grey levels: the blur's
+    /// rounding).
+    pub spans: Vec<(usize, usize)>,
+}
+
+/// The buffers [`shade_dot_into`] works in (the blur's), kept by a caller
+/// that renders every cycle.
+#[derive(Debug, Clone, Default)]
+pub struct ShadeScratch {
+    blur: Vec<f64>,
+    kernel: Vec<f64>,
+    /// Each row's runs in the blur (`blur_shade`).
+    runs: Vec<[usize; 4]>,
+    corners: Vec<bool>,
+}
+
+/// [`render_dot`]'s expected levels, without noise.
+///
+/// # Errors
+/// As [`render_dot`].
+pub fn shade_dot(dot: &Dot, k: &Intrinsics, lens: &Distortion, model: &SensorModel) -> Result<Shade, RenderError> {
+    let mut shade = Shade::default();
+    shade_dot_into(dot, k, lens, model, &mut shade, &mut ShadeScratch::default())?;
+    Ok(shade)
+}
+
+/// [`shade_dot`] into `shade`, reusing its buffers and `scratch`'s (no
+/// allocation once they are as large as the dot's window).
+///
+/// # Errors
+/// As [`render_dot`]; `shade` is then left as it was, or emptied.
+pub fn shade_dot_into(
+    dot: &Dot,
+    k: &Intrinsics,
+    lens: &Distortion,
+    model: &SensorModel,
+    shade: &mut Shade,
+    scratch: &mut ShadeScratch,
+) -> Result<(), RenderError> {
     model.validate()?;
     if !(dot.radius.is_finite() && dot.radius > 0.0) {
         return Err(RenderError::Invalid { what: "radius", value: dot.radius, why: "finite and > 0" });
@@ -197,38 +258,56 @@ pub fn render_dot<R: Rng + ?Sized>(
     let (x1, y1) = ((hi.x + margin).ceil() as i64, (hi.y + margin).ceil() as i64);
     let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
     let contrast = model.foreground - model.background;
-    let mut grey = vec![model.background; w * h];
+    (shade.x0, shade.y0, shade.width, shade.height) = (x0, y0, w, h);
+    let grey = &mut shade.grey;
+    grey.clear();
+    grey.resize(w * h, model.background);
     // Through a pinhole the disc's image is a conic: each pixel's coverage
     // from its signed distance to it (module doc). Through a lens, or for a
     // disc under 4 px across (its rim too curved for a straight edge in a
     // pixel), the ray samples.
     match conic.filter(|_| (hi - lo).min() >= 4.0) {
         Some(conic) => {
-            for r in 0..h {
-                for c in 0..w {
-                    let p = Vector3::new((x0 + c as i64) as f64, (y0 + r as i64) as f64, 1.0);
-                    let cp = conic * p;
-                    let (f, gu, gv) = (p.dot(&cp), 2.0 * cp.x, 2.0 * cp.y);
-                    let g = (gu * gu + gv * gv).sqrt();
-                    // Well inside or outside (over a pixel from the rim):
-                    // nothing to integrate.
-                    if g > 0.0 && f.abs() > 1.5 * g {
+            // f = p^T C p and its gradient 2 C p (the top two rows), C's
+            // rows dotted with p = (u, v, 1): each row's part in v once.
+            let (fuu, fvv, fuv) = (2.0 * conic[(0, 0)], 2.0 * conic[(1, 1)], 2.0 * conic[(0, 1)]);
+            // Pixels whose centre is over 2 px from the conic's box are
+            // over 2 px from it: not covered (the margin's background).
+            let near = |a: f64, b: f64, origin: i64, n: usize| {
+                let first = ((a - 2.0).ceil() as i64 - origin).clamp(0, n as i64) as usize;
+                let end = ((b + 2.0).floor() as i64 - origin + 1).clamp(0, n as i64) as usize;
+                first..end.max(first)
+            };
+            let (rows, cols) = (near(lo.y, hi.y, y0, h), near(lo.x, hi.x, x0, w));
+            for r in rows {
+                let v = (y0 + r as i64) as f64;
+                let row = |i: usize| conic[(i, 1)] * v + conic[(i, 2)];
+                let (bx, by, bz) = (row(0), row(1), row(2));
+                for c in cols.clone() {
+                    let u = (x0 + c as i64) as f64;
+                    let (cx, cy, cz) = (conic[(0, 0)] * u + bx, conic[(1, 0)] * u + by, conic[(2, 0)] * u + bz);
+                    let (f, gu, gv) = (u * cx + v * cy + cz, 2.0 * cx, 2.0 * cy);
+                    let g2 = gu * gu + gv * gv;
+                    // Well inside or outside (over a pixel and a half from
+                    // the rim, to first order): nothing to integrate.
+                    if g2 > 0.0 && f * f > 2.25 * g2 {
                         if f < 0.0 {
                             grey[r * w + c] += contrast;
                         }
-                    } else if g > 0.0 {
+                    } else if g2 > 0.0 {
+                        let g = g2.sqrt();
+                        let per_g = 1.0 / g;
                         // The rim's curvature, for the arc's bulge inside the
                         // tangent line: kappa = (f_uu f_v^2 - 2 f_uv f_u f_v
                         // + f_vv f_u^2) / |grad f|^3.
-                        let (fuu, fvv, fuv) = (2.0 * conic[(0, 0)], 2.0 * conic[(1, 1)], 2.0 * conic[(0, 1)]);
-                        let kappa = (fuu * gv * gv - 2.0 * fuv * gu * gv + fvv * gu * gu) / (g * g * g);
+                        let kappa = (fuu * gv * gv - 2.0 * fuv * gu * gv + fvv * gu * gu) * (per_g * per_g * per_g);
                         // Where the rim crosses the normal through the
                         // centre: f(p + t n) = a t^2 + g t + f = 0, the root
                         // nearest 0 (-f / g where the line misses it).
-                        let (nu, nv) = (gu / g, gv / g);
+                        let (nu, nv) = (gu * per_g, gv * per_g);
                         let a = conic[(0, 0)] * nu * nu + 2.0 * conic[(0, 1)] * nu * nv + conic[(1, 1)] * nv * nv;
-                        let disc = g * g - 4.0 * a * f;
-                        let t = if disc >= 0.0 { -2.0 * f / (g + disc.sqrt()) } else { -f / g };
+                        let disc = g2 - 4.0 * a * f;
+                        let t = if disc >= 0.0 { -2.0 * f / (g + disc.sqrt()) } else { -f * per_g };
                         grey[r * w + c] += contrast * pixel_inside(t, nu, nv, kappa);
                     }
                 }
@@ -237,9 +316,13 @@ pub fn render_dot<R: Rng + ?Sized>(
         None => {
             let disc = DiscHit::new(dot, k, lens);
             // Corners on the pixel grid's corners (i - 1/2, j - 1/2).
-            let corner = |c: usize, r: usize| disc.inside((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
-            let corners: Vec<bool> =
-                (0..=h).flat_map(|r| (0..=w).map(move |c| (c, r))).map(|(c, r)| corner(c, r)).collect();
+            let corners = &mut scratch.corners;
+            corners.clear();
+            for r in 0..=h {
+                for c in 0..=w {
+                    corners.push(disc.inside((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5));
+                }
+            }
             // A disc under two pixels across could fall between corners: sample all.
             let small = (hi - lo).min() < 2.0;
             for r in 0..h {
@@ -273,31 +356,275 @@ pub fn render_dot<R: Rng + ?Sized>(
         }
     }
     if model.blur_sigma_px > 0.0 {
-        blur(&mut grey, w, h, model.blur_sigma_px, model.background);
+        gaussian(model.blur_sigma_px, &mut scratch.kernel);
+        blur_shade(grey, w, h, model.background, model.background + contrast, scratch);
     }
-    Ok(Patch { x0, y0, width: w, height: h, pixels: quantise(&grey, model, rng) })
+    shade.mark_spans(model.background);
+    Ok(())
+}
+
+impl Shade {
+    /// Finds each row's span (`spans`) from `grey`: the columns whose
+    /// level is not `background`.
+    pub fn mark_spans(&mut self, background: f64) {
+        self.spans.clear();
+        for row in self.grey.chunks_exact(self.width.max(1)) {
+            let differs = |g: &f64| (g - background).abs() > 1e-9;
+            let span = match row.iter().position(differs) {
+                Some(first) => (first, row.len() - row.iter().rev().position(differs).unwrap_or(0)),
+                None => (0, 0),
+            };
+            self.spans.push(span);
+        }
+    }
+
+    /// Each pixel's level with the frame's noise (`grain`, `noise`: the
+    /// uniform of that pixel) into `levels`, row-major as `grey`; pixels
+    /// outside the spans are left at 0 (they are not laid).
+    pub fn draw_noise(&self, grain: &Grain, noise: &FrameNoise, levels: &mut Vec<u8>) {
+        levels.clear();
+        levels.resize(self.grey.len(), 0);
+        if self.width == 0 {
+            return;
+        }
+        let rows = self.grey.chunks_exact(self.width).zip(levels.chunks_exact_mut(self.width));
+        for (r, ((grey, out), &(first, end))) in rows.zip(&self.spans).enumerate() {
+            let v = self.y0 + r as i64;
+            // The row's noise, a 64-bit word for four pixels.
+            let mut word = (i64::MIN, 0);
+            for c in first..end {
+                let u = self.x0 + c as i64;
+                if word.0 != u >> 2 {
+                    word = (u >> 2, noise.word(u >> 2, v));
+                }
+                out[c] = grain.level(grey[c], (word.1 >> (16 * (u & 3))) as u16);
+            }
+        }
+    }
+
+    /// Lays the shade's noisy `levels` ([`Shade::draw_noise`]) over
+    /// `window` (both frame-placed): each pixel of the window in one of the
+    /// shade's spans (where its level is not the background's) takes the
+    /// shade's level where brighter than the window's (darker, for dark
+    /// dots), and where `visible(u, v, i)` (frame pixel, its index in the
+    /// window) says nothing stands in front. With one uniform a pixel, the
+    /// noisy level rises with the expected one, so the brighter of two is
+    /// the one whose expected level is brighter: a neighbouring dot's pixel
+    /// stays, and the background's noise is not drawn twice.
+    pub fn lay_levels(
+        &self,
+        levels: &[u8],
+        window: &mut Patch,
+        bright: bool,
+        mut visible: impl FnMut(i64, i64, usize) -> bool,
+    ) {
+        let (c0, c1) = (self.x0.max(window.x0), (self.x0 + self.width as i64).min(window.x0 + window.width as i64));
+        let (r0, r1) = (self.y0.max(window.y0), (self.y0 + self.height as i64).min(window.y0 + window.height as i64));
+        for v in r0..r1 {
+            let r = (v - self.y0) as usize;
+            let (first, end) = self.spans[r];
+            let (a, b) = (c0.max(self.x0 + first as i64), c1.min(self.x0 + end as i64));
+            if a >= b {
+                continue;
+            }
+            let from = &levels[r * self.width + (a - self.x0) as usize..][..(b - a) as usize];
+            let row = (v - window.y0) as usize * window.width + (a - window.x0) as usize;
+            let into = &mut window.pixels[row..row + (b - a) as usize];
+            for ((u, p), &g) in (a..b).zip(into.iter_mut()).zip(from) {
+                if visible(u, v, row + (u - a) as usize) {
+                    *p = if bright { (*p).max(g) } else { (*p).min(g) };
+                }
+            }
+        }
+    }
+
+    /// [`Shade::draw_noise`] then [`Shade::lay_levels`].
+    pub fn lay(
+        &self,
+        window: &mut Patch,
+        bright: bool,
+        grain: &Grain,
+        noise: &FrameNoise,
+        visible: impl FnMut(i64, i64, usize) -> bool,
+    ) {
+        let mut levels = Vec::new();
+        self.draw_noise(grain, noise, &mut levels);
+        self.lay_levels(&levels, window, bright, visible);
+    }
+}
+
+/// The uniforms of one exposure of one camera's frame: 16 bits for each
+/// pixel, a function of the pixel and of the exposure's key alone, so that
+/// every window read from the frame, and the whole frame saved, hold the
+/// same noise at the same pixel. Pixels `4q .. 4q + 3` of row `v` share
+/// the 64-bit word SplitMix64 gives at state `key + n gamma`, `n = (v, q)`
+/// (Steele, Lea and Flood 2014: `gamma` the golden ratio's odd integer,
+/// then Stafford's "mix 13" finaliser).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameNoise {
+    key: u64,
+}
+
+impl FrameNoise {
+    /// The noise of the exposure drawn as `key` (one 64-bit draw of the
+    /// world's generator).
+    pub fn new(key: u64) -> Self {
+        FrameNoise { key }
+    }
+
+    /// A fresh exposure's noise, its key drawn from `rng`.
+    pub fn draw<R: Rng + ?Sized>(rng: &mut R) -> Self {
+        FrameNoise { key: rng.next_u64() }
+    }
+
+    /// The 64 bits of pixels `4q .. 4q + 3` of row `v`.
+    #[inline]
+    pub fn word(&self, q: i64, v: i64) -> u64 {
+        let n = ((v as u32 as u64) << 32) | q as u32 as u64;
+        let mut z = self.key.wrapping_add(n.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Pixel `(u, v)`'s 16 bits.
+    #[inline]
+    pub fn bits(&self, u: i64, v: i64) -> u16 {
+        (self.word(u >> 2, v) >> (16 * (u & 3))) as u16
+    }
 }
 
 /// The sensor's read and shot noise on expected grey levels `grey`, then
-/// 8-bit rounding: `round(clamp(e + sigma z))`, `sigma^2 = read^2 + e / gain`.
-/// (A table of 2^16 normal quantiles, as the background has for its one
-/// level, 16 bits a pixel, gained 5 % of a tracking cycle, within the
-/// machine's noise: not worth a second noise stream.)
-pub(crate) fn quantise<R: Rng + ?Sized>(grey: &[f64], model: &SensorModel, rng: &mut R) -> Vec<u8> {
-    grey.iter().map(|&e| noisy_level(e, model, rng)).collect()
+/// 8-bit rounding ([`Grain::level`]), 16 random bits a pixel.
+pub fn quantise<R: Rng + ?Sized>(grey: &[f64], model: &SensorModel, rng: &mut R) -> Vec<u8> {
+    let (grain, mut bits) = (Grain::new(model), Bits::default());
+    if !grain.is_noisy() {
+        // Nothing drawn without noise.
+        return grey.iter().map(|&e| to_level(e)).collect();
+    }
+    grey.iter().map(|&e| grain.level(e, bits.next(rng))).collect()
 }
 
-/// One pixel of [`quantise`]: expected level `e` with the sensor's noise,
-/// rounded to 8 bits.
-pub(crate) fn noisy_level<R: Rng + ?Sized>(e: f64, model: &SensorModel, rng: &mut R) -> u8 {
-    let var = model.read_noise * model.read_noise + if model.gain > 0.0 { e / model.gain } else { 0.0 };
-    let noisy = if var > 0.0 {
-        let z: f64 = StandardNormal.sample(rng);
-        e + var.sqrt() * z
-    } else {
-        e
+/// The sensor's noise law, `round(clamp(e + sigma(e) z))` with
+/// `sigma(e)^2 = read^2 + e / gain`: `z` a standard normal drawn by its
+/// inverse distribution function, tabulated at the 2^16 uniforms `(i +
+/// 1/2) / 2^16` (16 random bits a pixel, the background table's
+/// resolution: the law's tails past 4.3 sigma are not drawn).
+#[derive(Debug, Clone, Copy)]
+pub struct Grain {
+    read2: f64,
+    /// `1 / gain`, 0 without shot noise.
+    per_level: f64,
+    quantile: &'static [i16; 1 << 16],
+}
+
+impl Grain {
+    /// The noise of `model` (validated by the caller).
+    pub fn new(model: &SensorModel) -> Self {
+        let per_level = if model.gain > 0.0 { 1.0 / model.gain } else { 0.0 };
+        Grain { read2: model.read_noise * model.read_noise, per_level, quantile: quantiles() }
+    }
+
+    /// Whether the sensor has any noise.
+    pub fn is_noisy(&self) -> bool {
+        self.read2 > 0.0 || self.per_level > 0.0
+    }
+
+    /// Expected level `e` with the noise of the uniform `bits / 2^16` (its
+    /// 16 low bits), rounded to 8 bits.
+    #[inline]
+    pub fn level(&self, e: f64, bits: u16) -> u8 {
+        let var = self.read2 + e * self.per_level;
+        if var > 0.0 {
+            to_level(e + var.sqrt() * (self.quantile[bits as usize] as f64 * QUANTILE_STEP))
+        } else {
+            to_level(e)
+        }
+    }
+}
+
+/// Sixteen-bit uniforms, four from each 64-bit word of a generator.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Bits {
+    word: u64,
+    left: u32,
+}
+
+impl Bits {
+    /// The next 16 bits.
+    #[inline]
+    pub fn next<R: Rng + ?Sized>(&mut self, rng: &mut R) -> u16 {
+        if self.left == 0 {
+            self.word = rng.next_u64();
+            self.left = 4;
+        }
+        let b = self.word as u16;
+        self.word >>= 16;
+        self.left -= 1;
+        b
+    }
+}
+
+/// The quantiles' fixed point: `z = q / 2^12` (the tails' 4.3 fit in 16 bits).
+const QUANTILE_STEP: f64 = 1.0 / 4096.0;
+
+/// The standard normal's quantiles at `(i + 1/2) / 2^16`, computed once.
+fn quantiles() -> &'static [i16; 1 << 16] {
+    static TABLE: std::sync::OnceLock<Box<[i16; 1 << 16]>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let table: Vec<i16> = (0..1usize << 16)
+            .map(|i| (normal_quantile((i as f64 + 0.5) / 65536.0) / QUANTILE_STEP).round() as i16)
+            .collect();
+        table.into_boxed_slice().try_into().expect("2^16 quantiles")
+    })
+}
+
+/// The standard normal's quantile `z` with `Phi(z) = p`, `0 < p < 1`:
+/// Acklam's rational approximations (relative error under 1.2e-9; a
+/// central one for `0.02425 <= p <= 0.97575`, one in `sqrt(-2 ln p)` for
+/// each tail).
+fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] =
+        [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
+    const LOW: f64 = 0.02425;
+    let tail = |p: f64| {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     };
-    to_level(noisy)
+    if p < LOW {
+        tail(p)
+    } else if p > 1.0 - LOW {
+        -tail(1.0 - p)
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
 }
 
 /// `round(clamp(x, 0, 255))` as an 8-bit level, without `f64::round` (a
@@ -325,53 +652,43 @@ fn image_conic(dot: &Dot, k: &Intrinsics) -> Option<Matrix3<f64>> {
     Some(h_inv.transpose() * q * h_inv)
 }
 
-/// The area of the unit pixel centred on the origin where `n . x <= s`
-/// (`n = (nx, ny)` a unit vector): the distribution function of `n . x`
-/// for `x` uniform on the pixel, a trapezoid's integral,
+/// The area of the unit pixel inside a curve crossing its centre's normal
+/// at `s` (outward normal `n`) with curvature `kappa` (px^-1, > 0 for a
+/// convex inside): the half-plane `n . x <= s`'s area less the sliver
+/// between the tangent line and the arc, `int kappa x^2 / 2 dx` over the
+/// chord, `kappa L^3 / 24` (`L` the chord's length, the density of `n . x`
+/// at `s`). The half-plane's area is the distribution function of `n . x`
+/// for `x` uniform on the pixel, a trapezoid's integral:
 ///
 /// ```text
 /// a >= b the sorted |nx|, |ny|;  e = (a + b) / 2,  m = (a - b) / 2
 /// s <= -e: 0   -e..-m: (s + e)^2 / (2ab)   -m..m: 1/2 + s / a
 /// m..e: 1 - (e - s)^2 / (2ab)   s >= e: 1
 /// ```
-fn square_below(s: f64, nx: f64, ny: f64) -> f64 {
-    let (a, b) = if nx.abs() >= ny.abs() { (nx.abs(), ny.abs()) } else { (ny.abs(), nx.abs()) };
-    let (e, m) = ((a + b) / 2.0, (a - b) / 2.0);
-    if s <= -e {
-        0.0
-    } else if s >= e {
-        1.0
-    } else if b < 1e-9 || (-m..=m).contains(&s) {
-        (0.5 + s / a).clamp(0.0, 1.0)
-    } else if s < -m {
-        (s + e) * (s + e) / (2.0 * a * b)
-    } else {
-        1.0 - (e - s) * (e - s) / (2.0 * a * b)
-    }
-}
-
-/// The area of the unit pixel inside a curve crossing its centre's normal
-/// at `s` (outward normal `n`) with curvature `kappa` (px^-1, > 0 for a
-/// convex inside): the half-plane `n . x <= s`'s area less the sliver
-/// between the tangent line and the arc, `int kappa x^2 / 2 dx` over the
-/// chord, `kappa L^3 / 24` (`L` the chord's length, the density of `n . x`
-/// at `s`).
 fn pixel_inside(s: f64, nx: f64, ny: f64, kappa: f64) -> f64 {
     let (a, b) = if nx.abs() >= ny.abs() { (nx.abs(), ny.abs()) } else { (ny.abs(), nx.abs()) };
     let (e, m) = ((a + b) / 2.0, (a - b) / 2.0);
-    let chord = if s <= -e || s >= e {
-        0.0
+    // The trapezoid's cases, and the chord in each.
+    let (below, chord) = if s <= -e {
+        (0.0, 0.0)
+    } else if s >= e {
+        (1.0, 0.0)
     } else if b < 1e-9 || (-m..=m).contains(&s) {
-        1.0 / a
+        let per = 1.0 / a;
+        ((0.5 + s * per).clamp(0.0, 1.0), per)
     } else {
-        (e - s.abs()) / (a * b)
+        let per = 1.0 / (a * b);
+        let cut = e - s.abs();
+        let corner = 0.5 * cut * cut * per;
+        (if s < -m { corner } else { 1.0 - corner }, cut * per)
     };
-    (square_below(s, nx, ny) - kappa * chord * chord * chord / 24.0).clamp(0.0, 1.0)
+    (below - kappa * chord * chord * chord / 24.0).clamp(0.0, 1.0)
 }
 
 /// A whole frame of `k`'s size: the background with the sensor's noise
-/// everywhere, each of `dots` rendered ([`render_dot`]) and pasted over
-/// it, later dots over earlier ones. Dots behind the camera are left out.
+/// everywhere, each of `dots` laid over it ([`frame_of`]). Dots reaching
+/// behind the camera are left out. The frame's noise key is drawn from
+/// `rng`.
 pub fn render_frame<R: Rng + ?Sized>(
     dots: &[Dot],
     k: &Intrinsics,
@@ -379,37 +696,52 @@ pub fn render_frame<R: Rng + ?Sized>(
     model: &SensorModel,
     rng: &mut R,
 ) -> Result<Frame, RenderError> {
-    model.validate()?;
-    let (w, h) = (k.width as usize, k.height as usize);
-    // The background's grey level is round(clamp(e + sigma z)): a
-    // distribution over 256 levels, drawn by its inverse CDF from one
-    // uniform each (the same law as a Gaussian per pixel, five times
-    // cheaper).
-    let mut pixels = vec![0; w * h];
-    Background::new(model).fill(&mut pixels, rng);
-    let mut frame = Frame { width: w, height: h, pixels };
+    let mut shades = Vec::with_capacity(dots.len());
     for dot in dots {
-        match render_dot(dot, k, lens, model, rng) {
-            Ok(patch) => frame.paste(&patch),
+        match shade_dot(dot, k, lens, model) {
+            Ok(shade) => shades.push(shade),
             Err(RenderError::Camera(_)) => {}
             Err(e) => return Err(e),
         }
     }
-    Ok(frame)
+    frame_of(&shades, k, model, FrameNoise::draw(rng))
+}
+
+/// A whole frame of `k`'s size: the background with `noise`, each of
+/// `shades` laid over it ([`Shade::lay`]: for bright dots the brighter
+/// level where they overlap, the darker for dark ones).
+///
+/// # Errors
+/// [`RenderError::Invalid`] for a bad model.
+pub fn frame_of(
+    shades: &[Shade],
+    k: &Intrinsics,
+    model: &SensorModel,
+    noise: FrameNoise,
+) -> Result<Frame, RenderError> {
+    model.validate()?;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let mut window = Patch { x0: 0, y0: 0, width: w, height: h, pixels: vec![0; w * h] };
+    Background::new(model).fill_keyed(&mut window, &noise);
+    let (grain, bright) = (Grain::new(model), model.foreground > model.background);
+    for shade in shades {
+        shade.lay(&mut window, bright, &grain, &noise, |_, _, _| true);
+    }
+    Ok(Frame { width: w, height: h, pixels: window.pixels })
 }
 
 /// The background's grey levels with the sensor's noise: `round(clamp(e +
 /// sigma z))` for the background level `e`, `sigma^2 = read^2 + e / gain`,
 /// drawn by the inverse CDF of the 256 levels, tabulated once at 2^16
-/// points: a pixel is 16 random bits and a look-up, four pixels a 64-bit
-/// draw. (Each level's probability is kept to 2^-16: levels rarer than
+/// points: a pixel is 16 random bits (drawn 256 pixels at a time) and a
+/// look-up. (Each level's probability is kept to 2^-16: levels rarer than
 /// that, beyond about 4.3 sigma, are not drawn.) The background is most of
 /// every window and frame rendered, and one uniform and a search of the
 /// CDF a pixel was a third of a tracking cycle.
 #[derive(Debug, Clone)]
 pub struct Background {
     /// `level[i]`: the level of the uniform `(i + 1/2) / 2^16`.
-    level: Box<[u8]>,
+    level: Box<[u8; 1 << 16]>,
 }
 
 impl Background {
@@ -420,7 +752,7 @@ impl Background {
         let cdf = level_cdf(e, sigma);
         // The uniforms rise, so the level only climbs: one walk up the CDF.
         let mut g = 0;
-        let level = (0..1usize << 16)
+        let level: Vec<u8> = (0..1usize << 16)
             .map(|i| {
                 let u = (i as f64 + 0.5) / 65536.0;
                 while g < 255 && cdf[g] <= u {
@@ -429,23 +761,56 @@ impl Background {
                 g as u8
             })
             .collect();
-        Background { level }
+        Background { level: level.into_boxed_slice().try_into().expect("2^16 levels") }
     }
 
-    /// Fills `pixels` with background levels.
-    pub fn fill<R: Rng + ?Sized>(&self, pixels: &mut [u8], rng: &mut R) {
-        let mut quads = pixels.chunks_exact_mut(4);
-        for quad in &mut quads {
-            let bits = rng.next_u64();
-            for (k, p) in quad.iter_mut().enumerate() {
-                *p = self.level[(bits >> (16 * k)) as usize & 0xffff];
+    /// Fills `window` with background levels, each pixel's from its bits
+    /// in `noise`.
+    pub fn fill_keyed(&self, window: &mut Patch, noise: &FrameNoise) {
+        let (w, x0) = (window.width, window.x0);
+        window.pixels.resize(w * window.height, 0);
+        if w == 0 {
+            return;
+        }
+        let level = &self.level;
+        for (r, row) in window.pixels.chunks_exact_mut(w).enumerate() {
+            let v = window.y0 + r as i64;
+            // The part of the first word in the row, then whole words.
+            let lead = ((4 - x0.rem_euclid(4)) % 4).min(w as i64) as usize;
+            let (head, rest) = row.split_at_mut(lead);
+            let word = noise.word(x0 >> 2, v);
+            for (k, p) in head.iter_mut().enumerate() {
+                *p = level[(word >> (16 * (x0.rem_euclid(4) as usize + k))) as u16 as usize];
+            }
+            let q0 = (x0 + lead as i64) >> 2;
+            let mut quads = rest.chunks_exact_mut(4);
+            for (q, quad) in (q0..).zip(&mut quads) {
+                let word = noise.word(q, v);
+                quad[0] = level[word as u16 as usize];
+                quad[1] = level[(word >> 16) as u16 as usize];
+                quad[2] = level[(word >> 32) as u16 as usize];
+                quad[3] = level[(word >> 48) as u16 as usize];
+            }
+            let tail = quads.into_remainder();
+            if !tail.is_empty() {
+                let q = q0 + ((w - lead) / 4) as i64;
+                let word = noise.word(q, v);
+                for (k, p) in tail.iter_mut().enumerate() {
+                    *p = level[(word >> (16 * k)) as u16 as usize];
+                }
             }
         }
-        let rest = quads.into_remainder();
-        if !rest.is_empty() {
-            let bits = rng.next_u64();
-            for (k, p) in rest.iter_mut().enumerate() {
-                *p = self.level[(bits >> (16 * k)) as usize & 0xffff];
+    }
+
+    /// Fills `pixels` with background levels, their bits drawn from `rng`
+    /// in turn (a patch rendered on its own).
+    pub fn fill<R: Rng + ?Sized>(&self, pixels: &mut [u8], rng: &mut R) {
+        let mut bits = [0u16; 256];
+        for chunk in pixels.chunks_mut(bits.len()) {
+            let bits = &mut bits[..chunk.len()];
+            rng.fill(bits);
+            for (p, &b) in chunk.iter_mut().zip(bits.iter()) {
+                *p = self.level[b as usize];
             }
         }
     }
@@ -490,18 +855,26 @@ fn level_cdf(e: f64, sigma: f64) -> [f64; 256] {
     cdf
 }
 
-/// The standard normal distribution function (Abramowitz and Stegun
-/// 7.1.26 for erf, error under 1.5e-7).
+/// The standard normal distribution function, `erfc(-x / sqrt 2) / 2`,
+/// with `erfc` by its Chebyshev fit (Numerical Recipes' `erfcc`: relative
+/// error under 1.2e-7 everywhere, the tails included, where the quantiles
+/// need it).
 fn normal_cdf(x: f64) -> f64 {
-    let t = x.abs() / std::f64::consts::SQRT_2;
-    let k = 1.0 / (1.0 + 0.327_591_1 * t);
-    let poly =
-        k * (0.254_829_592 + k * (-0.284_496_736 + k * (1.421_413_741 + k * (-1.453_152_027 + k * 1.061_405_429))));
-    let erf = 1.0 - poly * (-t * t).exp();
+    let y = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.5 * y);
+    let poly = -1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    // erfc(y) for y >= 0; Phi(x) = erfc(-x / sqrt 2) / 2.
+    let erfc = t * (-y * y + poly).exp();
     if x >= 0.0 {
-        0.5 * (1.0 + erf)
+        1.0 - 0.5 * erfc
     } else {
-        0.5 * (1.0 - erf)
+        0.5 * erfc
     }
 }
 
@@ -559,60 +932,267 @@ pub fn undistort(lens: &Distortion, xd: f64, yd: f64) -> (f64, f64) {
 
 /// Separable Gaussian blur of a `w x h` window, `outside` beyond its edge.
 pub(crate) fn blur(grey: &mut [f64], w: usize, h: usize, sigma: f64, outside: f64) {
-    let radius = (3.0 * sigma).ceil() as i64;
-    let kernel: Vec<f64> = (-radius..=radius).map(|d| (-(d * d) as f64 / (2.0 * sigma * sigma)).exp()).collect();
-    let sum: f64 = kernel.iter().sum();
-    let kernel: Vec<f64> = kernel.iter().map(|k| k / sum).collect();
-    let mut tmp = vec![0.0; w * h];
-    // Along rows (neighbours 1 apart, w of them), then along columns (w
-    // apart, h of them).
-    blur_pass(grey, &mut tmp, w, h, &kernel, radius, true, outside);
-    blur_pass(&tmp, grey, w, h, &kernel, radius, false, outside);
+    blur_with(grey, w, h, sigma, outside, &mut Vec::new(), &mut Vec::new());
 }
 
-/// One direction of [`blur`]: `dst = src * kernel` along rows or columns.
+/// [`blur`] in the caller's buffers.
+fn blur_with(
+    grey: &mut [f64],
+    w: usize,
+    h: usize,
+    sigma: f64,
+    outside: f64,
+    tmp: &mut Vec<f64>,
+    kernel: &mut Vec<f64>,
+) {
+    let radius = gaussian(sigma, kernel);
+    tmp.clear();
+    tmp.resize(w * h, 0.0);
+    // Along rows (neighbours 1 apart, w of them), then along columns (w
+    // apart, h of them).
+    blur_pass(grey, tmp, w, h, kernel, radius, true, outside);
+    blur_pass(tmp, grey, w, h, kernel, radius, false, outside);
+}
+
+/// The blur's kernel for `sigma` into `kernel`: `exp(-d^2 / 2 sigma^2)`
+/// for `|d| <= ceil(3 sigma)`, normalised. Returns the radius.
+fn gaussian(sigma: f64, kernel: &mut Vec<f64>) -> i64 {
+    let radius = (3.0 * sigma).ceil() as i64;
+    kernel.clear();
+    kernel.extend((-radius..=radius).map(|d| (-(d * d) as f64 / (2.0 * sigma * sigma)).exp()));
+    let sum: f64 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|k| *k /= sum);
+    radius
+}
+
+/// [`blur`] of a dot's coverage (`scratch.kernel` the kernel, the
+/// neighbours past the edge `outside`), where most pixels hold one of two
+/// levels: the background `outside` round the dot, `full` inside it.
+/// Where all of a pixel's taps hold one of them, it keeps that level
+/// exactly; elsewhere it is [`blur`]'s sum, tap by tap. Each row's span
+/// of other levels and its run of `full` are found first (the runs of the
+/// row pass's output follow from them), so only the rim's band, the
+/// kernel's width either side, is summed.
+fn blur_shade(grey: &mut [f64], w: usize, h: usize, outside: f64, full: f64, scratch: &mut ShadeScratch) {
+    let ShadeScratch { blur: tmp, kernel, runs, .. } = scratch;
+    match kernel.len() {
+        3 => blur_shade_of::<3>(grey, w, h, kernel, outside, full, tmp, runs),
+        5 => blur_shade_of::<5>(grey, w, h, kernel, outside, full, tmp, runs),
+        7 => blur_shade_of::<7>(grey, w, h, kernel, outside, full, tmp, runs),
+        _ => blur_shade_in(grey, w, h, kernel, outside, full, tmp, runs),
+    }
+}
+
+/// [`blur_shade`] with a kernel of `K` taps.
 #[allow(clippy::too_many_arguments)]
-fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], radius: i64, rows: bool, outside: f64) {
-    // Each output pixel is `sum_k g_k v_k`, taps in order from 0.0 (as
-    // `Iterator::sum`), neighbours past the edge `outside`. The interior
-    // is summed a whole run at a time, tap by tap (the compiler vectorises
-    // the runs); each pixel's sum is the same operations in the same order.
-    let r = radius.max(0) as usize;
-    if rows {
-        for (s_row, d_row) in src.chunks_exact(w).zip(dst.chunks_exact_mut(w)) {
-            if w > 2 * r {
-                let inner = &mut d_row[r..w - r];
+fn blur_shade_of<const K: usize>(
+    grey: &mut [f64],
+    w: usize,
+    h: usize,
+    kernel: &[f64],
+    outside: f64,
+    full: f64,
+    tmp: &mut Vec<f64>,
+    runs: &mut Vec<[usize; 4]>,
+) {
+    let taps: &[f64; K] = kernel.try_into().expect("the kernel's length");
+    blur_shade_in(grey, w, h, taps, outside, full, tmp, runs);
+}
+
+/// [`blur_shade`]'s passes. `runs[r]`: row `r`'s span `[runs[0],
+/// runs[1])` off the background, and its run `[runs[2], runs[3])` of
+/// `full`, of the row pass's output. Each pass sums a run of pixels tap by
+/// tap (the compiler vectorises the runs), each pixel's sum the same
+/// operations in the same order as [`blur`]'s.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn blur_shade_in(
+    grey: &mut [f64],
+    w: usize,
+    h: usize,
+    kernel: &[f64],
+    outside: f64,
+    full: f64,
+    tmp: &mut Vec<f64>,
+    runs: &mut Vec<[usize; 4]>,
+) {
+    let (taps, r) = (kernel.len(), kernel.len() / 2);
+    tmp.clear();
+    tmp.resize(w * h, outside);
+    runs.clear();
+    if w == 0 {
+        return;
+    }
+    // Sums `d[c] = sum_k g_k tap(k, c)` for `c` in `cols`, `tap(k, c)` the
+    // k-th neighbour; `row_of(k)` the slice holding it, offset `shift`.
+    let sum_run = |d: &mut [f64], cols: std::ops::Range<usize>, tap: &dyn Fn(usize, usize) -> f64| {
+        for c in cols {
+            let mut acc = 0.0;
+            for (k, g) in kernel.iter().enumerate() {
+                acc += g * tap(k, c);
+            }
+            d[c] = acc;
+        }
+    };
+    for (s_row, d_row) in grey.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
+        let Some(s0) = s_row.iter().position(|&g| g != outside) else {
+            runs.push([0, 0, 0, 0]);
+            continue;
+        };
+        let s1 = w - s_row.iter().rev().position(|&g| g != outside).unwrap_or(0);
+        let (p0, p1) = match s_row[s0..s1].iter().position(|&g| g == full) {
+            Some(p) => {
+                let p0 = s0 + p;
+                (p0, p0 + s_row[p0..s1].iter().position(|&g| g != full).unwrap_or(s1 - p0))
+            }
+            None => (0, 0),
+        };
+        // The output's span and full run: the kernel's reach widens the
+        // one and narrows the other.
+        let (a, b) = (s0.saturating_sub(r), (s1 + r).min(w));
+        let (fa, fb) = if p1 >= p0 + taps { (p0 + r, p1 - r) } else { (a, a) };
+        runs.push([a, b, fa, fb]);
+        for (lo, hi) in [(a, fa), (fb, b)] {
+            // Taps inside the row, a run at a time; at its ends, one by one.
+            let (ia, ib) = (lo.max(r), hi.min(w - r.min(w)));
+            if ia < ib {
+                let inner = &mut d_row[ia..ib];
                 inner.fill(0.0);
                 for (k, g) in kernel.iter().enumerate() {
-                    for (d, v) in inner.iter_mut().zip(&s_row[k..k + w - 2 * r]) {
+                    for (d, v) in inner.iter_mut().zip(&s_row[ia + k - r..ib + k - r]) {
                         *d += g * v;
                     }
                 }
             }
-            for c in (0..w).filter(|&c| c < r || c + r >= w) {
-                d_row[c] = kernel
-                    .iter()
-                    .enumerate()
-                    .map(|(k, g)| {
-                        let n = c as i64 + k as i64 - radius;
-                        g * if (0..w as i64).contains(&n) { s_row[n as usize] } else { outside }
-                    })
-                    .sum();
+            let edge = |k: usize, c: usize| {
+                let n = (c + k).wrapping_sub(r);
+                if n < w {
+                    s_row[n]
+                } else {
+                    outside
+                }
+            };
+            if ia < ib {
+                sum_run(d_row, lo..ia, &edge);
+                sum_run(d_row, ib..hi, &edge);
+            } else {
+                sum_run(d_row, lo..hi, &edge);
             }
         }
-    } else {
-        for (row, d_row) in dst.chunks_exact_mut(w).enumerate() {
-            d_row.fill(0.0);
+        d_row[fa..fb].fill(full);
+    }
+    for (row, d_row) in grey.chunks_exact_mut(w).enumerate() {
+        // The rows the taps reach: the union of their spans, where all are
+        // full (none, if a tap is past the window's edge).
+        let (lo, hi) = (row.saturating_sub(r), (row + r + 1).min(h));
+        let (mut a, mut b) = (w, 0);
+        let (mut fa, mut fb) = if hi - lo == taps { (0, w) } else { (0, 0) };
+        for run in &runs[lo..hi] {
+            if run[0] < run[1] {
+                (a, b) = (a.min(run[0]), b.max(run[1]));
+            }
+            (fa, fb) = (fa.max(run[2]), fb.min(run[3]));
+        }
+        d_row.fill(outside);
+        if a >= b {
+            continue;
+        }
+        let (fa, fb) = if fa < fb { (fa.clamp(a, b), fb.clamp(a, b)) } else { (a, a) };
+        for (c0, c1) in [(a, fa), (fb, b)] {
+            if c0 >= c1 {
+                continue;
+            }
+            let run = &mut d_row[c0..c1];
+            run.fill(0.0);
             for (k, g) in kernel.iter().enumerate() {
-                let n = row as i64 + k as i64 - radius;
-                if (0..h as i64).contains(&n) {
-                    let s_row = &src[n as usize * w..(n as usize + 1) * w];
-                    for (d, v) in d_row.iter_mut().zip(s_row) {
+                let n = (row + k).wrapping_sub(r);
+                if n < h {
+                    for (d, v) in run.iter_mut().zip(&tmp[n * w + c0..n * w + c1]) {
                         *d += g * v;
                     }
                 } else {
                     let gv = g * outside;
-                    d_row.iter_mut().for_each(|d| *d += gv);
+                    run.iter_mut().for_each(|d| *d += gv);
+                }
+            }
+        }
+        d_row[fa..fb].fill(full);
+    }
+}
+
+/// One direction of [`blur`]: `dst = src * kernel` along rows or columns.
+/// Each output pixel is `sum_k g_k v_k`, taps in order from 0.0,
+/// neighbours past the edge `outside`. Kernels of 3, 5 and 7 taps (blur
+/// sigmas up to 1 px) get a pass of their own length, which the compiler
+/// unrolls.
+#[allow(clippy::too_many_arguments)]
+fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], radius: i64, rows: bool, outside: f64) {
+    match kernel.len() {
+        3 => blur_pass_of::<3>(src, dst, w, h, kernel, rows, outside),
+        5 => blur_pass_of::<5>(src, dst, w, h, kernel, rows, outside),
+        7 => blur_pass_of::<7>(src, dst, w, h, kernel, rows, outside),
+        _ => blur_pass_in(src, dst, w, h, kernel, radius.max(0) as usize, rows, outside),
+    }
+}
+
+/// [`blur_pass`] with a kernel of `K` taps.
+fn blur_pass_of<const K: usize>(
+    src: &[f64],
+    dst: &mut [f64],
+    w: usize,
+    h: usize,
+    kernel: &[f64],
+    rows: bool,
+    outside: f64,
+) {
+    let taps: &[f64; K] = kernel.try_into().expect("the kernel's length");
+    blur_pass_in(src, dst, w, h, taps, K / 2, rows, outside);
+}
+
+/// [`blur_pass`]'s sums, `kernel` of `2 r + 1` taps.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn blur_pass_in(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], r: usize, rows: bool, outside: f64) {
+    if w == 0 {
+        return;
+    }
+    let taps = kernel.len();
+    if rows {
+        for (s_row, d_row) in src.chunks_exact(w).zip(dst.chunks_exact_mut(w)) {
+            for (c, d) in d_row.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                if c >= r && c + r < w {
+                    for (g, v) in kernel.iter().zip(&s_row[c - r..c - r + taps]) {
+                        acc += g * v;
+                    }
+                } else {
+                    for (k, g) in kernel.iter().enumerate() {
+                        let n = (c + k).wrapping_sub(r);
+                        acc += g * if n < w { s_row[n] } else { outside };
+                    }
+                }
+                *d = acc;
+            }
+        }
+    } else {
+        for (row, d_row) in dst.chunks_exact_mut(w).enumerate() {
+            if row >= r && row + r < h {
+                let block = &src[(row - r) * w..(row - r + taps) * w];
+                for (c, d) in d_row.iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for (k, g) in kernel.iter().enumerate() {
+                        acc += g * block[k * w + c];
+                    }
+                    *d = acc;
+                }
+            } else {
+                for (c, d) in d_row.iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for (k, g) in kernel.iter().enumerate() {
+                        let n = (row + k).wrapping_sub(r);
+                        acc += g * if n < h { src[n * w + c] } else { outside };
+                    }
+                    *d = acc;
                 }
             }
         }
@@ -760,6 +1340,43 @@ mod tests {
         }
     }
 
+    /// A dot's blur, summed only along its rim, is the whole window's blur
+    /// to rounding (1e-9 grey levels), through a pinhole and a lens, sharp
+    /// and wide kernels, and it leaves the background and the dot's
+    /// inside at their levels exactly.
+    #[test]
+    fn the_rim_blur_is_the_whole_blur() {
+        let almost = Distortion::new(1e-12, 0.0).unwrap();
+        for (tilt, r, sigma) in [(0.0, 0.004, 0.5), (0.7, 0.006, 0.3), (1.0, 0.009, 1.0), (0.3, 0.005, 1.7)] {
+            for lens in [Distortion::default(), almost] {
+                let rot = nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), tilt);
+                let dot = Dot {
+                    cam_T_dot: Isometry3::from_parts(nalgebra::Translation3::new(0.02, 0.01, 0.8), rot),
+                    radius: r,
+                };
+                let blurred = SensorModel { blur_sigma_px: sigma, ..SensorModel::ideal() };
+                let rim = shade_dot(&dot, &camera(), &lens, &blurred).unwrap();
+                let sharp = shade_dot(&dot, &camera(), &lens, &SensorModel::ideal()).unwrap();
+                // The sharp dot (a narrower window: no blur's margin) in the
+                // blurred one's window, then blurred whole.
+                let mut whole = vec![blurred.background; rim.width * rim.height];
+                let (dc, dr) = ((sharp.x0 - rim.x0) as usize, (sharp.y0 - rim.y0) as usize);
+                for (r, row) in sharp.grey.chunks_exact(sharp.width).enumerate() {
+                    whole[(r + dr) * rim.width + dc..][..sharp.width].copy_from_slice(row);
+                }
+                blur(&mut whole, rim.width, rim.height, sigma, blurred.background);
+                let worst = rim.grey.iter().zip(&whole).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(worst < 1e-9, "tilt {tilt} sigma {sigma}: {worst}");
+                let full = blurred.foreground;
+                let kept = rim.grey.iter().zip(&whole).all(|(&a, &b)| {
+                    let near = |level: f64| (b - level).abs() < 1e-12;
+                    (!near(blurred.background) || a == blurred.background) && (!near(full) || a == full)
+                });
+                assert!(kept, "tilt {tilt} sigma {sigma}: a flat pixel moved");
+            }
+        }
+    }
+
     /// `to_level` is `round(x)` clamped to 0..=255: at every half-level
     /// (and either side of it) and on random values past both ends.
     #[test]
@@ -798,6 +1415,28 @@ mod tests {
         }
     }
 
+    /// The noise's quantiles invert the normal distribution function (to
+    /// their fixed point's half step, and the fit's 1.2e-7 relative in the
+    /// tails), and the 2^16 draws have the unit normal's mean and variance
+    /// (the tails past 4.3 sigma, not drawn, take 0.03 % of the variance).
+    #[test]
+    fn the_quantiles_are_the_normal_laws() {
+        let z_of = |q: i16| q as f64 * QUANTILE_STEP;
+        let table = quantiles();
+        for (i, &q) in table.iter().enumerate().step_by(97) {
+            let (p, z) = ((i as f64 + 0.5) / 65536.0, z_of(q));
+            let back = normal_cdf(z);
+            let density = (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt();
+            let bound = density * 0.5 * QUANTILE_STEP * 1.01 + 1e-6 * p.min(1.0 - p);
+            assert!((back - p).abs() <= bound, "p {p}: Phi({z}) = {back}");
+        }
+        assert!(table.windows(2).all(|w| w[0] <= w[1]));
+        let n = table.len() as f64;
+        let mean = table.iter().map(|&q| z_of(q)).sum::<f64>() / n;
+        let var = table.iter().map(|&q| z_of(q).powi(2)).sum::<f64>() / n;
+        assert!(mean.abs() < 1e-9 && (var - 1.0).abs() < 1e-3, "mean {mean}, variance {var}");
+    }
+
     /// The window from the conic's tangents is the one 64 rim points give
     /// (the lens path), to the pixel.
     #[test]
@@ -830,7 +1469,7 @@ mod tests {
                 }
             }
             let sampled = hits as f64 / (n * n) as f64;
-            assert!((square_below(s, nx, ny) - sampled).abs() < 3e-3, "s {s} angle {angle}");
+            assert!((pixel_inside(s, nx, ny, 0.0) - sampled).abs() < 3e-3, "s {s} angle {angle}");
         }
     }
 

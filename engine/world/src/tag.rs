@@ -31,7 +31,7 @@
 //! noise and 8-bit rounding as for dots. The codes and bit positions are
 //! the family's, as `kornia_apriltag` holds them.
 
-use crate::render::{blur, quantise, undistort, RenderError, SensorModel};
+use crate::render::{blur, frame_of, quantise, undistort, FrameNoise, RenderError, SensorModel, Shade};
 use kornia_apriltag::family::TagFamily;
 use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 use rand::Rng;
@@ -121,7 +121,7 @@ pub fn tag_corners(size: f64) -> [Point3<f64>; 4] {
 
 /// What a point of the tag's plane shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Shade {
+enum Ink {
     Black,
     White,
     Surround,
@@ -185,19 +185,19 @@ impl PlaneMap {
     }
 }
 
-fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Shade {
-    let Some((c, r)) = at else { return Shade::Surround };
+fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Ink {
+    let Some((c, r)) = at else { return Ink::Surround };
     let n = CELLS as i64;
     if (0..n).contains(&c) && (0..n).contains(&r) {
         if cells[r as usize][c as usize] {
-            Shade::White
+            Ink::White
         } else {
-            Shade::Black
+            Ink::Black
         }
     } else if (-1..=n).contains(&c) && (-1..=n).contains(&r) {
-        Shade::White
+        Ink::White
     } else {
-        Shade::Surround
+        Ink::Surround
     }
 }
 
@@ -219,7 +219,7 @@ fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Shade {
 fn pixel_mean(
     map: &PlaneMap,
     cells: &[[bool; CELLS]; CELLS],
-    level: impl Fn(Shade) -> f64,
+    level: impl Fn(Ink) -> f64,
     u0: f64,
     v0: f64,
 ) -> Option<f64> {
@@ -248,7 +248,7 @@ fn pixel_mean(
             }
         }
     }
-    Some((sum + (whole - covered).max(0.0) * level(Shade::Surround)) / whole)
+    Some((sum + (whole - covered).max(0.0) * level(Ink::Surround)) / whole)
 }
 
 /// The area of a simple polygon (the shoelace formula, unsigned).
@@ -292,8 +292,9 @@ fn clipped_area(quad: &[Vector2<f64>; 4], x0: f64, y0: f64) -> f64 {
 
 /// Renders `tag` through `k` and `lens` with `model` (black the darker of
 /// its two levels, white the brighter, the surround its background) into a
-/// patch holding the quiet zone's image grown by 3 blur sigmas and 2 px.
-/// Noise draws from `rng`.
+/// patch holding the quiet zone's image grown by 3 blur sigmas and 2 px:
+/// [`shade_tag`]'s levels with the sensor's noise ([`quantise`]), drawn
+/// from `rng`.
 ///
 /// # Errors
 /// [`RenderError::Camera`] if a corner of the quiet zone is at or behind
@@ -307,6 +308,22 @@ pub fn render_tag<R: Rng + ?Sized>(
     model: &SensorModel,
     rng: &mut R,
 ) -> Result<Patch, RenderError> {
+    let shade = shade_tag(tag, family, k, lens, model)?;
+    let pixels = quantise(&shade.grey, model, rng);
+    Ok(Patch { x0: shade.x0, y0: shade.y0, width: shade.width, height: shade.height, pixels })
+}
+
+/// [`render_tag`]'s expected levels, before noise.
+///
+/// # Errors
+/// As [`render_tag`].
+pub fn shade_tag(
+    tag: &Tag,
+    family: &Family,
+    k: &Intrinsics,
+    lens: &Distortion,
+    model: &SensorModel,
+) -> Result<Shade, RenderError> {
     model.validate()?;
     if !(tag.size.is_finite() && tag.size > 0.0) {
         return Err(RenderError::Invalid { what: "tag size", value: tag.size, why: "finite and > 0" });
@@ -365,13 +382,13 @@ pub fn render_tag<R: Rng + ?Sized>(
     let map = PlaneMap::new(k, lens, ray_to_plane, tag.size / CELLS as f64);
 
     let (dark, bright) = (model.background.min(model.foreground), model.background.max(model.foreground));
-    let level = |s: Shade| match s {
-        Shade::Black => dark,
-        Shade::White => bright,
-        Shade::Surround => model.background,
+    let level = |s: Ink| match s {
+        Ink::Black => dark,
+        Ink::White => bright,
+        Ink::Surround => model.background,
     };
     // What each corner of the pixel grid (i - 1/2, j - 1/2) shows.
-    let grid: Vec<Shade> = (0..=h)
+    let grid: Vec<Ink> = (0..=h)
         .flat_map(|r| (0..=w).map(move |c| (c, r)))
         .map(|(c, r)| shade(cells, map.cell_at((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5)))
         .collect();
@@ -417,7 +434,9 @@ pub fn render_tag<R: Rng + ?Sized>(
     if model.blur_sigma_px > 0.0 {
         blur(&mut grey, w, h, model.blur_sigma_px, model.background);
     }
-    Ok(Patch { x0, y0, width: w, height: h, pixels: quantise(&grey, model, rng) })
+    let mut shade = Shade { x0, y0, width: w, height: h, grey, spans: Vec::new() };
+    shade.mark_spans(model.background);
+    Ok(shade)
 }
 
 /// The frame of a tag whose corners (module doc's order) are `corners`:
@@ -439,9 +458,10 @@ pub fn tag_frame(corners: &[Point3<f64>; 4]) -> Option<Isometry3<f64>> {
 }
 
 /// A whole frame of `k`'s size: the background with the sensor's noise,
-/// then each of `tags` rendered ([`render_tag`]) and laid over it (the
-/// brighter pixel of the two: a tag's margin does not cover another's
-/// white). Tags behind the camera or seen from behind are left out.
+/// then each of `tags` laid over it ([`shade_tag`], [`frame_of`]: the
+/// brighter pixel of the two, so a tag's margin does not cover another's
+/// white). Tags behind the camera or seen from behind are left out. The
+/// frame's noise key is drawn from `rng`.
 pub fn render_tag_frame<R: Rng + ?Sized>(
     tags: &[Tag],
     family: &Family,
@@ -450,26 +470,34 @@ pub fn render_tag_frame<R: Rng + ?Sized>(
     model: &SensorModel,
     rng: &mut R,
 ) -> Result<vgrasp_core::image::Frame, RenderError> {
-    model.validate()?;
-    let (w, h) = (k.width as usize, k.height as usize);
-    let mut frame = vgrasp_core::image::Frame::filled(w, h, 0);
-    crate::render::Background::new(model).fill(&mut frame.pixels, rng);
+    let shades = tag_shades(tags, family, k, lens, model)?;
+    frame_of(&shades, k, model, FrameNoise::draw(rng))
+}
+
+/// The shades of those of `tags` in front of the camera and facing it.
+///
+/// # Errors
+/// As [`shade_tag`], but for a tag reaching behind the camera (left out).
+pub fn tag_shades(
+    tags: &[Tag],
+    family: &Family,
+    k: &Intrinsics,
+    lens: &Distortion,
+    model: &SensorModel,
+) -> Result<Vec<Shade>, RenderError> {
+    let mut shades = Vec::with_capacity(tags.len());
     for tag in tags {
         let facing = (tag.cam_T_tag.rotation * Vector3::z()).dot(&tag.cam_T_tag.translation.vector) > 0.0;
         if !facing {
             continue;
         }
-        match render_tag(tag, family, k, lens, model, rng) {
-            Ok(patch) => {
-                let mut window = frame.window(patch.x0, patch.y0, patch.width, patch.height, 0);
-                crate::render::paste_patch(&mut window, &patch, true);
-                frame.paste(&window);
-            }
+        match shade_tag(tag, family, k, lens, model) {
+            Ok(shade) => shades.push(shade),
             Err(RenderError::Camera(_)) => {}
             Err(e) => return Err(e),
         }
     }
-    Ok(frame)
+    Ok(shades)
 }
 
 /// Where `tag`'s corners fall in the image (the corner order of the module
@@ -550,10 +578,10 @@ mod tests {
         let family = Family::tag36h11();
         let cells = family.cells(11).unwrap();
         let k = camera();
-        let level = |s: Shade| match s {
-            Shade::Black => 0.0,
-            Shade::White => 1.0,
-            Shade::Surround => 0.5,
+        let level = |s: Ink| match s {
+            Ink::Black => 0.0,
+            Ink::White => 1.0,
+            Ink::Surround => 0.5,
         };
         let mut rng = rand::rngs::StdRng::seed_from_u64(12);
         let (mut worst, mut edge_pixels) = (0.0f64, 0);
