@@ -457,3 +457,65 @@ impl Imager for World {
         self.read_window(c, window)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{FreeGripper, Sensor};
+    use rand::SeedableRng;
+    use vgrasp_core::camera::{Camera, Intrinsics, PixelNoise};
+    use vgrasp_core::collision::{Obstacle, ObstacleShape};
+    use vgrasp_core::markers::Markers;
+
+    /// Every window of one exposure holds the pixels of the one frame
+    /// ([`World::view`]), whatever its offset (off the frame's edge too), in
+    /// whatever order windows are read, dots, an occluder and the noise
+    /// alike; the next exposure's noise is another.
+    #[test]
+    fn every_window_is_a_part_of_the_one_frame() {
+        let k = Intrinsics::new(600.0, 600.0, 160.0, 120.0, 320.0, 240.0).unwrap();
+        let sensor = Sensor::new(Camera::new(k), PixelNoise::none());
+        let markers = Markers::new(vec![
+            nalgebra::Point3::origin(),
+            nalgebra::Point3::new(0.04, 0.0, 0.0),
+            nalgebra::Point3::new(0.0, 0.04, 0.0),
+            nalgebra::Point3::new(-0.03, -0.03, 0.0),
+        ])
+        .unwrap();
+        let ball = Obstacle::new("ball", Isometry3::translation(0.02, 0.0, 0.4), ObstacleShape::Sphere { radius: 0.01 });
+        let grip = FreeGripper::new(Isometry3::translation(0.0, 0.0, 0.5));
+        let imaging = Imaging { printed: Printed::Dots(vec![0.006; 4]), model: SensorModel::default(), facing: None };
+        let mut world =
+            World::new(vec![sensor], Body::Free(grip), markers, vec![ball]).unwrap().with_imaging(imaging).unwrap();
+        world.begin(0.1);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        world.expose(&mut rng).unwrap();
+        let windows = [(150, 110, 31, 27), (-7, -5, 20, 16), (170, 100, 40, 41), (300, 225, 30, 30), (161, 121, 9, 9)];
+        let read = |world: &mut World, (x0, y0, w, h): (i64, i64, usize, usize)| {
+            let mut window = Patch { x0, y0, width: w, height: h, pixels: Vec::new() };
+            world.read(0, &mut window, &mut rand::rngs::StdRng::seed_from_u64(99)).unwrap();
+            window
+        };
+        let first: Vec<Patch> = windows.iter().map(|&w| read(&mut world, w)).collect();
+        let frame = world.view(0).unwrap();
+        let again: Vec<Patch> = windows.iter().rev().map(|&w| read(&mut world, w)).collect();
+        for (window, other) in first.iter().zip(again.iter().rev()) {
+            assert_eq!(window, other, "read again, in another order");
+            let outside = Frame { width: 320, height: 240, pixels: frame.pixels.clone() };
+            for r in 0..window.height {
+                for c in 0..window.width {
+                    let (u, v) = (window.x0 + c as i64, window.y0 + r as i64);
+                    if (0..320).contains(&u) && (0..240).contains(&v) {
+                        let at = outside.pixels[v as usize * 320 + u as usize];
+                        assert_eq!(window.pixels[r * window.width + c], at, "pixel ({u}, {v})");
+                    }
+                }
+            }
+        }
+        // Something is drawn: the dot on the axis, the ball beside it.
+        assert!(frame.pixels[120 * 320 + 160] > 150 && frame.pixels[120 * 320 + 190] < 100);
+        world.begin(0.1);
+        world.expose(&mut rng).unwrap();
+        assert_ne!(world.view(0).unwrap(), frame, "a new exposure, new noise");
+    }
+}
