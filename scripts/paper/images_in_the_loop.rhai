@@ -26,12 +26,12 @@ print(`  tracking: ${constant.tracking}`);
 
 // With labelled points the exact Jacobian takes 103 cycles (ViSP too). On
 // images the detector's noise (about 0.08 px from prediction to detection)
-// leaves it within a few cycles: 101 to 103 over seeds 0-19.
+// leaves it within a few cycles: 102 to 103 over seeds 0-19.
 assert(exact.converged, "exact: " + exact.stop_reason + " " + exact.stop_detail);
 assert(exact.steps >= 98 && exact.steps <= 108, "exact took " + exact.steps + " cycles");
 // The constant Jacobian still first drives the markers away: its error
 // peaks at 1.86 times the initial one (1.857-1.858 over seeds 0-19), as
-// with points, and it converges in 157-158 cycles (158 with points).
+// with points, and it converges in 156-158 cycles (158 with points).
 assert(constant.peak_error_px > 1.8 * constant.initial_error_px, "constant: no overshoot");
 assert(constant.converged && constant.steps >= 150 && constant.steps <= 166, "constant took " + constant.steps);
 // Identity came once, from the first whole frame, and held.
