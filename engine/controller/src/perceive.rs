@@ -152,7 +152,8 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     stack.push((seed_c, seed_r));
     seen[seed_r * w + seed_c] = true;
     let (mut c0, mut c1, mut r0, mut r1) = (w, 0, h, 0);
-    let mut f = window.pixels[seed_r * w + seed_c] as f64;
+    // The blob's extreme level (as a level: an integer max, no float chain).
+    let mut extreme = window.pixels[seed_r * w + seed_c];
     while let Some((c, r)) = stack.pop() {
         if c == 0 || r == 0 || c == w - 1 || r == h - 1 {
             return None;
@@ -160,8 +161,8 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
         let k = r * w + c;
         blob.push(k);
         (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
-        let g = window.pixels[k] as f64;
-        f = if bright { f.max(g) } else { f.min(g) };
+        let g = window.pixels[k];
+        extreme = if bright { extreme.max(g) } else { extreme.min(g) };
         for (n, at) in [(k - 1, (c - 1, r)), (k + 1, (c + 1, r)), (k - w, (c, r - 1)), (k + w, (c, r + 1))] {
             if !seen[n] && past(window.pixels[n]) {
                 seen[n] = true;
@@ -169,6 +170,7 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
             }
         }
     }
+    let f = extreme as f64;
     if (f - b).abs() < MIN_CONTRAST {
         return None;
     }
@@ -184,8 +186,9 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     // Each level's weight; those on b's far side weigh 0, those past f 1.
     let mut weights = [0.0; 256];
     let (low, high) = (b.min(f) as usize, b.max(f) as usize);
+    let per_level = 1.0 / (f - b);
     for (g, weight) in weights.iter_mut().enumerate().take(high + 1).skip(low) {
-        *weight = ((g as f64 - b) / (f - b)).clamp(0.0, 1.0);
+        *weight = ((g as f64 - b) * per_level).clamp(0.0, 1.0);
     }
     if bright {
         weights[high + 1..].fill(1.0);

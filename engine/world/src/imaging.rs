@@ -482,7 +482,8 @@ mod tests {
             nalgebra::Point3::new(-0.03, -0.03, 0.0),
         ])
         .unwrap();
-        let ball = Obstacle::new("ball", Isometry3::translation(0.02, 0.0, 0.4), ObstacleShape::Sphere { radius: 0.01 });
+        let ball =
+            Obstacle::new("ball", Isometry3::translation(0.02, 0.0, 0.4), ObstacleShape::Sphere { radius: 0.01 });
         let grip = FreeGripper::new(Isometry3::translation(0.0, 0.0, 0.5));
         let imaging = Imaging { printed: Printed::Dots(vec![0.006; 4]), model: SensorModel::default(), facing: None };
         let mut world =

@@ -1001,9 +1001,9 @@ fn blur_shade_of<const K: usize>(
 
 /// [`blur_shade`]'s passes. `runs[r]`: row `r`'s span `[runs[0],
 /// runs[1])` off the background, and its run `[runs[2], runs[3])` of
-/// `full`, of the row pass's output. Each pass sums a run of pixels tap by
-/// tap (the compiler vectorises the runs), each pixel's sum the same
-/// operations in the same order as [`blur`]'s.
+/// `full`, of the row pass's output. Each pixel's sum is the same
+/// operations in the same order as [`blur`]'s (the runs are a few pixels
+/// long: a pixel at a time, its taps unrolled).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn blur_shade_in(
@@ -1023,17 +1023,6 @@ fn blur_shade_in(
     if w == 0 {
         return;
     }
-    // Sums `d[c] = sum_k g_k tap(k, c)` for `c` in `cols`, `tap(k, c)` the
-    // k-th neighbour; `row_of(k)` the slice holding it, offset `shift`.
-    let sum_run = |d: &mut [f64], cols: std::ops::Range<usize>, tap: &dyn Fn(usize, usize) -> f64| {
-        for c in cols {
-            let mut acc = 0.0;
-            for (k, g) in kernel.iter().enumerate() {
-                acc += g * tap(k, c);
-            }
-            d[c] = acc;
-        }
-    };
     for (s_row, d_row) in grey.chunks_exact(w).zip(tmp.chunks_exact_mut(w)) {
         let Some(s0) = s_row.iter().position(|&g| g != outside) else {
             runs.push([0, 0, 0, 0]);
@@ -1052,32 +1041,21 @@ fn blur_shade_in(
         let (a, b) = (s0.saturating_sub(r), (s1 + r).min(w));
         let (fa, fb) = if p1 >= p0 + taps { (p0 + r, p1 - r) } else { (a, a) };
         runs.push([a, b, fa, fb]);
-        for (lo, hi) in [(a, fa), (fb, b)] {
-            // Taps inside the row, a run at a time; at its ends, one by one.
-            let (ia, ib) = (lo.max(r), hi.min(w - r.min(w)));
-            if ia < ib {
-                let inner = &mut d_row[ia..ib];
-                inner.fill(0.0);
-                for (k, g) in kernel.iter().enumerate() {
-                    for (d, v) in inner.iter_mut().zip(&s_row[ia + k - r..ib + k - r]) {
-                        *d += g * v;
-                    }
+        for c in (a..fa).chain(fb..b) {
+            d_row[c] = if c >= r && c + r < w {
+                let mut acc = 0.0;
+                for (g, v) in kernel.iter().zip(&s_row[c - r..c - r + taps]) {
+                    acc += g * v;
                 }
-            }
-            let edge = |k: usize, c: usize| {
-                let n = (c + k).wrapping_sub(r);
-                if n < w {
-                    s_row[n]
-                } else {
-                    outside
-                }
-            };
-            if ia < ib {
-                sum_run(d_row, lo..ia, &edge);
-                sum_run(d_row, ib..hi, &edge);
+                acc
             } else {
-                sum_run(d_row, lo..hi, &edge);
-            }
+                let mut acc = 0.0;
+                for (k, g) in kernel.iter().enumerate() {
+                    let n = (c + k).wrapping_sub(r);
+                    acc += g * if n < w { s_row[n] } else { outside };
+                }
+                acc
+            };
         }
         d_row[fa..fb].fill(full);
     }
@@ -1098,23 +1076,21 @@ fn blur_shade_in(
             continue;
         }
         let (fa, fb) = if fa < fb { (fa.clamp(a, b), fb.clamp(a, b)) } else { (a, a) };
-        for (c0, c1) in [(a, fa), (fb, b)] {
-            if c0 >= c1 {
-                continue;
-            }
-            let run = &mut d_row[c0..c1];
-            run.fill(0.0);
-            for (k, g) in kernel.iter().enumerate() {
-                let n = (row + k).wrapping_sub(r);
-                if n < h {
-                    for (d, v) in run.iter_mut().zip(&tmp[n * w + c0..n * w + c1]) {
-                        *d += g * v;
-                    }
-                } else {
-                    let gv = g * outside;
-                    run.iter_mut().for_each(|d| *d += gv);
+        let inside = row >= r && row + r < h;
+        let block = if inside { &tmp[(row - r) * w..(row - r + taps) * w] } else { &tmp[..0] };
+        for c in (a..fa).chain(fb..b) {
+            let mut acc = 0.0;
+            if inside {
+                for (k, g) in kernel.iter().enumerate() {
+                    acc += g * block[k * w + c];
+                }
+            } else {
+                for (k, g) in kernel.iter().enumerate() {
+                    let n = (row + k).wrapping_sub(r);
+                    acc += g * if n < h { tmp[n * w + c] } else { outside };
                 }
             }
+            d_row[c] = acc;
         }
         d_row[fa..fb].fill(full);
     }
