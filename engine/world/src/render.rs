@@ -945,24 +945,23 @@ fn blur_with(
     tmp: &mut Vec<f64>,
     kernel: &mut Vec<f64>,
 ) {
-    let radius = gaussian(sigma, kernel);
+    gaussian(sigma, kernel);
     tmp.clear();
     tmp.resize(w * h, 0.0);
     // Along rows (neighbours 1 apart, w of them), then along columns (w
     // apart, h of them).
-    blur_pass(grey, tmp, w, h, kernel, radius, true, outside);
-    blur_pass(tmp, grey, w, h, kernel, radius, false, outside);
+    blur_pass(grey, tmp, w, h, kernel, true, outside);
+    blur_pass(tmp, grey, w, h, kernel, false, outside);
 }
 
 /// The blur's kernel for `sigma` into `kernel`: `exp(-d^2 / 2 sigma^2)`
-/// for `|d| <= ceil(3 sigma)`, normalised. Returns the radius.
-fn gaussian(sigma: f64, kernel: &mut Vec<f64>) -> i64 {
+/// for `|d| <= ceil(3 sigma)`, normalised.
+fn gaussian(sigma: f64, kernel: &mut Vec<f64>) {
     let radius = (3.0 * sigma).ceil() as i64;
     kernel.clear();
     kernel.extend((-radius..=radius).map(|d| (-(d * d) as f64 / (2.0 * sigma * sigma)).exp()));
     let sum: f64 = kernel.iter().sum();
     kernel.iter_mut().for_each(|k| *k /= sum);
-    radius
 }
 
 /// [`blur`] of a dot's coverage (`scratch.kernel` the kernel, the
@@ -976,37 +975,21 @@ fn gaussian(sigma: f64, kernel: &mut Vec<f64>) -> i64 {
 fn blur_shade(grey: &mut [f64], w: usize, h: usize, outside: f64, full: f64, scratch: &mut ShadeScratch) {
     let ShadeScratch { blur: tmp, kernel, runs, .. } = scratch;
     match kernel.len() {
-        3 => blur_shade_of::<3>(grey, w, h, kernel, outside, full, tmp, runs),
-        5 => blur_shade_of::<5>(grey, w, h, kernel, outside, full, tmp, runs),
-        7 => blur_shade_of::<7>(grey, w, h, kernel, outside, full, tmp, runs),
-        _ => blur_shade_in(grey, w, h, kernel, outside, full, tmp, runs),
+        3 => blur_shade_in::<3>(grey, w, h, kernel, outside, full, tmp, runs),
+        5 => blur_shade_in::<5>(grey, w, h, kernel, outside, full, tmp, runs),
+        7 => blur_shade_in::<7>(grey, w, h, kernel, outside, full, tmp, runs),
+        _ => blur_shade_in::<0>(grey, w, h, kernel, outside, full, tmp, runs),
     }
-}
-
-/// [`blur_shade`] with a kernel of `K` taps.
-#[allow(clippy::too_many_arguments)]
-fn blur_shade_of<const K: usize>(
-    grey: &mut [f64],
-    w: usize,
-    h: usize,
-    kernel: &[f64],
-    outside: f64,
-    full: f64,
-    tmp: &mut Vec<f64>,
-    runs: &mut Vec<[usize; 4]>,
-) {
-    let taps: &[f64; K] = kernel.try_into().expect("the kernel's length");
-    blur_shade_in(grey, w, h, taps, outside, full, tmp, runs);
 }
 
 /// [`blur_shade`]'s passes. `runs[r]`: row `r`'s span `[runs[0],
 /// runs[1])` off the background, and its run `[runs[2], runs[3])` of
 /// `full`, of the row pass's output. Each pixel's sum is the same
 /// operations in the same order as [`blur`]'s (the runs are a few pixels
-/// long: a pixel at a time, its taps unrolled).
-#[inline(always)]
+/// long: a pixel at a time). `K` the kernel's length when it is one the
+/// compiler unrolls (0: any).
 #[allow(clippy::too_many_arguments)]
-fn blur_shade_in(
+fn blur_shade_in<const K: usize>(
     grey: &mut [f64],
     w: usize,
     h: usize,
@@ -1016,6 +999,7 @@ fn blur_shade_in(
     tmp: &mut Vec<f64>,
     runs: &mut Vec<[usize; 4]>,
 ) {
+    let kernel = if K > 0 { &kernel[..K] } else { kernel };
     let (taps, r) = (kernel.len(), kernel.len() / 2);
     tmp.clear();
     tmp.resize(w * h, outside);
@@ -1101,18 +1085,18 @@ fn blur_shade_in(
 /// neighbours past the edge `outside`. Kernels of 3, 5 and 7 taps (blur
 /// sigmas up to 1 px) get a pass of their own length, which the compiler
 /// unrolls.
-#[allow(clippy::too_many_arguments)]
-fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], radius: i64, rows: bool, outside: f64) {
+fn blur_pass(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], rows: bool, outside: f64) {
     match kernel.len() {
-        3 => blur_pass_of::<3>(src, dst, w, h, kernel, rows, outside),
-        5 => blur_pass_of::<5>(src, dst, w, h, kernel, rows, outside),
-        7 => blur_pass_of::<7>(src, dst, w, h, kernel, rows, outside),
-        _ => blur_pass_in(src, dst, w, h, kernel, radius.max(0) as usize, rows, outside),
+        3 => blur_pass_in::<3>(src, dst, w, h, kernel, rows, outside),
+        5 => blur_pass_in::<5>(src, dst, w, h, kernel, rows, outside),
+        7 => blur_pass_in::<7>(src, dst, w, h, kernel, rows, outside),
+        _ => blur_pass_in::<0>(src, dst, w, h, kernel, rows, outside),
     }
 }
 
-/// [`blur_pass`] with a kernel of `K` taps.
-fn blur_pass_of<const K: usize>(
+/// [`blur_pass`]'s sums. `K` the kernel's length when it is one the
+/// compiler unrolls (0: any).
+fn blur_pass_in<const K: usize>(
     src: &[f64],
     dst: &mut [f64],
     w: usize,
@@ -1121,14 +1105,8 @@ fn blur_pass_of<const K: usize>(
     rows: bool,
     outside: f64,
 ) {
-    let taps: &[f64; K] = kernel.try_into().expect("the kernel's length");
-    blur_pass_in(src, dst, w, h, taps, K / 2, rows, outside);
-}
-
-/// [`blur_pass`]'s sums, `kernel` of `2 r + 1` taps.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn blur_pass_in(src: &[f64], dst: &mut [f64], w: usize, h: usize, kernel: &[f64], r: usize, rows: bool, outside: f64) {
+    let kernel = if K > 0 { &kernel[..K] } else { kernel };
+    let r = kernel.len() / 2;
     if w == 0 {
         return;
     }
