@@ -816,26 +816,6 @@ impl Background {
     }
 }
 
-/// Lays the part of `from` that lies in `into` (both frame-placed) over
-/// it: each pixel the brighter of the two for bright dots, the darker for
-/// dark ones, so a dot's window (its background margin) does not cover a
-/// neighbouring dot.
-pub fn paste_patch(into: &mut Patch, from: &Patch, bright: bool) {
-    let (c0, c1) = (from.x0.max(into.x0), (from.x0 + from.width as i64).min(into.x0 + into.width as i64));
-    let (r0, r1) = (from.y0.max(into.y0), (from.y0 + from.height as i64).min(into.y0 + into.height as i64));
-    if c0 >= c1 || r0 >= r1 {
-        return;
-    }
-    let n = (c1 - c0) as usize;
-    for r in r0..r1 {
-        let src = (r - from.y0) as usize * from.width + (c0 - from.x0) as usize;
-        let dst = (r - into.y0) as usize * into.width + (c0 - into.x0) as usize;
-        for (a, b) in into.pixels[dst..dst + n].iter_mut().zip(&from.pixels[src..src + n]) {
-            *a = if bright { (*a).max(*b) } else { (*a).min(*b) };
-        }
-    }
-}
-
 /// `cdf[g] = P(level <= g)` for `level = round(clamp(e + sigma z, 0, 255))`,
 /// `z` standard normal (a step at `e` for `sigma = 0`).
 fn level_cdf(e: f64, sigma: f64) -> [f64; 256] {
