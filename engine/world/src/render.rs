@@ -26,6 +26,14 @@
 //! `gain` is in electrons per grey level (shot noise: a pixel of mean `E`
 //! grey levels holds `E gain` electrons, Poisson, here Gaussian); 0 turns
 //! shot noise off.
+//!
+//! A dot's `E` is its [`Shade`]. The noise `N` is drawn by its inverse
+//! distribution function from 16 random bits a pixel ([`Grain`]); in a
+//! frame, those bits are a function of the pixel and of the exposure's key
+//! ([`FrameNoise`]), so every window of one exposure holds the same pixels
+//! ([`Background::fill_keyed`] for the background's level, [`Shade::lay`]
+//! for a dot over it), and a patch rendered on its own draws them from a
+//! generator in turn ([`render_dot`], [`quantise`]).
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 use rand::Rng;
