@@ -59,12 +59,13 @@ pub fn detect_dot(window: &Patch, bright: bool) -> Option<DotDetection> {
 /// cycle (no allocation once they are as large as its windows).
 #[derive(Debug, Clone, Default)]
 pub struct DotScratch {
-    seen: Vec<bool>,
-    /// The blob's pixels and their 8-neighbours.
-    near: Vec<bool>,
+    /// Each pixel's part in the blob (none, the blob, its rim).
+    seen: Vec<u8>,
     /// The flood's pixels to visit, (column, row).
     stack: Vec<(usize, usize)>,
-    blob: Vec<usize>,
+    /// The blob's pixels and its rim's, (column, row).
+    blob: Vec<(usize, usize)>,
+    rim: Vec<(usize, usize)>,
 }
 
 /// [`detect_dot`] with the caller's buffers.
@@ -73,7 +74,7 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     if w < 3 || h < 3 || window.pixels.len() != w * h {
         return None;
     }
-    let DotScratch { seen, near, stack, blob } = scratch;
+    let DotScratch { seen, stack, blob, rim } = scratch;
     // The border's median, from its histogram (its element n / 2 sorted).
     let mut hist = [0u32; 256];
     for c in 0..w {
@@ -145,13 +146,17 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
         }
     }
     let (seed_c, seed_r) = seed?;
+    // Each pixel's part: 0 none yet, BLOB, or RIM (8-adjacent to the blob,
+    // not past: the pixels next to it).
+    const BLOB: u8 = 1;
+    const RIM: u8 = 2;
     seen.clear();
-    seen.resize(w * h, false);
+    seen.resize(w * h, 0);
     stack.clear();
     blob.clear();
+    rim.clear();
     stack.push((seed_c, seed_r));
-    seen[seed_r * w + seed_c] = true;
-    let (mut c0, mut c1, mut r0, mut r1) = (w, 0, h, 0);
+    seen[seed_r * w + seed_c] = BLOB;
     // The blob's extreme level (as a level: an integer max, no float chain).
     let mut extreme = window.pixels[seed_r * w + seed_c];
     while let Some((c, r)) = stack.pop() {
@@ -159,29 +164,38 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
             return None;
         }
         let k = r * w + c;
-        blob.push(k);
-        (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
+        blob.push((c, r));
         let g = window.pixels[k];
         extreme = if bright { extreme.max(g) } else { extreme.min(g) };
         for (n, at) in [(k - 1, (c - 1, r)), (k + 1, (c + 1, r)), (k - w, (c, r - 1)), (k + w, (c, r + 1))] {
-            if !seen[n] && past(window.pixels[n]) {
-                seen[n] = true;
-                stack.push(at);
+            if seen[n] == 0 {
+                if past(window.pixels[n]) {
+                    seen[n] = BLOB;
+                    stack.push(at);
+                } else {
+                    seen[n] = RIM;
+                    rim.push(at);
+                }
+            }
+        }
+        // The diagonal neighbours: rim, or another blob's pixels (past,
+        // not 4-connected: they weigh nothing), or this blob's, reached
+        // another way.
+        for (n, at) in [
+            (k - w - 1, (c - 1, r - 1)),
+            (k - w + 1, (c + 1, r - 1)),
+            (k + w - 1, (c - 1, r + 1)),
+            (k + w + 1, (c + 1, r + 1)),
+        ] {
+            if seen[n] == 0 && !past(window.pixels[n]) {
+                seen[n] = RIM;
+                rim.push(at);
             }
         }
     }
     let f = extreme as f64;
     if (f - b).abs() < MIN_CONTRAST {
         return None;
-    }
-    // The blob touches no border, so its rim lies inside the window.
-    let (c0, c1, r0, r1) = (c0 - 1, c1 + 1, r0 - 1, r1 + 1);
-    near.clear();
-    near.resize(w * h, false);
-    for &k in blob.iter() {
-        for row in [k - w, k, k + w] {
-            near[row - 1..=row + 1].iter_mut().for_each(|n| *n = true);
-        }
     }
     // Each level's weight; those on b's far side weigh 0, those past f 1.
     let mut weights = [0.0; 256];
@@ -195,22 +209,15 @@ pub fn detect_dot_in(window: &Patch, bright: bool, scratch: &mut DotScratch) -> 
     } else {
         weights[..low].fill(1.0);
     }
+    // The blob's own pixels and its rim; another blob's pixels, and the
+    // background past the rim, weigh nothing.
     let (mut sw, mut su, mut sv) = (0.0, 0.0, 0.0);
-    for r in r0..=r1 {
-        for c in c0..=c1 {
-            let k = r * w + c;
-            let g = window.pixels[k];
-            // The blob's own pixels and its rim; another blob's pixels, and
-            // the background past the rim, weigh nothing.
-            if !seen[k] && (past(g) || !near[k]) {
-                continue;
-            }
-            let weight = weights[g as usize];
-            let (u, v) = window.centre(c, r);
-            sw += weight;
-            su += weight * u;
-            sv += weight * v;
-        }
+    for &(c, r) in blob.iter().chain(rim.iter()) {
+        let weight = weights[window.pixels[r * w + c] as usize];
+        let (u, v) = window.centre(c, r);
+        sw += weight;
+        su += weight * u;
+        sv += weight * v;
     }
     (sw > 0.0).then(|| DotDetection { pixel: Vector2::new(su / sw, sv / sw), area_px: sw, contrast: f - b })
 }
