@@ -25,7 +25,6 @@
 //! along that outline, not hidden or shown whole.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
-
 use vgrasp_core::camera::{Distortion, Intrinsics};
 use vgrasp_core::collision::{ConvexShape, LocalBox};
 use vgrasp_core::image::Patch;

@@ -474,12 +474,6 @@ pub struct FrameNoise {
 }
 
 impl FrameNoise {
-    /// The noise of the exposure drawn as `key` (one 64-bit draw of the
-    /// world's generator).
-    pub fn new(key: u64) -> Self {
-        FrameNoise { key }
-    }
-
     /// A fresh exposure's noise, its key drawn from `rng`.
     pub fn draw<R: Rng + ?Sized>(rng: &mut R) -> Self {
         FrameNoise { key: rng.next_u64() }
