@@ -162,10 +162,10 @@ pub fn render_dot<R: Rng + ?Sized>(
     Ok(Patch { x0: shade.x0, y0: shade.y0, width: shade.width, height: shade.height, pixels })
 }
 
-/// A dot's expected grey levels over its window, before noise (the
-/// module's `E` after the blur): what [`render_dot`] quantises, and what
-/// the world lays over each window it reads ([`Shade::lay`]: the noise
-/// drawn there, once a pixel).
+/// A dot's (or a tag's) expected grey levels over its window, before
+/// noise (the module's `E` after the blur): what [`render_dot`] quantises,
+/// and what the world lays over each window it reads (its noise drawn once
+/// an exposure, [`Shade::draw_noise`], then laid, [`Shade::lay_levels`]).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Shade {
     /// The frame column of the window's first column.
