@@ -1373,6 +1373,23 @@ mod tests {
         assert!(mean.abs() < 1e-9 && (var - 1.0).abs() < 1e-3, "mean {mean}, variance {var}");
     }
 
+    /// The background's table and the quantile path give a pixel the same
+    /// level for the same bits (so a dot laid over the background with the
+    /// pixel's one uniform keeps the brighter expected level's noise), but
+    /// at a level's edge, where the quantiles' fixed point (1/4096) parts
+    /// them: one level apart, at under 0.1 % of the uniforms (measured: 44
+    /// of 65,536 for the worse of the two models here).
+    #[test]
+    fn the_background_and_the_quantiles_agree_bit_for_bit() {
+        for model in [SensorModel::default(), SensorModel { read_noise: 4.0, gain: 0.5, ..SensorModel::default() }] {
+            let (table, grain) = (Background::new(&model), Grain::new(&model));
+            let gap = |b: u16| (table.level[b as usize] as i32 - grain.level(model.background, b) as i32).abs();
+            let apart = (0..=u16::MAX).filter(|&b| gap(b) > 0).count();
+            assert!(apart <= 65, "{apart} of 65536 uniforms give another level");
+            assert!((0..=u16::MAX).all(|b| gap(b) <= 1), "two levels apart");
+        }
+    }
+
     /// The window from the conic's tangents is the one 64 rim points give
     /// (the lens path), to the pixel.
     #[test]
