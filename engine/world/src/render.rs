@@ -30,10 +30,10 @@
 //! A dot's `E` is its [`Shade`]. The noise `N` is drawn by its inverse
 //! distribution function from 16 random bits a pixel ([`Grain`]); in a
 //! frame, those bits are a function of the pixel and of the exposure's key
-//! ([`FrameNoise`]), so every window of one exposure holds the same pixels
-//! ([`Background::fill_keyed`] for the background's level, [`Shade::lay`]
-//! for a dot over it), and a patch rendered on its own draws them from a
-//! generator in turn ([`render_dot`], [`quantise`]).
+//! ([`FrameNoise`]), so every window of one exposure holds the same
+//! pixels ([`Background::fill_keyed`] for the background's level,
+//! [`Shade::lay_levels`] for a dot over it), and a patch rendered on its
+//! own draws them from a generator in turn ([`render_dot`], [`quantise`]).
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 use rand::Rng;
@@ -445,20 +445,6 @@ impl Shade {
             }
         }
     }
-
-    /// [`Shade::draw_noise`] then [`Shade::lay_levels`].
-    pub fn lay(
-        &self,
-        window: &mut Patch,
-        bright: bool,
-        grain: &Grain,
-        noise: &FrameNoise,
-        visible: impl FnMut(i64, i64, usize) -> bool,
-    ) {
-        let mut levels = Vec::new();
-        self.draw_noise(grain, noise, &mut levels);
-        self.lay_levels(&levels, window, bright, visible);
-    }
 }
 
 /// The uniforms of one exposure of one camera's frame: 16 bits for each
@@ -726,8 +712,10 @@ pub fn frame_of(
     let mut window = Patch { x0: 0, y0: 0, width: w, height: h, pixels: vec![0; w * h] };
     Background::new(model).fill_keyed(&mut window, &noise);
     let (grain, bright) = (Grain::new(model), model.foreground > model.background);
+    let mut levels = Vec::new();
     for shade in shades {
-        shade.lay(&mut window, bright, &grain, &noise, |_, _, _| true);
+        shade.draw_noise(&grain, &noise, &mut levels);
+        shade.lay_levels(&levels, &mut window, bright, |_, _, _| true);
     }
     Ok(Frame { width: w, height: h, pixels: window.pixels })
 }
