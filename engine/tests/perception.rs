@@ -211,6 +211,84 @@ fn a_tag_rendered_then_detected_keeps_its_id_corner_order_and_pixel_convention()
     assert!(rms < 0.2, "corner RMS {rms} px");
 }
 
+/// A tracked tag found again by its edges (`controller::tag_edges`), its
+/// corners predicted up to 1.5 px off each (a fast tag's constant-velocity
+/// error), against the decoder on the same frames: spins, tilts up to 40
+/// degrees, 4 cm tags at 0.5-1 m (4.5-9 px cells), three sensors. Each
+/// sensor: at least 95 % found by the edges (the rest go to the decoder in
+/// the tracker); the mean corner error under 0.03 px on each axis; the RMS
+/// at most the decoder's plus a quarter (measured at seed 11, 80/80 found
+/// under each: edges 0.014, 0.070 and 0.113 px against the decoder's
+/// 0.083, 0.083 and 0.123). The same tags under another id's code are
+/// never taken.
+#[test]
+fn a_tracked_tag_is_found_again_by_its_edges_as_well_as_the_decoder_finds_it() {
+    use vgrasp_engine::controller::tag_edges::{code_mask, refine};
+    use vgrasp_engine::controller::tags::TagDetector;
+    use vgrasp_engine::world::tag::{corner_pixels, render_tag, Family, Tag};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let k = camera();
+    let family = Family::tag36h11();
+    let sensors = [
+        SensorModel { blur_sigma_px: 0.5, ..SensorModel::ideal() },
+        SensorModel::default(),
+        SensorModel { blur_sigma_px: 1.2, read_noise: 4.0, ..SensorModel::default() },
+    ];
+    let mut detector = TagDetector::new(640, 480).unwrap();
+    for model in &sensors {
+        let (mut mean, mut sq, mut n, mut found) = (nalgebra::Vector2::zeros(), 0.0, 0, 0);
+        let mut decoder_sq = 0.0;
+        let mut decoder_n = 0;
+        let trials = 80;
+        for trial in 0..trials {
+            let z = rng.random_range(0.5..1.0);
+            let (x, y) = (rng.random_range(-0.2..0.2) * z, rng.random_range(-0.15..0.15) * z);
+            let spin = rng.random_range(0.0..std::f64::consts::TAU);
+            let tilt = rng.random_range(0.0..0.7);
+            let id = rng.random_range(0..587u16);
+            let tag = Tag { cam_T_tag: tag_pose(&mut rng, x, y, z, spin, tilt), size: 0.04, id };
+            let patch = render_tag(&tag, &family, &k, &Distortion::default(), model, &mut rng).unwrap();
+            let mut frame = vgrasp_engine::image::Frame::filled(640, 480, model.background as u8);
+            frame.paste(&patch);
+            let truth = corner_pixels(&tag, &k, &Distortion::default()).unwrap();
+            let predicted = truth.map(|t| {
+                let (r, a) = (rng.random_range(0.0..1.5), rng.random_range(0.0..std::f64::consts::TAU));
+                t + nalgebra::Vector2::new(a.cos(), a.sin()) * r
+            });
+            let window = frame.window(0, 0, 640, 480, model.background as u8);
+            let other = (id + 1 + rng.random_range(0..586u16)) % 587;
+            assert!(
+                refine(&window, &predicted, other, code_mask(other).unwrap()).is_none(),
+                "trial {trial}: tag {id} taken for tag {other}"
+            );
+            if let Some(d) = refine(&window, &predicted, id, code_mask(id).unwrap()) {
+                found += 1;
+                for (d, t) in d.corners.iter().zip(&truth) {
+                    let e = d - t;
+                    assert!(e.norm() < 0.5, "trial {trial}: corner {d:?}, truth {t:?}");
+                    mean += e;
+                    sq += e.norm_squared();
+                    n += 1;
+                }
+            }
+            for d in detector.detect(&frame).unwrap() {
+                for (d, t) in d.corners.iter().zip(&truth) {
+                    decoder_sq += (d - t).norm_squared();
+                    decoder_n += 1;
+                }
+            }
+        }
+        let (mean, rms) = (mean / n as f64, (sq / n as f64).sqrt());
+        let decoder_rms = (decoder_sq / decoder_n as f64).sqrt();
+        eprintln!(
+            "{model:?}: {found}/{trials} by edges, mean {mean:?}, RMS {rms:.4} px; decoder RMS {decoder_rms:.4} px"
+        );
+        assert!(found as f64 >= 0.95 * trials as f64, "{found}/{trials} found by the edges");
+        assert!(mean.x.abs() < 0.03 && mean.y.abs() < 0.03, "mean corner error {mean:?} px");
+        assert!(rms <= 1.25 * decoder_rms, "corner RMS {rms} px, the decoder's {decoder_rms}");
+    }
+}
+
 /// The tags of `tests/images/tags.png`: ids and frames (seen by the
 /// 320 x 240 camera of [`write_the_committed_tag_image`]). None is square
 /// to the pixel grid: a tag seen face on with its edges on pixel

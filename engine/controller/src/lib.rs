@@ -55,6 +55,7 @@ mod arm;
 pub mod features;
 mod moves;
 pub mod perceive;
+pub mod tag_edges;
 pub mod tags;
 pub mod track;
 

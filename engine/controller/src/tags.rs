@@ -19,6 +19,7 @@
 //! mean corner error over random poses is under 0.03 px on each axis (the
 //! half-pixel shift would be 0.5), every corner lands on its own.
 
+use crate::tag_edges::{code_mask, refine};
 use crate::track::{TrackError, TrackStats};
 use kornia_apriltag::family::TagFamilyKind;
 use kornia_apriltag::{AprilTagDecoder, DecodeTagsConfig};
@@ -224,6 +225,11 @@ pub struct TagTracker {
     /// A consistency check's corners and which of them are in it.
     pixels: Vec<Vector2<f64>>,
     included: Vec<bool>,
+    /// Each tag's code ([`crate::tag_edges::code_mask`]).
+    masks: Vec<u64>,
+    /// Tags found in their windows by their edges, and by the decoder.
+    by_edges: usize,
+    by_decoder: usize,
 }
 
 /// The RMS reprojection distance past which tags found together are not
@@ -268,6 +274,13 @@ impl TagTracker {
         let pose = |points: &[Point3<f64>]| {
             PoseEstimator::new(points, PoseSettings::default()).map_err(|e| TrackError::Markers(e.to_string()))
         };
+        let masks = ids
+            .iter()
+            .map(|&id| {
+                code_mask(id)
+                    .ok_or_else(|| TrackError::Markers(format!("tag id {id} is not of family 36h11 (0..=586)")))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let tag_poses = corners.chunks_exact(4).map(pose).collect::<Result<Vec<_>, _>>()?;
         let all_poses = pose(corners)?;
         let cameras = intrinsics
@@ -300,6 +313,9 @@ impl TagTracker {
             intrinsics: intrinsics.to_vec(),
             pixels: vec![Vector2::zeros(); corners.len()],
             included: vec![false; corners.len()],
+            masks,
+            by_edges: 0,
+            by_decoder: 0,
         })
     }
 
@@ -377,6 +393,13 @@ impl TagTracker {
         s.mean_residual_px =
             if self.residual_count > 0 { self.residual_sum / self.residual_count as f64 } else { f64::NAN };
         s
+    }
+
+    /// How the tags tracked in their windows were found so far: by their
+    /// edges from the prediction ([`crate::tag_edges`]), and by the
+    /// decoder (the edges not found, or the code not read).
+    pub fn window_finds(&self) -> (usize, usize) {
+        (self.by_edges, self.by_decoder)
     }
 
     /// Camera `c`'s labelled pixels after the last [`TagTracker::update`].
@@ -472,13 +495,32 @@ impl TagTracker {
         for (t, &id) in self.ids.iter().enumerate() {
             let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
             let mut motion = 0.0f64;
-            for j in 4 * t..4 * t + 4 {
+            let mut predicted = [Vector2::zeros(); 4];
+            for (p, j) in predicted.iter_mut().zip(4 * t..4 * t + 4) {
                 let step = if cam.seen_before[t] { obs.pixels[j] - cam.previous[j] } else { Vector2::zeros() };
-                let predicted = obs.pixels[j] + step;
-                lo = lo.inf(&predicted);
-                hi = hi.sup(&predicted);
+                *p = obs.pixels[j] + step;
+                lo = lo.inf(p);
+                hi = hi.sup(p);
                 motion = motion.max(step.norm());
             }
+            // First its edges, in a window just holding their profiles.
+            let cell = (0..4).map(|k| (predicted[(k + 1) % 4] - predicted[k]).norm()).fold(0.0, f64::max) / 8.0;
+            let grow = 1.5 * cell + 2.0;
+            let (x0, y0) = ((lo.x - grow).floor().max(0.0), (lo.y - grow).floor().max(0.0));
+            let (x1, y1) = ((hi.x + grow).ceil().min(w as f64 - 1.0), (hi.y + grow).ceil().min(h as f64 - 1.0));
+            if !(x1 > x0 && y1 > y0) {
+                return Ok(None);
+            }
+            let window = &mut cam.window;
+            (window.x0, window.y0) = (x0 as i64, y0 as i64);
+            (window.width, window.height) = ((x1 - x0) as usize + 1, (y1 - y0) as usize + 1);
+            imager.read(c, window, rng)?;
+            if let Some(d) = refine(window, &predicted, id, self.masks[t]) {
+                self.by_edges += 1;
+                found.push(d);
+                continue;
+            }
+            // Then the decoder, in a wider window.
             let extent = (hi - lo).max();
             let side = extent + 2.0 * (0.25 * extent + motion + 8.0);
             if !side.is_finite() {
@@ -509,6 +551,7 @@ impl TagTracker {
             let Some(mut d) = detections.into_iter().find(|d| d.id == id) else { return Ok(None) };
             let offset = Vector2::new(window.x0 as f64, window.y0 as f64);
             d.corners.iter_mut().for_each(|p| *p += offset);
+            self.by_decoder += 1;
             found.push(d);
         }
         Ok(Some(found))
