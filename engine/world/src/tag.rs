@@ -208,14 +208,18 @@ fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Ink {
 /// ```text
 /// the pixel's square on the plane: the quadrilateral of its corners'
 ///   images (a homography keeps lines straight), in cell units
-/// each cell (i, j) it touches: a_ij = area(quad clipped to the cell's unit
-///   square) (Sutherland-Hodgman, then the shoelace formula)
-/// mean = (sum a_ij level_ij + (A - sum a_ij) background) / A,  A = area(quad)
+/// cut along each column line x = i it crosses (i in -1..=9) into column
+///   pieces, each cut along the row lines y = j it crosses into cells'
+///   pieces: a_ij = area(piece ij) (the shoelace formula)
+/// mean = sum a_ij level_ij / A,  A = area(quad), and a piece beyond the
+///   quiet zone (column or row -2 or 9) the surround
 /// ```
 ///
 /// Areas are the plane's: across one pixel the homography's scale changes
 /// only by its projective term, so a pixel's mean is the image area's to
-/// well under a grey level (the test compares 64 x 64 samples).
+/// well under a grey level (the test compares 64 x 64 samples). Cutting
+/// the quad once per line it crosses, rather than clipping it to each
+/// cell it touches, is the same sum (a test holds them to 1e-9).
 fn pixel_mean(
     map: &PlaneMap,
     cells: &[[bool; CELLS]; CELLS],
@@ -223,71 +227,100 @@ fn pixel_mean(
     u0: f64,
     v0: f64,
 ) -> Option<f64> {
-    let mut quad = [Vector2::zeros(); 4];
-    for (q, (du, dv)) in quad.iter_mut().zip([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]) {
-        *q = map.in_cells(u0 + du, v0 + dv)?;
+    let mut quad = Piece::default();
+    for (du, dv) in [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)] {
+        quad.push(map.in_cells(u0 + du, v0 + dv)?)?;
     }
-    let whole = polygon_area(&quad);
+    let whole = quad.area();
     if !(whole > 0.0) {
         return None;
     }
-    let (lo, hi) =
-        quad.iter().fold((Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY)), |(lo, hi), q| {
-            (lo.inf(q), hi.sup(q))
-        });
-    // Only the tag's cells and its quiet zone differ from the surround.
-    let n = CELLS as i64;
-    let span = |a: f64, b: f64| (a.floor().max(-1.0) as i64)..=(b.floor().min(n as f64) as i64);
-    let (mut sum, mut covered) = (0.0, 0.0);
-    for j in span(lo.y, hi.y) {
-        for i in span(lo.x, hi.x) {
-            let a = clipped_area(&quad, i as f64, j as f64);
-            if a > 0.0 {
-                sum += a * level(shade(cells, Some((i, j))));
-                covered += a;
-            }
+    let mut sum = 0.0;
+    let mut failed = false;
+    quad.cut(0, |column, piece| {
+        if !(-1..=CELLS as i64).contains(&column) {
+            sum += piece.area() * level(Ink::Surround);
+        } else {
+            failed |= piece.cut(1, |row, cell| sum += cell.area() * level(shade(cells, Some((column, row))))).is_none();
         }
-    }
-    Some((sum + (whole - covered).max(0.0) * level(Ink::Surround)) / whole)
+    })?;
+    (!failed).then_some(sum / whole)
 }
 
-/// The area of a simple polygon (the shoelace formula, unsigned).
-fn polygon_area(p: &[Vector2<f64>]) -> f64 {
-    let n = p.len();
-    (0..n).map(|k| p[k].x * p[(k + 1) % n].y - p[(k + 1) % n].x * p[k].y).sum::<f64>().abs() / 2.0
+/// A convex polygon on the tag's plane (cell units): a pixel's square, or
+/// a piece of it cut along cell lines.
+#[derive(Debug, Clone, Copy, Default)]
+struct Piece {
+    vertices: [Vector2<f64>; Piece::MOST],
+    n: usize,
 }
 
-/// The area of convex `quad` within the unit square at `(x0, y0)`: the
-/// quad clipped by the square's four sides in turn (Sutherland-Hodgman).
-fn clipped_area(quad: &[Vector2<f64>; 4], x0: f64, y0: f64) -> f64 {
-    // A convex quad clipped by four half-planes keeps at most 8 vertices.
-    let mut poly = [Vector2::zeros(); 8];
-    let mut next = [Vector2::zeros(); 8];
-    poly[..4].copy_from_slice(quad);
-    let mut n = 4;
-    // Inside each side: sign (p[axis] - bound) >= 0.
-    for (axis, sign, bound) in [(0, 1.0, x0), (0, -1.0, x0 + 1.0), (1, 1.0, y0), (1, -1.0, y0 + 1.0)] {
-        let side = |p: &Vector2<f64>| sign * (p[axis] - bound);
-        let mut m = 0;
-        for k in 0..n {
-            let (a, b) = (poly[k], poly[(k + 1) % n]);
-            let (sa, sb) = (side(&a), side(&b));
-            if sa >= 0.0 {
-                next[m] = a;
-                m += 1;
-            }
-            if (sa >= 0.0) != (sb >= 0.0) {
-                next[m] = a + (b - a) * (sa / (sa - sb));
-                m += 1;
-            }
-        }
-        if m < 3 {
-            return 0.0;
-        }
-        poly[..m].copy_from_slice(&next[..m]);
-        n = m;
+impl Piece {
+    /// Vertices held: a quad cut twice along each axis keeps 8.
+    const MOST: usize = 10;
+
+    fn push(&mut self, p: Vector2<f64>) -> Option<()> {
+        *self.vertices.get_mut(self.n)? = p;
+        self.n += 1;
+        Some(())
     }
-    polygon_area(&poly[..n])
+
+    /// Its area (the shoelace formula, unsigned).
+    fn area(&self) -> f64 {
+        let v = &self.vertices[..self.n];
+        (0..self.n).map(|k| v[k].perp(&v[(k + 1) % self.n])).sum::<f64>().abs() / 2.0
+    }
+
+    /// Cuts it along the lines `p[axis] = i` it crosses, `i` in `-1..=9`
+    /// (the quiet zone's cell lines), and hands each piece to `each` with
+    /// its cell index along `axis` (`floor`, -2 and 9 standing for all
+    /// beyond); `None` if a piece would outgrow [`Piece::MOST`].
+    fn cut(&self, axis: usize, mut each: impl FnMut(i64, &Piece)) -> Option<()> {
+        let (lo, hi) = self.vertices[..self.n]
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[axis]), hi.max(p[axis])));
+        let edge = CELLS as f64 + 1.0;
+        let first = lo.floor().clamp(-2.0, edge) as i64;
+        let last = (hi.ceil() - 1.0).clamp(-1.0, edge) as i64;
+        if last <= first {
+            each(first, self);
+            return Some(());
+        }
+        // What is left to cut, and the piece cut off it, in turn.
+        let mut rest = [*self, Piece::default()];
+        let mut below = Piece::default();
+        let mut index = first;
+        for (k, line) in ((first + 1)..=last).enumerate() {
+            let [a, b] = &mut rest;
+            let (from, to) = if k % 2 == 0 { (&*a, b) } else { (&*b, a) };
+            from.split(axis, line as f64, &mut below, to)?;
+            each(index, &below);
+            index = line;
+        }
+        each(index, &rest[(last - first) as usize % 2]);
+        Some(())
+    }
+
+    /// Its parts below `p[axis] = at` into `below` and at or above it into
+    /// `above` (Sutherland and Hodgman's clip, both sides in one pass).
+    fn split(&self, axis: usize, at: f64, below: &mut Piece, above: &mut Piece) -> Option<()> {
+        (below.n, above.n) = (0, 0);
+        for k in 0..self.n {
+            let (a, b) = (self.vertices[k], self.vertices[(k + 1) % self.n]);
+            let (sa, sb) = (a[axis] - at, b[axis] - at);
+            if sa < 0.0 {
+                below.push(a)?;
+            } else {
+                above.push(a)?;
+            }
+            if (sa < 0.0) != (sb < 0.0) {
+                let x = a + (b - a) * (sa / (sa - sb));
+                below.push(x)?;
+                above.push(x)?;
+            }
+        }
+        Some(())
+    }
 }
 
 /// Renders `tag` through `k` and `lens` with `model` (black the darker of
@@ -388,20 +421,48 @@ pub fn shade_tag(
         Ink::Surround => model.background,
     };
     // What each corner of the pixel grid (i - 1/2, j - 1/2) shows.
-    let grid: Vec<Ink> = (0..=h)
-        .flat_map(|r| (0..=w).map(move |c| (c, r)))
-        .map(|(c, r)| shade(cells, map.cell_at((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5)))
-        .collect();
+    let mut grid = Vec::with_capacity((w + 1) * (h + 1));
+    for r in 0..=h {
+        let v = (y0 + r as i64) as f64 - 0.5;
+        grid.extend((0..=w).map(|c| shade(cells, map.cell_at((x0 + c as i64) as f64 - 0.5, v))));
+    }
     // Cells under two pixels across can fall between corners: sample all.
     let cell_px = tag.size / CELLS as f64 * k.fx.min(k.fy) / tag.cam_T_tag.translation.vector.norm();
     let small = cell_px < 2.0;
+    // A pixel is uniform when the 4 x 4 grid corners of it and its
+    // neighbours, columns c - 1 ..= c + 2 and rows r - 1 ..= r + 2, all
+    // show one shade: when no two neighbouring corners among them differ.
+    // So each pair that differs marks the pixels whose block holds it.
+    let mut mixed = vec![small; w * h];
+    if !small {
+        let mut mark = |cols: std::ops::RangeInclusive<i64>, rows: std::ops::RangeInclusive<i64>| {
+            for r in rows.filter(|r| (0..h as i64).contains(r)) {
+                for c in cols.clone().filter(|c| (0..w as i64).contains(c)) {
+                    mixed[r as usize * w + c as usize] = true;
+                }
+            }
+        };
+        for r in 0..=h {
+            for c in 0..=w {
+                let here = grid[r * (w + 1) + c];
+                let (ci, ri) = (c as i64, r as i64);
+                if c < w && grid[r * (w + 1) + c + 1] != here {
+                    mark(ci - 1..=ci + 1, ri - 2..=ri + 1);
+                }
+                if r < h && grid[(r + 1) * (w + 1) + c] != here {
+                    mark(ci - 2..=ci + 1, ri - 1..=ri + 1);
+                }
+            }
+        }
+    }
     let mut grey = vec![model.background; w * h];
     for r in 0..h {
         for c in 0..w {
-            let (ca, cb) = (c.saturating_sub(1), (c + 2).min(w));
-            let (ra, rb) = (r.saturating_sub(1), (r + 2).min(h));
-            let first = grid[ra * (w + 1) + ca];
-            let uniform = !small && (ra..=rb).all(|rr| (ca..=cb).all(|cc| grid[rr * (w + 1) + cc] == first));
+            let own = grid[r * (w + 1) + c];
+            if !mixed[r * w + c] {
+                grey[r * w + c] = level(own);
+                continue;
+            }
             let (u0, v0) = ((x0 + c as i64) as f64 - 0.5, (y0 + r as i64) as f64 - 0.5);
             let mean_of = |n: usize| {
                 let step = 1.0 / n as f64;
@@ -416,15 +477,11 @@ pub fn shade_tag(
             };
             // Its own corners alike, only a neighbour's differ: most such
             // pixels lie wholly in one cell, which 4 x 4 samples show.
-            let own = grid[r * (w + 1) + c];
             let own_alike =
-                [(c + 1, r), (c, r + 1), (c + 1, r + 1)].iter().all(|&(cc, rr)| grid[rr * (w + 1) + cc] == own);
-            let exact = if uniform { None } else { pixel_mean(&map, cells, level, u0, v0) };
-            grey[r * w + c] = if uniform {
-                level(first)
-            } else if let Some(mean) = exact {
+                || [(c + 1, r), (c, r + 1), (c + 1, r + 1)].iter().all(|&(cc, rr)| grid[rr * (w + 1) + cc] == own);
+            grey[r * w + c] = if let Some(mean) = pixel_mean(&map, cells, level, u0, v0) {
                 mean
-            } else if !small && own_alike && mean_of(4) == level(own) {
+            } else if !small && own_alike() && mean_of(4) == level(own) {
                 level(own)
             } else {
                 mean_of(SAMPLES)
@@ -516,6 +573,77 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
     use rand::SeedableRng;
 
+    /// The area of convex `quad` within the unit square at `(x0, y0)`: the
+    /// quad clipped by the square's four sides in turn (the oracle of the
+    /// cut pieces).
+    fn clipped_area(quad: &[Vector2<f64>; 4], x0: f64, y0: f64) -> f64 {
+        let mut poly = vec![quad[0], quad[1], quad[2], quad[3]];
+        for (axis, sign, bound) in [(0, 1.0, x0), (0, -1.0, x0 + 1.0), (1, 1.0, y0), (1, -1.0, y0 + 1.0)] {
+            let side = |p: &Vector2<f64>| sign * (p[axis] - bound);
+            let mut next = Vec::new();
+            for k in 0..poly.len() {
+                let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
+                let (sa, sb) = (side(&a), side(&b));
+                if sa >= 0.0 {
+                    next.push(a);
+                }
+                if (sa >= 0.0) != (sb >= 0.0) {
+                    next.push(a + (b - a) * (sa / (sa - sb)));
+                }
+            }
+            if next.len() < 3 {
+                return 0.0;
+            }
+            poly = next;
+        }
+        let n = poly.len();
+        (0..n).map(|k| poly[k].perp(&poly[(k + 1) % n])).sum::<f64>().abs() / 2.0
+    }
+
+    /// A pixel's mean from its quad cut along the cell lines is the same
+    /// as from the quad clipped to each cell in turn, for quads anywhere
+    /// over the tag and its quiet zone, of a tenth of a cell to three
+    /// cells, sheared and in perspective.
+    #[test]
+    fn cutting_along_cell_lines_is_clipping_to_each_cell() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let family = Family::tag36h11();
+        for trial in 0..2000 {
+            let cells = family.cells(rng.random_range(0..587)).unwrap();
+            let centre = Vector2::new(rng.random_range(-3.0..11.0), rng.random_range(-3.0..11.0));
+            let size: f64 = rng.random_range(0.1..3.0);
+            let mut quad = [Vector2::zeros(); 4];
+            for (k, q) in quad.iter_mut().enumerate() {
+                let a = std::f64::consts::FRAC_PI_2 * k as f64 + rng.random_range(-0.3..0.3);
+                *q = centre + Vector2::new(a.cos(), a.sin()) * size * rng.random_range(0.6..1.0);
+            }
+            let level = |s: Ink| match s {
+                Ink::Black => 10.0,
+                Ink::White => 250.0,
+                Ink::Surround => 90.0,
+            };
+            let mut piece = Piece::default();
+            quad.iter().for_each(|q| piece.push(*q).unwrap());
+            let whole = piece.area();
+            let mut sum = 0.0;
+            piece
+                .cut(0, |i, column| {
+                    column.cut(1, |j, cell| sum += cell.area() * level(shade(cells, Some((i, j))))).unwrap();
+                })
+                .unwrap();
+            let (mut oracle, mut covered) = (0.0, 0.0);
+            for j in -1..=8 {
+                for i in -1..=8 {
+                    let a = clipped_area(&quad, i as f64, j as f64);
+                    oracle += a * level(shade(cells, Some((i, j))));
+                    covered += a;
+                }
+            }
+            oracle += (whole - covered) * level(Ink::Surround);
+            assert!((sum - oracle).abs() < 1e-9 * whole.max(1.0) * 250.0, "trial {trial}: {sum} vs {oracle}");
+        }
+    }
+
     fn camera() -> Intrinsics {
         Intrinsics::new(800.0, 800.0, 320.0, 240.0, 640.0, 480.0).unwrap()
     }
@@ -566,6 +694,62 @@ mod tests {
         let expected = white_cells as f64 * cell_px * cell_px;
         // 8-bit rounding: at most half a level of 180 per pixel, unbiased.
         assert!((mass - expected).abs() < 0.002 * expected, "mass {mass} vs {expected}");
+    }
+
+    /// The pixels [`shade_tag`] takes as one shade without computing their
+    /// areas (no pair of neighbouring grid corners differing around them)
+    /// are exactly those whose area mean is that shade: every pixel of
+    /// unblurred tags, spun and tilted, with cells of 2.5 to 9 px, against
+    /// [`pixel_mean`] of each.
+    #[test]
+    fn the_pixels_taken_as_uniform_are_uniform() {
+        let family = Family::tag36h11();
+        let k = camera();
+        let model = SensorModel { blur_sigma_px: 0.0, ..SensorModel::ideal() };
+        let (dark, bright) = (model.background.min(model.foreground), model.background.max(model.foreground));
+        let level = |s: Ink| match s {
+            Ink::Black => dark,
+            Ink::White => bright,
+            Ink::Surround => model.background,
+        };
+        let mut rng = rand::rngs::StdRng::seed_from_u64(21);
+        let mut shortcut = 0;
+        for trial in 0..8 {
+            let id = rng.random_range(0..587u16);
+            let cam_T_tag = Isometry3::from_parts(
+                Translation3::new(
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.05..0.05),
+                    0.5 + 0.1 * trial as f64,
+                ),
+                UnitQuaternion::from_euler_angles(
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(-0.6..0.6),
+                    rng.random_range(0.0..6.3),
+                ),
+            );
+            let size = [0.025, 0.04, 0.06][trial % 3];
+            let tag = Tag { cam_T_tag, size, id };
+            let shade = shade_tag(&tag, &family, &k, &Distortion::default(), &model).unwrap();
+            let rot = cam_T_tag.rotation.to_rotation_matrix();
+            let plane = Matrix3::from_columns(&[
+                rot.matrix().column(0).into_owned(),
+                rot.matrix().column(1).into_owned(),
+                cam_T_tag.translation.vector,
+            ]);
+            let map = PlaneMap::new(&k, &Distortion::default(), plane.try_inverse().unwrap(), size / CELLS as f64);
+            let cells = family.cells(id).unwrap();
+            for r in 0..shade.height {
+                for c in 0..shade.width {
+                    let (u0, v0) = ((shade.x0 + c as i64) as f64 - 0.5, (shade.y0 + r as i64) as f64 - 0.5);
+                    let exact = pixel_mean(&map, cells, level, u0, v0).unwrap();
+                    let got = shade.grey[r * shade.width + c];
+                    assert!((got - exact).abs() < 1e-9, "trial {trial} pixel ({c}, {r}): {got} vs {exact}");
+                    shortcut += [dark, bright, model.background].contains(&got) as usize;
+                }
+            }
+        }
+        assert!(shortcut > 10_000, "{shortcut} pixels of one shade");
     }
 
     /// A pixel's mean from its cells' areas on the plane is the mean of 256
