@@ -429,19 +429,52 @@ pub fn shade_tag(
     // Cells under two pixels across can fall between corners: sample all.
     let cell_px = tag.size / CELLS as f64 * k.fx.min(k.fy) / tag.cam_T_tag.translation.vector.norm();
     let small = cell_px < 2.0;
-    // A pixel is uniform when the 4 x 4 grid corners of it and its
-    // neighbours, columns c - 1 ..= c + 2 and rows r - 1 ..= r + 2, all
-    // show one shade: when no two neighbouring corners among them differ.
-    // So each pair that differs marks the pixels whose block holds it.
+    // Which pixels may show more than one shade. Through a pinhole the
+    // cells' edges are straight: one crossing a pixel either parts its
+    // corners, or ends inside it at a corner of the cells' lattice. So a
+    // pixel is mixed where its own corners differ or a lattice point
+    // (columns and rows -1 ..= 9) falls in it (or within 1e-6 px of it).
+    // Through a lens the edges bow, and a pixel is mixed where any two
+    // neighbouring grid corners differ among its own and its neighbours'
+    // (columns c - 1 ..= c + 2, rows r - 1 ..= r + 2).
     let mut mixed = vec![small; w * h];
-    if !small {
-        let mut mark = |cols: std::ops::RangeInclusive<i64>, rows: std::ops::RangeInclusive<i64>| {
-            for r in rows.filter(|r| (0..h as i64).contains(r)) {
-                for c in cols.clone().filter(|c| (0..w as i64).contains(c)) {
-                    mixed[r as usize * w + c as usize] = true;
+    let lattice = lens.is_none().then(|| {
+        let corners = (0..11).flat_map(|j| (0..11).map(move |i| (i, j)));
+        corners
+            .map(|(i, j)| {
+                let cell = tag.size / CELLS as f64;
+                let at = Point3::new((i as f64 - 5.0) * cell, (j as f64 - 5.0) * cell, 0.0);
+                k.project(&(tag.cam_T_tag * at)).ok()
+            })
+            .collect::<Option<Vec<_>>>()
+    });
+    let mut mark = |cols: std::ops::RangeInclusive<i64>, rows: std::ops::RangeInclusive<i64>| {
+        for r in rows.filter(|r| (0..h as i64).contains(r)) {
+            for c in cols.clone().filter(|c| (0..w as i64).contains(c)) {
+                mixed[r as usize * w + c as usize] = true;
+            }
+        }
+    };
+    if small {
+    } else if let Some(Some(lattice)) = lattice {
+        for r in 0..h {
+            for c in 0..w {
+                let own = grid[r * (w + 1) + c];
+                let corners = [(c + 1, r), (c, r + 1), (c + 1, r + 1)];
+                if corners.iter().any(|&(cc, rr)| grid[rr * (w + 1) + cc] != own) {
+                    mark(c as i64..=c as i64, r as i64..=r as i64);
                 }
             }
+        }
+        // Pixel (c, r) holds the positions within 1/2 of (x0 + c, y0 + r).
+        const SLACK: f64 = 1e-6;
+        let span = |p: f64, origin: i64| {
+            ((p + 0.5 - SLACK).floor() as i64 - origin)..=((p + 0.5 + SLACK).floor() as i64 - origin)
         };
+        for p in lattice {
+            mark(span(p.x, x0), span(p.y, y0));
+        }
+    } else {
         for r in 0..=h {
             for c in 0..=w {
                 let here = grid[r * (w + 1) + c];
@@ -699,8 +732,9 @@ mod tests {
     /// The pixels [`shade_tag`] takes as one shade without computing their
     /// areas (no pair of neighbouring grid corners differing around them)
     /// are exactly those whose area mean is that shade: every pixel of
-    /// unblurred tags, spun and tilted, with cells of 2.5 to 9 px, against
-    /// [`pixel_mean`] of each.
+    /// unblurred tags, spun and tilted up to 60 degrees (the cells' corners
+    /// narrow wedges), with cells of 2 to 9 px, against [`pixel_mean`] of
+    /// each.
     #[test]
     fn the_pixels_taken_as_uniform_are_uniform() {
         let family = Family::tag36h11();
