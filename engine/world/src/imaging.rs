@@ -90,6 +90,8 @@ pub(crate) struct State {
     grain: Grain,
     /// The dots' rendering buffers.
     shading: ShadeScratch,
+    /// The tags' shading buffers.
+    tag_shading: tags::TagScratch,
     /// The tag family's codes (tags only).
     family: Option<Family>,
     /// `n_j` in the gripper frame, once printed.
@@ -188,6 +190,7 @@ impl State {
             printed: settings.facing.is_some(),
             grain: Grain::new(&settings.model),
             shading: ShadeScratch::default(),
+            tag_shading: tags::TagScratch::default(),
             settings,
             background,
             family,
@@ -403,7 +406,9 @@ impl World {
                 let shade = &mut exposure.shades[j];
                 let rendered = match (&item, &state.family) {
                     (Item::Dot(dot), _) => render::shade_dot_into(dot, k, lens, model, shade, &mut state.shading),
-                    (Item::Tag(tag), Some(family)) => tags::shade_tag(tag, family, k, lens, model).map(|s| *shade = s),
+                    (Item::Tag(tag), Some(family)) => {
+                        tags::shade_tag_into(tag, family, k, lens, model, shade, &mut state.tag_shading)
+                    }
                     (Item::Tag(_), None) => continue,
                 };
                 match rendered {

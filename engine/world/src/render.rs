@@ -906,7 +906,7 @@ pub(crate) fn blur(grey: &mut [f64], w: usize, h: usize, sigma: f64, outside: f6
 }
 
 /// [`blur`] in the caller's buffers.
-fn blur_with(
+pub(crate) fn blur_with(
     grey: &mut [f64],
     w: usize,
     h: usize,

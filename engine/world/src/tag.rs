@@ -18,20 +18,22 @@
 //! top right, bottom right, bottom left as printed
 //! ```
 //!
-//! A pixel is the mean of its area. A pixel whose corners and its
-//! neighbours' corners all show one shade takes that cell's level. Any
-//! other, through a pinhole, takes its cells' levels weighed by their
-//! areas under it: the pixel's square is a quadrilateral on the tag's
-//! plane (a homography keeps lines straight), clipped to each cell it
-//! touches (`pixel_mean`; the plane's areas stand for the image's, within
-//! 0.002 of the contrast against 256 x 256 rays). Through a lens, edges
-//! bow, so it is sampled 16 x 16 (one whose own corners agree first 4 x 4:
+//! A pixel is the mean of its area. Through a pinhole, a pixel whose
+//! corners all show one shade and that holds no corner of the cells'
+//! lattice takes that cell's level (no edge can cross it). Any other
+//! takes its cells' levels weighed by their areas under it: the pixel's
+//! square is a quadrilateral on the tag's plane (a homography keeps lines
+//! straight), cut along the cell lines it crosses (`quad_mean`; the
+//! plane's areas stand for the image's, within 0.002 of the contrast
+//! against 256 x 256 rays). Through a lens, edges bow: a pixel whose
+//! corners and its neighbours' corners all show one shade takes it, any
+//! other is sampled 16 x 16 (one whose own corners agree first 4 x 4:
 //! if those agree too, it is taken as whole), each sample's ray through
 //! the inverse lens met with the tag's plane. Then blur, read and shot
 //! noise and 8-bit rounding as for dots. The codes and bit positions are
 //! the family's, as `kornia_apriltag` holds them.
 
-use crate::render::{blur, frame_of, quantise, undistort, FrameNoise, RenderError, SensorModel, Shade};
+use crate::render::{blur_with, frame_of, quantise, undistort, FrameNoise, RenderError, SensorModel, Shade};
 use kornia_apriltag::family::TagFamily;
 use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
 use rand::Rng;
@@ -149,6 +151,7 @@ impl PlaneMap {
     /// CELLS / 2` and `y / c + CELLS / 2` (cell `(i, j)` is the unit square
     /// at `(i, j)`): through a pinhole only, and `None` where the ray misses
     /// the plane's front.
+    #[cfg(test)]
     fn in_cells(&self, u: f64, v: f64) -> Option<Vector2<f64>> {
         let q = self.pixel_to_plane? * Vector3::new(u, v, 1.0);
         let half = CELLS as f64 / 2.0;
@@ -201,9 +204,27 @@ fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Ink {
     }
 }
 
-/// The mean level of the pixel whose top-left corner is `(u0, v0)`, from
-/// the areas of the cells under it (through a pinhole; `None` through a
-/// lens, or where a corner's ray misses the plane).
+/// [`quad_mean`] of the pixel whose top-left corner is `(u0, v0)`
+/// (through a pinhole; `None` through a lens, or where a corner's ray
+/// misses the plane).
+#[cfg(test)]
+fn pixel_mean(
+    map: &PlaneMap,
+    cells: &[[bool; CELLS]; CELLS],
+    level: impl Fn(Ink) -> f64,
+    u0: f64,
+    v0: f64,
+) -> Option<f64> {
+    let mut quad = [Vector2::zeros(); 4];
+    for (q, (du, dv)) in quad.iter_mut().zip([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]) {
+        *q = map.in_cells(u0 + du, v0 + dv)?;
+    }
+    quad_mean(&quad, cells, level)
+}
+
+/// The mean level of a pixel whose corners fall at `quad` on the tag's
+/// plane (cell units, in order round the pixel), from the areas of the
+/// cells under it; `None` for a degenerate quad.
 ///
 /// ```text
 /// the pixel's square on the plane: the quadrilateral of its corners'
@@ -220,17 +241,10 @@ fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Ink {
 /// well under a grey level (the test compares 64 x 64 samples). Cutting
 /// the quad once per line it crosses, rather than clipping it to each
 /// cell it touches, is the same sum (a test holds them to 1e-9).
-fn pixel_mean(
-    map: &PlaneMap,
-    cells: &[[bool; CELLS]; CELLS],
-    level: impl Fn(Ink) -> f64,
-    u0: f64,
-    v0: f64,
-) -> Option<f64> {
-    let mut quad = Piece::default();
-    for (du, dv) in [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)] {
-        quad.push(map.in_cells(u0 + du, v0 + dv)?)?;
-    }
+fn quad_mean(quad: &[Vector2<f64>; 4], cells: &[[bool; CELLS]; CELLS], level: impl Fn(Ink) -> f64) -> Option<f64> {
+    let mut piece = Piece::default();
+    quad.iter().try_for_each(|q| piece.push(*q))?;
+    let quad = piece;
     let whole = quad.area();
     if !(whole > 0.0) {
         return None;
@@ -245,6 +259,13 @@ fn pixel_mean(
         }
     })?;
     (!failed).then_some(sum / whole)
+}
+
+/// `floor(x)` for `x` in -16 ..= 16 (by truncation past an offset: x86-64's
+/// baseline has no rounding instruction, and `f64::floor` is a call).
+fn floor_near(x: f64) -> i64 {
+    const OFFSET: f64 = 16.0;
+    (x + OFFSET) as i64 - OFFSET as i64
 }
 
 /// A convex polygon on the tag's plane (cell units): a pixel's square, or
@@ -280,8 +301,8 @@ impl Piece {
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[axis]), hi.max(p[axis])));
         let edge = CELLS as f64 + 1.0;
-        let first = lo.floor().clamp(-2.0, edge) as i64;
-        let last = (hi.ceil() - 1.0).clamp(-1.0, edge) as i64;
+        let first = floor_near(lo.clamp(-2.0, edge));
+        let last = -floor_near(-hi.clamp(0.0, edge + 1.0)) - 1;
         if last <= first {
             each(first, self);
             return Some(());
@@ -357,6 +378,35 @@ pub fn shade_tag(
     lens: &Distortion,
     model: &SensorModel,
 ) -> Result<Shade, RenderError> {
+    let mut shade = Shade::default();
+    shade_tag_into(tag, family, k, lens, model, &mut shade, &mut TagScratch::default())?;
+    Ok(shade)
+}
+
+/// The buffers of [`shade_tag_into`], kept between exposures.
+#[derive(Debug, Clone, Default)]
+pub struct TagScratch {
+    grid: Vec<Ink>,
+    on_plane: Vec<Vector2<f64>>,
+    mixed: Vec<bool>,
+    blur: Vec<f64>,
+    kernel: Vec<f64>,
+}
+
+/// [`shade_tag`] into `out`, in the buffers of `scratch` and `out`
+/// (no allocation once they have grown to the tag's size).
+///
+/// # Errors
+/// As [`render_tag`]; `out` is then unspecified.
+pub fn shade_tag_into(
+    tag: &Tag,
+    family: &Family,
+    k: &Intrinsics,
+    lens: &Distortion,
+    model: &SensorModel,
+    out: &mut Shade,
+    scratch: &mut TagScratch,
+) -> Result<(), RenderError> {
     model.validate()?;
     if !(tag.size.is_finite() && tag.size > 0.0) {
         return Err(RenderError::Invalid { what: "tag size", value: tag.size, why: "finite and > 0" });
@@ -420,11 +470,40 @@ pub fn shade_tag(
         Ink::White => bright,
         Ink::Surround => model.background,
     };
-    // What each corner of the pixel grid (i - 1/2, j - 1/2) shows.
-    let mut grid = Vec::with_capacity((w + 1) * (h + 1));
-    for r in 0..=h {
-        let v = (y0 + r as i64) as f64 - 0.5;
-        grid.extend((0..=w).map(|c| shade(cells, map.cell_at((x0 + c as i64) as f64 - 0.5, v))));
+    // What each corner of the pixel grid (i - 1/2, j - 1/2) shows, and
+    // through a pinhole where it falls on the plane (cell units; NaN off
+    // the plane's front), stepped along each row: the homogeneous point
+    // moves by the map's first column a pixel.
+    let TagScratch { grid, on_plane, mixed, blur: blur_tmp, kernel } = scratch;
+    grid.clear();
+    on_plane.clear();
+    match map.pixel_to_plane {
+        Some(m) => {
+            let half = CELLS as f64 / 2.0;
+            let step = m.column(0).into_owned();
+            for r in 0..=h {
+                let mut q = m * Vector3::new(x0 as f64 - 0.5, (y0 + r as i64) as f64 - 0.5, 1.0);
+                for _ in 0..=w {
+                    let p = if q.z > 0.0 {
+                        let scale = 1.0 / (q.z * map.cell);
+                        Vector2::new(q.x * scale + half, q.y * scale + half)
+                    } else {
+                        Vector2::repeat(f64::NAN)
+                    };
+                    let at =
+                        (p.x >= -16.0 && p.y >= -16.0).then(|| (floor_near(p.x.min(16.0)), floor_near(p.y.min(16.0))));
+                    grid.push(shade(cells, at));
+                    on_plane.push(p);
+                    q += step;
+                }
+            }
+        }
+        None => {
+            for r in 0..=h {
+                let v = (y0 + r as i64) as f64 - 0.5;
+                grid.extend((0..=w).map(|c| shade(cells, map.cell_at((x0 + c as i64) as f64 - 0.5, v))));
+            }
+        }
     }
     // Cells under two pixels across can fall between corners: sample all.
     let cell_px = tag.size / CELLS as f64 * k.fx.min(k.fy) / tag.cam_T_tag.translation.vector.norm();
@@ -437,7 +516,8 @@ pub fn shade_tag(
     // Through a lens the edges bow, and a pixel is mixed where any two
     // neighbouring grid corners differ among its own and its neighbours'
     // (columns c - 1 ..= c + 2, rows r - 1 ..= r + 2).
-    let mut mixed = vec![small; w * h];
+    mixed.clear();
+    mixed.resize(w * h, small);
     let lattice = lens.is_none().then(|| {
         let corners = (0..11).flat_map(|j| (0..11).map(move |i| (i, j)));
         corners
@@ -488,7 +568,9 @@ pub fn shade_tag(
             }
         }
     }
-    let mut grey = vec![model.background; w * h];
+    let grey = &mut out.grey;
+    grey.clear();
+    grey.resize(w * h, model.background);
     for r in 0..h {
         for c in 0..w {
             let own = grid[r * (w + 1) + c];
@@ -512,7 +594,13 @@ pub fn shade_tag(
             // pixels lie wholly in one cell, which 4 x 4 samples show.
             let own_alike =
                 || [(c + 1, r), (c, r + 1), (c + 1, r + 1)].iter().all(|&(cc, rr)| grid[rr * (w + 1) + cc] == own);
-            grey[r * w + c] = if let Some(mean) = pixel_mean(&map, cells, level, u0, v0) {
+            let exact = if on_plane.is_empty() {
+                None
+            } else {
+                let at = |cc: usize, rr: usize| on_plane[rr * (w + 1) + cc];
+                quad_mean(&[at(c, r), at(c + 1, r), at(c + 1, r + 1), at(c, r + 1)], cells, level)
+            };
+            grey[r * w + c] = if let Some(mean) = exact {
                 mean
             } else if !small && own_alike() && mean_of(4) == level(own) {
                 level(own)
@@ -522,11 +610,11 @@ pub fn shade_tag(
         }
     }
     if model.blur_sigma_px > 0.0 {
-        blur(&mut grey, w, h, model.blur_sigma_px, model.background);
+        blur_with(grey, w, h, model.blur_sigma_px, model.background, blur_tmp, kernel);
     }
-    let mut shade = Shade { x0, y0, width: w, height: h, grey, spans: Vec::new() };
-    shade.mark_spans(model.background);
-    Ok(shade)
+    (out.x0, out.y0, out.width, out.height) = (x0, y0, w, h);
+    out.mark_spans(model.background);
+    Ok(())
 }
 
 /// The frame of a tag whose corners (module doc's order) are `corners`:
