@@ -1229,6 +1229,12 @@ fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or
     // ten allowed: it is a fallback, not an error).
     assert!(both_reported >= 10, "{both_reported} cycles with both tags tracked");
     assert!(whole_after_both * 10 <= both_reported, "{whole_after_both} whole frames in {both_reported} cycles");
+    // In their windows the tags are found again by their edges, the
+    // decoder only where those fail (as where the ball covers an edge).
+    let MarkerTracker::Tags(tags) = &tracker else { unreachable!("a tag tracker") };
+    let (by_edges, by_decoder) = tags.window_finds();
+    eprintln!("window finds: {by_edges} by the edges, {by_decoder} by the decoder");
+    assert!(by_edges >= 40 && by_edges >= 4 * by_decoder, "{by_edges} by the edges, {by_decoder} by the decoder");
 }
 
 /// Tags that do not fit one layout are not servoed on: two tags printed
