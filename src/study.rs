@@ -293,13 +293,13 @@ fn figure(x: f64) -> String {
 fn tag_table(cells: &[vgrasp_engine::perception::TagCell], trials: usize, seed: u64) -> String {
     let mut out = format!(
         "<!-- vgrasp study detector --markers tags --trials {trials} --seed {seed} --table docs/detector_tags_table.md -->\n\n\
-         | blur (px) | read noise (grey) | cell (px) | tilt (deg) | detected | wrong id | RMS (px) | bias (px) | outward (px) | p95 (px) | noise_px equivalent |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n"
+         | blur (px) | read noise (grey) | cell (px) | tilt (deg) | detected | wrong id | RMS (px) | bias (px) | outward (px) | p95 (px) | noise_px equivalent | tracked | tracked RMS (px) | tracked bias (px) | tracked p95 (px) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     );
     for c in cells {
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} / {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} / {} | {} | {} | {} | {} | {} | {} | {} / {} | {} | {} | {} |",
             c.blur_px,
             c.read_noise,
             c.cell_px,
@@ -311,7 +311,12 @@ fn tag_table(cells: &[vgrasp_engine::perception::TagCell], trials: usize, seed: 
             figure(c.bias_px),
             figure(c.outward_px),
             figure(c.p95_px),
-            figure(c.equivalent_noise_px)
+            figure(c.equivalent_noise_px),
+            c.tracked,
+            c.trials,
+            figure(c.tracked_rms_px),
+            figure(c.tracked_bias_px),
+            figure(c.tracked_p95_px)
         );
     }
     out

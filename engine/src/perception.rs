@@ -147,7 +147,21 @@ pub struct TagCell {
     pub p95_px: f64,
     /// The Gaussian `noise_px` that gives the same RMS.
     pub equivalent_noise_px: f64,
+    /// Tags found again by their edges (`controller::tag_edges`, as the
+    /// tracker finds them in their windows), each corner predicted up to
+    /// [`TRACK_OFFSET_PX`] off at random.
+    pub tracked: usize,
+    /// Their corners' RMS error, px.
+    pub tracked_rms_px: f64,
+    /// Their corners' mean error vector's length, px.
+    pub tracked_bias_px: f64,
+    /// The 95th percentile of their corner errors' lengths, px.
+    pub tracked_p95_px: f64,
 }
+
+/// How far off each corner is predicted for the tracked columns of the tag
+/// study, px (uniform over a disc): a fast tag's constant-velocity miss.
+pub const TRACK_OFFSET_PX: f64 = 1.5;
 
 /// The tag grid: blur, read noise, cell size, tilt.
 pub const TAG_BLUR_PX: [f64; 3] = [0.0, 0.7, 1.5];
@@ -190,12 +204,16 @@ fn summarise(errors: &[Vector2<f64>]) -> (f64, f64, f64) {
 /// (0.8-1.5 m, the tag's size set for the cell's `cell_px` at that depth),
 /// places, spins and tilt axes, each rendered into a 200 x 200 image
 /// (fx = fy = 900) with the default sensor's levels, detected, and its
-/// corners compared with their pinhole images.
+/// corners compared with their pinhole images; then found again by its
+/// edges from corners predicted off the truth (their offsets drawn from a
+/// generator of their own, so the detector's figures do not depend on
+/// them).
 pub fn tag_study_cell(
     (blur_px, read_noise, cell_px, tilt_deg): (f64, f64, f64, f64),
     trials: usize,
     seed: u64,
 ) -> TagCell {
+    use crate::controller::tag_edges::{code_mask, refine};
     use crate::controller::tags::TagDetector;
     use crate::world::tag::{corner_pixels, render_tag, Family, Tag};
     let k = Intrinsics::new(900.0, 900.0, 100.0, 100.0, 200.0, 200.0).expect("valid intrinsics");
@@ -212,6 +230,8 @@ pub fn tag_study_cell(
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let (mut errors, mut detected, mut wrong_id) = (Vec::with_capacity(4 * trials), 0, 0);
     let mut outward = 0.0;
+    let mut offsets = rand::rngs::StdRng::seed_from_u64(seed ^ 0x7261_636b);
+    let (mut tracked_errors, mut tracked) = (Vec::with_capacity(4 * trials), 0);
     for _ in 0..trials {
         let z = rng.random_range(0.8..1.5);
         let (u, v) = (rng.random_range(90.0..110.0), rng.random_range(90.0..110.0));
@@ -229,8 +249,20 @@ pub fn tag_study_cell(
         let Ok(patch) = render_tag(&tag, &family, &k, &Distortion::default(), &model, &mut rng) else { continue };
         background.fill(&mut frame.pixels, &mut rng);
         frame.paste(&patch);
-        let Ok(found) = detector.detect(&frame) else { continue };
         let truth = corner_pixels(&tag, &k, &Distortion::default()).expect("in front");
+        let predicted = truth.map(|t| {
+            let (r, a) =
+                (TRACK_OFFSET_PX * offsets.random::<f64>().sqrt(), offsets.random_range(0.0..std::f64::consts::TAU));
+            t + Vector2::new(a.cos(), a.sin()) * r
+        });
+        let patch =
+            crate::image::Patch { x0: 0, y0: 0, width: 200, height: 200, pixels: std::mem::take(&mut frame.pixels) };
+        if let Some(d) = code_mask(id).and_then(|mask| refine(&patch, &predicted, id, mask)) {
+            tracked += 1;
+            tracked_errors.extend(d.corners.iter().zip(&truth).map(|(d, t)| d - t));
+        }
+        frame.pixels = patch.pixels;
+        let Ok(found) = detector.detect(&frame) else { continue };
         for d in &found {
             if d.id != id {
                 wrong_id += 1;
@@ -246,6 +278,7 @@ pub fn tag_study_cell(
         }
     }
     let (rms, bias, p95) = summarise(&errors);
+    let (tracked_rms, tracked_bias, tracked_p95) = summarise(&tracked_errors);
     TagCell {
         blur_px,
         read_noise,
@@ -259,5 +292,9 @@ pub fn tag_study_cell(
         outward_px: if errors.is_empty() { f64::NAN } else { outward / errors.len() as f64 },
         p95_px: p95,
         equivalent_noise_px: rms / std::f64::consts::SQRT_2,
+        tracked,
+        tracked_rms_px: tracked_rms,
+        tracked_bias_px: tracked_bias,
+        tracked_p95_px: tracked_p95,
     }
 }

@@ -218,7 +218,7 @@ fn a_tag_rendered_then_detected_keeps_its_id_corner_order_and_pixel_convention()
 /// sensor: at least 95 % found by the edges (the rest go to the decoder in
 /// the tracker); the mean corner error under 0.03 px on each axis; the RMS
 /// at most the decoder's plus a quarter (measured at seed 11, 80/80 found
-/// under each: edges 0.014, 0.070 and 0.113 px against the decoder's
+/// under each: edges 0.014, 0.054 and 0.106 px against the decoder's
 /// 0.083, 0.083 and 0.123). The same tags under another id's code are
 /// never taken.
 #[test]

@@ -4,7 +4,8 @@
 //! the homography of those corners to check it is the tag expected.
 //!
 //! ```text
-//! cell c = |edge| / 8 (36h11: 8 cells across the black square)
+//! cell c across an edge: the two sides beside it, |side| / 8 (36h11: 8
+//!   cells across the black square)
 //! edge k (corner k to k + 1, its outward normal n): at EDGE_SAMPLES
 //!   points q along its middle six cells, the profile
 //!   f(s) = I(q + s n), s in [-c, c] every STEP_PX (bilinear), runs from
@@ -99,9 +100,11 @@ fn bilinear(patch: &Patch, x: f64, y: f64) -> Option<f64> {
 /// x_c: the rising crossing of mid nearest q (linear between samples),
 ///      averaged with the crossings either way within two steps of it
 ///      (noise crossing back and forth on a shallow edge)
-/// W:   the run either side of x_c over which f keeps rising (falls of
-///      under a quarter of the contrast allowed), the shorter of the two,
-///      at most half a cell (the next edges are a cell away)
+/// W:   the ramp's half width (out from x_c to within a tenth of the
+///      contrast of either level) and a step, within the run either side
+///      of x_c over which f keeps rising (falls of under a quarter of the
+///      contrast allowed), at most half a cell (the next edges are a cell
+///      away)
 /// x_e = x_c + (2 W mid - integral of f over [x_c - W, x_c + W]) / (hi - lo)
 /// ```
 ///
@@ -153,8 +156,19 @@ fn crossing(patch: &Patch, q: Vector2<f64>, n: Vector2<f64>, half: usize, mid: O
     while right < 2 * half && f[right + 1] >= f[right] - tol {
         right += 1;
     }
-    // A cell is about `half` samples.
-    let w = (x_c - left as f64).min(right as f64 - x_c).min(half as f64 / 2.0);
+    // The ramp: from the crossing out to where f is within a tenth of the
+    // contrast of either level (no wider: the window's noise grows with
+    // it), one step more; within the rising run and half a cell (about
+    // `half` samples).
+    let (mut low, mut high) = (nearest, nearest + 1);
+    while low > left && f[low] > lo + 0.1 * contrast {
+        low -= 1;
+    }
+    while high < right && f[high] < hi - 0.1 * contrast {
+        high += 1;
+    }
+    let ramp = (x_c - low as f64).max(high as f64 - x_c) + 1.0;
+    let w = ramp.min(x_c - left as f64).min(right as f64 - x_c).min(half as f64 / 2.0);
     if !(w >= 1.0) {
         return Some((x_c - centre) * STEP_PX);
     }
@@ -263,8 +277,11 @@ fn locate(patch: &Patch, around: &[Vector2<f64>; 4], mid: Option<f64>) -> Option
         let (a, b) = (around[k], around[(k + 1) % 4]);
         let along = b - a;
         let length = along.norm();
-        let cell = length / CELLS;
-        if !(cell >= 1.0) {
+        // A cell across this edge: the sides either side of it, over 8 (a
+        // tilted tag's cells are narrower one way than the other).
+        let side = |j: usize| (around[(j + 1) % 4] - around[j]).norm();
+        let cell = (side((k + 1) % 4) + side((k + 3) % 4)) / (2.0 * CELLS);
+        if !(cell >= 1.0 && length >= CELLS) {
             return None;
         }
         let d = along / length;
@@ -311,9 +328,10 @@ fn locate(patch: &Patch, around: &[Vector2<f64>; 4], mid: Option<f64>) -> Option
     let mut corners = [Vector2::zeros(); 4];
     for (k, corner) in corners.iter_mut().enumerate() {
         *corner = intersect(lines[(k + 3) % 4], lines[k])?;
-        // A corner more than a cell from where it was looked for is not
-        // this tag's.
-        let cell = (around[(k + 1) % 4] - around[k]).norm() / CELLS;
+        // A corner more than a cell and a half (of the narrower side
+        // meeting there) from where it was looked for is not this tag's.
+        let side = |j: usize| (around[(j + 1) % 4] - around[j]).norm();
+        let cell = side(k).min(side((k + 3) % 4)) / CELLS;
         if !((*corner - around[k]).norm() <= 1.5 * cell) {
             return None;
         }
