@@ -230,6 +230,12 @@ pub struct TagTracker {
     /// Tags found in their windows by their edges, and by the decoder.
     by_edges: usize,
     by_decoder: usize,
+    /// A cycle's detections, and the consistency check's tags (tag index,
+    /// detection index) and those left when one is left out: kept, so a
+    /// steady cycle allocates nothing.
+    found: Vec<TagDetection>,
+    ours: Vec<(usize, usize)>,
+    rest: Vec<(usize, usize)>,
 }
 
 /// The RMS reprojection distance past which tags found together are not
@@ -316,6 +322,9 @@ impl TagTracker {
             masks,
             by_edges: 0,
             by_decoder: 0,
+            found: Vec::with_capacity(ids.len()),
+            ours: Vec::with_capacity(ids.len()),
+            rest: Vec::with_capacity(ids.len()),
         })
     }
 
@@ -323,12 +332,12 @@ impl TagTracker {
     /// one pose with the rest (the type's doc).
     fn keep_consistent(&mut self, c: usize, found: &mut Vec<TagDetection>) {
         // Each of our tags found: (tag index, its detection's index).
-        let mut ours: Vec<(usize, usize)> = self
-            .ids
-            .iter()
-            .enumerate()
-            .filter_map(|(t, id)| found.iter().position(|d| d.id == *id).map(|i| (t, i)))
-            .collect();
+        let mut ours = std::mem::take(&mut self.ours);
+        let mut rest = std::mem::take(&mut self.rest);
+        ours.clear();
+        ours.extend(
+            self.ids.iter().enumerate().filter_map(|(t, id)| found.iter().position(|d| d.id == *id).map(|i| (t, i))),
+        );
         let k = self.intrinsics[c];
         while ours.len() >= 2 {
             if self.fit_rms(k, found, &ours).is_some_and(|rms| rms <= TAG_GATE_PX) {
@@ -340,22 +349,25 @@ impl TagTracker {
                 break;
             }
             // The tag whose leaving out fits the others best.
-            let worst = (0..ours.len())
-                .map(|drop| {
-                    let rest: Vec<(usize, usize)> = (0..ours.len()).filter(|&i| i != drop).map(|i| ours[i]).collect();
-                    (drop, self.fit_rms(k, found, &rest).unwrap_or(f64::INFINITY))
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|(drop, _)| drop);
+            let mut worst: Option<(usize, f64)> = None;
+            for drop in 0..ours.len() {
+                rest.clear();
+                rest.extend((0..ours.len()).filter(|&i| i != drop).map(|i| ours[i]));
+                let rms = self.fit_rms(k, found, &rest).unwrap_or(f64::INFINITY);
+                if worst.is_none_or(|(_, best)| rms.total_cmp(&best).is_lt()) {
+                    worst = Some((drop, rms));
+                }
+            }
             match worst {
-                Some(drop) => {
+                Some((drop, _)) => {
                     ours.remove(drop);
                 }
                 None => break,
             }
         }
-        let kept: Vec<u16> = ours.iter().map(|&(t, _)| self.ids[t]).collect();
-        found.retain(|d| kept.contains(&d.id) || !self.ids.contains(&d.id));
+        let ids = &self.ids;
+        found.retain(|d| ours.iter().any(|&(t, _)| ids[t] == d.id) || !ids.contains(&d.id));
+        (self.ours, self.rest) = (ours, rest);
     }
 
     /// The RMS distance of one pose fitted to the corners of tags `tags`
@@ -413,12 +425,12 @@ impl TagTracker {
         for c in 0..self.cameras.len().min(imager.cameras()) {
             let windowed = match self.cameras[c].acquired && self.cameras[c].seen.iter().all(|&s| s) {
                 true => self.in_windows(imager, c, rng)?,
-                false => None,
+                false => false,
             };
             let cam = &mut self.cameras[c];
             let mut found = match windowed {
-                Some(found) => found,
-                None => {
+                true => std::mem::take(&mut self.found),
+                false => {
                     imager.read(c, &mut cam.frame, rng)?;
                     let frame = Frame {
                         width: cam.frame.width,
@@ -475,23 +487,26 @@ impl TagTracker {
                 cam.acquired = true;
                 self.stats.acquisitions += 1;
             }
+            self.found = found;
         }
         Ok(())
     }
 
     /// Each tag of camera `c` sought in a window around its predicted
-    /// corners (the type's doc); `None` when one is not found there, or its
-    /// window would not fit in the frame: then the whole frame is read.
+    /// corners (the type's doc), into `self.found`; `false` when one is not
+    /// found there, or its window would not fit in the frame: then the
+    /// whole frame is read.
     fn in_windows<I: Imager, R: Rng + ?Sized>(
         &mut self,
         imager: &mut I,
         c: usize,
         rng: &mut R,
-    ) -> Result<Option<Vec<TagDetection>>, I::Error> {
+    ) -> Result<bool, I::Error> {
         let obs = &self.observations[c];
         let cam = &mut self.cameras[c];
         let (w, h) = cam.detector.size();
-        let mut found = Vec::with_capacity(self.ids.len());
+        let found = &mut self.found;
+        found.clear();
         for (t, &id) in self.ids.iter().enumerate() {
             let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
             let mut motion = 0.0f64;
@@ -509,7 +524,7 @@ impl TagTracker {
             let (x0, y0) = ((lo.x - grow).floor().max(0.0), (lo.y - grow).floor().max(0.0));
             let (x1, y1) = ((hi.x + grow).ceil().min(w as f64 - 1.0), (hi.y + grow).ceil().min(h as f64 - 1.0));
             if !(x1 > x0 && y1 > y0) {
-                return Ok(None);
+                return Ok(false);
             }
             let window = &mut cam.window;
             (window.x0, window.y0) = (x0 as i64, y0 as i64);
@@ -524,11 +539,11 @@ impl TagTracker {
             let extent = (hi - lo).max();
             let side = extent + 2.0 * (0.25 * extent + motion + 8.0);
             if !side.is_finite() {
-                return Ok(None);
+                return Ok(false);
             }
             let side = (side / 32.0).ceil() as usize * 32;
             if side > w || side > h {
-                return Ok(None);
+                return Ok(false);
             }
             let centre = (lo + hi) / 2.0;
             let place = |mid: f64, span: usize| (mid.round() as i64 - side as i64 / 2).clamp(0, (span - side) as i64);
@@ -542,18 +557,18 @@ impl TagTracker {
                         cam.window_detectors.push((side, d));
                         cam.window_detectors.len() - 1
                     }
-                    Err(_) => return Ok(None),
+                    Err(_) => return Ok(false),
                 },
             };
             let frame = Frame { width: side, height: side, pixels: std::mem::take(&mut window.pixels) };
             let detections = cam.window_detectors[at].1.detect(&frame).unwrap_or_default();
             window.pixels = frame.pixels;
-            let Some(mut d) = detections.into_iter().find(|d| d.id == id) else { return Ok(None) };
+            let Some(mut d) = detections.into_iter().find(|d| d.id == id) else { return Ok(false) };
             let offset = Vector2::new(window.x0 as f64, window.y0 as f64);
             d.corners.iter_mut().for_each(|p| *p += offset);
             self.by_decoder += 1;
             found.push(d);
         }
-        Ok(Some(found))
+        Ok(true)
     }
 }

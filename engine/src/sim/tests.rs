@@ -1345,3 +1345,39 @@ fn a_tracking_cycle_allocates_nothing() {
     assert_eq!(crate::testing::allocations() - before, 0);
     assert_eq!(tracker.observation(0).visible_count(), 6);
 }
+
+#[test]
+fn a_tag_tracking_cycle_allocates_nothing() {
+    // A still frame of two tags (rendered once), each found again by its
+    // edges in its window: after the acquisition and a few cycles, the tag
+    // tracker's update allocates nothing.
+    use crate::world::tag::{render_tag_frame, tag_corners, Family, Tag};
+    let (start, sensor, _) = scenario(15.0, 0.35);
+    let places = [
+        Isometry3::translation(-0.045, 0.0, 0.0),
+        Isometry3::from_parts(Vector3::new(0.045, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0)),
+    ];
+    let (ids, size) = ([4u16, 9], 0.06);
+    let corners: Vec<Point3<f64>> = places.iter().flat_map(|at| tag_corners(size).map(|p| at * p)).collect();
+    let cam_T_grip = sensor.camera.world_T_cam.inverse() * start;
+    let tags: Vec<Tag> =
+        ids.iter().zip(&places).map(|(&id, at)| Tag { cam_T_tag: cam_T_grip * at, size, id }).collect();
+    let k = sensor.camera.intrinsics;
+    let model = crate::world::render::SensorModel::default();
+    let frame = render_tag_frame(&tags, &Family::tag36h11(), &k, &Distortion::default(), &model, &mut rng(0)).unwrap();
+    let mut imager = crate::signals::Stills { frames: vec![frame], outside: 40 };
+    let mut tracker = crate::controller::tags::TagTracker::new(&ids, &corners, &[k]).unwrap();
+    let mut r = rng(1);
+    for _ in 0..4 {
+        tracker.update(&mut imager, &mut r).unwrap();
+    }
+    assert_eq!(tracker.observation(0).visible_count(), 8);
+    let (edges_before, _) = tracker.window_finds();
+    let before = crate::testing::allocations();
+    for _ in 0..10 {
+        tracker.update(&mut imager, &mut r).unwrap();
+    }
+    assert_eq!(crate::testing::allocations() - before, 0);
+    assert_eq!(tracker.observation(0).visible_count(), 8);
+    assert_eq!(tracker.window_finds().0 - edges_before, 20, "every tag found again by its edges");
+}
