@@ -26,8 +26,11 @@
 //! straight), cut along the cell lines it crosses (`quad_mean`; the
 //! plane's areas stand for the image's, within 0.002 of the contrast
 //! against 256 x 256 rays). Through a lens, edges bow: a pixel whose
-//! corners and its neighbours' corners all show one shade takes it, any
-//! other is sampled 16 x 16 (one whose own corners agree first 4 x 4:
+//! corners and its neighbours' corners all show one shade takes it; any
+//! other takes the areas under the quad of its corners' rays through the
+//! inverse lens met with the plane (within a pixel the lens bows the
+//! quad's sides by far under the areas' error); one whose corner misses
+//! the plane is sampled 16 x 16 (one whose own corners agree first 4 x 4:
 //! if those agree too, it is taken as whole), each sample's ray through
 //! the inverse lens met with the tag's plane. Then blur, read and shot
 //! noise and 8-bit rounding as for dots. The codes and bit positions are
@@ -149,11 +152,17 @@ impl PlaneMap {
 
     /// Pixel position `(u, v)` on the tag's plane in cell units, `x / c +
     /// CELLS / 2` and `y / c + CELLS / 2` (cell `(i, j)` is the unit square
-    /// at `(i, j)`): through a pinhole only, and `None` where the ray misses
-    /// the plane's front.
-    #[cfg(test)]
+    /// at `(i, j)`), through the inverse lens if there is one; `None` where
+    /// the ray misses the plane's front.
     fn in_cells(&self, u: f64, v: f64) -> Option<Vector2<f64>> {
-        let q = self.pixel_to_plane? * Vector3::new(u, v, 1.0);
+        let q = match &self.pixel_to_plane {
+            Some(m) => m * Vector3::new(u, v, 1.0),
+            None => {
+                let (xd, yd) = ((u - self.k.cx) / self.k.fx, (v - self.k.cy) / self.k.fy);
+                let (x, y) = undistort(&self.lens, xd, yd);
+                self.ray_to_plane * Vector3::new(x, y, 1.0)
+            }
+        };
         let half = CELLS as f64 / 2.0;
         (q.z > 0.0).then(|| Vector2::new(q.x / (q.z * self.cell) + half, q.y / (q.z * self.cell) + half))
     }
@@ -204,8 +213,8 @@ fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Ink {
     }
 }
 
-/// [`quad_mean`] of the pixel whose top-left corner is `(u0, v0)`
-/// (through a pinhole; `None` through a lens, or where a corner's ray
+/// [`quad_mean`] of the pixel whose top-left corner is `(u0, v0)` (its
+/// corners through the inverse lens, if any; `None` where a corner's ray
 /// misses the plane).
 #[cfg(test)]
 fn pixel_mean(
@@ -471,9 +480,10 @@ pub fn shade_tag_into(
         Ink::Surround => model.background,
     };
     // What each corner of the pixel grid (i - 1/2, j - 1/2) shows, and
-    // through a pinhole where it falls on the plane (cell units; NaN off
-    // the plane's front), stepped along each row: the homogeneous point
-    // moves by the map's first column a pixel.
+    // where it falls on the plane (cell units; NaN off the plane's front):
+    // through a pinhole stepped along each row (the homogeneous point moves
+    // by the map's first column a pixel), through a lens each corner's ray
+    // through the inverse lens.
     let TagScratch { grid, on_plane, mixed, blur: blur_tmp, kernel } = scratch;
     grid.clear();
     on_plane.clear();
@@ -501,7 +511,13 @@ pub fn shade_tag_into(
         None => {
             for r in 0..=h {
                 let v = (y0 + r as i64) as f64 - 0.5;
-                grid.extend((0..=w).map(|c| shade(cells, map.cell_at((x0 + c as i64) as f64 - 0.5, v))));
+                for c in 0..=w {
+                    let p = map.in_cells((x0 + c as i64) as f64 - 0.5, v).unwrap_or(Vector2::repeat(f64::NAN));
+                    let at =
+                        (p.x >= -16.0 && p.y >= -16.0).then(|| (floor_near(p.x.min(16.0)), floor_near(p.y.min(16.0))));
+                    grid.push(shade(cells, at));
+                    on_plane.push(p);
+                }
             }
         }
     }
@@ -594,12 +610,8 @@ pub fn shade_tag_into(
             // pixels lie wholly in one cell, which 4 x 4 samples show.
             let own_alike =
                 || [(c + 1, r), (c, r + 1), (c + 1, r + 1)].iter().all(|&(cc, rr)| grid[rr * (w + 1) + cc] == own);
-            let exact = if on_plane.is_empty() {
-                None
-            } else {
-                let at = |cc: usize, rr: usize| on_plane[rr * (w + 1) + cc];
-                quad_mean(&[at(c, r), at(c + 1, r), at(c + 1, r + 1), at(c, r + 1)], cells, level)
-            };
+            let at = |cc: usize, rr: usize| on_plane[rr * (w + 1) + cc];
+            let exact = quad_mean(&[at(c, r), at(c + 1, r), at(c + 1, r + 1), at(c, r + 1)], cells, level);
             grey[r * w + c] = if let Some(mean) = exact {
                 mean
             } else if !small && own_alike() && mean_of(4) == level(own) {
@@ -872,6 +884,75 @@ mod tests {
             }
         }
         assert!(shortcut > 10_000, "{shortcut} pixels of one shade");
+    }
+
+    /// Through a strong barrel lens (k1 = -0.35, k2 = 0.12, the tag near
+    /// the image's corner where the lens bends most), a pixel's mean from
+    /// the areas under its corners' quad is the mean of 256 x 256 rays
+    /// each through the inverse lens: within 0.002 of the contrast, as
+    /// through a pinhole.
+    #[test]
+    fn through_a_lens_a_pixels_mean_from_areas_is_the_sampled_mean() {
+        let family = Family::tag36h11();
+        let cells = family.cells(23).unwrap();
+        let k = camera();
+        let lens = Distortion::new(-0.35, 0.12).unwrap();
+        let level = |s: Ink| match s {
+            Ink::Black => 0.0,
+            Ink::White => 1.0,
+            Ink::Surround => 0.5,
+        };
+        let mut rng = rand::rngs::StdRng::seed_from_u64(13);
+        let (mut worst, mut edge_pixels) = (0.0f64, 0);
+        for trial in 0..6 {
+            let cam_T_tag = Isometry3::from_parts(
+                Translation3::new(0.15 + 0.02 * trial as f64, 0.1, 0.5),
+                UnitQuaternion::from_euler_angles(0.2 * trial as f64, -0.3, 0.5 * trial as f64),
+            );
+            let size = 0.04;
+            let rot = cam_T_tag.rotation.to_rotation_matrix();
+            let plane = Matrix3::from_columns(&[
+                rot.matrix().column(0).into_owned(),
+                rot.matrix().column(1).into_owned(),
+                cam_T_tag.translation.vector,
+            ]);
+            let map = PlaneMap::new(&k, &lens, plane.try_inverse().unwrap(), size / CELLS as f64);
+            let centre = lens.project(&k, &Point3::from(cam_T_tag.translation.vector)).unwrap();
+            let reach = size * 800.0 / cam_T_tag.translation.z;
+            let mut found = 0;
+            for _ in 0..4000 {
+                if found == 25 {
+                    break;
+                }
+                let u0 = (centre.x + rng.random_range(-reach..reach)).floor() - 0.5;
+                let v0 = (centre.y + rng.random_range(-reach..reach)).floor() - 0.5;
+                let coarse: Vec<f64> = (0..64)
+                    .map(|s| {
+                        level(shade(
+                            cells,
+                            map.cell_at(u0 + ((s % 8) as f64 + 0.5) / 8.0, v0 + ((s / 8) as f64 + 0.5) / 8.0),
+                        ))
+                    })
+                    .collect();
+                if coarse.iter().all(|&l| l == coarse[0]) {
+                    continue;
+                }
+                found += 1;
+                let n = 256;
+                let sampled = (0..n * n)
+                    .map(|s| {
+                        let (u, v) = (u0 + ((s % n) as f64 + 0.5) / n as f64, v0 + ((s / n) as f64 + 0.5) / n as f64);
+                        level(shade(cells, map.cell_at(u, v)))
+                    })
+                    .sum::<f64>()
+                    / (n * n) as f64;
+                let exact = pixel_mean(&map, cells, level, u0, v0).unwrap();
+                edge_pixels += 1;
+                worst = worst.max((exact - sampled).abs());
+            }
+        }
+        assert!(edge_pixels >= 120, "{edge_pixels} pixels across an edge");
+        assert!(worst < 0.002, "worst {worst}");
     }
 
     /// A pixel's mean from its cells' areas on the plane is the mean of 256
