@@ -294,7 +294,7 @@ fn a_tracked_tag_is_found_again_by_its_edges_as_well_as_the_decoder_finds_it() {
 /// one way: the whole tag shifted, shrunk or grown by the data's edges a
 /// cell or two in), the edges either find the tag where it is (within 0.5
 /// px) or nothing. Within half a cell nearly all are found (measured at
-/// seed 12: 53 of 53; past 1.5 cells, none of 100).
+/// seed 12: 53 of 53; past 1.5 cells, none).
 #[test]
 fn a_tag_predicted_too_far_off_is_refused_not_misplaced() {
     use vgrasp_engine::controller::tag_edges::{code_mask, refine};
