@@ -168,6 +168,27 @@ fn tag_pose<R: Rng>(rng: &mut R, x: f64, y: f64, z: f64, spin: f64, tilt: f64) -
     Isometry3::from_parts(Translation3::new(x, y, z), tilt * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), spin))
 }
 
+/// A 4 cm tag of a random id at 0.5-1 m, anywhere in the view, spun and
+/// tilted up to 40 degrees ([`tag_pose`]), rendered with `model` into a
+/// frame of the camera's size.
+fn random_tag<R: Rng>(
+    rng: &mut R,
+    family: &vgrasp_engine::world::tag::Family,
+    model: &SensorModel,
+) -> (vgrasp_engine::world::tag::Tag, vgrasp_engine::image::Frame) {
+    use vgrasp_engine::world::tag::{render_tag, Tag};
+    let z = rng.random_range(0.5..1.0);
+    let (x, y) = (rng.random_range(-0.2..0.2) * z, rng.random_range(-0.15..0.15) * z);
+    let spin = rng.random_range(0.0..std::f64::consts::TAU);
+    let tilt = rng.random_range(0.0..0.7);
+    let id = rng.random_range(0..587u16);
+    let tag = Tag { cam_T_tag: tag_pose(rng, x, y, z, spin, tilt), size: 0.04, id };
+    let patch = render_tag(&tag, family, &camera(), &Distortion::default(), model, rng).unwrap();
+    let mut frame = vgrasp_engine::image::Frame::filled(640, 480, model.background as u8);
+    frame.paste(&patch);
+    (tag, frame)
+}
+
 /// Tags rendered at random places, spins, tilts up to 40 degrees and
 /// sub-pixel offsets, detected by the controller: each comes back with
 /// its id, every corner where its own corner is (within 0.5 px: the
@@ -177,7 +198,7 @@ fn tag_pose<R: Rng>(rng: &mut R, x: f64, y: f64, z: f64, spin: f64, tilt: f64) -
 #[test]
 fn a_tag_rendered_then_detected_keeps_its_id_corner_order_and_pixel_convention() {
     use vgrasp_engine::controller::tags::TagDetector;
-    use vgrasp_engine::world::tag::{corner_pixels, render_tag, Family, Tag};
+    use vgrasp_engine::world::tag::{corner_pixels, Family};
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     let k = camera();
     let family = Family::tag36h11();
@@ -185,15 +206,8 @@ fn a_tag_rendered_then_detected_keeps_its_id_corner_order_and_pixel_convention()
     let mut detector = TagDetector::new(640, 480).unwrap();
     let (mut mean, mut sq, mut n) = (nalgebra::Vector2::zeros(), 0.0, 0);
     for trial in 0..60 {
-        let z = rng.random_range(0.5..1.0);
-        let (x, y) = (rng.random_range(-0.2..0.2) * z, rng.random_range(-0.15..0.15) * z);
-        let spin = rng.random_range(0.0..std::f64::consts::TAU);
-        let tilt = rng.random_range(0.0..0.7);
-        let id = rng.random_range(0..587u16);
-        let tag = Tag { cam_T_tag: tag_pose(&mut rng, x, y, z, spin, tilt), size: 0.04, id };
-        let patch = render_tag(&tag, &family, &k, &Distortion::default(), &model, &mut rng).unwrap();
-        let mut frame = vgrasp_engine::image::Frame::filled(640, 480, model.background as u8);
-        frame.paste(&patch);
+        let (tag, frame) = random_tag(&mut rng, &family, &model);
+        let id = tag.id;
         let found = detector.detect(&frame).unwrap();
         assert_eq!(found.len(), 1, "trial {trial}: {} tags", found.len());
         assert_eq!(found[0].id, id, "trial {trial}");
@@ -225,7 +239,7 @@ fn a_tag_rendered_then_detected_keeps_its_id_corner_order_and_pixel_convention()
 fn a_tracked_tag_is_found_again_by_its_edges_as_well_as_the_decoder_finds_it() {
     use vgrasp_engine::controller::tag_edges::{code_mask, refine};
     use vgrasp_engine::controller::tags::TagDetector;
-    use vgrasp_engine::world::tag::{corner_pixels, render_tag, Family, Tag};
+    use vgrasp_engine::world::tag::{corner_pixels, Family};
     let mut rng = rand::rngs::StdRng::seed_from_u64(11);
     let k = camera();
     let family = Family::tag36h11();
@@ -241,15 +255,8 @@ fn a_tracked_tag_is_found_again_by_its_edges_as_well_as_the_decoder_finds_it() {
         let mut decoder_n = 0;
         let trials = 80;
         for trial in 0..trials {
-            let z = rng.random_range(0.5..1.0);
-            let (x, y) = (rng.random_range(-0.2..0.2) * z, rng.random_range(-0.15..0.15) * z);
-            let spin = rng.random_range(0.0..std::f64::consts::TAU);
-            let tilt = rng.random_range(0.0..0.7);
-            let id = rng.random_range(0..587u16);
-            let tag = Tag { cam_T_tag: tag_pose(&mut rng, x, y, z, spin, tilt), size: 0.04, id };
-            let patch = render_tag(&tag, &family, &k, &Distortion::default(), model, &mut rng).unwrap();
-            let mut frame = vgrasp_engine::image::Frame::filled(640, 480, model.background as u8);
-            frame.paste(&patch);
+            let (tag, frame) = random_tag(&mut rng, &family, model);
+            let id = tag.id;
             let truth = corner_pixels(&tag, &k, &Distortion::default()).unwrap();
             let predicted = truth.map(|t| {
                 let (r, a) = (rng.random_range(0.0..1.5), rng.random_range(0.0..std::f64::consts::TAU));

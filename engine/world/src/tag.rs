@@ -733,6 +733,57 @@ mod tests {
         (0..n).map(|k| poly[k].perp(&poly[(k + 1) % n])).sum::<f64>().abs() / 2.0
     }
 
+    /// A plane map for a tag at `cam_T_tag` of side `size` (as
+    /// [`shade_tag_into`] makes it).
+    fn plane_map(cam_T_tag: &Isometry3<f64>, k: &Intrinsics, lens: &Distortion, size: f64) -> PlaneMap {
+        let rot = cam_T_tag.rotation.to_rotation_matrix();
+        let plane = Matrix3::from_columns(&[
+            rot.matrix().column(0).into_owned(),
+            rot.matrix().column(1).into_owned(),
+            cam_T_tag.translation.vector,
+        ]);
+        PlaneMap::new(k, lens, plane.try_inverse().unwrap(), size / CELLS as f64)
+    }
+
+    /// Up to `want` pixels within `reach` of `centre` that straddle an edge
+    /// (8 x 8 rays disagree): the largest difference between
+    /// [`pixel_mean`] and the mean of 256 x 256 rays over each, and how
+    /// many were compared.
+    fn worst_against_rays(
+        map: &PlaneMap,
+        cells: &[[bool; CELLS]; CELLS],
+        level: impl Fn(Ink) -> f64 + Copy,
+        (centre, reach): (Vector2<f64>, f64),
+        want: usize,
+        rng: &mut impl Rng,
+    ) -> (f64, usize) {
+        let ray_mean = |u0: f64, v0: f64, n: usize| {
+            (0..n * n)
+                .map(|s| {
+                    let (u, v) = (u0 + ((s % n) as f64 + 0.5) / n as f64, v0 + ((s / n) as f64 + 0.5) / n as f64);
+                    level(shade(cells, map.cell_at(u, v)))
+                })
+                .collect::<Vec<f64>>()
+        };
+        let (mut worst, mut found) = (0.0f64, 0);
+        for _ in 0..4000 {
+            if found == want {
+                break;
+            }
+            let u0 = (centre.x + rng.random_range(-reach..reach)).floor() - 0.5;
+            let v0 = (centre.y + rng.random_range(-reach..reach)).floor() - 0.5;
+            let coarse = ray_mean(u0, v0, 8);
+            if coarse.iter().all(|&l| l == coarse[0]) {
+                continue;
+            }
+            found += 1;
+            let sampled = ray_mean(u0, v0, 256).iter().sum::<f64>() / (256 * 256) as f64;
+            let exact = pixel_mean(map, cells, level, u0, v0).unwrap();
+            worst = worst.max((exact - sampled).abs());
+        }
+        (worst, found)
+    }
+
     /// A pixel's mean from its quad cut along the cell lines is the same
     /// as from the quad clipped to each cell in turn, for quads anywhere
     /// over the tag and its quiet zone, of a tenth of a cell to three
@@ -865,13 +916,7 @@ mod tests {
             let size = [0.025, 0.04, 0.06][trial % 3];
             let tag = Tag { cam_T_tag, size, id };
             let shade = shade_tag(&tag, &family, &k, &Distortion::default(), &model).unwrap();
-            let rot = cam_T_tag.rotation.to_rotation_matrix();
-            let plane = Matrix3::from_columns(&[
-                rot.matrix().column(0).into_owned(),
-                rot.matrix().column(1).into_owned(),
-                cam_T_tag.translation.vector,
-            ]);
-            let map = PlaneMap::new(&k, &Distortion::default(), plane.try_inverse().unwrap(), size / CELLS as f64);
+            let map = plane_map(&cam_T_tag, &k, &Distortion::default(), size);
             let cells = family.cells(id).unwrap();
             for r in 0..shade.height {
                 for c in 0..shade.width {
@@ -910,46 +955,12 @@ mod tests {
                 UnitQuaternion::from_euler_angles(0.2 * trial as f64, -0.3, 0.5 * trial as f64),
             );
             let size = 0.04;
-            let rot = cam_T_tag.rotation.to_rotation_matrix();
-            let plane = Matrix3::from_columns(&[
-                rot.matrix().column(0).into_owned(),
-                rot.matrix().column(1).into_owned(),
-                cam_T_tag.translation.vector,
-            ]);
-            let map = PlaneMap::new(&k, &lens, plane.try_inverse().unwrap(), size / CELLS as f64);
+            let map = plane_map(&cam_T_tag, &k, &lens, size);
             let centre = lens.project(&k, &Point3::from(cam_T_tag.translation.vector)).unwrap();
             let reach = size * 800.0 / cam_T_tag.translation.z;
-            let mut found = 0;
-            for _ in 0..4000 {
-                if found == 25 {
-                    break;
-                }
-                let u0 = (centre.x + rng.random_range(-reach..reach)).floor() - 0.5;
-                let v0 = (centre.y + rng.random_range(-reach..reach)).floor() - 0.5;
-                let coarse: Vec<f64> = (0..64)
-                    .map(|s| {
-                        level(shade(
-                            cells,
-                            map.cell_at(u0 + ((s % 8) as f64 + 0.5) / 8.0, v0 + ((s / 8) as f64 + 0.5) / 8.0),
-                        ))
-                    })
-                    .collect();
-                if coarse.iter().all(|&l| l == coarse[0]) {
-                    continue;
-                }
-                found += 1;
-                let n = 256;
-                let sampled = (0..n * n)
-                    .map(|s| {
-                        let (u, v) = (u0 + ((s % n) as f64 + 0.5) / n as f64, v0 + ((s / n) as f64 + 0.5) / n as f64);
-                        level(shade(cells, map.cell_at(u, v)))
-                    })
-                    .sum::<f64>()
-                    / (n * n) as f64;
-                let exact = pixel_mean(&map, cells, level, u0, v0).unwrap();
-                edge_pixels += 1;
-                worst = worst.max((exact - sampled).abs());
-            }
+            let (w, n) = worst_against_rays(&map, cells, level, (centre, reach), 25, &mut rng);
+            worst = worst.max(w);
+            edge_pixels += n;
         }
         assert!(edge_pixels >= 120, "{edge_pixels} pixels across an edge");
         assert!(worst < 0.002, "worst {worst}");
@@ -979,47 +990,12 @@ mod tests {
                 UnitQuaternion::from_euler_angles(tilt, 0.3 * tilt, 0.4 * trial as f64),
             );
             let size = [0.02, 0.05, 0.12][trial % 3];
-            let rot = cam_T_tag.rotation.to_rotation_matrix();
-            let plane = Matrix3::from_columns(&[
-                rot.matrix().column(0).into_owned(),
-                rot.matrix().column(1).into_owned(),
-                cam_T_tag.translation.vector,
-            ]);
-            let map = PlaneMap::new(&k, &Distortion::default(), plane.try_inverse().unwrap(), size / CELLS as f64);
+            let map = plane_map(&cam_T_tag, &k, &Distortion::default(), size);
             let centre = k.project(&Point3::from(cam_T_tag.translation.vector)).unwrap();
             let reach = size * 800.0 / cam_T_tag.translation.z;
-            let mut found = 0;
-            for _ in 0..4000 {
-                if found == 40 {
-                    break;
-                }
-                let u0 = (centre.x + rng.random_range(-reach..reach)).floor() - 0.5;
-                let v0 = (centre.y + rng.random_range(-reach..reach)).floor() - 0.5;
-                // Pixels across an edge only (8 x 8 rays disagree).
-                let coarse: Vec<f64> = (0..64)
-                    .map(|s| {
-                        level(shade(
-                            cells,
-                            map.cell_at(u0 + ((s % 8) as f64 + 0.5) / 8.0, v0 + ((s / 8) as f64 + 0.5) / 8.0),
-                        ))
-                    })
-                    .collect();
-                if coarse.iter().all(|&l| l == coarse[0]) {
-                    continue;
-                }
-                found += 1;
-                let n = 256;
-                let sampled = (0..n * n)
-                    .map(|s| {
-                        let (u, v) = (u0 + ((s % n) as f64 + 0.5) / n as f64, v0 + ((s / n) as f64 + 0.5) / n as f64);
-                        level(shade(cells, map.cell_at(u, v)))
-                    })
-                    .sum::<f64>()
-                    / (n * n) as f64;
-                let exact = pixel_mean(&map, cells, level, u0, v0).unwrap();
-                edge_pixels += 1;
-                worst = worst.max((exact - sampled).abs());
-            }
+            let (w, n) = worst_against_rays(&map, cells, level, (centre, reach), 40, &mut rng);
+            worst = worst.max(w);
+            edge_pixels += n;
         }
         assert!(edge_pixels >= 400, "{edge_pixels} pixels across an edge");
         assert!(worst < 0.002, "worst {worst}");
