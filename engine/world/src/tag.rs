@@ -733,6 +733,15 @@ mod tests {
         (0..n).map(|k| poly[k].perp(&poly[(k + 1) % n])).sum::<f64>().abs() / 2.0
     }
 
+    /// Black 0, white 1, the surround between.
+    fn unit_level(s: Ink) -> f64 {
+        match s {
+            Ink::Black => 0.0,
+            Ink::White => 1.0,
+            Ink::Surround => 0.5,
+        }
+    }
+
     /// A plane map for a tag at `cam_T_tag` of side `size` (as
     /// [`shade_tag_into`] makes it).
     fn plane_map(cam_T_tag: &Isometry3<f64>, k: &Intrinsics, lens: &Distortion, size: f64) -> PlaneMap {
@@ -942,11 +951,7 @@ mod tests {
         let cells = family.cells(23).unwrap();
         let k = camera();
         let lens = Distortion::new(-0.35, 0.12).unwrap();
-        let level = |s: Ink| match s {
-            Ink::Black => 0.0,
-            Ink::White => 1.0,
-            Ink::Surround => 0.5,
-        };
+        let level = unit_level;
         let mut rng = rand::rngs::StdRng::seed_from_u64(13);
         let (mut worst, mut edge_pixels) = (0.0f64, 0);
         for trial in 0..6 {
@@ -976,11 +981,7 @@ mod tests {
         let family = Family::tag36h11();
         let cells = family.cells(11).unwrap();
         let k = camera();
-        let level = |s: Ink| match s {
-            Ink::Black => 0.0,
-            Ink::White => 1.0,
-            Ink::Surround => 0.5,
-        };
+        let level = unit_level;
         let mut rng = rand::rngs::StdRng::seed_from_u64(12);
         let (mut worst, mut edge_pixels) = (0.0f64, 0);
         for trial in 0..12 {
