@@ -2,9 +2,10 @@
 // carries two tags of family 36h11 (their eight corners are the markers),
 // the camera renders what it sees (true intrinsics, a little defocus, read
 // and shot noise, 8-bit levels), and each cycle the controller finds the
-// tags (in the whole frame, then each in a window around where it is
-// predicted). A tag's id says which four markers its corners
-// are: no identity search, nothing to confuse.
+// tags (in the whole frame, then each again by its edges in a window
+// around where it is predicted, its code read to check it). A tag's id
+// says which four markers its corners are: no identity search, nothing to
+// confuse.
 
 let cam = camera(#{ fx: 1500.0, fy: 1000.0, cx: 256.0, cy: 256.0, width: 512, height: 512 });
 // Two 6 cm tags facing the camera (a tag's frame: x right, y down, z into
@@ -27,8 +28,9 @@ print(`  tracking: ${tags.tracking}`);
 
 assert(points.converged, "points: " + points.stop_reason + " " + points.stop_detail);
 assert(tags.converged, "tags: " + tags.stop_reason + " " + tags.stop_detail);
-// The corners' detection error (about 0.1 px RMS, docs/detector.md) barely
-// moves the exponential decay: within a few cycles of the points' count.
+// The corners' detection error (about 0.05 px RMS here, docs/detector.md)
+// barely moves the exponential decay: within a few cycles of the points'
+// count (101-108 over seeds 0-19, the points 103).
 assert(tags.steps >= points.steps - 6 && tags.steps <= points.steps + 6, `tags took ${tags.steps} cycles, points ${points.steps}`);
 // The run stops at 0.5 px (until_px), a few mm short of the goal either
 // way; the tags end within 2 mm of where the points do.
