@@ -12,7 +12,8 @@
 //!   the border's black into the quiet zone's white; the edge is where f
 //!   rises through the tag's mid level m: the rising crossing nearest the
 //!   prediction, averaged with the crossings (either way) noise put
-//!   beside it
+//!   beside it, then moved to the step that has the profile's area over
+//!   the ramp (exact for a pixel's area mean of a sharp edge: `crossing`)
 //!   (within one cell of the prediction no other edge rises outwards: the
 //!   data's nearest rising edge is two cells in, the quiet zone's outer
 //!   edge falls or is not there)
@@ -29,9 +30,10 @@
 //!   from m on their side) at least MIN_MARGIN
 //! ```
 //!
-//! Within a cell of its prediction a tag is found in some 900 bilinear
-//! reads instead of the decoder's threshold, segmentation and quad fit
-//! over its window. What is not found here (a prediction off by more than
+//! Within a cell of its prediction a tag is found in two passes of some
+//! 1,000 to 2,500 bilinear reads each (48 profiles, 64 cells), instead of
+//! the decoder's threshold, segmentation, quad fit and decoding over a
+//! window several times the tag's size. What is not found here (a prediction off by more than
 //! a cell, a hidden edge, a code that does not read) is left to the
 //! decoder.
 
@@ -255,10 +257,10 @@ struct Reading {
 /// found within a cell of its prediction, or the code does not read as
 /// the tag's.
 pub fn refine(patch: &Patch, predicted: &[Vector2<f64>; 4], id: u16, mask: u64) -> Option<TagDetection> {
-    let (corners, _) = locate(patch, predicted, None)?;
+    let corners = locate(patch, predicted, None)?;
     let first = read_cells(patch, &corners, mask)?;
     // The edges again, through the mid level of the cells' centres.
-    let (corners, _) = locate(patch, &corners, Some((first.black + first.white) / 2.0))?;
+    let corners = locate(patch, &corners, Some((first.black + first.white) / 2.0))?;
     let reading = read_cells(patch, &corners, mask)?;
     let passes =
         reading.bit_errors <= MAX_BIT_ERRORS && reading.border_errors <= MAX_BIT_ERRORS && reading.margin >= MIN_MARGIN;
@@ -266,12 +268,10 @@ pub fn refine(patch: &Patch, predicted: &[Vector2<f64>; 4], id: u16, mask: u64) 
 }
 
 /// The four edges located from `around` (the module doc), with the mid
-/// level `mid` (`None`: each profile's own); the corners and the edges'
-/// largest RMS distance.
-fn locate(patch: &Patch, around: &[Vector2<f64>; 4], mid: Option<f64>) -> Option<([Vector2<f64>; 4], f64)> {
+/// level `mid` (`None`: each profile's own): the corners where they meet.
+fn locate(patch: &Patch, around: &[Vector2<f64>; 4], mid: Option<f64>) -> Option<[Vector2<f64>; 4]> {
     let centre = around.iter().sum::<Vector2<f64>>() / 4.0;
     let mut lines = [(Vector2::zeros(), Vector2::zeros()); 4];
-    let mut worst = 0.0f64;
     let mut points = [Vector2::zeros(); EDGE_SAMPLES];
     for (k, line) in lines.iter_mut().enumerate() {
         let (a, b) = (around[k], around[(k + 1) % 4]);
@@ -322,7 +322,6 @@ fn locate(patch: &Patch, around: &[Vector2<f64>; 4], mid: Option<f64>) -> Option
         if kept < MIN_POINTS || !(fit.2 <= MAX_LINE_RMS_PX) {
             return None;
         }
-        worst = worst.max(fit.2);
         *line = (fit.0, fit.1);
     }
     let mut corners = [Vector2::zeros(); 4];
@@ -336,7 +335,7 @@ fn locate(patch: &Patch, around: &[Vector2<f64>; 4], mid: Option<f64>) -> Option
             return None;
         }
     }
-    Some((corners, worst))
+    Some(corners)
 }
 
 /// The 64 cells of the black square read through `corners` against the

@@ -189,12 +189,19 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
 /// there is no search.
 ///
 /// ```text
-/// every tag seen last cycle: a square window per tag around its corners
-///   predicted at constant velocity (last + (last - previous)), grown by a
-///   quarter of the tag's extent, its motion and 8 px, its side rounded up
-///   to 32 px and kept inside the frame; the tag sought there by its id
-/// otherwise, or a tag not in its window: the whole frame, every tag
+/// every tag seen last cycle, its corners predicted at constant velocity
+///   (last + (last - previous)):
+///   1. its edges (crate::tag_edges) in a window holding the predicted
+///      square grown by 1.5 cells and 2 px: the corners where the fitted
+///      edges meet, taken if its code reads there
+///   2. else the decoder in a square window around the prediction, grown
+///      by a quarter of the tag's extent, its motion and 8 px, its side
+///      rounded up to 32 px and kept inside the frame; the tag sought
+///      there by its id
+/// otherwise, or a tag in neither: the whole frame, every tag (the decoder)
 /// ```
+///
+/// A steady cycle (every tag found by its edges) allocates nothing.
 ///
 /// A tag not found this cycle leaves its four markers unseen (the law
 /// drops their rows) until it is found again; while one is unseen every
