@@ -39,7 +39,8 @@ pub enum Which {
     },
     /// Detector accuracy on rendered markers: RMS, bias and p95 over
     /// blur, noise, apparent size and tilt (dots: 81 cells; AprilTag
-    /// corners: 24).
+    /// corners: 36, each tag also found again by its edges from corners
+    /// predicted 1.5 px off, as the tracker finds it).
     Detector {
         /// Which markers: `dots` or `tags` (AprilTag 36h11 corners).
         #[arg(long, value_enum, default_value_t = Markers::Dots)]
