@@ -24,7 +24,7 @@ use crate::track::{TrackError, TrackStats};
 use kornia_apriltag::family::TagFamilyKind;
 use kornia_apriltag::{AprilTagDecoder, DecodeTagsConfig};
 use kornia_image::{Image, ImageSize};
-use nalgebra::{Point3, Vector2};
+use nalgebra::{Isometry3, Point3, Vector2};
 use rand::Rng;
 use vgrasp_core::camera::Intrinsics;
 use vgrasp_core::image::{Frame, Patch};
@@ -198,14 +198,19 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
 ///      by a quarter of the tag's extent, its motion and 8 px, its side
 ///      rounded up to 32 px and kept inside the frame; the tag sought
 ///      there by its id
-/// otherwise, or a tag in neither: the whole frame, every tag (the decoder)
+/// a tag unseen while others are tracked: sought the same way (edges,
+///   then decoder) where the pose fitted to the others' corners last cycle
+///   puts it, moved by their mean motion; not found there, it stays
+///   unseen
+/// otherwise (no tag seen, or a tracked tag in neither window), and every
+///   WHOLE_FRAME_EVERY cycles while a tag is unseen: the whole frame,
+///   every tag (the decoder)
 /// ```
 ///
 /// A steady cycle (every tag found by its edges) allocates nothing.
 ///
 /// A tag not found this cycle leaves its four markers unseen (the law
-/// drops their rows) until it is found again; while one is unseen every
-/// cycle reads the whole frame.
+/// drops their rows) until it is found again.
 ///
 /// **Consistency.** An id is only as sure as its decoding (the detector
 /// study read one tag in 36,000 as another), and a tag stuck on the wrong
@@ -237,6 +242,8 @@ pub struct TagTracker {
     /// Tags found in their windows by their edges, and by the decoder.
     by_edges: usize,
     by_decoder: usize,
+    /// Each tag's corners (gripper frame, nominal).
+    corners: Vec<Point3<f64>>,
     /// A cycle's detections, and the consistency check's tags (tag index,
     /// detection index) and those left when one is left out: kept, so a
     /// steady cycle allocates nothing.
@@ -244,6 +251,11 @@ pub struct TagTracker {
     ours: Vec<(usize, usize)>,
     rest: Vec<(usize, usize)>,
 }
+
+/// While a tag is unseen and others are tracked, the whole frame is read
+/// every this many cycles (it is sought in a window where the others' pose
+/// puts it in between).
+pub const WHOLE_FRAME_EVERY: usize = 10;
 
 /// The RMS reprojection distance past which tags found together are not
 /// one rigid layout, px (their corners' errors are 0.05-0.9 px RMS over
@@ -268,6 +280,11 @@ struct TagCamera {
     previous: Vec<Vector2<f64>>,
     /// Any tag found since the run began.
     acquired: bool,
+    /// The gripper's pose fitted to the tags found last cycle, while some
+    /// tag was not (where the missing ones are sought).
+    pose: Option<Isometry3<f64>>,
+    /// Cycles since the whole frame was last read.
+    since_whole: usize,
 }
 
 impl TagTracker {
@@ -311,6 +328,8 @@ impl TagTracker {
                     seen_before: vec![false; ids.len()],
                     previous: vec![Vector2::zeros(); 4 * ids.len()],
                     acquired: false,
+                    pose: None,
+                    since_whole: 0,
                 })
             })
             .collect::<Result<Vec<_>, TrackError>>()?;
@@ -329,6 +348,7 @@ impl TagTracker {
             masks,
             by_edges: 0,
             by_decoder: 0,
+            corners: corners.to_vec(),
             found: Vec::with_capacity(ids.len()),
             ours: Vec::with_capacity(ids.len()),
             rest: Vec::with_capacity(ids.len()),
@@ -400,6 +420,8 @@ impl TagTracker {
             cam.ever.iter_mut().for_each(|s| *s = false);
             cam.seen_before.iter_mut().for_each(|s| *s = false);
             cam.acquired = false;
+            cam.pose = None;
+            cam.since_whole = 0;
         }
     }
 
@@ -430,14 +452,19 @@ impl TagTracker {
     /// updates every camera's observation.
     pub fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
         for c in 0..self.cameras.len().min(imager.cameras()) {
-            let windowed = match self.cameras[c].acquired && self.cameras[c].seen.iter().all(|&s| s) {
+            let cam = &self.cameras[c];
+            let all_seen = cam.seen.iter().all(|&s| s);
+            let tracking = cam.seen.iter().any(|&s| s) && (all_seen || cam.since_whole + 1 < WHOLE_FRAME_EVERY);
+            let windowed = match cam.acquired && tracking {
                 true => self.in_windows(imager, c, rng)?,
                 false => false,
             };
             let cam = &mut self.cameras[c];
+            cam.since_whole += 1;
             let mut found = match windowed {
                 true => std::mem::take(&mut self.found),
                 false => {
+                    cam.since_whole = 0;
                     imager.read(c, &mut cam.frame, rng)?;
                     let frame = Frame {
                         width: cam.frame.width,
@@ -495,8 +522,33 @@ impl TagTracker {
                 self.stats.acquisitions += 1;
             }
             self.found = found;
+            self.fit_seen(c);
         }
         Ok(())
+    }
+
+    /// While some of camera `c`'s tags are unseen and some seen: the pose
+    /// of the seen ones' corners (the first's own pose, then all of them,
+    /// warm), where [`TagTracker::in_windows`] seeks the others.
+    fn fit_seen(&mut self, c: usize) {
+        let cam = &self.cameras[c];
+        let first = cam.seen.iter().position(|&s| s);
+        let pose = match first {
+            Some(t0) if !cam.seen.iter().all(|&s| s) => {
+                let k = self.intrinsics[c];
+                let obs = &self.observations[c];
+                for (j, inc) in self.included.iter_mut().enumerate() {
+                    *inc = cam.seen[j / 4];
+                }
+                let warm = self.tag_poses[t0].estimate(&k, &obs.pixels[4 * t0..4 * t0 + 4], None).ok();
+                warm.and_then(|warm| {
+                    self.all_poses.estimate_visible(&k, &obs.pixels, &self.included, &warm.cam_T_grip).ok()
+                })
+                .map(|e| e.cam_T_grip)
+            }
+            _ => None,
+        };
+        self.cameras[c].pose = pose;
     }
 
     /// Each tag of camera `c` sought in a window around its predicted
@@ -514,16 +566,42 @@ impl TagTracker {
         let (w, h) = cam.detector.size();
         let found = &mut self.found;
         found.clear();
+        // The tracked corners' mean motion last cycle (carries the unseen).
+        let (mut drift, mut moving) = (Vector2::zeros(), 0usize);
+        for j in 0..obs.pixels.len() {
+            if cam.seen[j / 4] && cam.seen_before[j / 4] {
+                drift += obs.pixels[j] - cam.previous[j];
+                moving += 1;
+            }
+        }
+        let drift = if moving > 0 { drift / moving as f64 } else { drift };
+        let k = self.intrinsics[c];
         for (t, &id) in self.ids.iter().enumerate() {
             let (mut lo, mut hi) = (Vector2::repeat(f64::INFINITY), Vector2::repeat(f64::NEG_INFINITY));
             let mut motion = 0.0f64;
             let mut predicted = [Vector2::zeros(); 4];
+            let tracked = cam.seen[t];
             for (p, j) in predicted.iter_mut().zip(4 * t..4 * t + 4) {
-                let step = if cam.seen_before[t] { obs.pixels[j] - cam.previous[j] } else { Vector2::zeros() };
-                *p = obs.pixels[j] + step;
+                let (from, step) = match (tracked, &cam.pose) {
+                    // Constant velocity.
+                    (true, _) => (
+                        obs.pixels[j],
+                        if cam.seen_before[t] { obs.pixels[j] - cam.previous[j] } else { Vector2::zeros() },
+                    ),
+                    // Where the others' pose puts it, moved as they moved.
+                    (false, Some(pose)) => match k.project(&(pose * self.corners[j])) {
+                        Ok(px) => (px, drift),
+                        Err(_) => (Vector2::repeat(f64::NAN), drift),
+                    },
+                    (false, None) => (Vector2::repeat(f64::NAN), drift),
+                };
+                *p = from + step;
                 lo = lo.inf(p);
                 hi = hi.sup(p);
                 motion = motion.max(step.norm());
+            }
+            if !tracked && !predicted.iter().all(|p| p.iter().all(|x| x.is_finite())) {
+                continue;
             }
             // First its edges, in a window just holding their profiles.
             let cell = (0..4).map(|k| (predicted[(k + 1) % 4] - predicted[k]).norm()).fold(0.0, f64::max) / 8.0;
@@ -531,7 +609,10 @@ impl TagTracker {
             let (x0, y0) = ((lo.x - grow).floor().max(0.0), (lo.y - grow).floor().max(0.0));
             let (x1, y1) = ((hi.x + grow).ceil().min(w as f64 - 1.0), (hi.y + grow).ceil().min(h as f64 - 1.0));
             if !(x1 > x0 && y1 > y0) {
-                return Ok(false);
+                if tracked {
+                    return Ok(false);
+                }
+                continue;
             }
             let window = &mut cam.window;
             (window.x0, window.y0) = (x0 as i64, y0 as i64);
@@ -543,14 +624,23 @@ impl TagTracker {
                 continue;
             }
             // Then the decoder, in a wider window.
+            // A tracked tag not found is lost: the whole frame is read. An
+            // unseen one not found stays unseen.
+            let miss = if tracked { Ok(false) } else { Ok(true) };
             let extent = (hi - lo).max();
             let side = extent + 2.0 * (0.25 * extent + motion + 8.0);
             if !side.is_finite() {
-                return Ok(false);
+                if tracked {
+                    return miss;
+                }
+                continue;
             }
             let side = (side / 32.0).ceil() as usize * 32;
             if side > w || side > h {
-                return Ok(false);
+                if tracked {
+                    return miss;
+                }
+                continue;
             }
             let centre = (lo + hi) / 2.0;
             let place = |mid: f64, span: usize| (mid.round() as i64 - side as i64 / 2).clamp(0, (span - side) as i64);
@@ -570,7 +660,12 @@ impl TagTracker {
             let frame = Frame { width: side, height: side, pixels: std::mem::take(&mut window.pixels) };
             let detections = cam.window_detectors[at].1.detect(&frame).unwrap_or_default();
             window.pixels = frame.pixels;
-            let Some(mut d) = detections.into_iter().find(|d| d.id == id) else { return Ok(false) };
+            let Some(mut d) = detections.into_iter().find(|d| d.id == id) else {
+                if tracked {
+                    return miss;
+                }
+                continue;
+            };
             let offset = Vector2::new(window.x0 as f64, window.y0 as f64);
             d.corners.iter_mut().for_each(|p| *p += offset);
             self.by_decoder += 1;

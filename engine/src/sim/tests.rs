@@ -1381,3 +1381,91 @@ fn a_tag_tracking_cycle_allocates_nothing() {
     assert_eq!(tracker.observation(0).visible_count(), 8);
     assert_eq!(tracker.window_finds().0 - edges_before, 20, "every tag found again by its edges");
 }
+
+#[test]
+fn a_hidden_tag_is_sought_where_the_others_put_it_and_the_whole_frame_only_now_and_then() {
+    // Three tags in still frames: all shown for 4 cycles, then tag 2 gone
+    // (not printed) for 25, then back. While it is gone the tracker keeps
+    // the other two in their windows, seeks tag 2 where their pose puts it,
+    // and reads the whole frame only every WHOLE_FRAME_EVERY cycles; back,
+    // tag 2 is found in its window in the first cycle.
+    use crate::controller::tags::{TagTracker, WHOLE_FRAME_EVERY};
+    use crate::world::tag::{render_tag_frame, tag_corners, Family, Tag};
+    let (start, sensor, _) = scenario(15.0, 0.35);
+    let places = [
+        Isometry3::translation(-0.08, 0.0, 0.0),
+        Isometry3::from_parts(Vector3::new(0.0, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0)),
+        Isometry3::translation(0.08, 0.0, 0.0),
+    ];
+    let (ids, size) = ([4u16, 9, 17], 0.05);
+    let corners: Vec<Point3<f64>> = places.iter().flat_map(|at| tag_corners(size).map(|p| at * p)).collect();
+    let cam_T_grip = sensor.camera.world_T_cam.inverse() * start;
+    let tags: Vec<Tag> =
+        ids.iter().zip(&places).map(|(&id, at)| Tag { cam_T_tag: cam_T_grip * at, size, id }).collect();
+    let k = sensor.camera.intrinsics;
+    let model = crate::world::render::SensorModel::default();
+    let family = Family::tag36h11();
+    let lens = Distortion::default();
+    let all = render_tag_frame(&tags, &family, &k, &lens, &model, &mut rng(0)).unwrap();
+    let two = render_tag_frame(&tags[..2], &family, &k, &lens, &model, &mut rng(1)).unwrap();
+    // Stills, counting the whole frames read.
+    struct Counting(crate::signals::Stills, usize);
+    impl crate::signals::Imager for Counting {
+        type Error = std::convert::Infallible;
+        fn cameras(&self) -> usize {
+            self.0.cameras()
+        }
+        fn size(&self, c: usize) -> (usize, usize) {
+            self.0.size(c)
+        }
+        fn expose<R: rand::Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), Self::Error> {
+            self.0.expose(rng)
+        }
+        fn taken_s(&self, c: usize) -> f64 {
+            self.0.taken_s(c)
+        }
+        fn read<R: rand::Rng + ?Sized>(
+            &mut self,
+            c: usize,
+            window: &mut crate::image::Patch,
+            rng: &mut R,
+        ) -> Result<(), Self::Error> {
+            self.1 += usize::from((window.width, window.height) == self.size(c));
+            self.0.read(c, window, rng)
+        }
+    }
+    let mut imager = Counting(crate::signals::Stills { frames: vec![all.clone()], outside: 40 }, 0);
+    let mut tracker = TagTracker::new(&ids, &corners, &[k]).unwrap();
+    let mut r = rng(2);
+    for _ in 0..4 {
+        tracker.update(&mut imager, &mut r).unwrap();
+    }
+    assert_eq!(tracker.observation(0).visible_count(), 12);
+    let whole_before = imager.1;
+    imager.0.frames[0] = two;
+    let gone: usize = 25;
+    for cycle in 0..gone {
+        tracker.update(&mut imager, &mut r).unwrap();
+        let seen = &tracker.observation(0).visibility;
+        assert!(seen[..8].iter().all(|v| v.is_visible()), "cycle {cycle}: a shown tag not tracked");
+        assert!(seen[8..].iter().all(|v| !v.is_visible()), "cycle {cycle}: the gone tag reported");
+    }
+    let whole = imager.1 - whole_before;
+    assert!(whole <= gone.div_ceil(WHOLE_FRAME_EVERY), "{whole} whole frames in {gone} cycles");
+    imager.0.frames[0] = all;
+    let whole_before = imager.1;
+    tracker.update(&mut imager, &mut r).unwrap();
+    assert_eq!(tracker.observation(0).visible_count(), 12, "tag 2 not found again");
+    assert_eq!(imager.1, whole_before, "tag 2 found again by the whole frame, not its window");
+    let truth = corner_pixels_of(&tags[2], &k);
+    for (j, t) in (8..12).zip(&truth) {
+        let off = (tracker.observation(0).pixels[j] - t).norm();
+        assert!(off < 0.5, "corner {j} {off} px off");
+    }
+    let stats = tracker.stats();
+    assert_eq!((stats.lost, stats.reacquired, stats.acquisitions), (1, 1, 1), "{stats:?}");
+}
+
+fn corner_pixels_of(tag: &crate::world::tag::Tag, k: &crate::camera::Intrinsics) -> [nalgebra::Vector2<f64>; 4] {
+    crate::world::tag::corner_pixels(tag, k, &Distortion::default()).unwrap()
+}
