@@ -624,21 +624,20 @@ impl TagTracker {
                 continue;
             }
             // Then the decoder, in a wider window.
-            // A tracked tag not found is lost: the whole frame is read. An
-            // unseen one not found stays unseen.
-            let miss = if tracked { Ok(false) } else { Ok(true) };
+            // Below, a tracked tag not found is lost: the whole frame is
+            // read. An unseen one not found stays unseen.
             let extent = (hi - lo).max();
             let side = extent + 2.0 * (0.25 * extent + motion + 8.0);
             if !side.is_finite() {
                 if tracked {
-                    return miss;
+                    return Ok(false);
                 }
                 continue;
             }
             let side = (side / 32.0).ceil() as usize * 32;
             if side > w || side > h {
                 if tracked {
-                    return miss;
+                    return Ok(false);
                 }
                 continue;
             }
@@ -662,7 +661,7 @@ impl TagTracker {
             window.pixels = frame.pixels;
             let Some(mut d) = detections.into_iter().find(|d| d.id == id) else {
                 if tracked {
-                    return miss;
+                    return Ok(false);
                 }
                 continue;
             };
