@@ -398,6 +398,7 @@ pub struct TagScratch {
     grid: Vec<Ink>,
     on_plane: Vec<Vector2<f64>>,
     mixed: Vec<bool>,
+    lattice: Vec<Vector2<f64>>,
     blur: Vec<f64>,
     kernel: Vec<f64>,
 }
@@ -484,7 +485,7 @@ pub fn shade_tag_into(
     // through a pinhole stepped along each row (the homogeneous point moves
     // by the map's first column a pixel), through a lens each corner's ray
     // through the inverse lens.
-    let TagScratch { grid, on_plane, mixed, blur: blur_tmp, kernel } = scratch;
+    let TagScratch { grid, on_plane, mixed, lattice, blur: blur_tmp, kernel } = scratch;
     grid.clear();
     on_plane.clear();
     match map.pixel_to_plane {
@@ -534,16 +535,17 @@ pub fn shade_tag_into(
     // (columns c - 1 ..= c + 2, rows r - 1 ..= r + 2).
     mixed.clear();
     mixed.resize(w * h, small);
-    let lattice = lens.is_none().then(|| {
-        let corners = (0..11).flat_map(|j| (0..11).map(move |i| (i, j)));
-        corners
-            .map(|(i, j)| {
-                let cell = tag.size / CELLS as f64;
+    // The lattice's points in the image, through a pinhole (`None` if one
+    // is behind the camera: then the lens rule below).
+    lattice.clear();
+    let cell = tag.size / CELLS as f64;
+    let pinhole = lens.is_none()
+        && (0..11).all(|j| {
+            (0..11).all(|i| {
                 let at = Point3::new((i as f64 - 5.0) * cell, (j as f64 - 5.0) * cell, 0.0);
-                k.project(&(tag.cam_T_tag * at)).ok()
+                k.project(&(tag.cam_T_tag * at)).map(|p| lattice.push(p)).is_ok()
             })
-            .collect::<Option<Vec<_>>>()
-    });
+        });
     let mut mark = |cols: std::ops::RangeInclusive<i64>, rows: std::ops::RangeInclusive<i64>| {
         for r in rows.filter(|r| (0..h as i64).contains(r)) {
             for c in cols.clone().filter(|c| (0..w as i64).contains(c)) {
@@ -552,7 +554,8 @@ pub fn shade_tag_into(
         }
     };
     if small {
-    } else if let Some(Some(lattice)) = lattice {
+        // Every pixel is mixed already.
+    } else if pinhole {
         for r in 0..h {
             for c in 0..w {
                 let own = grid[r * (w + 1) + c];
@@ -567,7 +570,7 @@ pub fn shade_tag_into(
         let span = |p: f64, origin: i64| {
             ((p + 0.5 - SLACK).floor() as i64 - origin)..=((p + 0.5 + SLACK).floor() as i64 - origin)
         };
-        for p in lattice {
+        for p in lattice.iter() {
             mark(span(p.x, x0), span(p.y, y0));
         }
     } else {
