@@ -1147,32 +1147,6 @@ fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or
     let nominal = Nominal::exact(&world);
     let mut tracker = tracker(&images, &nominal).unwrap();
     assert!(matches!(tracker, MarkerTracker::Tags(_)));
-    // The world, counting the whole frames read.
-    struct Counting<'a>(&'a mut World, usize);
-    impl crate::signals::Imager for Counting<'_> {
-        type Error = crate::world::WorldError;
-        fn cameras(&self) -> usize {
-            crate::signals::Imager::cameras(self.0)
-        }
-        fn size(&self, c: usize) -> (usize, usize) {
-            crate::signals::Imager::size(self.0, c)
-        }
-        fn expose<R: rand::Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), Self::Error> {
-            crate::signals::Imager::expose(self.0, rng)
-        }
-        fn taken_s(&self, c: usize) -> f64 {
-            crate::signals::Imager::taken_s(self.0, c)
-        }
-        fn read<R: rand::Rng + ?Sized>(
-            &mut self,
-            c: usize,
-            window: &mut crate::image::Patch,
-            rng: &mut R,
-        ) -> Result<(), Self::Error> {
-            self.1 += usize::from((window.width, window.height) == self.size(c));
-            crate::signals::Imager::read(self.0, c, window, rng)
-        }
-    }
     let cycles = 40;
     let screw = crate::se3::log(&(start.inverse() * goal)) / (cycles as f64 * 0.1);
     world.begin(0.1);
@@ -1346,25 +1320,69 @@ fn a_tracking_cycle_allocates_nothing() {
     assert_eq!(tracker.observation(0).visible_count(), 6);
 }
 
+/// An imager counting the whole frames read through it.
+struct Counting<'a, I>(&'a mut I, usize);
+
+impl<I: crate::signals::Imager> crate::signals::Imager for Counting<'_, I> {
+    type Error = I::Error;
+    fn cameras(&self) -> usize {
+        self.0.cameras()
+    }
+    fn size(&self, c: usize) -> (usize, usize) {
+        self.0.size(c)
+    }
+    fn expose<R: rand::Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), Self::Error> {
+        self.0.expose(rng)
+    }
+    fn taken_s(&self, c: usize) -> f64 {
+        self.0.taken_s(c)
+    }
+    fn read<R: rand::Rng + ?Sized>(
+        &mut self,
+        c: usize,
+        window: &mut crate::image::Patch,
+        rng: &mut R,
+    ) -> Result<(), Self::Error> {
+        self.1 += usize::from((window.width, window.height) == self.size(c));
+        self.0.read(c, window, rng)
+    }
+}
+
+/// Tags `ids` of side `size` at `places` on the gripper (gripper frame),
+/// the gripper where [`scenario`]`(15, 0.35)` starts it: their corners
+/// (gripper frame), the tags in the camera frame, the camera's intrinsics.
+fn gripper_tags(
+    ids: &[u16],
+    places: &[Isometry3<f64>],
+    size: f64,
+) -> (Vec<Point3<f64>>, Vec<crate::world::tag::Tag>, crate::camera::Intrinsics) {
+    use crate::world::tag::{tag_corners, Tag};
+    let (start, sensor, _) = scenario(15.0, 0.35);
+    let corners = places.iter().flat_map(|at| tag_corners(size).map(|p| at * p)).collect();
+    let cam_T_grip = sensor.camera.world_T_cam.inverse() * start;
+    let tags = ids.iter().zip(places).map(|(&id, at)| Tag { cam_T_tag: cam_T_grip * at, size, id }).collect();
+    (corners, tags, sensor.camera.intrinsics)
+}
+
+/// `tags` rendered into a still frame of `k`'s size (the default sensor).
+fn tag_still(tags: &[crate::world::tag::Tag], k: &crate::camera::Intrinsics, seed: u64) -> crate::image::Frame {
+    use crate::world::tag::{render_tag_frame, Family};
+    let model = crate::world::render::SensorModel::default();
+    render_tag_frame(tags, &Family::tag36h11(), k, &Distortion::default(), &model, &mut rng(seed)).unwrap()
+}
+
 #[test]
 fn a_tag_tracking_cycle_allocates_nothing() {
     // A still frame of two tags (rendered once), each found again by its
     // edges in its window: after the acquisition and a few cycles, the tag
     // tracker's update allocates nothing.
-    use crate::world::tag::{render_tag_frame, tag_corners, Family, Tag};
-    let (start, sensor, _) = scenario(15.0, 0.35);
     let places = [
         Isometry3::translation(-0.045, 0.0, 0.0),
         Isometry3::from_parts(Vector3::new(0.045, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0)),
     ];
-    let (ids, size) = ([4u16, 9], 0.06);
-    let corners: Vec<Point3<f64>> = places.iter().flat_map(|at| tag_corners(size).map(|p| at * p)).collect();
-    let cam_T_grip = sensor.camera.world_T_cam.inverse() * start;
-    let tags: Vec<Tag> =
-        ids.iter().zip(&places).map(|(&id, at)| Tag { cam_T_tag: cam_T_grip * at, size, id }).collect();
-    let k = sensor.camera.intrinsics;
-    let model = crate::world::render::SensorModel::default();
-    let frame = render_tag_frame(&tags, &Family::tag36h11(), &k, &Distortion::default(), &model, &mut rng(0)).unwrap();
+    let ids = [4u16, 9];
+    let (corners, tags, k) = gripper_tags(&ids, &places, 0.06);
+    let frame = tag_still(&tags, &k, 0);
     let mut imager = crate::signals::Stills { frames: vec![frame], outside: 40 };
     let mut tracker = crate::controller::tags::TagTracker::new(&ids, &corners, &[k]).unwrap();
     let mut r = rng(1);
@@ -1390,82 +1408,46 @@ fn a_hidden_tag_is_sought_where_the_others_put_it_and_the_whole_frame_only_now_a
     // and reads the whole frame only every WHOLE_FRAME_EVERY cycles; back,
     // tag 2 is found in its window in the first cycle.
     use crate::controller::tags::{TagTracker, WHOLE_FRAME_EVERY};
-    use crate::world::tag::{render_tag_frame, tag_corners, Family, Tag};
-    let (start, sensor, _) = scenario(15.0, 0.35);
     let places = [
         Isometry3::translation(-0.08, 0.0, 0.0),
         Isometry3::from_parts(Vector3::new(0.0, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0)),
         Isometry3::translation(0.08, 0.0, 0.0),
     ];
-    let (ids, size) = ([4u16, 9, 17], 0.05);
-    let corners: Vec<Point3<f64>> = places.iter().flat_map(|at| tag_corners(size).map(|p| at * p)).collect();
-    let cam_T_grip = sensor.camera.world_T_cam.inverse() * start;
-    let tags: Vec<Tag> =
-        ids.iter().zip(&places).map(|(&id, at)| Tag { cam_T_tag: cam_T_grip * at, size, id }).collect();
-    let k = sensor.camera.intrinsics;
-    let model = crate::world::render::SensorModel::default();
-    let family = Family::tag36h11();
-    let lens = Distortion::default();
-    let all = render_tag_frame(&tags, &family, &k, &lens, &model, &mut rng(0)).unwrap();
-    let two = render_tag_frame(&tags[..2], &family, &k, &lens, &model, &mut rng(1)).unwrap();
-    // Stills, counting the whole frames read.
-    struct Counting(crate::signals::Stills, usize);
-    impl crate::signals::Imager for Counting {
-        type Error = std::convert::Infallible;
-        fn cameras(&self) -> usize {
-            self.0.cameras()
-        }
-        fn size(&self, c: usize) -> (usize, usize) {
-            self.0.size(c)
-        }
-        fn expose<R: rand::Rng + ?Sized>(&mut self, rng: &mut R) -> Result<(), Self::Error> {
-            self.0.expose(rng)
-        }
-        fn taken_s(&self, c: usize) -> f64 {
-            self.0.taken_s(c)
-        }
-        fn read<R: rand::Rng + ?Sized>(
-            &mut self,
-            c: usize,
-            window: &mut crate::image::Patch,
-            rng: &mut R,
-        ) -> Result<(), Self::Error> {
-            self.1 += usize::from((window.width, window.height) == self.size(c));
-            self.0.read(c, window, rng)
-        }
-    }
-    let mut imager = Counting(crate::signals::Stills { frames: vec![all.clone()], outside: 40 }, 0);
+    let ids = [4u16, 9, 17];
+    let (corners, tags, k) = gripper_tags(&ids, &places, 0.05);
+    let (all, two) = (tag_still(&tags, &k, 0), tag_still(&tags[..2], &k, 1));
+    let mut stills = crate::signals::Stills { frames: vec![all.clone()], outside: 40 };
+    // One cycle: the whole frames it read.
+    let cycle = |tracker: &mut TagTracker, stills: &mut crate::signals::Stills, r: &mut rand::rngs::StdRng| {
+        let mut counting = Counting(stills, 0);
+        tracker.update(&mut counting, r).unwrap();
+        counting.1
+    };
     let mut tracker = TagTracker::new(&ids, &corners, &[k]).unwrap();
     let mut r = rng(2);
     for _ in 0..4 {
-        tracker.update(&mut imager, &mut r).unwrap();
+        cycle(&mut tracker, &mut stills, &mut r);
     }
     assert_eq!(tracker.observation(0).visible_count(), 12);
-    let whole_before = imager.1;
-    imager.0.frames[0] = two;
+    stills.frames[0] = two;
     let gone: usize = 25;
-    for cycle in 0..gone {
-        tracker.update(&mut imager, &mut r).unwrap();
+    let mut whole = 0;
+    for n in 0..gone {
+        whole += cycle(&mut tracker, &mut stills, &mut r);
         let seen = &tracker.observation(0).visibility;
-        assert!(seen[..8].iter().all(|v| v.is_visible()), "cycle {cycle}: a shown tag not tracked");
-        assert!(seen[8..].iter().all(|v| !v.is_visible()), "cycle {cycle}: the gone tag reported");
+        assert!(seen[..8].iter().all(|v| v.is_visible()), "cycle {n}: a shown tag not tracked");
+        assert!(seen[8..].iter().all(|v| !v.is_visible()), "cycle {n}: the gone tag reported");
     }
-    let whole = imager.1 - whole_before;
     assert!(whole <= gone.div_ceil(WHOLE_FRAME_EVERY), "{whole} whole frames in {gone} cycles");
-    imager.0.frames[0] = all;
-    let whole_before = imager.1;
-    tracker.update(&mut imager, &mut r).unwrap();
+    stills.frames[0] = all;
+    let whole = cycle(&mut tracker, &mut stills, &mut r);
     assert_eq!(tracker.observation(0).visible_count(), 12, "tag 2 not found again");
-    assert_eq!(imager.1, whole_before, "tag 2 found again by the whole frame, not its window");
-    let truth = corner_pixels_of(&tags[2], &k);
+    assert_eq!(whole, 0, "tag 2 found again by the whole frame, not its window");
+    let truth = crate::world::tag::corner_pixels(&tags[2], &k, &Distortion::default()).unwrap();
     for (j, t) in (8..12).zip(&truth) {
         let off = (tracker.observation(0).pixels[j] - t).norm();
         assert!(off < 0.5, "corner {j} {off} px off");
     }
     let stats = tracker.stats();
     assert_eq!((stats.lost, stats.reacquired, stats.acquisitions), (1, 1, 1), "{stats:?}");
-}
-
-fn corner_pixels_of(tag: &crate::world::tag::Tag, k: &crate::camera::Intrinsics) -> [nalgebra::Vector2<f64>; 4] {
-    crate::world::tag::corner_pixels(tag, k, &Distortion::default()).unwrap()
 }
