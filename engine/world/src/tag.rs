@@ -167,34 +167,17 @@ impl PlaneMap {
         (q.z > 0.0).then(|| Vector2::new(q.x / (q.z * self.cell) + half, q.y / (q.z * self.cell) + half))
     }
 
-    /// The cell `(col, row)` under pixel position `(u, v)`, as signed cell
-    /// indices (`None` where the ray misses the plane's front).
+    /// The cell `(col, row)` under pixel position `(u, v)` ([`cell_of`]).
     fn cell_at(&self, u: f64, v: f64) -> Option<(i64, i64)> {
-        let q = match &self.pixel_to_plane {
-            Some(m) => m * Vector3::new(u, v, 1.0),
-            None => {
-                let (xd, yd) = ((u - self.k.cx) / self.k.fx, (v - self.k.cy) / self.k.fy);
-                let (x, y) = undistort(&self.lens, xd, yd);
-                self.ray_to_plane * Vector3::new(x, y, 1.0)
-            }
-        };
-        if !(q.z > 0.0) {
-            return None;
-        }
-        // floor by truncation past an offset: every index below -2 is the
-        // surround alike (and `as` saturates far out).
-        const OFFSET: f64 = 16.0;
-        let half = CELLS as f64 / 2.0 + OFFSET;
-        let index = |p: f64| {
-            let x = p / (q.z * self.cell) + half;
-            if x >= 0.0 {
-                x as i64 - OFFSET as i64
-            } else {
-                i64::MIN / 2
-            }
-        };
-        Some((index(q.x), index(q.y)))
+        self.in_cells(u, v).and_then(cell_of)
     }
+}
+
+/// The cell `(col, row)` under plane position `p` (cell units), as signed
+/// indices; `None` more than 16 cells before the tag's first (or NaN):
+/// the surround alike, as is every index past the quiet zone.
+fn cell_of(p: Vector2<f64>) -> Option<(i64, i64)> {
+    (p.x >= -16.0 && p.y >= -16.0).then(|| (floor_near(p.x.min(16.0)), floor_near(p.y.min(16.0))))
 }
 
 fn shade(cells: &[[bool; CELLS]; CELLS], at: Option<(i64, i64)>) -> Ink {
@@ -501,9 +484,7 @@ pub fn shade_tag_into(
                     } else {
                         Vector2::repeat(f64::NAN)
                     };
-                    let at =
-                        (p.x >= -16.0 && p.y >= -16.0).then(|| (floor_near(p.x.min(16.0)), floor_near(p.y.min(16.0))));
-                    grid.push(shade(cells, at));
+                    grid.push(shade(cells, cell_of(p)));
                     on_plane.push(p);
                     q += step;
                 }
@@ -514,9 +495,7 @@ pub fn shade_tag_into(
                 let v = (y0 + r as i64) as f64 - 0.5;
                 for c in 0..=w {
                     let p = map.in_cells((x0 + c as i64) as f64 - 0.5, v).unwrap_or(Vector2::repeat(f64::NAN));
-                    let at =
-                        (p.x >= -16.0 && p.y >= -16.0).then(|| (floor_near(p.x.min(16.0)), floor_near(p.y.min(16.0))));
-                    grid.push(shade(cells, at));
+                    grid.push(shade(cells, cell_of(p)));
                     on_plane.push(p);
                 }
             }
@@ -757,18 +736,22 @@ mod tests {
         PlaneMap::new(k, lens, plane.try_inverse().unwrap(), size / CELLS as f64)
     }
 
-    /// Up to `want` pixels within `reach` of `centre` that straddle an edge
-    /// (8 x 8 rays disagree): the largest difference between
-    /// [`pixel_mean`] and the mean of 256 x 256 rays over each, and how
-    /// many were compared.
+    /// Up to `want` pixels of a tag at `cam_T_tag` of side `size` seen
+    /// through `lens` (the test camera), within a tag's side of its centre,
+    /// that straddle an edge (8 x 8 rays disagree): the largest difference
+    /// between [`pixel_mean`] (unit levels) and the mean of 256 x 256 rays
+    /// over each, and how many were compared.
     fn worst_against_rays(
-        map: &PlaneMap,
+        (cam_T_tag, size, lens): (&Isometry3<f64>, f64, &Distortion),
         cells: &[[bool; CELLS]; CELLS],
-        level: impl Fn(Ink) -> f64 + Copy,
-        (centre, reach): (Vector2<f64>, f64),
         want: usize,
         rng: &mut impl Rng,
     ) -> (f64, usize) {
+        let k = camera();
+        let map = &plane_map(cam_T_tag, &k, lens, size);
+        let centre = lens.project(&k, &Point3::from(cam_T_tag.translation.vector)).unwrap();
+        let reach = size * 800.0 / cam_T_tag.translation.z;
+        let level = unit_level;
         let ray_mean = |u0: f64, v0: f64, n: usize| {
             (0..n * n)
                 .map(|s| {
@@ -952,9 +935,7 @@ mod tests {
     fn through_a_lens_a_pixels_mean_from_areas_is_the_sampled_mean() {
         let family = Family::tag36h11();
         let cells = family.cells(23).unwrap();
-        let k = camera();
         let lens = Distortion::new(-0.35, 0.12).unwrap();
-        let level = unit_level;
         let mut rng = rand::rngs::StdRng::seed_from_u64(13);
         let (mut worst, mut edge_pixels) = (0.0f64, 0);
         for trial in 0..6 {
@@ -962,11 +943,7 @@ mod tests {
                 Translation3::new(0.15 + 0.02 * trial as f64, 0.1, 0.5),
                 UnitQuaternion::from_euler_angles(0.2 * trial as f64, -0.3, 0.5 * trial as f64),
             );
-            let size = 0.04;
-            let map = plane_map(&cam_T_tag, &k, &lens, size);
-            let centre = lens.project(&k, &Point3::from(cam_T_tag.translation.vector)).unwrap();
-            let reach = size * 800.0 / cam_T_tag.translation.z;
-            let (w, n) = worst_against_rays(&map, cells, level, (centre, reach), 25, &mut rng);
+            let (w, n) = worst_against_rays((&cam_T_tag, 0.04, &lens), cells, 25, &mut rng);
             worst = worst.max(w);
             edge_pixels += n;
         }
@@ -983,8 +960,6 @@ mod tests {
     fn a_pixels_mean_from_areas_is_the_sampled_mean() {
         let family = Family::tag36h11();
         let cells = family.cells(11).unwrap();
-        let k = camera();
-        let level = unit_level;
         let mut rng = rand::rngs::StdRng::seed_from_u64(12);
         let (mut worst, mut edge_pixels) = (0.0f64, 0);
         for trial in 0..12 {
@@ -994,10 +969,7 @@ mod tests {
                 UnitQuaternion::from_euler_angles(tilt, 0.3 * tilt, 0.4 * trial as f64),
             );
             let size = [0.02, 0.05, 0.12][trial % 3];
-            let map = plane_map(&cam_T_tag, &k, &Distortion::default(), size);
-            let centre = k.project(&Point3::from(cam_T_tag.translation.vector)).unwrap();
-            let reach = size * 800.0 / cam_T_tag.translation.z;
-            let (w, n) = worst_against_rays(&map, cells, level, (centre, reach), 40, &mut rng);
+            let (w, n) = worst_against_rays((&cam_T_tag, size, &Distortion::default()), cells, 40, &mut rng);
             worst = worst.max(w);
             edge_pixels += n;
         }
