@@ -409,6 +409,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
                     ("reacquired", t.reacquired),
                     ("acquisitions", t.acquisitions),
                     ("ambiguous", t.ambiguous),
+                    ("expected", t.expected),
                 ] {
                     m.insert(k.into(), Dynamic::from_int(v as i64));
                 }

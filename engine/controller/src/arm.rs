@@ -68,6 +68,8 @@ pub(super) struct ArmResolver {
     tip_T_grip: Isometry3<f64>,
     base_T_grip0: Isometry3<f64>,
     qd: Vec<f64>,
+    /// `q + qd dt`, the encoders the last rates lead to (scratch).
+    q_next: Vec<f64>,
     dampers: Option<Dampers>,
     bound_cycles: usize,
     low_scale_cycles: usize,
@@ -114,6 +116,7 @@ impl ArmResolver {
         Ok(ArmResolver {
             base_T_grip0: data.base_T_tip * setup.tip_T_grip,
             qd: vec![0.0; model.dof()],
+            q_next: vec![0.0; model.dof()],
             tip_T_grip: setup.tip_T_grip,
             resolver,
             data,
@@ -186,6 +189,26 @@ impl ArmResolver {
             ));
         }
         Ok(&self.qd)
+    }
+
+    /// The joint rates of the last [`ArmResolver::rates`].
+    pub(super) fn joint_rates(&self) -> &[f64] {
+        &self.qd
+    }
+
+    /// The gripper's motion over the next `dt` under the last rates, in its
+    /// own frame, by the nominal FK: `grip_T_next = FK(q)^-1 FK(q + qd dt)`
+    /// (each with `tip_T_grip`; the base cancels). Call it after
+    /// [`ArmResolver::rates`] at the same `q` (whose FK it reuses). `None`
+    /// if the FK fails. No allocation.
+    pub(super) fn motion(&mut self, q: &[f64], dt: f64) -> Option<Isometry3<f64>> {
+        let base_T_tip = self.data.base_T_tip;
+        for ((next, q), qd) in self.q_next.iter_mut().zip(q).zip(&self.qd) {
+            *next = q + qd * dt;
+        }
+        forward_kinematics(&self.model, &mut self.data, &self.q_next).ok()?;
+        // The tip's motion conjugated into the markers' frame.
+        Some(self.tip_T_grip.inverse() * base_T_tip.inverse() * self.data.base_T_tip * self.tip_T_grip)
     }
 
     /// "; joint 3 (wrist_1_joint) at its upper limit 3.1416" for each joint

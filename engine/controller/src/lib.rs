@@ -36,7 +36,24 @@
 //! pose: cam_T_grip_c <- LM(warm) on the visible markers        (exact, mean)
 //! law:  T_g = g (J^T W J)^-1 J^T W (s* - s)                    (eq. 9, rows stacked)
 //! arm:  T_g -> base twist by the nominal FK -> joint rates (QP under limits)
+//! next: cam_T_next_c = cam_T_grip_c grip_T_next                 (exact, mean)
+//!       m_cj = pi(cam_T_next_c B_j) - pi(cam_T_grip_c B_j)  -> Sensor::expect
 //! ```
+//!
+//! The **expectation** `m_cj` is how far marker `j` moves in camera `c`'s
+//! next image, by the last pose estimate and the motion just commanded; a
+//! tracker centres its windows on `s_cj + m_cj`. `grip_T_next` is that
+//! motion in the gripper's frame: for an arm, the nominal FK from the
+//! encoders `q` to `q + qd dt` (the joint rates the QP gave, its limits
+//! and scaling included), `FK(q)^-1 FK(q + qd dt)`; for a free gripper the
+//! screw's `exp(T_g dt)` carried from `F_g^0` by the pose estimates,
+//! `(cam_T_grip0^-1 cam_T_grip)^-1 exp(T_g dt) (cam_T_grip0^-1 cam_T_grip)`.
+//! A difference of projections, so the model's biases (a pose that does not
+//! fit, a lens the nominal pinhole leaves out) cancel to first order. There
+//! is none for the constant Jacobians, which estimate no pose each cycle,
+//! nor for a camera delivering images older than the cycle (latency: the
+//! next image shows an older motion); a tracker then predicts at constant
+//! velocity.
 //!
 //! `r_c` is the **set-point residual**: `s*_c` transferred through noisy
 //! images is not exactly the image of any marker pose, so `||s* - s||`
@@ -342,6 +359,13 @@ struct CameraState {
     visible: Vec<bool>,
     residual_px: f64,
     error_px: f64,
+    /// `D^gc`: the pose in the first image (a free gripper's `F_g^0`).
+    cam_T_grip0: Isometry3<f64>,
+    /// The expectation of the next image (module doc), if any.
+    motion: Vec<Vector2<f64>>,
+    expects: bool,
+    /// Whether the last delivered image was taken this cycle.
+    current: bool,
 }
 
 /// The eye-to-hand controller of eq. 9 over one or more cameras.
@@ -359,6 +383,10 @@ pub struct Controller {
     /// `||J J^+ e||` of the last command: the error a motion could cancel.
     explained_px: f64,
 }
+
+/// An image taken within this fraction of a cycle of the cycle's own time
+/// is current (not delayed by latency).
+const CURRENT_WITHIN_CYCLES: f64 = 0.5;
 
 impl Controller {
     /// Starts a run from the first images (`first`, one per camera) and, for
@@ -450,8 +478,10 @@ impl Controller {
     ) -> (f64, Option<Stop>) {
         let mut all_visible = true;
         let (mut below, mut within) = (true, true);
+        let now_s = step as f64 * self.settings.dt();
         for (c, obs) in observations.iter().enumerate() {
             let state = &mut self.cameras[c];
+            state.current = (obs.t_s - now_s).abs() <= CURRENT_WITHIN_CYCLES * self.settings.dt();
             let mut sum = 0.0;
             for (j, s_star) in self.tasks[c].setpoint.iter().enumerate() {
                 state.visible[j] = obs.visibility[j].is_visible();
@@ -586,9 +616,56 @@ impl Controller {
         self.screw = screw;
         self.explained_px = explained;
         let frame = mode.screw_frame();
-        match (&mut self.arm, joints) {
-            (Some(arm), Some(q)) => Ok(Command::JointRates(arm.rates(&screw, frame, q, dt)?)),
+        let arm_motion = match (&mut self.arm, joints) {
+            (Some(arm), Some(q)) => {
+                arm.rates(&screw, frame, q, dt)?;
+                Some(arm.motion(q, dt))
+            }
+            _ => None,
+        };
+        self.expect_next(arm_motion, dt);
+        match (&self.arm, joints) {
+            (Some(arm), Some(_)) => Ok(Command::JointRates(arm.joint_rates())),
             _ => Ok(Command::Screw { screw, frame }),
+        }
+    }
+
+    /// Camera `c`'s expectation of its next image after the last
+    /// [`Controller::command`]: each marker's motion, px (module doc);
+    /// `None` for the constant Jacobians, a delayed image, or a marker the
+    /// motion puts behind the camera. What the loop hands to
+    /// [`vgrasp_core::signals::Sensor::expect`].
+    pub fn expected_motion(&self, c: usize) -> Option<&[Vector2<f64>]> {
+        let state = self.cameras.get(c)?;
+        state.expects.then_some(state.motion.as_slice())
+    }
+
+    /// Each camera's expectation of its next image (module doc), from the
+    /// arm's motion in the gripper frame (`None` for a free gripper, or
+    /// the arm's FK failing: then from the screw).
+    fn expect_next(&mut self, arm_motion: Option<Option<Isometry3<f64>>>, dt: f64) {
+        let pose_each_cycle = self.settings.jacobian.needs_current();
+        let step = vgrasp_core::se3::exp(&(self.screw * dt));
+        for (c, state) in self.cameras.iter_mut().enumerate() {
+            state.expects = false;
+            if !(pose_each_cycle && state.current) {
+                continue;
+            }
+            let cam_T_next = match arm_motion {
+                Some(Some(grip_T_next)) => state.cam_T_grip * grip_T_next,
+                Some(None) => continue,
+                // F_g^0 moved by the screw, the gripper with it.
+                None => state.cam_T_grip0 * step * state.cam_T_grip0.inverse() * state.cam_T_grip,
+            };
+            let k = &self.tasks[c].intrinsics;
+            let mut ok = true;
+            for ((m, p_cam), b) in state.motion.iter_mut().zip(&state.p_cam).zip(self.markers.points()) {
+                match (k.project(&(cam_T_next * b)), k.project(p_cam)) {
+                    (Ok(next), Ok(now)) => *m = next - now,
+                    _ => ok = false,
+                }
+            }
+            state.expects = ok;
         }
     }
 
@@ -702,6 +779,10 @@ fn start_camera(
         visible,
         residual_px,
         error_px: f64::NAN,
+        cam_T_grip0,
+        motion: vec![Vector2::zeros(); n],
+        expects: false,
+        current: false,
     };
     Ok((task, state))
 }

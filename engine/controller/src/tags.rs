@@ -189,19 +189,22 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
 /// there is no search.
 ///
 /// ```text
-/// every tag seen last cycle, its corners predicted at constant velocity
-///   (last + (last - previous)):
+/// every tag seen last cycle, its corners predicted where the controller
+///   expects them (last + m_j, Sensor::expect), or without an expectation
+///   at constant velocity (last + (last - previous)):
 ///   1. its edges (crate::tag_edges) in a window holding the predicted
 ///      square grown by 1.5 cells and 2 px: the corners where the fitted
 ///      edges meet, taken if its code reads there
 ///   2. else the decoder in a square window around the prediction, grown
 ///      by a quarter of the tag's extent, its motion and 8 px, its side
 ///      rounded up to 32 px and kept inside the frame; the tag sought
-///      there by its id
+///      there by its id, and taken only with its white border (a cell
+///      past its corners, and a pixel) inside the window: a tag the
+///      window cuts decodes with its corners pixels off
 /// a tag unseen while others are tracked: sought the same way (edges,
 ///   then decoder) where the pose fitted to the others' corners last cycle
-///   puts it, moved by their mean motion; not found there, it stays
-///   unseen
+///   puts it, moved by the controller's expectation (or the others' mean
+///   motion); not found there, it stays unseen
 /// otherwise (no tag seen, or a tracked tag in neither window), and every
 ///   WHOLE_FRAME_EVERY cycles while a tag is unseen: the whole frame,
 ///   every tag (the decoder)
@@ -285,6 +288,24 @@ struct TagCamera {
     pose: Option<Isometry3<f64>>,
     /// Cycles since the whole frame was last read.
     since_whole: usize,
+    /// The controller's expectation of the next image: each corner's
+    /// motion, px ([`TagTracker::expect`]), while `expects`.
+    motion: Vec<Vector2<f64>>,
+    expects: bool,
+}
+
+impl TagCamera {
+    /// How far marker `j` of tag `t` (seen last cycle) is predicted to
+    /// move: the controller's expectation, else its motion last cycle
+    /// (none the cycle it was first seen). `obs`: this camera's last
+    /// observation.
+    fn step(&self, obs: &Observation, t: usize, j: usize) -> Vector2<f64> {
+        match (self.expects, self.seen_before[t]) {
+            (true, _) => self.motion[j],
+            (false, true) => obs.pixels[j] - self.previous[j],
+            (false, false) => Vector2::zeros(),
+        }
+    }
 }
 
 impl TagTracker {
@@ -330,6 +351,8 @@ impl TagTracker {
                     acquired: false,
                     pose: None,
                     since_whole: 0,
+                    motion: vec![Vector2::zeros(); 4 * ids.len()],
+                    expects: false,
                 })
             })
             .collect::<Result<Vec<_>, TrackError>>()?;
@@ -422,13 +445,14 @@ impl TagTracker {
             cam.acquired = false;
             cam.pose = None;
             cam.since_whole = 0;
+            cam.expects = false;
         }
     }
 
     /// The counts so far (`mean_residual_px`: the mean distance of a
-    /// corner from its constant-velocity prediction, `last + (last -
-    /// previous)`, over corners seen three cycles running, as the dots'
-    /// tracker measures it).
+    /// corner from its prediction, the controller's expectation or at
+    /// constant velocity `last + (last - previous)`, over corners seen the
+    /// cycle before and predicted so, as the dots' tracker measures it).
     pub fn stats(&self) -> TrackStats {
         let mut s = self.stats;
         s.mean_residual_px =
@@ -443,6 +467,19 @@ impl TagTracker {
         (self.by_edges, self.by_decoder)
     }
 
+    /// The controller's expectation of camera `c`'s next image: each
+    /// corner's motion from the last one, px (one per marker; another
+    /// length, or a camera not tracked, is ignored). The next
+    /// [`TagTracker::update`] predicts the corners there and forgets it.
+    pub fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
+        if let Some(cam) = self.cameras.get_mut(c) {
+            if motion.len() == cam.motion.len() && motion.iter().all(|m| m.iter().all(|x| x.is_finite())) {
+                cam.motion.copy_from_slice(motion);
+                cam.expects = true;
+            }
+        }
+    }
+
     /// Camera `c`'s labelled pixels after the last [`TagTracker::update`].
     pub fn observation(&self, c: usize) -> &Observation {
         &self.observations[c]
@@ -452,9 +489,15 @@ impl TagTracker {
     /// updates every camera's observation.
     pub fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
         for c in 0..self.cameras.len().min(imager.cameras()) {
+            // An expectation is of the next image: not of the last one
+            // delivered again (a camera with latency, as it starts).
+            if imager.taken_s(c) == self.observations[c].t_s {
+                self.cameras[c].expects = false;
+            }
             let cam = &self.cameras[c];
             let all_seen = cam.seen.iter().all(|&s| s);
             let tracking = cam.seen.iter().any(|&s| s) && (all_seen || cam.since_whole + 1 < WHOLE_FRAME_EVERY);
+            self.stats.expected += usize::from(cam.acquired && tracking && cam.expects);
             let windowed = match cam.acquired && tracking {
                 true => self.in_windows(imager, c, rng)?,
                 false => false,
@@ -488,8 +531,8 @@ impl TagTracker {
                 match found.iter().find(|d| d.id == *id) {
                     Some(d) => {
                         for (j, corner) in markers.zip(&d.corners) {
-                            if cam.seen[t] && cam.seen_before[t] {
-                                let predicted = 2.0 * obs.pixels[j] - cam.previous[j];
+                            if cam.seen[t] && (cam.expects || cam.seen_before[t]) {
+                                let predicted = obs.pixels[j] + cam.step(obs, t, j);
                                 self.residual_sum += (corner - predicted).norm();
                                 self.residual_count += 1;
                             }
@@ -521,6 +564,7 @@ impl TagTracker {
                 cam.acquired = true;
                 self.stats.acquisitions += 1;
             }
+            cam.expects = false;
             self.found = found;
             self.fit_seen(c);
         }
@@ -582,18 +626,16 @@ impl TagTracker {
             let mut predicted = [Vector2::zeros(); 4];
             let tracked = cam.seen[t];
             for (p, j) in predicted.iter_mut().zip(4 * t..4 * t + 4) {
+                // Unseen: moved as expected, or as the others moved.
+                let moved = if cam.expects { cam.motion[j] } else { drift };
                 let (from, step) = match (tracked, &cam.pose) {
-                    // Constant velocity.
-                    (true, _) => (
-                        obs.pixels[j],
-                        if cam.seen_before[t] { obs.pixels[j] - cam.previous[j] } else { Vector2::zeros() },
-                    ),
-                    // Where the others' pose puts it, moved as they moved.
+                    (true, _) => (obs.pixels[j], cam.step(obs, t, j)),
+                    // Where the others' pose puts it.
                     (false, Some(pose)) => match k.project(&(pose * self.corners[j])) {
-                        Ok(px) => (px, drift),
-                        Err(_) => (Vector2::repeat(f64::NAN), drift),
+                        Ok(px) => (px, moved),
+                        Err(_) => (Vector2::repeat(f64::NAN), moved),
                     },
-                    (false, None) => (Vector2::repeat(f64::NAN), drift),
+                    (false, None) => (Vector2::repeat(f64::NAN), moved),
                 };
                 *p = from + step;
                 lo = lo.inf(p);
@@ -659,7 +701,14 @@ impl TagTracker {
             let frame = Frame { width: side, height: side, pixels: std::mem::take(&mut window.pixels) };
             let detections = cam.window_detectors[at].1.detect(&frame).unwrap_or_default();
             window.pixels = frame.pixels;
-            let Some(mut d) = detections.into_iter().find(|d| d.id == id) else {
+            // A tag cut by the window's edge decodes with its corners off
+            // (by pixels): its white border must lie inside the window.
+            let whole_in_window = |d: &TagDetection| {
+                let cell = (0..4).map(|k| (d.corners[(k + 1) % 4] - d.corners[k]).norm()).fold(0.0, f64::max) / 8.0;
+                let reach = side as f64 - 1.0 - (cell + 1.0);
+                d.corners.iter().all(|p| p.x >= cell + 1.0 && p.y >= cell + 1.0 && p.x <= reach && p.y <= reach)
+            };
+            let Some(mut d) = detections.into_iter().find(|d| d.id == id).filter(whole_in_window) else {
                 if tracked {
                     return Ok(false);
                 }

@@ -19,9 +19,11 @@
 //!     the fewest markers unmatched first, then the least score; ambiguous
 //!     if another assignment with as few unmatched scores within 9 of it
 //! tracking, each cycle and marker j:
-//!     predicted = last + (last - previous)              (constant velocity)
-//!     window    = predicted +- (2 r_px + |v| + 3), 16 px wider the cycle
-//!                 after an acquisition, 6 px wider each cycle it is lost
+//!     predicted = last + m_j        (the controller's expectation, Sensor::expect)
+//!               = last + (last - previous)    (without one: constant velocity)
+//!     window    = predicted +- (2 r_px + |m_j| / 2 + 3), or without an
+//!                 expectation +- (2 r_px + |v| + 3) and 16 px wider the
+//!                 cycle after an acquisition; 6 px wider each cycle it is lost
 //!     detect_dot in it; lost if none, or if its size is not the one
 //!         expected (within 50 % larger or 20 % smaller in radius than
 //!         r_j / z_j times the seen dots' median scale: with dots of coded
@@ -157,6 +159,10 @@ pub struct TrackStats {
     pub ambiguous: usize,
     /// Mean distance from a detection to its prediction, px.
     pub mean_residual_px: f64,
+    /// Tracking cycles (summed over cameras) whose windows the
+    /// controller's expectation placed; the others' were predicted at
+    /// constant velocity.
+    pub expected: usize,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -177,6 +183,10 @@ struct CameraTrack {
     acquired: bool,
     /// The markers' pose fitted to the last cycle's detections.
     cam_T_grip: Option<Isometry3<f64>>,
+    /// The controller's expectation of the next image: each marker's
+    /// motion, px ([`Tracker::expect`]), while `expects`.
+    motion: Vec<Vector2<f64>>,
+    expects: bool,
 }
 
 /// The tracker: the nominal markers and dots, one track per marker and
@@ -242,7 +252,14 @@ impl Tracker {
             bases,
             cameras: cameras
                 .iter()
-                .map(|k| CameraTrack { k: *k, tracks: vec![Track::default(); n], acquired: false, cam_T_grip: None })
+                .map(|k| CameraTrack {
+                    k: *k,
+                    tracks: vec![Track::default(); n],
+                    acquired: false,
+                    cam_T_grip: None,
+                    motion: vec![Vector2::zeros(); n],
+                    expects: false,
+                })
                 .collect(),
             observations: vec![Observation::new(n); cameras.len()],
             stats: TrackStats::default(),
@@ -260,6 +277,7 @@ impl Tracker {
     pub fn reset(&mut self) {
         for cam in &mut self.cameras {
             cam.acquired = false;
+            cam.expects = false;
         }
     }
 
@@ -268,6 +286,19 @@ impl Tracker {
         let mut s = self.stats;
         s.mean_residual_px = if s.detected > 0 { self.residual_sum / s.detected as f64 } else { f64::NAN };
         s
+    }
+
+    /// The controller's expectation of camera `c`'s next image: each
+    /// marker's motion from the last one, px (one per marker; another
+    /// length, or a camera not tracked, is ignored). The next
+    /// [`Tracker::update`] centres the windows there and forgets it.
+    pub fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
+        if let Some(cam) = self.cameras.get_mut(c) {
+            if motion.len() == cam.motion.len() && motion.iter().all(|m| m.iter().all(|x| x.is_finite())) {
+                cam.motion.copy_from_slice(motion);
+                cam.expects = true;
+            }
+        }
     }
 
     /// Camera `c`'s labelled pixels after the last [`Tracker::update`].
@@ -279,12 +310,18 @@ impl Tracker {
     /// updates every camera's observation.
     pub fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
         for c in 0..self.cameras.len().min(imager.cameras()) {
+            // An expectation is of the next image: not of the last one
+            // delivered again (a camera with latency, as it starts).
+            if imager.taken_s(c) == self.observations[c].t_s {
+                self.cameras[c].expects = false;
+            }
             if self.cameras[c].acquired {
                 self.follow(imager, c, rng)?;
             }
             if !self.cameras[c].acquired {
                 self.acquire(imager, c, rng)?;
             }
+            self.cameras[c].expects = false;
             let obs = &mut self.observations[c];
             obs.t_s = imager.taken_s(c);
             for (j, t) in self.cameras[c].tracks.iter().enumerate() {
@@ -486,17 +523,25 @@ impl Tracker {
         scales[..m].sort_by(f64::total_cmp);
         let scale = (m > 0).then(|| scales[m / 2]);
         let mut predicted = std::mem::take(&mut self.predicted);
+        let expects = self.cameras[c].expects;
+        self.stats.expected += usize::from(expects);
         for j in 0..n {
             let t = self.cameras[c].tracks[j];
             let expected_r = match (scale, depth(j)) {
                 (Some(s), Some(z)) => s * self.radii[j] / z,
                 _ => t.r_px,
             };
-            let v = if t.seen { t.velocity } else { drift };
+            // The controller's expected motion, else constant velocity (a
+            // marker just acquired: its motion not known, a wider reach).
+            let (v, reach) = match expects {
+                true => (self.cameras[c].motion[j], 0.5 * self.cameras[c].motion[j].norm()),
+                false => {
+                    let v = if t.seen { t.velocity } else { drift };
+                    (v, v.norm() + if t.fresh { FRESH_REACH } else { 0.0 })
+                }
+            };
             predicted[j] = t.pixel + v;
-            let unknown = if t.fresh { FRESH_REACH } else { 0.0 };
-            let half = (2.0 * t.r_px.max(3.0) + v.norm() + 3.0 + unknown + 6.0 * t.lost_for as f64).min(MAX_HALF).ceil()
-                as i64;
+            let half = (2.0 * t.r_px.max(3.0) + reach + 3.0 + 6.0 * t.lost_for as f64).min(MAX_HALF).ceil() as i64;
             let mut window = std::mem::take(&mut self.window);
             window.x0 = predicted[j].x.round() as i64 - half;
             window.y0 = predicted[j].y.round() as i64 - half;
@@ -849,6 +894,64 @@ mod tests {
         let s = tracker.stats();
         assert_eq!((s.acquisitions, s.lost, s.reacquired, s.ambiguous), (1, 1, 1, 0), "{s:?}");
         assert_eq!(s.detected, 10 * 4 - 1);
+    }
+
+    /// A jump the controller expects is followed; at constant velocity it
+    /// is lost. The dots stand still for three cycles, then jump by about
+    /// 36 px (the motion of two cycles of `pose` at once): three times the
+    /// window a still dot is sought in. Told each dot's motion, the
+    /// tracker finds every dot on its truth in its window; not told (or
+    /// told with the wrong length, or for a camera it does not have: both
+    /// ignored), it loses them all and must read the whole frame. Nor is
+    /// an expectation used for an image delivered again.
+    #[test]
+    fn a_jump_the_controller_expects_is_followed_and_lost_without() {
+        let jump = |told: Option<usize>| {
+            let mut imager = Discs { size: (320, 240), dots: vec![], t_s: 0.0 };
+            let mut tracker = Tracker::new(&tetrahedron(), &RADII, true, &[k()]).unwrap();
+            let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+            for _ in 0..3 {
+                imager.dots = dots_at(&pose(0.0));
+                imager.expose(&mut rng).unwrap();
+                tracker.update(&mut imager, &mut rng).unwrap();
+                assert_on_truth(&tracker, 0, &[]);
+            }
+            let (from, to) = (dots_at(&pose(0.0)), dots_at(&pose(2.0)));
+            let motion: Vec<Vector2<f64>> = from.iter().zip(&to).map(|(a, b)| b.unwrap().0 - a.unwrap().0).collect();
+            assert!(motion.iter().all(|m| m.norm() > 30.0), "{motion:?}");
+            if let Some(n) = told {
+                tracker.expect(0, &motion[..n]);
+                tracker.expect(5, &motion);
+            }
+            imager.dots = to;
+            imager.expose(&mut rng).unwrap();
+            tracker.update(&mut imager, &mut rng).unwrap();
+            tracker
+        };
+        // The image delivered again (taken at the same time): the
+        // expectation is not of it.
+        let mut imager = Discs { size: (320, 240), dots: dots_at(&pose(0.0)), t_s: 0.0 };
+        let mut tracker = Tracker::new(&tetrahedron(), &RADII, true, &[k()]).unwrap();
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+        for exposed in [true, false] {
+            if exposed {
+                imager.expose(&mut rng).unwrap();
+            }
+            tracker.expect(0, &[Vector2::new(30.0, 0.0); 4]);
+            tracker.update(&mut imager, &mut rng).unwrap();
+            assert_on_truth(&tracker, 0, &[]);
+        }
+        assert_eq!(tracker.stats().expected, 0);
+        let followed = jump(Some(4));
+        assert_on_truth(&followed, 2, &[]);
+        let s = followed.stats();
+        assert_eq!((s.expected, s.lost, s.acquisitions), (1, 0, 1), "{s:?}");
+        assert!(s.mean_residual_px < 0.05, "{s:?}");
+        // Not told: every window misses, and the whole frame finds them again.
+        for lost in [jump(None), jump(Some(3))] {
+            let s = lost.stats();
+            assert_eq!((s.expected, s.lost, s.acquisitions), (0, 4, 2), "{s:?}");
+        }
     }
 
     /// Six corners of a cube, dots a quarter bigger each (the scripts' bracket).

@@ -172,6 +172,9 @@ impl Stop {
 ///   delivers an older image).
 /// * **No truth:** nothing a real camera could not report (no pose, no
 ///   reason a marker is hidden).
+/// * **Back from the controller:** only its belief, through
+///   [`Sensor::expect`]: where it expects the markers next (a tracker's
+///   windows), never a command's effect on the world.
 pub trait Sensor {
     /// Why an image could not be taken (misuse or a broken device, not an
     /// outcome: a lost marker is a [`Visibility`]).
@@ -187,6 +190,16 @@ pub trait Sensor {
     /// Camera `c`'s delivered image (see the contract). Panics if `c` is
     /// not below [`Sensor::cameras`].
     fn image(&self, c: usize) -> &Observation;
+
+    /// The controller's expectation of camera `c`'s next image: how far
+    /// each marker of its model moves from the image just delivered to the
+    /// next one (px, one per marker, in order), as its last pose estimate
+    /// and the motion it just commanded put it. Called after a cycle's
+    /// command, at most once per camera; a camera the controller has no
+    /// expectation for is not called. A tracking sensor centres its search
+    /// windows there (it forgets the expectation once it has used it); a
+    /// camera that delivers labelled points ignores it (the default).
+    fn expect(&mut self, _c: usize, _motion: &[Vector2<f64>]) {}
 }
 
 /// Cameras that deliver grey levels instead of labelled points: what a

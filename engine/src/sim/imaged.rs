@@ -12,7 +12,7 @@ use crate::image::Frame;
 use crate::signals::{Command, Imager, Observation, Plant, Sensor, Stop, Visibility};
 use crate::world::render::SensorModel;
 use crate::world::{Imaging, Printed, World, WorldError};
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Vector2};
 use rand::Rng;
 
 /// A servo run with images in the loop: what is printed on the gripper
@@ -83,6 +83,15 @@ impl MarkerTracker {
         match self {
             MarkerTracker::Dots(t) => t.update(imager, rng),
             MarkerTracker::Tags(t) => t.update(imager, rng),
+        }
+    }
+
+    /// The controller's expectation of camera `c`'s next image
+    /// ([`Sensor::expect`]): where the next update's windows go.
+    pub fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
+        match self {
+            MarkerTracker::Dots(t) => t.expect(c, motion),
+            MarkerTracker::Tags(t) => t.expect(c, motion),
         }
     }
 
@@ -211,6 +220,12 @@ impl Sensor for Imaged<'_> {
         match self.slot[c] {
             Some(i) => self.tracker.observation(i),
             None => Sensor::image(&*self.world, c),
+        }
+    }
+
+    fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
+        if let Some(i) = self.slot[c] {
+            self.tracker.expect(i, motion);
         }
     }
 }

@@ -600,6 +600,12 @@ where
             trace_qdot.extend_from_slice(rates);
         }
         let applied = world.execute(command, dt)?;
+        // Where the controller expects the markers next: a tracker's windows.
+        for c in 0..cams {
+            if let Some(motion) = controller.expected_motion(c) {
+                world.expect(c, motion);
+            }
+        }
         row.screw.copy_from_slice(controller.last_screw().as_slice());
         row.limits_bound = controller.bound_cycles() > bound_before;
         trace.push(row);

@@ -9,7 +9,7 @@
 
 use super::Cell;
 use crate::signals::{Command, Observation, Plant, Sensor, Stop};
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Vector2};
 use rand::Rng;
 
 /// A cell whose delivered images are recorded: `frames[k][c]` is camera
@@ -44,6 +44,10 @@ impl<C: Cell> Sensor for Recorder<'_, C> {
 
     fn image(&self, c: usize) -> &Observation {
         self.cell.image(c)
+    }
+
+    fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
+        self.cell.expect(c, motion)
     }
 }
 
@@ -93,6 +97,11 @@ impl<C: Cell> Sensor for Replay<'_, C> {
 
     fn image(&self, c: usize) -> &Observation {
         &self.current()[c]
+    }
+
+    /// Passed to the cell, which still takes its own images.
+    fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
+        self.cell.expect(c, motion)
     }
 }
 

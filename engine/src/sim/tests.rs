@@ -432,6 +432,76 @@ fn the_controller_is_a_function_of_its_observations() {
     }
 }
 
+/// Runs the controller on `world` for `steps` cycles (the loop's order:
+/// image, assess, command, execute) and returns, over the cycles it gave
+/// an expectation of camera 0's next image, the worst distance between
+/// that and each marker's motion in the image delivered next (px), the
+/// largest motion, and how many cycles gave one.
+fn expectation_misses(
+    world: &mut World,
+    nominal: &Nominal,
+    sp: &Setpoint,
+    settings: &ServoSettings,
+    steps: usize,
+) -> (f64, f64, usize) {
+    use crate::signals::{Plant, Sensor};
+    let setup = controller_setup(nominal, std::slice::from_ref(sp));
+    let mut r = rng(4);
+    let dt = settings.dt();
+    world.begin(dt);
+    world.acquire(&mut r).unwrap();
+    let mut controller = Controller::new(&setup, settings, &[world.image(0)], world.encoders(), None).unwrap();
+    let (mut worst, mut largest, mut given) = (0.0f64, 0.0f64, 0usize);
+    for step in 0..steps {
+        let before = world.image(0).clone();
+        controller.assess(step, &[&before], world.encoders());
+        let q = world.encoders().map(|q| q.to_vec());
+        let command = controller.command(&[&before], q.as_deref(), dt, None).unwrap();
+        world.execute(command, dt).unwrap().unwrap();
+        let expected = controller.expected_motion(0).map(|m| m.to_vec());
+        world.acquire(&mut r).unwrap();
+        if let Some(m) = expected {
+            given += 1;
+            for (j, m) in m.iter().enumerate() {
+                let moved = world.image(0).pixels[j] - before.pixels[j];
+                worst = worst.max((moved - m).norm());
+                largest = largest.max(moved.norm());
+            }
+        }
+    }
+    (worst, largest, given)
+}
+
+/// The controller's expectation of the next image is that image when its
+/// model is the truth: a free gripper driven by screws in `F_g^0`
+/// (exact and mean Jacobians), noise-free points, every marker's motion
+/// within 1e-6 px for 40 cycles (the markers move up to 4 px a cycle).
+/// The constant Jacobians, which estimate no pose, give none; nor does a
+/// camera whose images are two cycles late, once it shows.
+#[test]
+fn the_expectation_is_the_next_image_under_a_true_model() {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let misses = |sensor: Sensor, mode: JacobianMode| {
+        let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![]).unwrap();
+        let nominal = Nominal::exact(&world);
+        let settings = ServoSettings { jacobian: mode, ..Default::default() };
+        expectation_misses(&mut world, &nominal, &sp, &settings, 40)
+    };
+    for mode in [JacobianMode::Exact, JacobianMode::Mean] {
+        let (worst, largest, given) = misses(sensor, mode);
+        assert_eq!(given, 40, "{mode}");
+        assert!(worst < 1e-6 && largest > 3.0, "{mode}: {worst} px off, motion up to {largest} px");
+    }
+    for mode in [JacobianMode::Constant, JacobianMode::PaperConstant] {
+        assert_eq!(misses(sensor, mode).2, 0, "{mode}");
+    }
+    // At cycle 0 the first image is current (latency shows only later:
+    // the first image is delivered again); after that, none. A tracker
+    // does not use an expectation for an image delivered again.
+    let late = Sensor { latency_cycles: 2, ..sensor };
+    assert_eq!(misses(late, JacobianMode::Exact).2, 1);
+}
+
 mod arm {
     use super::*;
 
@@ -668,6 +738,31 @@ mod arm {
         for arm_plant in [false, true] {
             assert_eq!(count(20, arm_plant), count(200, arm_plant), "arm: {arm_plant}");
         }
+    }
+
+    /// An arm's expectation is its next image too: the UR5e's joint rates
+    /// through the nominal FK (the truth here), within 1e-6 px over 40
+    /// cycles. With a kinematic error (1 deg joint offsets, 2 mm and
+    /// 0.5 deg link errors) it is off, by less than a tenth of the motion.
+    #[test]
+    fn an_arms_expectation_is_its_next_image_under_a_true_model() {
+        let model = load("ur5e.urdf", "tool0");
+        let st = ServoSettings::default();
+        let (mut world, sp) = setup(&model, &UR5E_HOME, Isometry3::identity());
+        let told = nominal(&world, &model);
+        let (worst, largest, given) = expectation_misses(&mut world, &told, &sp, &st, 40);
+        assert_eq!(given, 40);
+        assert!(worst < 1e-6 && largest > 2.0, "{worst} px off, motion up to {largest} px");
+        // The kinematic error of kinematic_error_changes_commands_only_through_the_images.
+        let error = KinematicError { joint_offset_deg: 1.0, link_mm: 2.0, link_deg: 0.5 };
+        let truth = Arc::new(model.with_kinematic_error(&error, &mut rng(3)).unwrap());
+        let base = model.fk(&UR5E_HOME).unwrap() * truth.fk(&UR5E_HOME).unwrap().inverse();
+        let (probe, _) = setup(&truth, &UR5E_HOME, base);
+        let Body::Arm(true_arm) = probe.into_body() else { unreachable!() };
+        let mut off = World::new(world.sensors().to_vec(), Body::Arm(true_arm), cube(), vec![]).unwrap();
+        let (worst, largest, given) = expectation_misses(&mut off, &told, &sp, &st, 40);
+        assert_eq!(given, 40);
+        assert!(worst > 1e-6 && worst < 0.1 * largest, "{worst} px off, motion up to {largest} px");
     }
 
     fn ur5e_setup() -> ArmSetup {
@@ -1369,6 +1464,80 @@ fn tag_still(tags: &[crate::world::tag::Tag], k: &crate::camera::Intrinsics, see
     use crate::world::tag::{render_tag_frame, Family};
     let model = crate::world::render::SensorModel::default();
     render_tag_frame(tags, &Family::tag36h11(), k, &Distortion::default(), &model, &mut rng(seed)).unwrap()
+}
+
+/// A jump of two tags the controller expects is followed by their edges;
+/// at constant velocity it takes a whole frame. The world's gripper stands
+/// still for three cycles, then moves 4 cm at once (its corners about
+/// 40 px, past both windows of a still tag). Told each corner's motion
+/// (here the truth's), the tracker finds both tags by their edges, within
+/// 0.5 px, reading no whole frame. Not told, it reads one, and finds them
+/// there within 0.5 px too: the decoder's window cuts a tag, whose corners
+/// then decode up to 2.8 px off, and such a find is refused.
+#[test]
+fn a_tag_jump_the_controller_expects_is_followed_by_the_edges() {
+    use crate::world::tag::{tag_corners, TagSpec};
+    let specs = [TagSpec { id: 4, size: 0.06 }, TagSpec { id: 9, size: 0.06 }];
+    let places = [
+        Isometry3::translation(-0.045, 0.0, 0.0),
+        Isometry3::from_parts(Vector3::new(0.045, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0)),
+    ];
+    let corners: Vec<Point3<f64>> =
+        specs.iter().zip(&places).flat_map(|(t, at)| tag_corners(t.size).map(|p| at * p)).collect();
+    let m = Markers::new(corners).unwrap();
+    let (start, sensor, _) = scenario(15.0, 0.35);
+    let images = ImageRun {
+        printed: Printed::Tags(specs.to_vec()),
+        model: crate::world::render::SensorModel::default(),
+        cameras: None,
+        keep_views: false,
+        facing: None,
+    };
+    let truth = |world: &World| -> Vec<Vector2<f64>> {
+        m.points().iter().map(|p| sensor.project_world(&(world.world_T_grip() * p)).unwrap()).collect()
+    };
+    let jump = |told: bool| {
+        let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![])
+            .unwrap()
+            .with_imaging(images.imaging())
+            .unwrap();
+        let mut tracker = tracker(&images, &Nominal::exact(&world)).unwrap();
+        world.begin(0.1);
+        let mut r = rng(5);
+        let mut cycle = |world: &mut World, tracker: &mut MarkerTracker| {
+            let mut counting = Counting(world, 0);
+            crate::signals::Imager::expose(&mut counting, &mut r).unwrap();
+            tracker.update(&mut counting, &mut r).unwrap();
+            counting.1
+        };
+        for _ in 0..3 {
+            cycle(&mut world, &mut tracker);
+            assert_eq!(tracker.observation(0).visible_count(), 8);
+        }
+        let before = truth(&world);
+        let screw = Vector6::new(0.4, 0.0, 0.0, 0.0, 0.0, 0.0);
+        assert_eq!(world.apply(Command::Screw { screw, frame: ScrewFrame::Initial }, 0.1).unwrap(), Ok(()));
+        let after = truth(&world);
+        let motion: Vec<Vector2<f64>> = after.iter().zip(&before).map(|(a, b)| a - b).collect();
+        assert!(motion.iter().all(|m| m.norm() > 30.0), "{motion:?}");
+        if told {
+            tracker.expect(0, &motion);
+        }
+        let MarkerTracker::Tags(tags) = &tracker else { unreachable!() };
+        let edges_before = tags.window_finds().0;
+        let whole = cycle(&mut world, &mut tracker);
+        let MarkerTracker::Tags(tags) = &tracker else { unreachable!() };
+        let obs = tracker.observation(0);
+        assert_eq!(obs.visible_count(), 8, "told: {told}");
+        for (j, px) in after.iter().enumerate() {
+            let off = (obs.pixels[j] - px).norm();
+            assert!(off < 0.5, "told: {told}: corner {j} {off} px off");
+        }
+        (whole, tags.window_finds().0 - edges_before, tracker.stats().expected)
+    };
+    assert_eq!(jump(true), (0, 2, 1));
+    let (whole, _, expected) = jump(false);
+    assert!(whole == 1 && expected == 0, "{whole} whole frames, {expected} expected");
 }
 
 #[test]
