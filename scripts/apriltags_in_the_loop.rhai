@@ -24,7 +24,8 @@ let points = servo(free_gripper(grip, start), cam, target, opts + #{ label: "poi
 let tags = servo(free_gripper(grip, start), cam, target, opts + #{ label: "tags", images: true });
 print(points);
 print(tags);
-print(`  tracking: ${tags.tracking}`);
+let t = tags.tracking;
+print(`  tracking: ${t.detected} corners found, ${t.lost} tags lost, ${t.expected} cycles where the controller expected them, ${t.mean_residual_px} px from prediction`);
 
 assert(points.converged, "points: " + points.stop_reason + " " + points.stop_detail);
 assert(tags.converged, "tags: " + tags.stop_reason + " " + tags.stop_detail);
@@ -35,5 +36,10 @@ assert(tags.steps >= points.steps - 6 && tags.steps <= points.steps + 6, `tags t
 // The run stops at 0.5 px (until_px), a few mm short of the goal either
 // way; the tags end within 2 mm of where the points do.
 assert(tags.position_error_mm < points.position_error_mm + 2.0, `tags: ${tags.position_error_mm} mm from the goal, points ${points.position_error_mm}`);
-let t = tags.tracking;
 assert(t.acquisitions == 1 && t.lost == 0, `tags: ${t}`);
+// Each corner's quality figure: its mean distance from the pose fitted to
+// all eight corners each cycle (about 0.04 px; a corner off its place on
+// the gripper, or a biased detection, shows here).
+for q in t.markers[0] {
+    assert(q.mean_fit_px < 0.3, `a corner ${q.mean_fit_px} px off the fit: ${q}`);
+}

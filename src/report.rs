@@ -86,7 +86,7 @@ pub struct ServoFigures<'a> {
     pub occluded_cycles: usize,
     /// Images in the loop: what the tracker counted.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub tracking: Option<vgrasp_engine::controller::track::TrackStats>,
+    pub tracking: Option<&'a vgrasp_engine::controller::track::TrackStats>,
     /// `||s* - s||` at the start of every cycle, including the last.
     pub error_norm_px: &'a [f64],
 }
@@ -132,7 +132,7 @@ impl<'a> RunReport<'a> {
             pose_failures: run.pose_failures,
             min_visible: run.min_visible,
             occluded_cycles: run.occluded_cycles,
-            tracking: run.tracking,
+            tracking: run.tracking.as_ref(),
             error_norm_px: &run.error_norm_px,
         });
         let arm = run.joints.as_deref().map(|joints| ArmFigures {

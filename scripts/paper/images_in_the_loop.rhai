@@ -19,14 +19,16 @@ let target = setpoint(cam, grip, goal);
 let opts = #{ gain: 0.5, rate_hz: 10.0, until_px: 0.5, max_steps: 400, images: true };
 let exact = servo(free_gripper(grip, start), cam, target, opts + #{ jacobian: "exact", label: "exact" });
 let constant = servo(free_gripper(grip, start), cam, target, opts + #{ jacobian: "constant", label: "constant" });
-print(exact);
-print(`  tracking: ${exact.tracking}`);
-print(constant);
-print(`  tracking: ${constant.tracking}`);
+for run in [exact, constant] {
+    let t = run.tracking;
+    print(run);
+    print(`  tracking: ${t.detected} dots found, ${t.lost} lost, ${t.mean_residual_px} px from prediction (${t.expected} cycles where the controller expected them)`);
+}
 
 // With labelled points the exact Jacobian takes 103 cycles (ViSP too). On
-// images the detector's noise (about 0.08 px from prediction to detection)
-// leaves it within a few cycles: 102 to 103 over seeds 0-19.
+// images the detector's noise (0.025 px from the controller's expectation
+// to the detection) leaves it within a few cycles: 102 to 103 over seeds
+// 0-19.
 assert(exact.converged, "exact: " + exact.stop_reason + " " + exact.stop_detail);
 assert(exact.steps >= 98 && exact.steps <= 108, "exact took " + exact.steps + " cycles");
 // The constant Jacobian still first drives the markers away: its error

@@ -401,7 +401,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
         .register_get("occluded_cycles", |r: &mut Run| r.0.occluded_cycles as i64)
         .register_get("tracking", |r: &mut Run| -> Dynamic {
             // Images in the loop: what the tracker counted (unit with points).
-            r.0.tracking.map_or(Dynamic::UNIT, |t| {
+            r.0.tracking.as_ref().map_or(Dynamic::UNIT, |t| {
                 let mut m = Map::new();
                 for (k, v) in [
                     ("detected", t.detected),
@@ -414,6 +414,19 @@ pub fn register(engine: &mut Engine, session: &Session) {
                     m.insert(k.into(), Dynamic::from_int(v as i64));
                 }
                 m.insert("mean_residual_px".into(), Dynamic::from_float(t.mean_residual_px));
+                // markers[camera][marker]: each marker's quality figure.
+                let quality = |q: &vgrasp_engine::controller::track::MarkerQuality| {
+                    let mut m = Map::new();
+                    for (k, v) in [("detected", q.detected), ("lost", q.lost), ("fitted", q.fitted)] {
+                        m.insert(k.into(), Dynamic::from_int(v as i64));
+                    }
+                    m.insert("mean_fit_px".into(), Dynamic::from_float(q.mean_fit_px));
+                    m.insert("worst_fit_px".into(), Dynamic::from_float(q.worst_fit_px));
+                    Dynamic::from_map(m)
+                };
+                let cameras: Array =
+                    t.markers.iter().map(|cam| Dynamic::from_array(cam.iter().map(quality).collect())).collect();
+                m.insert("markers".into(), Dynamic::from_array(cameras));
                 Dynamic::from_map(m)
             })
         })

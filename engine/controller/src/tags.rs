@@ -20,7 +20,7 @@
 //! half-pixel shift would be 0.5), every corner lands on its own.
 
 use crate::tag_edges::{code_mask, refine};
-use crate::track::{TrackError, TrackStats};
+use crate::track::{Tally, TrackError, TrackStats};
 use kornia_apriltag::family::TagFamilyKind;
 use kornia_apriltag::{AprilTagDecoder, DecodeTagsConfig};
 use kornia_image::{Image, ImageSize};
@@ -292,6 +292,13 @@ struct TagCamera {
     /// motion, px ([`TagTracker::expect`]), while `expects`.
     motion: Vec<Vector2<f64>>,
     expects: bool,
+    /// The pose fitted to every corner found last cycle (the next fit's
+    /// warm start).
+    fitted: Option<Isometry3<f64>>,
+    /// Each corner's distance from this cycle's pose fit, px (NaN: not
+    /// found), and its counts over the run.
+    fit_px: Vec<f64>,
+    tallies: Vec<Tally>,
 }
 
 impl TagCamera {
@@ -353,6 +360,9 @@ impl TagTracker {
                     since_whole: 0,
                     motion: vec![Vector2::zeros(); 4 * ids.len()],
                     expects: false,
+                    fitted: None,
+                    fit_px: vec![f64::NAN; 4 * ids.len()],
+                    tallies: vec![Tally::default(); 4 * ids.len()],
                 })
             })
             .collect::<Result<Vec<_>, TrackError>>()?;
@@ -446,6 +456,7 @@ impl TagTracker {
             cam.pose = None;
             cam.since_whole = 0;
             cam.expects = false;
+            cam.fitted = None;
         }
     }
 
@@ -454,7 +465,8 @@ impl TagTracker {
     /// constant velocity `last + (last - previous)`, over corners seen the
     /// cycle before and predicted so, as the dots' tracker measures it).
     pub fn stats(&self) -> TrackStats {
-        let mut s = self.stats;
+        let mut s = self.stats.clone();
+        s.markers = self.cameras.iter().map(|cam| cam.tallies.iter().map(Tally::quality).collect()).collect();
         s.mean_residual_px =
             if self.residual_count > 0 { self.residual_sum / self.residual_count as f64 } else { f64::NAN };
         s
@@ -551,6 +563,9 @@ impl TagTracker {
                     None => {
                         for j in markers {
                             obs.visibility[j] = Visibility::Hidden;
+                            if cam.seen[t] {
+                                cam.tallies[j].lost();
+                            }
                         }
                         if cam.seen[t] {
                             self.stats.lost += 1;
@@ -566,33 +581,56 @@ impl TagTracker {
             }
             cam.expects = false;
             self.found = found;
-            self.fit_seen(c);
+            self.fit_found(c);
+            let cam = &mut self.cameras[c];
+            for (j, tally) in cam.tallies.iter_mut().enumerate() {
+                if cam.seen[j / 4] {
+                    tally.found(cam.fit_px[j]);
+                }
+            }
         }
         Ok(())
     }
 
-    /// While some of camera `c`'s tags are unseen and some seen: the pose
-    /// of the seen ones' corners (the first's own pose, then all of them,
-    /// warm), where [`TagTracker::in_windows`] seeks the others.
-    fn fit_seen(&mut self, c: usize) {
+    /// One pose fitted to camera `c`'s corners found this cycle (warm from
+    /// last cycle's, else the first tag's own pose): each corner's
+    /// distance from it ([`TagTracker::fit_px`]), and, while some tag is
+    /// unseen, where [`TagTracker::in_windows`] seeks it.
+    fn fit_found(&mut self, c: usize) {
         let cam = &self.cameras[c];
-        let first = cam.seen.iter().position(|&s| s);
-        let pose = match first {
-            Some(t0) if !cam.seen.iter().all(|&s| s) => {
-                let k = self.intrinsics[c];
-                let obs = &self.observations[c];
-                for (j, inc) in self.included.iter_mut().enumerate() {
-                    *inc = cam.seen[j / 4];
-                }
-                let warm = self.tag_poses[t0].estimate(&k, &obs.pixels[4 * t0..4 * t0 + 4], None).ok();
-                warm.and_then(|warm| {
-                    self.all_poses.estimate_visible(&k, &obs.pixels, &self.included, &warm.cam_T_grip).ok()
-                })
-                .map(|e| e.cam_T_grip)
+        let k = self.intrinsics[c];
+        let obs = &self.observations[c];
+        let fitted = cam.seen.iter().position(|&s| s).and_then(|t0| {
+            for (j, inc) in self.included.iter_mut().enumerate() {
+                *inc = cam.seen[j / 4];
             }
-            _ => None,
-        };
-        self.cameras[c].pose = pose;
+            let warm = match cam.fitted {
+                Some(pose) => Some(pose),
+                None => {
+                    self.tag_poses[t0].estimate(&k, &obs.pixels[4 * t0..4 * t0 + 4], None).ok().map(|e| e.cam_T_grip)
+                }
+            };
+            warm.and_then(|warm| self.all_poses.estimate_visible(&k, &obs.pixels, &self.included, &warm).ok())
+                .map(|e| e.cam_T_grip)
+        });
+        let cam = &mut self.cameras[c];
+        for (j, fit) in cam.fit_px.iter_mut().enumerate() {
+            *fit = match fitted {
+                Some(pose) if cam.seen[j / 4] => {
+                    k.project(&(pose * self.corners[j])).map_or(f64::NAN, |px| (px - obs.pixels[j]).norm())
+                }
+                _ => f64::NAN,
+            };
+        }
+        cam.fitted = fitted;
+        cam.pose = fitted.filter(|_| !cam.seen.iter().all(|&s| s));
+    }
+
+    /// Camera `c`'s per-corner quality this cycle: each corner's distance
+    /// from the pose fitted to every corner found, px (NaN where its tag
+    /// was not found).
+    pub fn fit_px(&self, c: usize) -> &[f64] {
+        &self.cameras[c].fit_px
     }
 
     /// Each tag of camera `c` sought in a window around its predicted

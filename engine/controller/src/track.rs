@@ -144,7 +144,7 @@ pub fn identify_dots(
 }
 
 /// What the tracker counted over a run.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct TrackStats {
     /// Marker detections (markers found, summed over cycles and cameras).
     pub detected: usize,
@@ -163,6 +163,67 @@ pub struct TrackStats {
     /// controller's expectation placed; the others' were predicted at
     /// constant velocity.
     pub expected: usize,
+    /// Each marker's quality figure, `markers[camera][marker]` (the
+    /// tracker's cameras, in order).
+    pub markers: Vec<Vec<MarkerQuality>>,
+}
+
+/// One marker's quality figure in one camera over a run: how often it was
+/// found and lost, and how far its detections lay from the pose fitted to
+/// each cycle's detections of all the markers (its agreement with the
+/// layout and the others: a detector's bias, a dot cut by an occluder, a
+/// marker displaced on the gripper show here first). Per cycle, the same
+/// distance is [`Tracker::fit_px`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MarkerQuality {
+    /// Cycles it was found.
+    pub detected: usize,
+    /// Times it was lost after being found.
+    pub lost: usize,
+    /// Cycles its detection was in a pose fit (4 or more markers found).
+    pub fitted: usize,
+    /// The mean distance from its detection to the fitted pose's image of
+    /// it, px (NaN if never fitted).
+    pub mean_fit_px: f64,
+    /// The largest such distance, px (0 if never fitted).
+    pub worst_fit_px: f64,
+}
+
+/// A marker's counts towards its [`MarkerQuality`].
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Tally {
+    detected: usize,
+    lost: usize,
+    fitted: usize,
+    fit_sum: f64,
+    worst: f64,
+}
+
+impl Tally {
+    /// A detection this cycle, `fit_px` from the cycle's pose (NaN: none).
+    pub(crate) fn found(&mut self, fit_px: f64) {
+        self.detected += 1;
+        if fit_px.is_finite() {
+            self.fitted += 1;
+            self.fit_sum += fit_px;
+            self.worst = self.worst.max(fit_px);
+        }
+    }
+
+    /// Lost this cycle, after being found.
+    pub(crate) fn lost(&mut self) {
+        self.lost += 1;
+    }
+
+    pub(crate) fn quality(&self) -> MarkerQuality {
+        MarkerQuality {
+            detected: self.detected,
+            lost: self.lost,
+            fitted: self.fitted,
+            mean_fit_px: if self.fitted > 0 { self.fit_sum / self.fitted as f64 } else { f64::NAN },
+            worst_fit_px: self.worst,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -187,6 +248,10 @@ struct CameraTrack {
     /// motion, px ([`Tracker::expect`]), while `expects`.
     motion: Vec<Vector2<f64>>,
     expects: bool,
+    /// Each marker's distance from this cycle's pose fit, px (NaN: not
+    /// found, or no fit), and its counts over the run.
+    fit_px: Vec<f64>,
+    tallies: Vec<Tally>,
 }
 
 /// The tracker: the nominal markers and dots, one track per marker and
@@ -259,6 +324,8 @@ impl Tracker {
                     cam_T_grip: None,
                     motion: vec![Vector2::zeros(); n],
                     expects: false,
+                    fit_px: vec![f64::NAN; n],
+                    tallies: vec![Tally::default(); n],
                 })
                 .collect(),
             observations: vec![Observation::new(n); cameras.len()],
@@ -283,9 +350,17 @@ impl Tracker {
 
     /// The counts so far.
     pub fn stats(&self) -> TrackStats {
-        let mut s = self.stats;
+        let mut s = self.stats.clone();
         s.mean_residual_px = if s.detected > 0 { self.residual_sum / s.detected as f64 } else { f64::NAN };
+        s.markers = self.cameras.iter().map(|cam| cam.tallies.iter().map(Tally::quality).collect()).collect();
         s
+    }
+
+    /// Camera `c`'s per-marker quality this cycle: each marker's distance
+    /// from the pose fitted to the cycle's detections, px (NaN where it was
+    /// not found, or fewer than four were).
+    pub fn fit_px(&self, c: usize) -> &[f64] {
+        &self.cameras[c].fit_px
     }
 
     /// The controller's expectation of camera `c`'s next image: each
@@ -367,9 +442,15 @@ impl Tracker {
                     };
                 }
                 cam.acquired = assignment.iter().flatten().count() >= vgrasp_core::pose::MIN_POINTS;
+                cam.fit_px.iter_mut().for_each(|f| *f = f64::NAN);
                 if cam.acquired {
                     self.stats.acquisitions += 1;
                     self.stats.detected += assignment.iter().flatten().count();
+                    for (tally, a) in cam.tallies.iter_mut().zip(&assignment) {
+                        if a.is_some() {
+                            tally.found(f64::NAN);
+                        }
+                    }
                 }
             }
             Identity::Ambiguous => self.stats.ambiguous += 1,
@@ -611,6 +692,7 @@ impl Tracker {
                 Some(d) => {
                     self.residual_sum += (d.pixel - predicted[j]).norm();
                     self.stats.detected += 1;
+                    cam.tallies[j].found(cam.fit_px[j]);
                     // Found again: it moves as the others do, its own
                     // motion not known yet.
                     let (velocity, fresh) = if t.seen { (d.pixel - t.pixel, false) } else { (drift, true) };
@@ -625,6 +707,7 @@ impl Tracker {
                 None => {
                     if t.seen {
                         self.stats.lost += 1;
+                        cam.tallies[j].lost();
                     }
                     // Where the pose fitted to the others puts it, else
                     // where it was predicted.
@@ -654,6 +737,7 @@ impl Tracker {
     /// more than four remain to tell which; four that do not fit are all
     /// dropped.
     fn check_geometry(&mut self, c: usize) {
+        self.cameras[c].fit_px.iter_mut().for_each(|f| *f = f64::NAN);
         let Some(warm) = self.cameras[c].cam_T_grip else { return };
         let k = self.cameras[c].k;
         // Markers found again (or just acquired) must agree with the pose
@@ -724,7 +808,15 @@ impl Tracker {
                 self.stats.ambiguous += 1;
                 return;
             }
-            self.cameras[c].cam_T_grip = Some(est.cam_T_grip);
+            let cam = &mut self.cameras[c];
+            cam.cam_T_grip = Some(est.cam_T_grip);
+            for (j, fit) in cam.fit_px.iter_mut().enumerate() {
+                if self.found[j] {
+                    *fit = k
+                        .project(&(est.cam_T_grip * self.p_grip[j]))
+                        .map_or(f64::NAN, |px| (px - self.pixels[j]).norm());
+                }
+            }
             return;
         }
     }

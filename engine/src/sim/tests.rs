@@ -1075,6 +1075,63 @@ fn paper_figure_with_images_in_the_loop() {
     assert!(peak_ratio(&constant) > 1.8, "peak {}", peak_ratio(&constant));
 }
 
+/// The per-marker quality figure names a marker displaced on the gripper.
+/// Six dots, marker 4 printed 2 mm off where the controller's layout puts
+/// it: it is tracked throughout (under the pose gate), and its mean
+/// distance from each cycle's pose fit is the largest, nearly twice the
+/// others' median and over ten times what any marker shows with the
+/// layout right.
+#[test]
+fn the_marker_quality_names_a_displaced_marker() {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let layout = six_markers(0.05);
+    let setpoint = Setpoint::from_goal(&sensor, &layout, sp.world_T_goal.unwrap()).unwrap();
+    let radii: Vec<f64> = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
+    let images = ImageRun {
+        printed: Printed::Dots(radii),
+        model: Default::default(),
+        cameras: None,
+        keep_views: false,
+        facing: None,
+    };
+    let quality = |off: f64| {
+        let mut printed = layout.points().to_vec();
+        printed[4].x += off;
+        let truth = Markers::new(printed).unwrap();
+        let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), truth, vec![])
+            .unwrap()
+            .with_imaging(images.imaging())
+            .unwrap();
+        let nominal = Nominal { markers: layout.clone(), ..Nominal::exact(&world) };
+        let mut cell = Imaged::new(&mut world, tracker(&images, &nominal).unwrap(), &images);
+        let run = servo_cell(
+            &mut cell,
+            &nominal,
+            std::slice::from_ref(&setpoint),
+            &ServoSettings::default(),
+            &mut rng(6),
+            None,
+        )
+        .unwrap();
+        assert!(run.converged, "{:?} {:?}", run.stop_reason, run.stop_detail);
+        let stats = cell.stats();
+        let markers = &stats.markers[0];
+        assert!(markers.iter().all(|m| m.detected == run.steps + 1 && m.lost == 0), "{markers:?}");
+        markers.iter().map(|m| m.mean_fit_px).collect::<Vec<f64>>()
+    };
+    let standout = |fit: &[f64]| {
+        let mut others: Vec<f64> = fit.iter().enumerate().filter(|(j, _)| *j != 4).map(|(_, f)| *f).collect();
+        others.sort_by(f64::total_cmp);
+        fit[4] / others[2]
+    };
+    let (displaced, right) = (quality(0.002), quality(0.0));
+    // Measured: marker 4 at 1.44 px, the others 0.13-0.75 (the fit spreads
+    // its error over them), median 0.61; with the layout right, 0.01-0.02.
+    let worst = (0..6).max_by(|&a, &b| displaced[a].total_cmp(&displaced[b])).unwrap();
+    assert!(worst == 4 && standout(&displaced) > 1.8, "{displaced:?}");
+    assert!(right.iter().all(|f| *f < 0.1) && displaced[4] > 1.0, "{right:?} {displaced:?}");
+}
+
 #[test]
 fn alike_dots_on_a_symmetric_layout_are_refused_as_ambiguous() {
     // The regular tetrahedron maps onto itself under twelve rotations: with
@@ -1532,6 +1589,10 @@ fn a_tag_jump_the_controller_expects_is_followed_by_the_edges() {
         for (j, px) in after.iter().enumerate() {
             let off = (obs.pixels[j] - px).norm();
             assert!(off < 0.5, "told: {told}: corner {j} {off} px off");
+            // Each corner's quality figure: its distance from one pose fitted
+            // to all eight.
+            let fit = tags.fit_px(0)[j];
+            assert!(fit < 0.5, "told: {told}: corner {j} {fit} px off the fit");
         }
         (whole, tags.window_finds().0 - edges_before, tracker.stats().expected)
     };
