@@ -640,9 +640,10 @@ impl Controller {
         state.expects.then_some(state.motion.as_slice())
     }
 
-    /// Each camera's expectation of its next image (module doc), from the
-    /// arm's motion in the gripper frame (`None` for a free gripper, or
-    /// the arm's FK failing: then from the screw).
+    /// Each camera's expectation of its next image (module doc).
+    /// `arm_motion`: an arm's motion in the gripper frame (`Some(None)`:
+    /// its FK failed, so no expectation); `None` for a free gripper, whose
+    /// motion is the screw's.
     fn expect_next(&mut self, arm_motion: Option<Option<Isometry3<f64>>>, dt: f64) {
         let pose_each_cycle = self.settings.jacobian.needs_current();
         let step = vgrasp_core::se3::exp(&(self.screw * dt));

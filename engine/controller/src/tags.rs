@@ -604,14 +604,19 @@ impl TagTracker {
             for (j, inc) in self.included.iter_mut().enumerate() {
                 *inc = cam.seen[j / 4];
             }
-            let warm = match cam.fitted {
-                Some(pose) => Some(pose),
-                None => {
-                    self.tag_poses[t0].estimate(&k, &obs.pixels[4 * t0..4 * t0 + 4], None).ok().map(|e| e.cam_T_grip)
-                }
+            let mut fit = |warm: &Isometry3<f64>| {
+                self.all_poses
+                    .estimate_visible(&k, &obs.pixels, &self.included, warm)
+                    .ok()
+                    .filter(|e| e.rms_px <= TAG_GATE_PX)
+                    .map(|e| e.cam_T_grip)
             };
-            warm.and_then(|warm| self.all_poses.estimate_visible(&k, &obs.pixels, &self.included, &warm).ok())
-                .map(|e| e.cam_T_grip)
+            // Warm from last cycle's fit; after a jump (a fit that misses
+            // the corners), from the first tag's own pose.
+            cam.fitted.and_then(|last| fit(&last)).or_else(|| {
+                let own = self.tag_poses[t0].estimate(&k, &obs.pixels[4 * t0..4 * t0 + 4], None).ok()?;
+                fit(&own.cam_T_grip)
+            })
         });
         let cam = &mut self.cameras[c];
         for (j, fit) in cam.fit_px.iter_mut().enumerate() {
