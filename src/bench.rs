@@ -395,12 +395,16 @@ fn lab_features_stage() -> Result<f64, String> {
 /// 1 mm a cycle), or a whole-frame acquisition (the frame rendered, every
 /// dot found, the identity searched).
 ///
-/// With `tags`: two 5 cm AprilTags instead (eight corners), the whole frame
-/// rendered and searched each cycle (the tag tracker has no windows).
+/// With `tags`: two 5 cm AprilTags instead (eight corners), each found
+/// again in its window (by its edges).
 /// With `wall`: a wall 10 cm behind the cube fills the view, so every
 /// pixel read is also an occluder's (a ray cast on a box, shaded, its
 /// noise drawn): the occluders' worst case.
-fn tracking_stage(acquire: bool, tags: bool, wall: bool) -> Result<f64, String> {
+/// With `stills`: the controller's side alone, as with a real camera. The
+/// world renders the 40 frames of one period of the motion before the
+/// clock starts, and the tracker reads its windows from them (a crop of a
+/// frame, as from a camera's buffer).
+fn tracking_stage(acquire: bool, tags: bool, wall: bool, stills: bool) -> Result<f64, String> {
     use vgrasp_engine::signals::{Command, Imager, ScrewFrame};
     use vgrasp_engine::sim::ImageRun;
     use vgrasp_engine::world::render::SensorModel;
@@ -459,6 +463,32 @@ fn tracking_stage(acquire: bool, tags: bool, wall: bool) -> Result<f64, String> 
     // 1 cm/s and 0.05 rad/s, back and forth every 20 cycles.
     let mut cycle = 0usize;
     let mut failed = false;
+    if stills {
+        // One period: 20 cycles forth, 20 back, each frame as the world
+        // renders it after the cycle's motion.
+        let mut frames = Vec::with_capacity(40);
+        for k in 0..40 {
+            let sign = if k < 20 { 1.0 } else { -1.0 };
+            let screw = Vector6::new(0.01, 0.0, 0.0, 0.0, 0.05, 0.0) * sign;
+            let moved = world.apply(Command::Screw { screw, frame: ScrewFrame::Initial }, 0.1);
+            failed |= !matches!(moved, Ok(Ok(())));
+            failed |= world.expose(&mut rng).is_err();
+            frames.push(world.view(0).map_err(|e| e.to_string())?);
+        }
+        let mut stills = vgrasp_engine::signals::Stills { frames: vec![frames[39].clone()], outside: 40 };
+        let us = time(|| {
+            // The next frame in, the last one back: no copy.
+            std::mem::swap(&mut stills.frames[0], &mut frames[cycle % 40]);
+            failed |= tracker.update(&mut stills, &mut rng).is_err();
+            std::mem::swap(&mut stills.frames[0], &mut frames[cycle % 40]);
+            cycle += 1;
+            failed |= tracker.observation(0).visible_count() != n;
+        });
+        if failed {
+            return Err("the bench's markers were lost".into());
+        }
+        return Ok(us);
+    }
     let us = time(|| {
         let sign = if (cycle / 20) % 2 == 0 { 1.0 } else { -1.0 };
         cycle += 1;
@@ -595,10 +625,12 @@ fn stage_list() -> Vec<Stage> {
         ("full_frame_render_640x480", Box::new(|| full_frame_stage(false))),
         ("full_frame_find_6_dots", Box::new(|| full_frame_stage(true))),
         ("full_frame_find_6_tags_640x480", Box::new(tags_stage)),
-        ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false, false, false))),
-        ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true, false, false))),
-        ("track_cycle_6_dots_wall_640x480", Box::new(|| tracking_stage(false, false, true))),
-        ("track_cycle_2_tags_640x480", Box::new(|| tracking_stage(false, true, false))),
+        ("track_cycle_6_dots_640x480", Box::new(|| tracking_stage(false, false, false, false))),
+        ("track_only_6_dots_640x480", Box::new(|| tracking_stage(false, false, false, true))),
+        ("acquire_6_dots_640x480", Box::new(|| tracking_stage(true, false, false, false))),
+        ("track_cycle_6_dots_wall_640x480", Box::new(|| tracking_stage(false, false, true, false))),
+        ("track_cycle_2_tags_640x480", Box::new(|| tracking_stage(false, true, false, false))),
+        ("track_only_2_tags_640x480", Box::new(|| tracking_stage(false, true, false, true))),
         ("lab_features_match_640x480", Box::new(lab_features_stage)),
     ];
     stages

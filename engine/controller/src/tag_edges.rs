@@ -81,7 +81,9 @@ fn bilinear(patch: &Patch, x: f64, y: f64) -> Option<f64> {
     if !(fx >= 0.0 && fy >= 0.0) {
         return None;
     }
-    let (c, r) = (fx as usize, fy as usize);
+    // Through i64: both are non-negative here, and a float to i64 is one
+    // instruction where one to usize is several.
+    let (c, r) = (fx as i64 as usize, fy as i64 as usize);
     if c + 1 >= patch.width || r + 1 >= patch.height {
         return None;
     }

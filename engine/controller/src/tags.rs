@@ -218,7 +218,7 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
 /// **Consistency.** An id is only as sure as its decoding (the detector
 /// study read one tag in 36,000 as another), and a tag stuck on the wrong
 /// face reads right but lies: so when two or more tags are found, one pose
-/// is fitted to all their corners (warm from the first tag's own pose). If
+/// is fitted to all their corners (warm from last cycle's fit, or the first tag's own pose). If
 /// it misses them by more than [`TAG_GATE_PX`] RMS, the tag whose leaving
 /// out fits the rest best is dropped, while three or more remain; two that
 /// disagree cannot say which is wrong, and both are dropped as ambiguous
@@ -400,7 +400,11 @@ impl TagTracker {
         );
         let k = self.intrinsics[c];
         while ours.len() >= 2 {
-            if self.fit_rms(k, found, &ours).is_some_and(|rms| rms <= TAG_GATE_PX) {
+            // Most cycles the tags fit last cycle's pose: warm from it.
+            let warm = self.cameras[c].fitted;
+            if warm.and_then(|w| self.fit_rms(k, found, &ours, Some(w))).is_some_and(|rms| rms <= TAG_GATE_PX)
+                || self.fit_rms(k, found, &ours, None).is_some_and(|rms| rms <= TAG_GATE_PX)
+            {
                 break;
             }
             if ours.len() == 2 {
@@ -413,7 +417,7 @@ impl TagTracker {
             for drop in 0..ours.len() {
                 rest.clear();
                 rest.extend((0..ours.len()).filter(|&i| i != drop).map(|i| ours[i]));
-                let rms = self.fit_rms(k, found, &rest).unwrap_or(f64::INFINITY);
+                let rms = self.fit_rms(k, found, &rest, None).unwrap_or(f64::INFINITY);
                 if worst.is_none_or(|(_, best)| rms.total_cmp(&best).is_lt()) {
                     worst = Some((drop, rms));
                 }
@@ -431,10 +435,20 @@ impl TagTracker {
     }
 
     /// The RMS distance of one pose fitted to the corners of tags `tags`
-    /// (tag index, detection index), warm from the first's own pose.
-    fn fit_rms(&mut self, k: Intrinsics, found: &[TagDetection], tags: &[(usize, usize)]) -> Option<f64> {
+    /// (tag index, detection index), warm from `warm`, else from the
+    /// first's own pose.
+    fn fit_rms(
+        &mut self,
+        k: Intrinsics,
+        found: &[TagDetection],
+        tags: &[(usize, usize)],
+        warm: Option<Isometry3<f64>>,
+    ) -> Option<f64> {
         let (t0, i0) = tags[0];
-        let warm = self.tag_poses[t0].estimate(&k, &found[i0].corners, None).ok()?.cam_T_grip;
+        let warm = match warm {
+            Some(w) => w,
+            None => self.tag_poses[t0].estimate(&k, &found[i0].corners, None).ok()?.cam_T_grip,
+        };
         self.included.iter_mut().for_each(|f| *f = false);
         for &(t, i) in tags {
             for (j, corner) in (4 * t..4 * t + 4).zip(&found[i].corners) {

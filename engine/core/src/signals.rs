@@ -281,12 +281,20 @@ impl Imager for Stills {
     ) -> Result<(), Self::Error> {
         let f = &self.frames[c];
         window.pixels.clear();
-        for r in 0..window.height as i64 {
-            for col in 0..window.width as i64 {
-                let (i, j) = (window.x0 + col, window.y0 + r);
-                let inside = (0..f.width as i64).contains(&i) && (0..f.height as i64).contains(&j);
-                window.pixels.push(if inside { f.pixels[j as usize * f.width + i as usize] } else { self.outside });
+        window.pixels.resize(window.width * window.height, self.outside);
+        if window.width == 0 {
+            return Ok(());
+        }
+        // The columns of the window inside the frame, copied a row at a time.
+        let (i0, i1) = (window.x0.max(0), (window.x0 + window.width as i64).min(f.width as i64));
+        for (r, row) in window.pixels.chunks_exact_mut(window.width).enumerate() {
+            let j = window.y0 + r as i64;
+            if i0 >= i1 || !(0..f.height as i64).contains(&j) {
+                continue;
             }
+            let from = j as usize * f.width;
+            let to = (i0 - window.x0) as usize;
+            row[to..to + (i1 - i0) as usize].copy_from_slice(&f.pixels[from + i0 as usize..from + i1 as usize]);
         }
         Ok(())
     }
@@ -321,4 +329,36 @@ pub trait Plant {
     /// Holds `command` for `dt` seconds; `Ok(Err(stop))` when the plant ends
     /// the run, `Err` for a command it cannot execute.
     fn execute(&mut self, command: Command<'_>, dt: f64) -> Result<Result<(), Stop>, Self::Error>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::image::{Frame, Patch};
+
+    /// A still frame's windows, anywhere (inside, across each edge, past
+    /// the frame, empty), hold each frame pixel where it is and `outside`
+    /// elsewhere, pixel by pixel.
+    #[test]
+    fn a_still_frames_window_is_the_frame_where_it_lies_and_outside_elsewhere() {
+        let (w, h) = (7usize, 5usize);
+        let frame = Frame { width: w, height: h, pixels: (0..w * h).map(|k| (k % 200) as u8 + 1).collect() };
+        let mut stills = Stills { frames: vec![frame.clone()], outside: 0 };
+        let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+        for (x0, y0, ww, wh) in
+            [(0, 0, 7, 5), (2, 1, 3, 2), (-3, -2, 6, 4), (5, 3, 6, 6), (-2, 1, 12, 2), (9, 0, 3, 3), (0, 0, 0, 4)]
+        {
+            let mut window = Patch { x0, y0, width: ww, height: wh, pixels: vec![9; 3] };
+            stills.read(0, &mut window, &mut rng).unwrap();
+            assert_eq!(window.pixels.len(), ww * wh);
+            for r in 0..wh {
+                for c in 0..ww {
+                    let (i, j) = (x0 + c as i64, y0 + r as i64);
+                    let inside = (0..w as i64).contains(&i) && (0..h as i64).contains(&j);
+                    let want = if inside { frame.pixels[j as usize * w + i as usize] } else { 0 };
+                    assert_eq!(window.pixels[r * ww + c], want, "window {x0} {y0} {ww} {wh}: ({c}, {r})");
+                }
+            }
+        }
+    }
 }
