@@ -1259,6 +1259,28 @@ fn an_occluder_hides_exactly_the_dots_behind_it_and_the_tracker_follows() {
     );
 }
 
+/// Two 6 cm tags (ids 4 and 9) on the gripper, 9 cm apart, the second
+/// turned 0.5 rad: their eight corners as the markers, and the run on
+/// images that prints them (the default sensor).
+fn two_tags() -> (Markers, ImageRun) {
+    use crate::world::tag::{tag_corners, TagSpec};
+    let specs = [TagSpec { id: 4, size: 0.06 }, TagSpec { id: 9, size: 0.06 }];
+    let places = [
+        Isometry3::translation(-0.045, 0.0, 0.0),
+        Isometry3::from_parts(Vector3::new(0.045, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0)),
+    ];
+    let corners: Vec<Point3<f64>> =
+        specs.iter().zip(&places).flat_map(|(t, at)| tag_corners(t.size).map(|p| at * p)).collect();
+    let images = ImageRun {
+        printed: Printed::Tags(specs.to_vec()),
+        model: crate::world::render::SensorModel::default(),
+        cameras: None,
+        keep_views: false,
+        facing: None,
+    };
+    (Markers::new(corners).unwrap(), images)
+}
+
 #[test]
 fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or_not_at_all() {
     // Two 6 cm tags (eight corners) slide from the occlusion start to the
@@ -1268,15 +1290,7 @@ fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or
     // tag the ball covers in part, at them within the tag gate's 3 px or
     // not at all (a corner under the ball's rim comes out up to about 2 px
     // off: it moves the edges the corner is fitted to).
-    use crate::world::tag::{tag_corners, TagSpec};
-    let specs = [TagSpec { id: 4, size: 0.06 }, TagSpec { id: 9, size: 0.06 }];
-    let places = [
-        Isometry3::translation(-0.045, 0.0, 0.0),
-        Isometry3::from_parts(Vector3::new(0.045, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0)),
-    ];
-    let corners: Vec<Point3<f64>> =
-        specs.iter().zip(&places).flat_map(|(t, at)| tag_corners(t.size).map(|p| at * p)).collect();
-    let m = Markers::new(corners).unwrap();
+    let (m, images) = two_tags();
     let (start, sensor, sp) = scenario(15.0, 0.35);
     let goal = sp.world_T_goal.unwrap();
     let post_at = Point3::from((goal * m.points()[0]).coords * 0.5);
@@ -1285,13 +1299,6 @@ fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or
         Isometry3::translation(post_at.x, post_at.y, post_at.z),
         ObstacleShape::Sphere { radius: 0.005 },
     );
-    let images = ImageRun {
-        printed: Printed::Tags(specs.to_vec()),
-        model: crate::world::render::SensorModel::default(),
-        cameras: None,
-        keep_views: false,
-        facing: None,
-    };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![post])
         .unwrap()
         .with_imaging(images.imaging())
@@ -1533,23 +1540,8 @@ fn tag_still(tags: &[crate::world::tag::Tag], k: &crate::camera::Intrinsics, see
 /// then decode up to 2.8 px off, and such a find is refused.
 #[test]
 fn a_tag_jump_the_controller_expects_is_followed_by_the_edges() {
-    use crate::world::tag::{tag_corners, TagSpec};
-    let specs = [TagSpec { id: 4, size: 0.06 }, TagSpec { id: 9, size: 0.06 }];
-    let places = [
-        Isometry3::translation(-0.045, 0.0, 0.0),
-        Isometry3::from_parts(Vector3::new(0.045, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.5, 0.0)),
-    ];
-    let corners: Vec<Point3<f64>> =
-        specs.iter().zip(&places).flat_map(|(t, at)| tag_corners(t.size).map(|p| at * p)).collect();
-    let m = Markers::new(corners).unwrap();
+    let (m, images) = two_tags();
     let (start, sensor, _) = scenario(15.0, 0.35);
-    let images = ImageRun {
-        printed: Printed::Tags(specs.to_vec()),
-        model: crate::world::render::SensorModel::default(),
-        cameras: None,
-        keep_views: false,
-        facing: None,
-    };
     let truth = |world: &World| -> Vec<Vector2<f64>> {
         m.points().iter().map(|p| sensor.project_world(&(world.world_T_grip() * p)).unwrap()).collect()
     };
