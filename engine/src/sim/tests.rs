@@ -1425,6 +1425,20 @@ fn tags_that_disagree_with_the_layout_are_dropped() {
     // Told right, it is found.
     let (px, _, stats) = run(vec![spec(4), spec(9)], &places, vec![spec(4), spec(9)], &places);
     assert!(px.iter().all(|p| p.is_some()) && stats.ambiguous == 0, "{stats:?}");
+    let fit = |stats: &crate::controller::track::TrackStats| -> Vec<f64> {
+        stats.markers[0].iter().map(|q| q.mean_fit_px).collect()
+    };
+    let right = fit(&stats);
+    // Tag 9 stuck on 1 cm along the row from its place: the layout's gate
+    // (3 px RMS) lets it through (1.5 cm it does not), but the corners'
+    // quality figures show it. Measured: up to 3.9 px off the fit against
+    // 0.07 with the layout right.
+    let along = [at(-0.04), at(0.05)];
+    let (px, _, stats) = run(vec![spec(4), spec(9)], &along, vec![spec(4), spec(9)], &places);
+    assert!(px.iter().all(|p| p.is_some()), "{px:?}");
+    let worst = |f: &[f64]| f.iter().cloned().fold(0.0, f64::max);
+    let off = fit(&stats);
+    assert!(worst(&right) < 0.1 && worst(&off) > 2.0, "right {right:?}, 1 cm off {off:?}");
     // Three tags, the last stuck on turned a quarter (its corners each a
     // place round: 3.5 cm off).
     let told = [at(-0.06), at(0.0), at(0.06)];
