@@ -219,7 +219,7 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
 /// study read one tag in 36,000 as another), and a tag stuck on the wrong
 /// face reads right but lies: so when two or more tags are found, one pose
 /// is fitted to all their corners (warm from last cycle's fit, or the first tag's own pose). If
-/// it misses them by more than [`TAG_GATE_PX`] RMS, the tag whose leaving
+/// it misses a corner by more than [`TAG_GATE_PX`], the tag whose leaving
 /// out fits the rest best is dropped, while three or more remain; two that
 /// disagree cannot say which is wrong, and both are dropped as ambiguous
 /// (counted in `ambiguous`), not servoed on.
@@ -260,9 +260,11 @@ pub struct TagTracker {
 /// puts it in between).
 pub const WHOLE_FRAME_EVERY: usize = 10;
 
-/// The RMS reprojection distance past which tags found together are not
-/// one rigid layout, px (their corners' errors are 0.05-0.9 px RMS over
-/// the detector study; a tag in another's place is off by its spacing).
+/// The distance of a corner from the pose fitted to all the tags found
+/// together past which they are not one rigid layout, px (their corners'
+/// errors are 0.05-0.9 px RMS over the detector study, and a corner under
+/// an occluder's rim came out 2 px off in a test; a tag in another's place
+/// is off by its spacing, one stuck on 1 cm from its place by up to 4 px).
 pub const TAG_GATE_PX: f64 = 3.0;
 
 #[derive(Debug)]
@@ -402,8 +404,8 @@ impl TagTracker {
         while ours.len() >= 2 {
             // Most cycles the tags fit last cycle's pose: warm from it.
             let warm = self.cameras[c].fitted;
-            if warm.and_then(|w| self.fit_rms(k, found, &ours, Some(w))).is_some_and(|rms| rms <= TAG_GATE_PX)
-                || self.fit_rms(k, found, &ours, None).is_some_and(|rms| rms <= TAG_GATE_PX)
+            if warm.and_then(|w| self.fit_worst(k, found, &ours, Some(w))).is_some_and(|worst| worst <= TAG_GATE_PX)
+                || self.fit_worst(k, found, &ours, None).is_some_and(|worst| worst <= TAG_GATE_PX)
             {
                 break;
             }
@@ -417,9 +419,9 @@ impl TagTracker {
             for drop in 0..ours.len() {
                 rest.clear();
                 rest.extend((0..ours.len()).filter(|&i| i != drop).map(|i| ours[i]));
-                let rms = self.fit_rms(k, found, &rest, None).unwrap_or(f64::INFINITY);
-                if worst.is_none_or(|(_, best)| rms.total_cmp(&best).is_lt()) {
-                    worst = Some((drop, rms));
+                let off = self.fit_worst(k, found, &rest, None).unwrap_or(f64::INFINITY);
+                if worst.is_none_or(|(_, best)| off.total_cmp(&best).is_lt()) {
+                    worst = Some((drop, off));
                 }
             }
             match worst {
@@ -434,10 +436,10 @@ impl TagTracker {
         (self.ours, self.rest) = (ours, rest);
     }
 
-    /// The RMS distance of one pose fitted to the corners of tags `tags`
-    /// (tag index, detection index), warm from `warm`, else from the
-    /// first's own pose.
-    fn fit_rms(
+    /// The largest distance of a corner of tags `tags` (tag index,
+    /// detection index) from one pose fitted to them all, warm from
+    /// `warm`, else from the first's own pose.
+    fn fit_worst(
         &mut self,
         k: Intrinsics,
         found: &[TagDetection],
@@ -457,7 +459,12 @@ impl TagTracker {
             }
         }
         let est = self.all_poses.estimate_visible(&k, &self.pixels, &self.included, &warm).ok()?;
-        Some(est.rms_px)
+        let mut worst = 0.0f64;
+        for (j, p) in self.corners.iter().enumerate().filter(|(j, _)| self.included[*j]) {
+            let off = k.project(&(est.cam_T_grip * p)).map_or(f64::INFINITY, |px| (px - self.pixels[j]).norm());
+            worst = worst.max(off);
+        }
+        Some(worst)
     }
 
     /// Forgets what was seen: the next update starts the run afresh.

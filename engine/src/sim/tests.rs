@@ -1429,16 +1429,19 @@ fn tags_that_disagree_with_the_layout_are_dropped() {
         stats.markers[0].iter().map(|q| q.mean_fit_px).collect()
     };
     let right = fit(&stats);
-    // Tag 9 stuck on 1 cm along the row from its place: the layout's gate
-    // (3 px RMS) lets it through (1.5 cm it does not), but the corners'
-    // quality figures show it. Measured: up to 3.9 px off the fit against
-    // 0.07 with the layout right.
-    let along = [at(-0.04), at(0.05)];
-    let (px, _, stats) = run(vec![spec(4), spec(9)], &along, vec![spec(4), spec(9)], &places);
+    // Tag 9 stuck on along the row from its place: 8 mm or more and a
+    // corner misses the layout's pose by more than the gate's 3 px, so both
+    // are dropped (two cannot say which is wrong); 6 mm passes the gate, but
+    // the corners' quality figures show it. Measured: up to 2.5 px off the
+    // fit at 6 mm (3.9 px at 1 cm), against 0.07 with the layout right.
+    let along = |d: f64| run(vec![spec(4), spec(9)], &[at(-0.04), at(0.04 + d)], vec![spec(4), spec(9)], &places);
+    let (px, _, stats) = along(0.01);
+    assert!(px.iter().all(|p| p.is_none()) && stats.ambiguous == 1, "{px:?} {stats:?}");
+    let (px, _, stats) = along(0.006);
     assert!(px.iter().all(|p| p.is_some()), "{px:?}");
     let worst = |f: &[f64]| f.iter().cloned().fold(0.0, f64::max);
     let off = fit(&stats);
-    assert!(worst(&right) < 0.1 && worst(&off) > 2.0, "right {right:?}, 1 cm off {off:?}");
+    assert!(worst(&right) < 0.1 && worst(&off) > 2.0, "right {right:?}, 6 mm off {off:?}");
     // Three tags, the last stuck on turned a quarter (its corners each a
     // place round: 3.5 cm off).
     let told = [at(-0.06), at(0.0), at(0.06)];
