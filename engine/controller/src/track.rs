@@ -9,13 +9,22 @@
 //!     4 blobs for its markers
 //!         skipped if a blob's ln(area / r^2) is more than 1.01 off the 4's
 //!         median (coded sizes: most choices, before any pose)
-//!         pose from the 4 (the nominal intrinsics and markers)
+//!         pose from the 4 (the nominal intrinsics and markers), kept if
+//!             its RMS is under 3 px (with more than 4 markers: or a tenth
+//!             of the 4 blobs' RMS spread, s4, if more: a model a few per
+//!             cent off leaves that)
 //!         the other markers projected, each to the nearest free blob
+//!             within max(4 px + 3 rms, s4 / 4)
 //!         a blob whose d_j (below) is more than 0.81 (50 % in radius) off
 //!         the median of the matched: that marker unmatched (an
 //!         occluder's blob, a dot half hidden)
-//!         score = sum |e|^2 / sg^2  +  sum (d_j - mean d)^2 / sa^2
-//!                 (d_j = ln(area_j / (pi fx fy r_j^2 / z_j^2)): the dots' sizes)
+//!         the pose refitted to every marker matched: E = sum |e|^2 its
+//!             residuals
+//!     score = E / sg^2  +  sum (d_j - mean d)^2 / sa^2
+//!             (d_j = ln(area_j / (pi fx fy r_j^2 / z_j^2)): the dots' sizes;
+//!             sg^2 = max(0.5^2, E_best / dof), E_best the least E among
+//!             the fewest unmatched, dof = 2 x matched - 6: the geometry's
+//!             noise is what the best fit leaves when the model is off)
 //!     the fewest markers unmatched first, then the least score; ambiguous
 //!     if another assignment with as few unmatched scores within 9 of it
 //! tracking, each cycle and marker j:
@@ -41,7 +50,11 @@
 //!     whole-frame acquisition again
 //! ```
 //!
-//! `sg = 0.5 px`, `sa = 0.1`. A layout with a symmetry (the regular
+//! `sa = 0.1`. With the nominal intrinsics right, `sg = 0.5 px`; with them
+//! 15 % off (and a lens the pinhole ignores), the best fit leaves some
+//! 6 px RMS, the geometry then weighs less and the coded sizes tell two
+//! neighbouring markers apart (test
+//! `the_dots_identity_holds_with_the_intrinsics_15_percent_off`). A layout with a symmetry (the regular
 //! tetrahedron of the paper's gripper: twelve rotations map it onto
 //! itself) cannot be told apart from its images by geometry alone; dots of
 //! different sizes break the tie, and alike dots on such a layout are
@@ -65,6 +78,15 @@ const SIGMA_LOG_AREA: f64 = 0.1;
 const RANK: f64 = 1e6;
 /// Another assignment within this much of the best: ambiguous.
 const AMBIGUITY_GAP: f64 = 9.0;
+/// A basis's four blobs fit their markers' pose within this RMS (px), or
+/// (with more than four markers, which check it) this fraction of their
+/// RMS spread if more, or are not those markers.
+const BASIS_RMS_PX: f64 = 3.0;
+const BASIS_RMS_OF_SPREAD: f64 = 0.2;
+/// The identity search seeks the markers not in a basis within this
+/// fraction of the basis blobs' RMS spread of where the basis's pose puts
+/// them (or 4 px + 3 x its RMS, if more).
+const REACH_OF_SPREAD: f64 = 0.25;
 /// The widest tracking window's half-size, px.
 const MAX_HALF: f64 = 64.0;
 /// The least distance (px) from the pose fitted to a cycle's detections
@@ -466,9 +488,12 @@ impl Tracker {
             return Identity::None;
         }
         let k = self.cameras[c].k;
-        let mut scored: Vec<(f64, Vec<Option<usize>>, Isometry3<f64>)> = Vec::new();
+        // Each hypothesis: markers unmatched, the refit's squared residuals
+        // (px^2), the sizes' spread, its assignment and pose.
+        let mut scored: Vec<(usize, f64, f64, Vec<Option<usize>>, Isometry3<f64>)> = Vec::new();
         let mut px = [Vector2::zeros(); 4];
         let mut used = vec![false; m];
+        let (mut refit_px, mut refit_on) = (vec![Vector2::zeros(); n], vec![false; n]);
         for basis in 0..self.bases.len() {
             for a in 0..m {
                 for b in (0..m).filter(|&b| b != a) {
@@ -492,7 +517,17 @@ impl Tracker {
                                 continue;
                             }
                             let Ok(est) = estimator.estimate(&k, &px, None) else { continue };
-                            if !(est.rms_px < 3.0) {
+                            // Four points leave two degrees of freedom: a
+                            // model a few per cent off (the nominal
+                            // intrinsics) leaves a residual in proportion to
+                            // the blobs' spread. With more markers the others
+                            // check the basis; with four, nothing does, and
+                            // the residual must be small.
+                            let centroid = px.iter().sum::<Vector2<f64>>() / 4.0;
+                            let spread = (px.iter().map(|p| (p - centroid).norm_squared()).sum::<f64>() / 4.0).sqrt();
+                            let relative =
+                                if n > vgrasp_core::pose::MIN_POINTS { BASIS_RMS_OF_SPREAD * spread } else { 0.0 };
+                            if !(est.rms_px < BASIS_RMS_PX.max(relative)) {
                                 continue;
                             }
                             used.iter_mut().for_each(|u| *u = false);
@@ -501,8 +536,12 @@ impl Tracker {
                                 assignment[*slot] = Some(i);
                                 used[i] = true;
                             }
-                            let gate = 4.0 + 3.0 * est.rms_px;
-                            let (mut geo, mut unmatched) = (0.0, 0usize);
+                            // The others are sought within a gate that grows
+                            // with the four blobs' spread: a model a few per
+                            // cent off (the nominal intrinsics) misplaces
+                            // them in proportion.
+                            let gate = (4.0 + 3.0 * est.rms_px).max(REACH_OF_SPREAD * spread);
+                            let mut unmatched = 0usize;
                             // (marker, its squared residual, its log size).
                             let mut matched = Vec::with_capacity(n);
                             let mut behind = false;
@@ -543,23 +582,43 @@ impl Tracker {
                             sizes.sort_by(f64::total_cmp);
                             let median = sizes[sizes.len() / 2];
                             let mut logs = Vec::with_capacity(matched.len());
-                            for &(j, e2, log) in &matched {
+                            for &(j, _, log) in &matched {
                                 if (log - median).abs() > 2.0 * SIZE_GATE {
                                     assignment[j] = None;
                                     unmatched += 1;
                                 } else {
-                                    geo += e2;
                                     logs.push(log);
                                 }
                             }
                             if logs.len() < 4 {
                                 continue;
                             }
+                            // The pose refitted to every marker matched: its
+                            // residuals, not the four's pose's, score the
+                            // geometry (a model error spreads over them all,
+                            // as it does in tracking).
+                            refit_px.iter_mut().for_each(|p| *p = Vector2::zeros());
+                            refit_on.iter_mut().for_each(|f| *f = false);
+                            for j in 0..n {
+                                if let Some(i) = assignment[j] {
+                                    refit_px[j] = blobs[i].pixel;
+                                    refit_on[j] = true;
+                                }
+                            }
+                            let Ok(all) = self.full_pose.estimate_visible(&k, &refit_px, &refit_on, &est.cam_T_grip)
+                            else {
+                                continue;
+                            };
+                            let mut geo = 0.0;
+                            for j in (0..n).filter(|&j| refit_on[j]) {
+                                match k.project(&(all.cam_T_grip * self.p_grip[j])) {
+                                    Ok(p) => geo += (p - refit_px[j]).norm_squared(),
+                                    Err(_) => geo = f64::INFINITY,
+                                }
+                            }
                             let mean = logs.iter().sum::<f64>() / logs.len() as f64;
-                            let spread: f64 = logs.iter().map(|d| (d - mean) * (d - mean)).sum();
-                            let score = geo / (SIGMA_PX * SIGMA_PX) + spread / (SIGMA_LOG_AREA * SIGMA_LOG_AREA);
-                            // Ranked by markers unmatched first.
-                            scored.push((unmatched as f64 * RANK + score, assignment, est.cam_T_grip));
+                            let sizes: f64 = logs.iter().map(|d| (d - mean) * (d - mean)).sum();
+                            scored.push((unmatched, geo, sizes, assignment, all.cam_T_grip));
                         }
                     }
                 }
@@ -567,16 +626,39 @@ impl Tracker {
             // Every marker matched: any other assignment matching every
             // marker has this basis matched too, so it is among these; the
             // later bases could add only worse ranked ones.
-            if scored.iter().any(|(s, _, _)| *s < RANK) {
+            if scored.iter().any(|h| h.0 == 0) {
                 break;
             }
         }
-        scored.sort_by(|x, y| x.0.total_cmp(&y.0));
-        let Some((best, assignment, pose)) = scored.first() else { return Identity::None };
-        let rival = scored.iter().skip(1).find(|(_, a, _)| a != assignment);
+        // The geometry's noise: SIGMA_PX, or what the best fit leaves per
+        // degree of freedom if more (a model a few per cent off leaves
+        // pixels, and then the sizes must tell the assignments apart).
+        let fewest = scored.iter().map(|h| h.0).min().unwrap_or(0);
+        let best_fit = scored
+            .iter()
+            .filter(|h| h.0 == fewest)
+            .map(|h| {
+                let dof = 2 * (n - h.0) - 6;
+                if dof > 0 {
+                    h.1 / dof as f64
+                } else {
+                    0.0
+                }
+            })
+            .fold(f64::INFINITY, f64::min);
+        let sigma2 = (SIGMA_PX * SIGMA_PX).max(if best_fit.is_finite() { best_fit } else { 0.0 });
+        // Ranked by markers unmatched first.
+        let rank = |h: &(usize, f64, f64, Vec<Option<usize>>, Isometry3<f64>)| {
+            h.0 as f64 * RANK + h.1 / sigma2 + h.2 / (SIGMA_LOG_AREA * SIGMA_LOG_AREA)
+        };
+        let mut ranked: Vec<(f64, &Vec<Option<usize>>, &Isometry3<f64>)> =
+            scored.iter().map(|h| (rank(h), &h.3, &h.4)).collect();
+        ranked.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let Some((best, assignment, pose)) = ranked.first() else { return Identity::None };
+        let rival = ranked.iter().skip(1).find(|(_, a, _)| a != assignment);
         match rival {
             Some((s, _, _)) if *s < best + AMBIGUITY_GAP => Identity::Ambiguous,
-            _ => Identity::Found(assignment.clone(), *pose),
+            _ => Identity::Found((*assignment).clone(), **pose),
         }
     }
 

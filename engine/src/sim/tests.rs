@@ -1132,6 +1132,54 @@ fn the_marker_quality_names_a_displaced_marker() {
     assert!(right.iter().all(|f| *f < 0.1) && displaced[4] > 1.0, "{right:?} {displaced:?}");
 }
 
+/// The dots' identity holds when the controller's intrinsics are off, as
+/// the law does: the paper's large displacement with six coded dots,
+/// through a lens (k1 = -0.08, k2 = 0.01) the pinhole controller ignores,
+/// its focal lengths told 15 % long and 15 % short. The whole frame is
+/// identified once and right (every marker tracked on its own dot, within
+/// 1 px), and the run converges. Before the identity search refitted each
+/// hypothesis's pose and scaled its geometry's noise to what the best fit
+/// leaves, the coded dots of two neighbouring markers came out swapped at
+/// 8 %, and at 15 % the search refused an ambiguous identity.
+#[test]
+fn the_dots_identity_holds_with_the_intrinsics_15_percent_off() {
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let sensor = Sensor { distortion: Distortion::new(-0.08, 0.01).unwrap(), ..sensor };
+    let layout = six_markers(0.05);
+    let setpoint = Setpoint::from_goal(&sensor, &layout, sp.world_T_goal.unwrap()).unwrap();
+    let radii: Vec<f64> = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
+    let images = ImageRun {
+        printed: Printed::Dots(radii),
+        model: Default::default(),
+        cameras: None,
+        keep_views: false,
+        facing: None,
+    };
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), layout.clone(), vec![])
+        .unwrap()
+        .with_imaging(images.imaging())
+        .unwrap();
+    let k = sensor.camera.intrinsics;
+    let told = Intrinsics { fx: 1.15 * k.fx, fy: 0.85 * k.fy, ..k };
+    let nominal = Nominal { intrinsics: vec![told], ..Nominal::exact(&world) };
+    let mut cell = Imaged::new(&mut world, tracker(&images, &nominal).unwrap(), &images);
+    let mut r = rng(7);
+    cell.begin(0.1);
+    cell.acquire(&mut r).unwrap();
+    let world_T_grip = cell.world_T_grip();
+    for (j, p) in layout.points().iter().enumerate() {
+        let px = sensor.project_world(&(world_T_grip * p)).unwrap();
+        let seen = cell.image(0);
+        assert!(seen.visibility[j].is_visible(), "marker {j} not identified: {:?}", cell.stats());
+        assert!((seen.pixels[j] - px).norm() < 1.0, "marker {j} on another's dot: {:?} against {px:?}", seen.pixels[j]);
+    }
+    let settings = ServoSettings { until_px: 1.0, max_steps: 400, ..Default::default() };
+    let run = servo_cell(&mut cell, &nominal, std::slice::from_ref(&setpoint), &settings, &mut r, None).unwrap();
+    let stats = cell.stats();
+    assert!(run.converged, "{:?} {:?} {stats:?}", run.stop_reason, run.stop_detail);
+    assert!(stats.acquisitions == 2 && stats.lost == 0 && stats.ambiguous == 0, "{stats:?}");
+}
+
 #[test]
 fn alike_dots_on_a_symmetric_layout_are_refused_as_ambiguous() {
     // The regular tetrahedron maps onto itself under twelve rotations: with
