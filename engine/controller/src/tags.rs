@@ -219,7 +219,9 @@ pub fn find_tags(frame: &Frame) -> Result<Vec<TagDetection>, TagError> {
 /// study read one tag in 36,000 as another), and a tag stuck on the wrong
 /// face reads right but lies: so when two or more tags are found, one pose
 /// is fitted to all their corners (warm from last cycle's fit, or the first tag's own pose). If
-/// it misses a corner by more than [`TAG_GATE_PX`], the tag whose leaving
+/// it misses a corner by more than the layout gate ([`TAG_GATE_PX`], or
+/// [`TAG_GATE_OF_SPREAD`] of the corners' spread: a model a few per cent
+/// off leaves that much, and no tag is wrong for it), the tag whose leaving
 /// out fits the rest best is dropped, while three or more remain; two that
 /// disagree cannot say which is wrong, and both are dropped as ambiguous
 /// (counted in `ambiguous`), not servoed on.
@@ -261,11 +263,34 @@ pub struct TagTracker {
 pub const WHOLE_FRAME_EVERY: usize = 10;
 
 /// The distance of a corner from the pose fitted to all the tags found
-/// together past which they are not one rigid layout, px (their corners'
-/// errors are 0.05-0.9 px RMS over the detector study, and a corner under
-/// an occluder's rim came out 2 px off in a test; a tag in another's place
-/// is off by its spacing, one stuck on 1 cm from its place by up to 4 px).
+/// together past which they are not one rigid layout, px, or
+/// [`TAG_GATE_OF_SPREAD`] of the corners' RMS spread if more (their
+/// corners' errors are 0.05-0.9 px RMS over the detector study, and a
+/// corner under an occluder's rim came out 2 px off in a test; a tag in
+/// another's place is off by its spacing).
 pub const TAG_GATE_PX: f64 = 3.0;
+
+/// The layout gate's part that grows with the tags' image: the nominal
+/// intrinsics a few per cent off leave each corner off the fit in
+/// proportion to the pattern's size, and that is no wrong tag.
+pub const TAG_GATE_OF_SPREAD: f64 = 0.15;
+
+/// The layout gate for the corners `pixels[j]` where `included[j]`:
+/// `max(TAG_GATE_PX, TAG_GATE_OF_SPREAD x their RMS spread)`, px.
+fn layout_gate(pixels: &[Vector2<f64>], included: &[bool]) -> f64 {
+    let (mut sum, mut count) = (Vector2::zeros(), 0usize);
+    for (p, _) in pixels.iter().zip(included).filter(|(_, &inc)| inc) {
+        sum += p;
+        count += 1;
+    }
+    if count == 0 {
+        return TAG_GATE_PX;
+    }
+    let centroid = sum / count as f64;
+    let spread2 =
+        pixels.iter().zip(included).filter(|(_, &inc)| inc).map(|(p, _)| (p - centroid).norm_squared()).sum::<f64>();
+    TAG_GATE_PX.max(TAG_GATE_OF_SPREAD * (spread2 / count as f64).sqrt())
+}
 
 #[derive(Debug)]
 struct TagCamera {
@@ -404,8 +429,8 @@ impl TagTracker {
         while ours.len() >= 2 {
             // Most cycles the tags fit last cycle's pose: warm from it.
             let warm = self.cameras[c].fitted;
-            if warm.and_then(|w| self.fit_worst(k, found, &ours, Some(w))).is_some_and(|worst| worst <= TAG_GATE_PX)
-                || self.fit_worst(k, found, &ours, None).is_some_and(|worst| worst <= TAG_GATE_PX)
+            if warm.and_then(|w| self.fit_worst(k, found, &ours, Some(w))).is_some_and(|worst| worst <= 1.0)
+                || self.fit_worst(k, found, &ours, None).is_some_and(|worst| worst <= 1.0)
             {
                 break;
             }
@@ -438,7 +463,8 @@ impl TagTracker {
 
     /// The largest distance of a corner of tags `tags` (tag index,
     /// detection index) from one pose fitted to them all, warm from
-    /// `warm`, else from the first's own pose.
+    /// `warm`, else from the first's own pose, over the layout's gate
+    /// ([`layout_gate`]): over 1, they are not one rigid layout.
     fn fit_worst(
         &mut self,
         k: Intrinsics,
@@ -464,7 +490,7 @@ impl TagTracker {
             let off = k.project(&(est.cam_T_grip * p)).map_or(f64::INFINITY, |px| (px - self.pixels[j]).norm());
             worst = worst.max(off);
         }
-        Some(worst)
+        Some(worst / layout_gate(&self.pixels, &self.included))
     }
 
     /// Forgets what was seen: the next update starts the run afresh.
@@ -629,7 +655,7 @@ impl TagTracker {
                 self.all_poses
                     .estimate_visible(&k, &obs.pixels, &self.included, warm)
                     .ok()
-                    .filter(|e| e.rms_px <= TAG_GATE_PX)
+                    .filter(|e| e.rms_px <= layout_gate(&obs.pixels, &self.included))
                     .map(|e| e.cam_T_grip)
             };
             // Warm from last cycle's fit; after a jump (a fit that misses

@@ -1329,6 +1329,32 @@ fn two_tags() -> (Markers, ImageRun) {
     (Markers::new(corners).unwrap(), images)
 }
 
+/// Tags too hold their layout when the controller's intrinsics are off:
+/// the paper's large displacement with the two tags, focal lengths told
+/// 15 % long and 15 % short. The fit of their eight corners then leaves
+/// pixels, under the layout gate's share of their spread (15 %), so no tag
+/// is dropped and the run converges. With the gate at 3 px flat, both
+/// tags were refused from the first image at 10 %.
+#[test]
+fn tags_hold_their_layout_with_the_intrinsics_15_percent_off() {
+    let (m, images) = two_tags();
+    let (start, sensor, sp) = scenario(30.0, 0.7);
+    let setpoint = Setpoint::from_goal(&sensor, &m, sp.world_T_goal.unwrap()).unwrap();
+    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![])
+        .unwrap()
+        .with_imaging(images.imaging())
+        .unwrap();
+    let k = sensor.camera.intrinsics;
+    let told = Intrinsics { fx: 1.15 * k.fx, fy: 0.85 * k.fy, ..k };
+    let nominal = Nominal { intrinsics: vec![told], ..Nominal::exact(&world) };
+    let mut cell = Imaged::new(&mut world, tracker(&images, &nominal).unwrap(), &images);
+    let settings = ServoSettings { max_steps: 400, ..Default::default() };
+    let run = servo_cell(&mut cell, &nominal, std::slice::from_ref(&setpoint), &settings, &mut rng(8), None).unwrap();
+    let stats = cell.stats();
+    assert!(run.converged, "{:?} {:?} {stats:?}", run.stop_reason, run.stop_detail);
+    assert!(stats.acquisitions == 1 && stats.lost == 0 && stats.ambiguous == 0, "{stats:?}");
+}
+
 #[test]
 fn tags_in_the_loop_are_found_at_their_corners_and_a_tag_under_a_ball_at_them_or_not_at_all() {
     // Two 6 cm tags (eight corners) slide from the occlusion start to the
@@ -1477,19 +1503,20 @@ fn tags_that_disagree_with_the_layout_are_dropped() {
         stats.markers[0].iter().map(|q| q.mean_fit_px).collect()
     };
     let right = fit(&stats);
-    // Tag 9 stuck on along the row from its place: 8 mm or more and a
-    // corner misses the layout's pose by more than the gate's 3 px, so both
-    // are dropped (two cannot say which is wrong); 6 mm passes the gate, but
-    // the corners' quality figures show it. Measured: up to 2.5 px off the
-    // fit at 6 mm (3.9 px at 1 cm), against 0.07 with the layout right.
+    // Tag 9 stuck on along the row from its place: 2.5 cm or more and a
+    // corner misses the layout's pose by more than the gate (3 px, or 15 %
+    // of the corners' spread: about 7 px here), so both are dropped (two
+    // cannot say which is wrong); 2 cm passes the gate, but the corners'
+    // quality figures show it. Measured: up to 8.0 px off the fit at 2 cm,
+    // against 0.07 px with the layout right.
     let along = |d: f64| run(vec![spec(4), spec(9)], &[at(-0.04), at(0.04 + d)], vec![spec(4), spec(9)], &places);
-    let (px, _, stats) = along(0.01);
+    let (px, _, stats) = along(0.025);
     assert!(px.iter().all(|p| p.is_none()) && stats.ambiguous == 1, "{px:?} {stats:?}");
-    let (px, _, stats) = along(0.006);
+    let (px, _, stats) = along(0.02);
     assert!(px.iter().all(|p| p.is_some()), "{px:?}");
     let worst = |f: &[f64]| f.iter().cloned().fold(0.0, f64::max);
     let off = fit(&stats);
-    assert!(worst(&right) < 0.1 && worst(&off) > 2.0, "right {right:?}, 6 mm off {off:?}");
+    assert!(worst(&right) < 0.1 && worst(&off) > 3.0, "right {right:?}, 2 cm off {off:?}");
     // Three tags, the last stuck on turned a quarter (its corners each a
     // place round: 3.5 cm off).
     let told = [at(-0.06), at(0.0), at(0.06)];
