@@ -10,7 +10,7 @@
 //!         skipped if a blob's ln(area / r^2) is more than 1.01 off the 4's
 //!         median (coded sizes: most choices, before any pose)
 //!         pose from the 4 (the nominal intrinsics and markers), kept if
-//!             its RMS is under 3 px (with more than 4 markers: or a tenth
+//!             its RMS is under 3 px (with more than 4 markers: or a fifth
 //!             of the 4 blobs' RMS spread, s4, if more: a model a few per
 //!             cent off leaves that)
 //!         the other markers projected, each to the nearest free blob
@@ -638,7 +638,8 @@ impl Tracker {
             .iter()
             .filter(|h| h.0 == fewest)
             .map(|h| {
-                let dof = 2 * (n - h.0) - 6;
+                // Four or more matched (so at least 2).
+                let dof = (2 * (n - h.0)).saturating_sub(6);
                 if dof > 0 {
                     h.1 / dof as f64
                 } else {
