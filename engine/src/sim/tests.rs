@@ -1075,6 +1075,21 @@ fn paper_figure_with_images_in_the_loop() {
     assert!(peak_ratio(&constant) > 1.8, "peak {}", peak_ratio(&constant));
 }
 
+/// Six corners of a 10 cm cube as the markers, printed as dots of 4 mm
+/// each a quarter bigger than the last (the scripts' default), and the run
+/// on images that prints them (the default sensor).
+fn six_coded_dots() -> (Markers, ImageRun) {
+    let radii: Vec<f64> = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
+    let images = ImageRun {
+        printed: Printed::Dots(radii),
+        model: Default::default(),
+        cameras: None,
+        keep_views: false,
+        facing: None,
+    };
+    (six_markers(0.05), images)
+}
+
 /// The per-marker quality figure names a marker displaced on the gripper.
 /// Six dots, marker 4 printed 2 mm off where the controller's layout puts
 /// it: it is tracked throughout (under the pose gate), and its mean
@@ -1084,16 +1099,8 @@ fn paper_figure_with_images_in_the_loop() {
 #[test]
 fn the_marker_quality_names_a_displaced_marker() {
     let (start, sensor, sp) = scenario(30.0, 0.7);
-    let layout = six_markers(0.05);
+    let (layout, images) = six_coded_dots();
     let setpoint = Setpoint::from_goal(&sensor, &layout, sp.world_T_goal.unwrap()).unwrap();
-    let radii: Vec<f64> = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
-    let images = ImageRun {
-        printed: Printed::Dots(radii),
-        model: Default::default(),
-        cameras: None,
-        keep_views: false,
-        facing: None,
-    };
     let quality = |off: f64| {
         let mut printed = layout.points().to_vec();
         printed[4].x += off;
@@ -1132,6 +1139,13 @@ fn the_marker_quality_names_a_displaced_marker() {
     assert!(right.iter().all(|f| *f < 0.1) && displaced[4] > 1.0, "{right:?} {displaced:?}");
 }
 
+/// What the controller is told of `world` (one camera): all exact but the
+/// focal lengths, fx 15 % long and fy 15 % short.
+fn told_15_percent_off(world: &World) -> Nominal {
+    let k = world.sensors()[0].camera.intrinsics;
+    Nominal { intrinsics: vec![Intrinsics { fx: 1.15 * k.fx, fy: 0.85 * k.fy, ..k }], ..Nominal::exact(world) }
+}
+
 /// The dots' identity holds when the controller's intrinsics are off, as
 /// the law does: the paper's large displacement with six coded dots,
 /// through a lens (k1 = -0.08, k2 = 0.01) the pinhole controller ignores,
@@ -1145,23 +1159,13 @@ fn the_marker_quality_names_a_displaced_marker() {
 fn the_dots_identity_holds_with_the_intrinsics_15_percent_off() {
     let (start, sensor, sp) = scenario(30.0, 0.7);
     let sensor = Sensor { distortion: Distortion::new(-0.08, 0.01).unwrap(), ..sensor };
-    let layout = six_markers(0.05);
+    let (layout, images) = six_coded_dots();
     let setpoint = Setpoint::from_goal(&sensor, &layout, sp.world_T_goal.unwrap()).unwrap();
-    let radii: Vec<f64> = (0..6).map(|j| 0.004 * 1.25f64.powi(j)).collect();
-    let images = ImageRun {
-        printed: Printed::Dots(radii),
-        model: Default::default(),
-        cameras: None,
-        keep_views: false,
-        facing: None,
-    };
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), layout.clone(), vec![])
         .unwrap()
         .with_imaging(images.imaging())
         .unwrap();
-    let k = sensor.camera.intrinsics;
-    let told = Intrinsics { fx: 1.15 * k.fx, fy: 0.85 * k.fy, ..k };
-    let nominal = Nominal { intrinsics: vec![told], ..Nominal::exact(&world) };
+    let nominal = told_15_percent_off(&world);
     let mut cell = Imaged::new(&mut world, tracker(&images, &nominal).unwrap(), &images);
     let mut r = rng(7);
     cell.begin(0.1);
@@ -1344,9 +1348,7 @@ fn tags_hold_their_layout_with_the_intrinsics_15_percent_off() {
         .unwrap()
         .with_imaging(images.imaging())
         .unwrap();
-    let k = sensor.camera.intrinsics;
-    let told = Intrinsics { fx: 1.15 * k.fx, fy: 0.85 * k.fy, ..k };
-    let nominal = Nominal { intrinsics: vec![told], ..Nominal::exact(&world) };
+    let nominal = told_15_percent_off(&world);
     let mut cell = Imaged::new(&mut world, tracker(&images, &nominal).unwrap(), &images);
     let settings = ServoSettings { max_steps: 400, ..Default::default() };
     let run = servo_cell(&mut cell, &nominal, std::slice::from_ref(&setpoint), &settings, &mut rng(8), None).unwrap();
