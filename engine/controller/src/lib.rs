@@ -646,17 +646,18 @@ impl Controller {
     /// motion is the screw's.
     fn expect_next(&mut self, arm_motion: Option<Option<Isometry3<f64>>>, dt: f64) {
         let pose_each_cycle = self.settings.jacobian.needs_current();
-        let step = vgrasp_core::se3::exp(&(self.screw * dt));
+        // A free gripper's motion in F_g^0 (an arm's comes from its FK).
+        let step = arm_motion.is_none().then(|| vgrasp_core::se3::exp(&(self.screw * dt)));
         for (c, state) in self.cameras.iter_mut().enumerate() {
             state.expects = false;
             if !(pose_each_cycle && state.current) {
                 continue;
             }
-            let cam_T_next = match arm_motion {
-                Some(Some(grip_T_next)) => state.cam_T_grip * grip_T_next,
-                Some(None) => continue,
+            let cam_T_next = match (arm_motion, step) {
+                (Some(Some(grip_T_next)), _) => state.cam_T_grip * grip_T_next,
                 // F_g^0 moved by the screw, the gripper with it.
-                None => state.cam_T_grip0 * step * state.cam_T_grip0.inverse() * state.cam_T_grip,
+                (None, Some(step)) => state.cam_T_grip0 * step * state.cam_T_grip0.inverse() * state.cam_T_grip,
+                _ => continue,
             };
             let k = &self.tasks[c].intrinsics;
             let mut ok = true;

@@ -542,7 +542,7 @@ impl Tracker {
                             // them in proportion.
                             let gate = (4.0 + 3.0 * est.rms_px).max(REACH_OF_SPREAD * spread);
                             let mut unmatched = 0usize;
-                            // (marker, its squared residual, its log size).
+                            // (marker, its log size).
                             let mut matched = Vec::with_capacity(n);
                             let mut behind = false;
                             for j in 0..n {
@@ -567,7 +567,7 @@ impl Tracker {
                                         let r = self.radii[j] / p_cam.z;
                                         let predicted_area = std::f64::consts::PI * k.fx * k.fy * r * r;
                                         let log = (blobs[i].area_px / predicted_area).ln();
-                                        matched.push((j, (blobs[i].pixel - pred).norm_squared(), log));
+                                        matched.push((j, log));
                                     }
                                     None => unmatched += 1,
                                 }
@@ -578,11 +578,11 @@ impl Tracker {
                             // A blob far off the others' size is not that
                             // marker (an occluder's blob, half a dot): the
                             // marker counts as unmatched.
-                            let mut sizes: Vec<f64> = matched.iter().map(|x| x.2).collect();
+                            let mut sizes: Vec<f64> = matched.iter().map(|x| x.1).collect();
                             sizes.sort_by(f64::total_cmp);
                             let median = sizes[sizes.len() / 2];
                             let mut logs = Vec::with_capacity(matched.len());
-                            for &(j, _, log) in &matched {
+                            for &(j, log) in &matched {
                                 if (log - median).abs() > 2.0 * SIZE_GATE {
                                     assignment[j] = None;
                                     unmatched += 1;
