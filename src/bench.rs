@@ -22,6 +22,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use vgrasp_engine::camera::{Camera, Intrinsics, PixelNoise};
 use vgrasp_engine::collision::{Obstacle, ObstacleShape};
+use vgrasp_engine::controller::marker_track::MarkerTrack;
 use vgrasp_engine::markers::Markers;
 use vgrasp_engine::nalgebra::{Isometry3, Point3, UnitQuaternion, Vector2, Vector3, Vector6};
 use vgrasp_engine::pose::{PoseEstimator, PoseSettings};
@@ -220,9 +221,10 @@ fn arm_scene(file: &str, tip: &str, bound: bool, cell: Cell) -> Result<(World, N
         .map_err(|e| e.to_string())?;
     let cameras = [CellCamera::exact(Sensor::new(cam, PixelNoise::none()))];
     let sp = Setpoint::from_goal(&cameras[0].truth, &markers, goal).map_err(|e| e.to_string())?;
-    let Cell { obstacles, free } = cell;
-    let (world, nominal) =
-        Scene { cameras: &cameras, carrier: Carrier::Arm(&arm), obstacles, free }.build().map_err(|e| e.to_string())?;
+    let Cell { obstacles, free, layout } = cell;
+    let (world, nominal) = Scene { cameras: &cameras, carrier: Carrier::Arm(&arm), obstacles, free, layout }
+        .build()
+        .map_err(|e| e.to_string())?;
     Ok((world, nominal, sp))
 }
 
@@ -247,7 +249,7 @@ fn side_table(part: bool) -> Result<Cell, String> {
         };
         free.push(settle(&p, std::slice::from_ref(&table)).map_err(|e| e.to_string())?.object);
     }
-    Ok(Cell { obstacles: vec![table], free })
+    Ok(Cell { obstacles: vec![table], free, layout: None })
 }
 
 /// Settling a released part: a 0.2 kg, 6 cm box let go 5 cm above a table
@@ -449,7 +451,7 @@ fn tracking_stage(acquire: bool, tags: bool, wall: bool, stills: bool) -> Result
     } else {
         vec![]
     };
-    let scene = Scene { cameras: &cameras, carrier: Carrier::Free(&hand), obstacles, free: vec![] };
+    let scene = Scene { cameras: &cameras, carrier: Carrier::Free(&hand), obstacles, free: vec![], layout: None };
     let (world, nominal) = scene.build().map_err(|e| e.to_string())?;
     let mut world = world.with_imaging(images.imaging()).map_err(|e| e.to_string())?;
     let mut tracker = sim::tracker(&images, &nominal).map_err(|e| e.to_string())?;

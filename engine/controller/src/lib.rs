@@ -69,24 +69,30 @@
 #![warn(missing_docs)]
 
 mod arm;
+mod control;
+mod error;
 pub mod features;
+pub mod marker_track;
 mod moves;
 pub mod perceive;
+mod settings;
 pub mod tag_edges;
 pub mod tags;
 pub mod track;
 
 pub use arm::ArmSetup;
+pub use control::Control;
+pub use error::ControllerError;
 pub use moves::{MoveController, MoveFrame, MoveSettings, MoveTarget};
+use settings::{check_settings, count};
+pub use settings::{PoseSource, ServoSettings};
 
 use arm::ArmResolver;
 use nalgebra::{Isometry3, Point3, Vector2, Vector6};
-use serde::{Deserialize, Serialize};
 use vgrasp_core::camera::Intrinsics;
 use vgrasp_core::markers::Markers;
 use vgrasp_core::pose::{PoseError, PoseEstimator, PoseSettings, MIN_POINTS};
-use vgrasp_core::resolve::ResolveMode;
-use vgrasp_core::servo::{control_law, CameraCycle, CameraTask, JacobianMode, ServoError, Stacking};
+use vgrasp_core::servo::{control_law, CameraCycle, CameraTask, JacobianMode, ServoError};
 use vgrasp_core::signals::{Command, Observation, Stop, StopReason};
 
 /// Fewest markers a camera must see for the loop to go on (the pose needs 4).
@@ -98,235 +104,6 @@ pub const MAX_STEPS: usize = 1_000_000;
 
 /// Most cameras one servo run stacks (the per-cycle inputs live on the stack).
 pub const MAX_CAMERAS: usize = 4;
-
-/// Where the controller's marker depths (the current `x_j, y_j, z_j` and
-/// `cam_T_grip0`) come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PoseSource {
-    /// Estimated from the markers' image points every cycle
-    /// ([`vgrasp_core::pose::PoseEstimator`], warm-started): what a real
-    /// controller can do. The default.
-    #[default]
-    Estimated,
-    /// Read from the world's truth: for comparison studies only.
-    Oracle,
-}
-
-/// Settings of one servo run, with documented defaults. Script option maps
-/// deserialise straight into it (unknown keys are an error).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ServoSettings {
-    /// Run label in reports; default: the Jacobian mode's name.
-    pub label: Option<String>,
-    /// Jacobian model. Default `exact`.
-    pub jacobian: JacobianMode,
-    /// Gain `g` (1/s) of eq. 9. Default 0.5.
-    pub gain: f64,
-    /// Control rate (Hz); `dt = 1 / rate_hz`. Default 10 (the paper's loop).
-    pub rate_hz: f64,
-    /// Converged when every camera's `||s* - s||` is below `until_px`, or
-    /// within `until_px` of its set-point residual once settled (module
-    /// doc). Default 0.5.
-    pub until_px: f64,
-    /// Cycles without a new error minimum (by 0.1%) after which an error
-    /// within `until_px` of the set-point residual counts as converged.
-    /// Default 10.
-    #[serde(deserialize_with = "count")]
-    pub settle_cycles: usize,
-    /// Stop after this many control cycles. Default 1000.
-    #[serde(deserialize_with = "count")]
-    pub max_steps: usize,
-    /// Diverged when `||s* - s||` exceeds this multiple of its initial value.
-    /// Default 10.
-    pub diverge_ratio: f64,
-    /// Stalled when the error has not reached a new minimum (by 0.1%) for
-    /// `stall_cycles` cycles. 0 (the default) disables it: an error may grow
-    /// for a long while and still converge (a constant Jacobian's overshoot).
-    #[serde(deserialize_with = "count")]
-    pub stall_cycles: usize,
-    /// Default [`PoseSource::Estimated`].
-    pub pose: PoseSource,
-    /// Per-marker weights `W` (eq. 9); default all 1.
-    pub weights: Option<Vec<f64>>,
-    /// How several cameras combine. Default stacked least squares.
-    pub stacking: Stacking,
-    /// Arms: how the screw becomes joint rates when a limit binds. Default
-    /// least squares.
-    pub resolve: Option<ResolveMode>,
-    /// Arms: joint-rate damping `lambda` (default 1e-4).
-    pub damping: Option<f64>,
-    /// Arms: margin kept inside the position limits, rad or m (default 0.01).
-    pub margin: Option<f64>,
-    /// Arms with obstacles: velocity dampers in the QP; absent: none.
-    pub dampers: Option<vgrasp_core::collision::DamperSettings>,
-    /// Arms: stopped as `stuck` when the direction-preserving scale stays
-    /// below 1% for this many cycles. Default 20.
-    #[serde(deserialize_with = "count")]
-    pub stuck_cycles: usize,
-}
-
-impl Default for ServoSettings {
-    fn default() -> Self {
-        ServoSettings {
-            label: None,
-            jacobian: JacobianMode::Exact,
-            gain: 0.5,
-            rate_hz: 10.0,
-            until_px: 0.5,
-            settle_cycles: 10,
-            max_steps: 1000,
-            diverge_ratio: 10.0,
-            stall_cycles: 0,
-            pose: PoseSource::Estimated,
-            weights: None,
-            stacking: Stacking::LeastSquares,
-            resolve: None,
-            damping: None,
-            margin: None,
-            dampers: None,
-            stuck_cycles: 20,
-        }
-    }
-}
-
-/// A count written as a number in a script (Rhai maps may hold it as a
-/// float): a non-negative whole number.
-fn count<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
-    let x = <f64 as Deserialize>::deserialize(d)?;
-    if x >= 0.0 && x.fract() == 0.0 && x < 1e12 {
-        Ok(x as usize)
-    } else {
-        Err(serde::de::Error::custom(format!("expected a non-negative whole number, got {x}")))
-    }
-}
-
-/// Settings that must be finite and positive, and a cycle budget within
-/// [`MAX_STEPS`] (shared by the servo's and the moves' settings).
-fn check_settings(positive: &[(&'static str, f64)], max_steps: usize) -> Result<(), ControllerError> {
-    for &(name, value) in positive {
-        if !(value.is_finite() && value > 0.0) {
-            return Err(ControllerError::InvalidSetting { name, value, why: "must be finite and > 0" });
-        }
-    }
-    if max_steps == 0 || max_steps > MAX_STEPS {
-        return Err(ControllerError::InvalidSetting {
-            name: "max_steps",
-            value: max_steps as f64,
-            why: "must be between 1 and 1000000 (a runaway guard)",
-        });
-    }
-    Ok(())
-}
-
-impl ServoSettings {
-    /// Rejects non-positive or non-finite values.
-    pub fn validate(&self) -> Result<(), ControllerError> {
-        let positive = [
-            ("gain", self.gain),
-            ("rate_hz", self.rate_hz),
-            ("until_px", self.until_px),
-            ("diverge_ratio", self.diverge_ratio),
-        ];
-        check_settings(&positive, self.max_steps)
-    }
-
-    /// The control period `1 / rate_hz`, s.
-    pub fn dt(&self) -> f64 {
-        1.0 / self.rate_hz
-    }
-
-    /// The run label: `label`, or else the Jacobian mode's name.
-    pub fn label(&self) -> String {
-        self.label.clone().unwrap_or_else(|| self.jacobian.as_str().to_string())
-    }
-
-    /// Whether an arm-only setting is given.
-    pub fn has_arm_settings(&self) -> bool {
-        self.resolve.is_some() || self.damping.is_some() || self.margin.is_some() || self.dampers.is_some()
-    }
-}
-
-/// Errors that stop a controller from starting (misuse, not outcomes).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ControllerError {
-    /// A setting is not finite and positive, or `max_steps` is not between 1
-    /// and [`MAX_STEPS`].
-    #[error("invalid setting {name} = {value}: {why}")]
-    InvalidSetting {
-        /// The setting's name.
-        name: &'static str,
-        /// The value given.
-        value: f64,
-        /// What the value must be.
-        why: &'static str,
-    },
-    /// No camera, more than [`MAX_CAMERAS`], or not one first image per camera.
-    #[error("{cameras} cameras: need 1 to {max}, each with a set-point and a first image")]
-    Cameras {
-        /// Cameras in the setup.
-        cameras: usize,
-        /// [`MAX_CAMERAS`].
-        max: usize,
-    },
-    /// A camera's set-point does not have one pixel per marker of the model.
-    #[error("set-point has {got} points but the gripper has {expected} markers")]
-    SetpointSize {
-        /// Pixels in the set-point.
-        got: usize,
-        /// Markers in the nominal model.
-        expected: usize,
-    },
-    /// The pose estimator could not be built on the nominal marker model.
-    #[error("pose estimation: {0}")]
-    Pose(PoseError),
-    /// The initial gripper pose (`D^gc`) could not be estimated from a camera's
-    /// first image.
-    #[error("the initial gripper pose could not be estimated from the image of camera {camera}: {source}")]
-    InitialPose {
-        /// Index of the camera.
-        camera: usize,
-        /// Why the estimate failed.
-        source: PoseError,
-    },
-    /// A Jacobian mode needs the goal pose, and the pose fitted to a camera's
-    /// set-point failed or did not converge.
-    #[error("the goal pose could not be estimated from the set-point of camera {camera}: {source}")]
-    GoalPose {
-        /// Index of the camera.
-        camera: usize,
-        /// Why the fit failed.
-        source: PoseError,
-    },
-    /// With `pose: oracle`, a pose the run needs (the initial one, or the goal
-    /// of a constant/mean Jacobian) is neither estimated nor given by the
-    /// oracle.
-    #[error("{what} needs the goal pose behind the set-point (pose: oracle), and this set-point has none")]
-    NoGoalPose {
-        /// What needed the pose.
-        what: &'static str,
-    },
-    /// A camera's servo task could not be built at the start.
-    #[error("at the start: {0}")]
-    Servo(#[from] ServoError),
-    /// The arm side cannot start: a bad arm setup, an arm without joint
-    /// encoders (or the reverse), a move without an arm, or a joint goal of the
-    /// wrong size or outside the limits. The message says which.
-    #[error("{0}")]
-    Arm(String),
-    /// A first image does not have one pixel and one visibility flag per marker
-    /// of the model.
-    #[error("observation of camera {camera} has {got} markers, the model {expected}")]
-    ObservationSize {
-        /// Index of the camera.
-        camera: usize,
-        /// Pixels in the observation.
-        got: usize,
-        /// Markers in the nominal model.
-        expected: usize,
-    },
-}
 
 /// What the controller is given about one camera.
 #[derive(Debug, Clone)]
@@ -366,6 +143,9 @@ struct CameraState {
     expects: bool,
     /// Whether the last delivered image was taken this cycle.
     current: bool,
+    /// `pose: oracle`: the pose the loop told for this cycle
+    /// ([`Control::tell_pose`]), used once.
+    told: Option<Isometry3<f64>>,
 }
 
 /// The eye-to-hand controller of eq. 9 over one or more cameras.
@@ -395,9 +175,32 @@ impl Controller {
     /// set-point residuals. A camera that sees fewer than [`MIN_VISIBLE`]
     /// markers skips its estimates (the run then stops as `features_lost`).
     ///
-    /// `oracle` is for `pose: oracle` comparison studies only (the loop
-    /// passes `None` otherwise): the true poses that replace estimation.
+    /// Its poses are estimated: a `pose: oracle` setting is refused
+    /// ([`ControllerError::NoGoalPose`]); such studies start with
+    /// [`Controller::with_oracle`].
     pub fn new(
+        setup: &ControllerSetup,
+        settings: &ServoSettings,
+        first: &[&Observation],
+        joints: Option<&[f64]>,
+    ) -> Result<Self, ControllerError> {
+        Self::start(setup, settings, first, joints, None)
+    }
+
+    /// [`Controller::new`] for `pose: oracle` comparison studies only: the
+    /// initial and goal poses come from `oracle`, and each cycle's from
+    /// [`Control::tell_pose`] (the loop calls it; `command` takes no truth).
+    pub fn with_oracle(
+        setup: &ControllerSetup,
+        settings: &ServoSettings,
+        first: &[&Observation],
+        joints: Option<&[f64]>,
+        oracle: &dyn PoseOracle,
+    ) -> Result<Self, ControllerError> {
+        Self::start(setup, settings, first, joints, Some(oracle))
+    }
+
+    fn start(
         setup: &ControllerSetup,
         settings: &ServoSettings,
         first: &[&Observation],
@@ -572,20 +375,18 @@ impl Controller {
     /// The command for this cycle from its images: pose estimates (warm,
     /// visible markers), the law (eq. 9), and for an arm the joint rates.
     /// Call it after [`Controller::assess`] on the same images (which reads
-    /// their visibility). No allocation.
-    ///
-    /// `oracle`: as in [`Controller::new`].
+    /// their visibility). No allocation. Under `pose: oracle` the poses are
+    /// the ones told since the last command ([`Control::tell_pose`]).
     pub fn command(
         &mut self,
         observations: &[&Observation],
         joints: Option<&[f64]>,
         dt: f64,
-        oracle: Option<&dyn PoseOracle>,
     ) -> Result<Command<'_>, Stop> {
         let mode = self.settings.jacobian;
         if mode.needs_current() {
             for (c, obs) in observations.iter().enumerate() {
-                self.update_pose(c, obs, oracle);
+                self.update_pose(c, obs);
             }
         }
         let cycles: [CameraCycle<'_>; MAX_CAMERAS] = std::array::from_fn(|c| match observations.get(c) {
@@ -673,10 +474,10 @@ impl Controller {
 
     /// The current pose in camera `c` from its visible markers (warm start);
     /// a failure keeps the last good pose and is counted.
-    fn update_pose(&mut self, c: usize, obs: &Observation, oracle: Option<&dyn PoseOracle>) {
+    fn update_pose(&mut self, c: usize, obs: &Observation) {
         let k = self.tasks[c].intrinsics;
         let state = &mut self.cameras[c];
-        match (&mut state.estimator, oracle.and_then(|o| o.cam_T_grip(c))) {
+        match (&mut state.estimator, state.told.take()) {
             (Some(est), _) => match est.estimate_visible(&k, &obs.pixels, &state.visible, &state.cam_T_grip) {
                 Ok(e) if e.converged => state.cam_T_grip = e.cam_T_grip,
                 _ => self.pose_failures += 1,
@@ -690,14 +491,47 @@ impl Controller {
     }
 }
 
+impl Control for Controller {
+    fn reads_images(&self) -> bool {
+        true
+    }
+
+    fn assess(&mut self, step: usize, images: &[&Observation], encoders: Option<&[f64]>) -> (f64, Option<Stop>) {
+        Controller::assess(self, step, images, encoders)
+    }
+
+    fn command(&mut self, images: &[&Observation], encoders: Option<&[f64]>, dt: f64) -> Result<Command<'_>, Stop> {
+        Controller::command(self, images, encoders, dt)
+    }
+
+    fn expected_motion(&self, c: usize) -> Option<&[Vector2<f64>]> {
+        Controller::expected_motion(self, c)
+    }
+
+    fn last_screw(&self) -> Vector6<f64> {
+        self.screw
+    }
+
+    fn bound_cycles(&self) -> Option<usize> {
+        Controller::bound_cycles(self)
+    }
+
+    fn tell_pose(&mut self, c: usize, cam_T_grip: Isometry3<f64>) {
+        if let Some(state) = self.cameras.get_mut(c) {
+            state.told = Some(cam_T_grip);
+        }
+    }
+}
+
 /// Study-only truth for `pose: oracle` comparison runs: the poses a real
 /// controller must estimate, handed over instead.
 ///
-/// This is the one channel by which truth reaches the controller, and it is
-/// not part of what a camera delivers ([`Observation`] carries none): the
-/// loop (crate `vgrasp-engine`) implements it from the world and passes it
-/// only when a run's settings ask for `pose: oracle`; with the default
-/// `pose: estimated` the controller is given `None` and never asks.
+/// With [`Control::tell_pose`] this is the one channel by which truth
+/// reaches the controller, and it is not part of what a camera delivers
+/// ([`Observation`] carries none): the loop (crate `vgrasp-engine`)
+/// implements it from the world and starts a controller on it
+/// ([`Controller::with_oracle`]) only when a run's settings ask for
+/// `pose: oracle`; with the default `pose: estimated` it is never built.
 /// Frames: both poses map gripper-frame coordinates into camera `c`'s frame
 /// (m, unit quaternion rotation).
 pub trait PoseOracle {
@@ -785,6 +619,7 @@ fn start_camera(
         motion: vec![Vector2::zeros(); n],
         expects: false,
         current: false,
+        told: None,
     };
     Ok((task, state))
 }

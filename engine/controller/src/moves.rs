@@ -22,7 +22,7 @@ use std::sync::Arc;
 use vgrasp_core::resolve::ResolveMode;
 use vgrasp_core::robot::{forward_kinematics, KinematicsData, RobotModel};
 use vgrasp_core::se3;
-use vgrasp_core::signals::{Command, ScrewFrame, Stop, StopReason};
+use vgrasp_core::signals::{Command, Observation, ScrewFrame, Stop, StopReason};
 
 /// Where a move goes, in the controller's nominal terms.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,7 +57,7 @@ pub struct MoveSettings {
     /// (or m). Default 1e-4.
     pub until_rad: f64,
     /// Stop after this many cycles. Default 1000.
-    #[serde(deserialize_with = "super::count")]
+    #[serde(deserialize_with = "crate::count")]
     pub max_steps: usize,
     /// Pose moves: how the twist becomes joint rates when a limit binds
     /// (as the servo's `resolve`).
@@ -132,7 +132,7 @@ impl MoveSettings {
             ("until_deg", self.until_deg),
             ("until_rad", self.until_rad),
         ];
-        super::check_settings(&positive, self.max_steps)
+        crate::check_settings(&positive, self.max_steps)
     }
 
     /// The control period `1 / rate_hz`, s.
@@ -283,6 +283,34 @@ impl MoveController {
     /// Cycles in which a joint limit bound the rates (pose moves).
     pub fn bound_cycles(&self) -> usize {
         self.resolver.bound_cycles()
+    }
+}
+
+/// An open-loop move reads no image: its error is the nominal distance
+/// left (mm or rad), and its stop rules are the goal reached and the cycle
+/// budget.
+impl crate::Control for MoveController {
+    fn reads_images(&self) -> bool {
+        false
+    }
+
+    fn assess(&mut self, step: usize, _: &[&Observation], encoders: Option<&[f64]>) -> (f64, Option<Stop>) {
+        match MoveController::assess(self, step, encoders.unwrap_or(&[])) {
+            Ok(assessed) => assessed,
+            Err(stop) => (f64::NAN, Some(stop)),
+        }
+    }
+
+    fn command(&mut self, _: &[&Observation], encoders: Option<&[f64]>, dt: f64) -> Result<Command<'_>, Stop> {
+        MoveController::command(self, encoders.unwrap_or(&[]), dt)
+    }
+
+    fn last_screw(&self) -> Vector6<f64> {
+        self.screw
+    }
+
+    fn bound_cycles(&self) -> Option<usize> {
+        Some(MoveController::bound_cycles(self))
     }
 }
 

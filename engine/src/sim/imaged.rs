@@ -6,6 +6,7 @@
 
 use super::Cell;
 use crate::camera::Intrinsics;
+use crate::controller::marker_track::MarkerTrack;
 use crate::controller::tags::TagTracker;
 use crate::controller::track::{TrackError, TrackStats, Tracker};
 use crate::image::Frame;
@@ -60,7 +61,9 @@ impl ImageRun {
     }
 }
 
-/// The controller's tracker of the run's markers.
+/// The two built-in trackers of a run's markers, as [`tracker`] picks one
+/// for what is printed. [`Imaged`] takes any [`MarkerTrack`]; this one
+/// dispatches to the kind it holds.
 #[derive(Debug)]
 pub enum MarkerTracker {
     /// Dots: windows, identity by a pose-hypothesis search.
@@ -69,42 +72,36 @@ pub enum MarkerTracker {
     Tags(TagTracker),
 }
 
-impl MarkerTracker {
-    /// Forgets every track: the next update starts from whole frames.
-    pub fn reset(&mut self) {
+impl MarkerTrack for MarkerTracker {
+    fn reset(&mut self) {
         match self {
             MarkerTracker::Dots(t) => t.reset(),
             MarkerTracker::Tags(t) => t.reset(),
         }
     }
 
-    /// Reads this cycle's images and updates every camera's observation.
-    pub fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
+    fn update<I: Imager, R: Rng + ?Sized>(&mut self, imager: &mut I, rng: &mut R) -> Result<(), I::Error> {
         match self {
             MarkerTracker::Dots(t) => t.update(imager, rng),
             MarkerTracker::Tags(t) => t.update(imager, rng),
         }
     }
 
-    /// The controller's expectation of camera `c`'s next image
-    /// ([`Sensor::expect`]): where the next update's windows go.
-    pub fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
+    fn expect(&mut self, c: usize, motion: &[Vector2<f64>]) {
         match self {
             MarkerTracker::Dots(t) => t.expect(c, motion),
             MarkerTracker::Tags(t) => t.expect(c, motion),
         }
     }
 
-    /// Camera `c`'s labelled pixels after the last update.
-    pub fn observation(&self, c: usize) -> &Observation {
+    fn observation(&self, c: usize) -> &Observation {
         match self {
             MarkerTracker::Dots(t) => t.observation(c),
             MarkerTracker::Tags(t) => t.observation(c),
         }
     }
 
-    /// The counts so far.
-    pub fn stats(&self) -> TrackStats {
+    fn stats(&self) -> TrackStats {
         match self {
             MarkerTracker::Dots(t) => t.stats(),
             MarkerTracker::Tags(t) => t.stats(),
@@ -115,9 +112,9 @@ impl MarkerTracker {
 /// The world seen through images: its plant and truth as they are, its
 /// observations from the tracker (for the cameras that take images; the
 /// others' from the world's labelled points).
-pub struct Imaged<'w> {
+pub struct Imaged<'w, T: MarkerTrack = MarkerTracker> {
     world: &'w mut World,
-    tracker: MarkerTracker,
+    tracker: T,
     /// The tracker's cameras: its camera `i` is the world's `imaged[i]`.
     imaged: Vec<usize>,
     /// Each world camera's index among the tracker's, if it takes images.
@@ -127,10 +124,11 @@ pub struct Imaged<'w> {
     first: Vec<Frame>,
 }
 
-impl<'w> Imaged<'w> {
+impl<'w, T: MarkerTrack> Imaged<'w, T> {
     /// `world` (which renders dots or tags) seen by `tracker` (made by
-    /// [`tracker`] for `run`: its cameras the ones `run` images).
-    pub fn new(world: &'w mut World, tracker: MarkerTracker, run: &ImageRun) -> Self {
+    /// [`tracker`] for `run`, or any [`MarkerTrack`] whose cameras are the
+    /// ones `run` images, in order).
+    pub fn new(world: &'w mut World, tracker: T, run: &ImageRun) -> Self {
         let n = Imager::cameras(&*world);
         let imaged: Vec<usize> = (0..n).filter(|&c| run.cameras.as_ref().is_none_or(|m| m[c])).collect();
         let slot = (0..n).map(|c| imaged.iter().position(|&i| i == c)).collect();
@@ -162,6 +160,11 @@ impl<'w> Imaged<'w> {
     /// What the tracker counted.
     pub fn stats(&self) -> TrackStats {
         self.tracker.stats()
+    }
+
+    /// The tracker.
+    pub fn tracker(&self) -> &T {
+        &self.tracker
     }
 }
 
@@ -199,7 +202,7 @@ pub fn tracker(run: &ImageRun, nominal: &super::Nominal) -> Result<MarkerTracker
     }
 }
 
-impl Sensor for Imaged<'_> {
+impl<T: MarkerTrack> Sensor for Imaged<'_, T> {
     type Error = WorldError;
 
     fn cameras(&self) -> usize {
@@ -230,7 +233,7 @@ impl Sensor for Imaged<'_> {
     }
 }
 
-impl Plant for Imaged<'_> {
+impl<T: MarkerTrack> Plant for Imaged<'_, T> {
     type Error = WorldError;
 
     fn begin(&mut self, dt: f64) {
@@ -249,7 +252,7 @@ impl Plant for Imaged<'_> {
     }
 }
 
-impl Cell for Imaged<'_> {
+impl<T: MarkerTrack> Cell for Imaged<'_, T> {
     fn world_T_grip(&self) -> Isometry3<f64> {
         Cell::world_T_grip(&*self.world)
     }

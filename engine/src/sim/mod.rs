@@ -1,14 +1,14 @@
-//! The loop between the world and the controller, stop rules, trace and
-//! metrics.
+//! Servo legs and open-loop moves on a cell: their set-up, the one loop
+//! ([`cycle::run`]) they share, and their reports.
 //!
 //! ```text
 //! world.begin(dt)
-//! loop:
-//!     world.observe(rng)                     images (noise, distortion, latency, visibility)
+//! loop:                                  (cycle::run, for servo and move alike)
+//!     world.acquire(rng)                     images (noise, distortion, latency, visibility)
 //!     fewer than 4 markers visible  -> stop features_lost (naming them and the cycle)
 //!     controller.assess(images)      -> stop? (converged, diverged, stalled, max_steps)
 //!     controller.command(images, encoders)   pose, law (eq. 9), joint rates
-//!     world.apply(command, dt)       -> stop? (collision)
+//!     world.execute(command, dt)     -> stop? (collision)
 //! ```
 //!
 //! The world ([`crate::world`]) holds the truth, the controller
@@ -32,9 +32,11 @@ use crate::camera::{CameraError, Intrinsics};
 use crate::controller::{CameraSetup, Controller, ControllerError, ControllerSetup, MoveController, PoseOracle};
 use crate::se3;
 use crate::servo::JacobianMode;
-use crate::signals::{Command, Observation, Plant, Sensor as ImageSensor, Stop, Visibility};
+use crate::signals::{Observation, Plant, Sensor as ImageSensor, Stop};
 use crate::world::WorldError;
+pub use cycle::{Clock, Cycles, SimClock};
 
+pub mod cycle;
 mod imaged;
 mod replay;
 pub use imaged::{tracker, CameraView, ImageRun, Imaged, MarkerTracker};
@@ -209,12 +211,12 @@ impl TraceRow {
         )
     }
 
-    /// The row of cycle `step` (screw still zero).
-    fn at(world_T_grip: &Isometry3<f64>, step: usize, dt: f64, error_px: f64, visible: usize) -> Self {
+    /// The row of cycle `step`, starting at `t_s` (screw still zero).
+    fn at(world_T_grip: &Isometry3<f64>, step: usize, t_s: f64, error_px: f64, visible: usize) -> Self {
         let (t, q) = (world_T_grip.translation.vector, world_T_grip.rotation.coords);
         TraceRow {
             step,
-            t_s: step as f64 * dt,
+            t_s,
             error_px,
             world_p_grip: [t.x, t.y, t.z],
             world_q_grip: [q.x, q.y, q.z, q.w],
@@ -516,9 +518,9 @@ where
     SimError: From<<C as ImageSensor>::Error> + From<<C as Plant>::Error>,
 {
     settings.validate()?;
-    if deadline.is_some_and(|d| std::time::Instant::now() > d) {
-        return Err(SimError::Timeout);
-    }
+    let dt = settings.dt();
+    let mut clock = SimClock::new(deadline);
+    clock.start(dt)?;
     let cams = world.cameras();
     if cams == 0 {
         return Err(SimError::World(WorldError::NoCamera));
@@ -526,108 +528,33 @@ where
     if setpoints.len() != cams || nominal.intrinsics.len() != cams || cams > MAX_CAMERAS {
         return Err(SimError::Cameras { cameras: cams, setpoints: setpoints.len(), nominal: nominal.intrinsics.len() });
     }
-    let oracle = settings.pose == PoseSource::Oracle;
     let setup = controller_setup(nominal, setpoints);
-    let dt = settings.dt();
     world.begin(dt);
     world.acquire(rng)?;
-    let goals: Vec<Option<Isometry3<f64>>> =
-        (0..cams).zip(setpoints).map(|(c, sp)| sp.world_T_goal.map(|g| world.world_T_cam(c).inverse() * g)).collect();
-    let truth = oracle.then(|| WorldOracle { world, goals: &goals });
-    let mut controller = Controller::new(
-        &setup,
-        settings,
-        &delivered(world)[..cams],
-        world.encoders(),
-        truth.as_ref().map(|t| t as &dyn PoseOracle),
-    )?;
-
-    let capacity = settings.max_steps.min(100_000) + 1;
-    let mut error_norm_px = Vec::with_capacity(capacity);
-    let mut trace = Vec::with_capacity(capacity);
-    let mut trace_q = Vec::with_capacity(capacity * world.encoders().map_or(0, |q| q.len()));
-    let mut trace_qdot = Vec::with_capacity(trace_q.capacity());
-    let (mut min_visible, mut occluded_cycles) = (usize::MAX, 0usize);
-    let mut images_trace: Vec<ImageTrace> = (0..cams)
+    let first = &delivered(world)[..cams];
+    let mut controller = match settings.pose {
+        PoseSource::Estimated => Controller::new(&setup, settings, first, world.encoders())?,
+        PoseSource::Oracle => {
+            let goals: Vec<Option<Isometry3<f64>>> = (0..cams)
+                .zip(setpoints)
+                .map(|(c, sp)| sp.world_T_goal.map(|g| world.world_T_cam(c).inverse() * g))
+                .collect();
+            let truth = WorldOracle { world, goals: &goals };
+            Controller::with_oracle(&setup, settings, first, world.encoders(), &truth)?
+        }
+    };
+    let images: Vec<ImageTrace> = (0..cams)
         .map(|c| ImageTrace {
             width: nominal.intrinsics[c].width,
             height: nominal.intrinsics[c].height,
             setpoint: setpoints[c].pixels.iter().map(|p| [p.x, p.y]).collect(),
-            pixels: Vec::with_capacity(capacity * setpoints[c].pixels.len()),
+            pixels: Vec::new(),
         })
         .collect();
-    let mut steps = 0usize;
-    let stop = loop {
-        if steps > 0 {
-            if steps % 64 == 0 && deadline.is_some_and(|d| std::time::Instant::now() > d) {
-                return Err(SimError::Timeout);
-            }
-            world.acquire(rng)?;
-        }
-        let images = delivered(world);
-        let images = &images[..cams];
-        let (err, assessed) = controller.assess(steps, images, world.encoders());
-        let visible = images.iter().map(|o| o.visible_count()).min().unwrap_or(0);
-        for (record, image) in images_trace.iter_mut().zip(images) {
-            record.pixels.extend(image.pixels.iter().zip(&image.visibility).map(|(p, v)| {
-                if *v == Visibility::Visible {
-                    [p.x, p.y]
-                } else {
-                    [f64::NAN; 2]
-                }
-            }));
-        }
-        min_visible = min_visible.min(visible);
-        occluded_cycles += usize::from(visible < nominal.markers.len());
-        let mut row = TraceRow::at(&world.world_T_grip(), steps, dt, err, visible);
-        trace_q.extend_from_slice(world.encoders().unwrap_or(&[]));
-        error_norm_px.push(err);
-        if let Some(stop) = features_lost(world, images, steps).or(assessed) {
-            trace.push(row);
-            break stop;
-        }
-        let truth = oracle.then(|| WorldOracle { world, goals: &goals });
-        let bound_before = controller.bound_cycles();
-        let command =
-            match controller.command(images, world.encoders(), dt, truth.as_ref().map(|t| t as &dyn PoseOracle)) {
-                Ok(c) => c,
-                Err(stop) => {
-                    trace.push(row);
-                    break stop;
-                }
-            };
-        if let Command::JointRates(rates) = &command {
-            trace_qdot.extend_from_slice(rates);
-        }
-        let applied = world.execute(command, dt)?;
-        // Where the controller expects the markers next: a tracker's windows.
-        for c in 0..cams {
-            if let Some(motion) = controller.expected_motion(c) {
-                world.expect(c, motion);
-            }
-        }
-        row.screw.copy_from_slice(controller.last_screw().as_slice());
-        row.limits_bound = controller.bound_cycles() > bound_before;
-        trace.push(row);
-        if let Err(stop) = applied {
-            break stop;
-        }
-        steps += 1;
-    };
-    trace_qdot.resize(trace_q.len(), 0.0);
-    let mut run = report(
-        world,
-        &controller,
-        setpoints,
-        settings,
-        stop,
-        steps,
-        (error_norm_px, trace, trace_q),
-        (min_visible, occluded_cycles),
-    );
-    run.images = images_trace;
-    run.trace_qdot = trace_qdot;
-    Ok(run)
+    let dof = world.encoders().map_or(0, |q| q.len());
+    let mut cycles = Cycles::with_capacity(settings.max_steps, dof, images);
+    let stop = cycle::run(world, &mut controller, &mut clock, settings.pose, rng, &mut cycles)?;
+    Ok(report(world, &controller, setpoints, settings, stop, cycles))
 }
 
 /// What the controller is given: `nominal` and the set-points' pixels.
@@ -659,17 +586,15 @@ impl<C: Cell> PoseOracle for WorldOracle<'_, C> {
 }
 
 /// The run's record and its metrics (truth read here, after the run).
-#[allow(clippy::too_many_arguments)]
 fn report<C: Cell>(
     world: &C,
     controller: &Controller,
     setpoints: &[Setpoint],
     settings: &ServoSettings,
     stop: Stop,
-    steps: usize,
-    (error_norm_px, trace, trace_q): (Vec<f64>, Vec<TraceRow>, Vec<f64>),
-    (min_visible, occluded_cycles): (usize, usize),
+    cycles: Cycles,
 ) -> ServoRun {
+    let Cycles { steps, trace, trace_q, trace_qdot, error_norm_px, images, min_visible, occluded_cycles } = cycles;
     let world_T_final = world.world_T_grip();
     let (position_error_mm, rotation_error_deg) = goal_errors(&world_T_final, setpoints[0].world_T_goal);
     let camera_errors: Vec<f64> = controller.camera_errors().collect();
@@ -708,11 +633,11 @@ fn report<C: Cell>(
         error_norm_px,
         trace,
         trace_q,
-        trace_qdot: Vec::new(),
+        trace_qdot,
         world_T_grip_final: world_T_final,
         contacts: Vec::new(),
         free_objects: Vec::new(),
-        images: Vec::new(),
+        images,
         view: None,
         tracking: None,
         views: Vec::new(),
@@ -756,50 +681,19 @@ pub fn move_arm(
     world_T_goal: Option<Isometry3<f64>>,
     deadline: Option<std::time::Instant>,
 ) -> Result<ServoRun, SimError> {
-    let Some(q0) = world.joints() else {
+    let Some(q0) = world.joints().map(<[f64]>::to_vec) else {
         return Err(SimError::Controller(ControllerError::Arm("a move needs an arm".into())));
     };
-    let mut controller = MoveController::new(setup, target, settings, q0)?;
-    let dof = q0.len();
+    let mut controller = MoveController::new(setup, target, settings, &q0)?;
     let dt = settings.dt();
+    let mut clock = SimClock::new(deadline);
+    clock.start(dt)?;
     world.begin(dt);
-    let capacity = settings.max_steps.min(100_000) + 1;
-    let (mut trace, mut trace_q) = (Vec::with_capacity(capacity), Vec::with_capacity(capacity * dof));
-    let mut trace_qdot = Vec::with_capacity(capacity * dof);
-    let mut steps = 0usize;
-    let stop = loop {
-        if steps > 0 && steps % 64 == 0 && deadline.is_some_and(|d| std::time::Instant::now() > d) {
-            return Err(SimError::Timeout);
-        }
-        let q = world.joints().unwrap_or(&[]);
-        let mut row = TraceRow::at(&world.world_T_grip(), steps, dt, f64::NAN, 0);
-        trace_q.extend_from_slice(q);
-        let assessed = controller.assess(steps, q).and_then(|(_, stop)| stop.map_or(Ok(()), Err));
-        if let Err(stop) = assessed {
-            trace.push(row);
-            break stop;
-        }
-        let bound_before = controller.bound_cycles();
-        let command = match controller.command(world.joints().unwrap_or(&[]), dt) {
-            Ok(c) => c,
-            Err(stop) => {
-                trace.push(row);
-                break stop;
-            }
-        };
-        if let Command::JointRates(rates) = &command {
-            trace_qdot.extend_from_slice(rates);
-        }
-        let applied = world.apply(command, dt)?;
-        row.screw.copy_from_slice(controller.last_screw().as_slice());
-        row.limits_bound = controller.bound_cycles() > bound_before;
-        trace.push(row);
-        if let Err(stop) = applied {
-            break stop;
-        }
-        steps += 1;
-    };
-    trace_qdot.resize(trace_q.len(), 0.0);
+    let mut cycles = Cycles::with_capacity(settings.max_steps, q0.len(), Vec::new());
+    // A move takes no image, so nothing draws from this.
+    let mut rng = <rand::rngs::StdRng as rand::SeedableRng>::seed_from_u64(0);
+    let stop = cycle::run(world, &mut controller, &mut clock, PoseSource::Estimated, &mut rng, &mut cycles)?;
+    let Cycles { steps, trace, trace_q, trace_qdot, .. } = cycles;
     let world_T_final = world.world_T_grip();
     let (position_error_mm, rotation_error_deg) = goal_errors(&world_T_final, world_T_goal);
     let (limit_violations, joints) = match world.body() {

@@ -4,10 +4,11 @@
 use super::*;
 use crate::camera::{Camera, Distortion, PixelNoise};
 use crate::collision::{Obstacle, ObstacleShape};
+use crate::controller::marker_track::MarkerTrack;
 use crate::controller::{CameraSetup, Controller, ControllerSetup};
 use crate::robot::{KinematicError, RobotModel};
 use crate::servo::Stacking;
-use crate::signals::Command;
+use crate::signals::{Command, Visibility};
 use crate::world::Printed;
 use nalgebra::{Point3, Unit, UnitQuaternion, Vector3, Vector6};
 use rand::SeedableRng;
@@ -407,7 +408,7 @@ fn the_controller_is_a_function_of_its_observations() {
     world.begin(settings.dt());
     world.observe(&mut r).unwrap();
     let mut recorded = vec![world.delivered(0).clone()];
-    let mut live = Controller::new(&setup, &settings, &[world.delivered(0)], None, None).unwrap();
+    let mut live = Controller::new(&setup, &settings, &[world.delivered(0)], None).unwrap();
     let mut screws: Vec<Vector6<f64>> = Vec::new();
     for step in 0..30 {
         if step > 0 {
@@ -415,17 +416,16 @@ fn the_controller_is_a_function_of_its_observations() {
             recorded.push(world.delivered(0).clone());
         }
         live.assess(step, &[world.delivered(0)], None);
-        let Command::Screw { screw, frame } = live.command(&[world.delivered(0)], None, settings.dt(), None).unwrap()
-        else {
+        let Command::Screw { screw, frame } = live.command(&[world.delivered(0)], None, settings.dt()).unwrap() else {
             panic!("a free gripper gets a screw")
         };
         screws.push(screw);
         world.apply(Command::Screw { screw, frame }, settings.dt()).unwrap().unwrap();
     }
-    let mut replay = Controller::new(&setup, &settings, &[&recorded[0]], None, None).unwrap();
+    let mut replay = Controller::new(&setup, &settings, &[&recorded[0]], None).unwrap();
     for (step, (obs, screw)) in recorded.iter().zip(&screws).enumerate() {
         replay.assess(step, &[obs], None);
-        let Command::Screw { screw: again, .. } = replay.command(&[obs], None, settings.dt(), None).unwrap() else {
+        let Command::Screw { screw: again, .. } = replay.command(&[obs], None, settings.dt()).unwrap() else {
             panic!("a free gripper gets a screw")
         };
         assert_eq!(&again, screw, "cycle {step}");
@@ -450,13 +450,13 @@ fn expectation_misses(
     let dt = settings.dt();
     world.begin(dt);
     world.acquire(&mut r).unwrap();
-    let mut controller = Controller::new(&setup, settings, &[world.image(0)], world.encoders(), None).unwrap();
+    let mut controller = Controller::new(&setup, settings, &[world.image(0)], world.encoders()).unwrap();
     let (mut worst, mut largest, mut given) = (0.0f64, 0.0f64, 0usize);
     for step in 0..steps {
         let before = world.image(0).clone();
         controller.assess(step, &[&before], world.encoders());
         let q = world.encoders().map(|q| q.to_vec());
-        let command = controller.command(&[&before], q.as_deref(), dt, None).unwrap();
+        let command = controller.command(&[&before], q.as_deref(), dt).unwrap();
         world.execute(command, dt).unwrap().unwrap();
         let expected = controller.expected_motion(0).map(|m| m.to_vec());
         world.acquire(&mut r).unwrap();
@@ -986,6 +986,9 @@ fn run_on_images(images: &ImageRun, obstacles: Vec<Obstacle>, mode: JacobianMode
 }
 
 const CODED: [f64; 4] = [0.005, 0.0065, 0.004, 0.0075];
+
+#[path = "loop_tests.rs"]
+mod loop_tests;
 
 /// Keeping the camera's first and last frames (`vgrasp run --frames`)
 /// changes nothing in the run: the same errors cycle by cycle, with a ball
