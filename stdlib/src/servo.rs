@@ -121,7 +121,7 @@ pub(crate) fn split_obstacles(m: &Map, what: &str) -> Fallible<(Map, Cell)> {
             free
         }
     };
-    Ok((rest, Cell { obstacles, free }))
+    Ok((rest, Cell { obstacles, free, layout: None }))
 }
 
 /// Obstacles from a script array of obstacles, bins (their floor and

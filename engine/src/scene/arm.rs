@@ -14,7 +14,8 @@ use crate::markers::Markers;
 use crate::robot::{RobotError, RobotModel};
 use crate::sim::{self, ArmSetup, Body, MoveFrame, MoveSettings, MoveTarget, ServoRun, ServoSettings, Setpoint};
 use crate::world::{Sensor, World, WorldArm};
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use rand::Rng;
 use serde::Deserialize;
 use std::path::Path;
 use std::sync::Arc;
@@ -43,8 +44,12 @@ pub struct Arm {
     /// The markers on the tip, nominal and true; `None`: none attached (a
     /// servo run then errors with [`SceneError::NoMarkers`]).
     pub markers: Option<MarkerModel>,
-    /// The markers' frame on the tip.
+    /// The markers' frame on the tip: the truth.
     pub tip_T_grip: Isometry3<f64>,
+    /// The markers' frame on the tip as the controller is told it (its
+    /// hand-tool calibration), when it is not `tip_T_grip`: a mount error
+    /// ([`Arm::with_mount_error`]).
+    pub told_tip_T_grip: Option<Isometry3<f64>>,
     /// The parallel-jaw gripper on the tip (the sidecar's, else the default).
     pub gripper: ParallelJaw,
     /// The object between the closed jaws, if any.
@@ -105,6 +110,7 @@ impl Arm {
             world_T_base: Isometry3::identity(),
             markers: None,
             tip_T_grip: Isometry3::identity(),
+            told_tip_T_grip: None,
             gripper: ParallelJaw::default(),
             held: None,
         })
@@ -147,6 +153,37 @@ impl Arm {
         Ok(self.world_T_tip()? * self.tip_T_grip)
     }
 
+    /// The markers' frame on the tip as the controller is told it.
+    pub fn told_mount(&self) -> Isometry3<f64> {
+        self.told_tip_T_grip.unwrap_or(self.tip_T_grip)
+    }
+
+    /// The same arm with its markers truly mounted `mm` millimetres and
+    /// `deg` degrees off what the controller is told (the told mount stays;
+    /// the true one moves by a translation of length `mm` along a uniform
+    /// random direction and a rotation of `deg` about a uniform random
+    /// axis, drawn from `rng`). Errors unless both are finite and >= 0.
+    pub fn with_mount_error<R: Rng + ?Sized>(&self, mm: f64, deg: f64, rng: &mut R) -> Result<Self, SceneError> {
+        for (name, value) in [("mount_mm", mm), ("mount_deg", deg)] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(SceneError::InvalidError { name, value });
+            }
+        }
+        let mut unit = || loop {
+            let v = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            if (1e-3..=1.0).contains(&v.norm()) {
+                break Unit::new_normalize(v);
+            }
+        };
+        let (along, about) = (unit(), unit());
+        let off = Isometry3::from_parts(
+            Translation3::from(along.into_inner() * mm * 1e-3),
+            UnitQuaternion::from_axis_angle(&about, deg.to_radians()),
+        );
+        let told = self.told_mount();
+        Ok(Arm { told_tip_T_grip: Some(told), tip_T_grip: told * off, ..self.clone() })
+    }
+
     /// The jaw frame on the tip.
     pub fn tip_T_jaw(&self) -> Isometry3<f64> {
         self.gripper.tip_T_jaw()
@@ -178,7 +215,7 @@ impl Arm {
             .collect();
         Ok(ArmSetup {
             model: self.model.clone(),
-            tip_T_grip: self.tip_T_grip,
+            tip_T_grip: self.told_mount(),
             base_obstacles,
             hand: self.hand_solids()?,
         })
@@ -238,9 +275,9 @@ impl Arm {
         settings: &ServoSettings,
         ctx: RunContext<'_, R>,
     ) -> Result<ServoRun, SceneError> {
-        let Cell { obstacles, free } = cell.into();
+        let Cell { obstacles, free, layout } = cell.into();
         let (_, run) =
-            Scene { cameras, carrier: Carrier::Arm(self), obstacles, free }.servo(setpoints, settings, ctx)?;
+            Scene { cameras, carrier: Carrier::Arm(self), obstacles, free, layout }.servo(setpoints, settings, ctx)?;
         if let Some(q) = &run.joints {
             self.q = q.clone();
         }
@@ -258,7 +295,7 @@ impl Arm {
     ) -> Result<(MoveTarget, Isometry3<f64>), SceneError> {
         Ok(match request {
             MoveRequest::By(delta) => {
-                let nominal_T_grip = self.model.fk(&self.q)? * self.tip_T_grip;
+                let nominal_T_grip = self.model.fk(&self.q)? * self.told_mount();
                 let true_T_grip = self.truth.fk(&self.q)? * self.tip_T_grip;
                 (
                     MoveTarget::Pose(frame.apply(&nominal_T_grip, delta)),
@@ -286,8 +323,8 @@ impl Arm {
         settings: &MoveSettings,
         deadline: Option<std::time::Instant>,
     ) -> Result<ServoRun, SceneError> {
-        let Cell { obstacles, free } = cell.into();
-        let setup = self.setup(&obstacles)?;
+        let Cell { obstacles, free, layout } = cell.into();
+        let setup = self.setup(layout.as_deref().unwrap_or(&obstacles))?;
         // Without markers the world gets a stand-in set it never renders (it
         // has no camera).
         let markers = match &self.markers {

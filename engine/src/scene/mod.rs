@@ -16,7 +16,8 @@
 //!                      markers.truth, obstacles (+ the held object, carried),
 //!                      free objects as rigid bodies (physics) }
 //!            Nominal { cameras.told, markers.nominal,
-//!                      arm: URDF + tip_T_grip + obstacles in the base frame }
+//!                      arm: URDF + the told mount tip_T_grip
+//!                           + the told layout's obstacles in the base frame }
 //! ```
 //!
 //! The objects a task grasps ([`Object`]), the arm's grasp / hold / release
@@ -65,6 +66,22 @@ pub enum SceneError {
     /// `close_gripper` with no object.
     #[error("no object given")]
     NoObject,
+    /// A name that is no obstacle of the cell.
+    #[error("no obstacle named '{name}' in the cell (its obstacles: {})", known.join(", "))]
+    UnknownObstacle {
+        /// The name given.
+        name: String,
+        /// The cell's obstacles.
+        known: Vec<String>,
+    },
+    /// An error model's size that is not finite and >= 0.
+    #[error("{name} = {value}: must be finite and >= 0")]
+    InvalidError {
+        /// The error's name (`mount_mm`, `mount_deg`).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
     /// An object without points, or whose bounding box cannot be built.
     #[error("{0}")]
     Object(String),
@@ -260,21 +277,47 @@ pub struct Scene<'a> {
     /// Objects with a mass resting in the cell: free bodies the arm's links
     /// push (the run reports each contact and where they ended).
     pub free: Vec<Object>,
+    /// The layout the controller is told (the obstacles, world frame), when
+    /// it is not `obstacles`: a misplaced obstacle ([`Cell::misplaced`]).
+    pub layout: Option<Vec<Obstacle>>,
 }
 
 /// What a run moves among: the fixed obstacles and the free objects
-/// resting in the cell. A list of obstacles is a cell without free objects.
+/// resting in the cell, and the layout the controller is told of them. A
+/// list of obstacles is a cell without free objects, told the truth.
 #[derive(Debug, Clone, Default)]
 pub struct Cell {
-    /// The fixed obstacles, world frame.
+    /// The fixed obstacles, world frame: the truth.
     pub obstacles: Vec<Obstacle>,
     /// The free objects (each needs a mass).
     pub free: Vec<Object>,
+    /// The obstacles as the controller is told them (its velocity dampers
+    /// keep clear of these); `None`: told the truth.
+    pub layout: Option<Vec<Obstacle>>,
 }
 
 impl From<Vec<Obstacle>> for Cell {
     fn from(obstacles: Vec<Obstacle>) -> Self {
-        Cell { obstacles, free: Vec::new() }
+        Cell { obstacles, free: Vec::new(), layout: None }
+    }
+}
+
+impl Cell {
+    /// The same cell with the controller told obstacle `name` at
+    /// `world_T_obstacle * offset` instead of where it is (an error model
+    /// of the cell layout: a fixture measured wrong). Errors with
+    /// [`SceneError::UnknownObstacle`] if no obstacle has that name.
+    pub fn misplaced(mut self, name: &str, offset: Isometry3<f64>) -> Result<Self, SceneError> {
+        let mut layout = self.layout.take().unwrap_or_else(|| self.obstacles.clone());
+        let Some(o) = layout.iter_mut().find(|o| o.name == name) else {
+            return Err(SceneError::UnknownObstacle {
+                name: name.to_string(),
+                known: self.obstacles.iter().map(|o| o.name.clone()).collect(),
+            });
+        };
+        o.world_T_obstacle *= offset;
+        self.layout = Some(layout);
+        Ok(self)
     }
 }
 
@@ -322,7 +365,7 @@ impl Scene<'_> {
             }
             Carrier::Arm(arm) => {
                 let markers = arm.markers.as_ref().ok_or(SceneError::NoMarkers)?;
-                let setup = arm.setup(&self.obstacles)?;
+                let setup = arm.setup(self.layout.as_deref().unwrap_or(&self.obstacles))?;
                 let world = arm
                     .world(sensors, markers.truth.clone(), self.obstacles)?
                     .with_free_objects(&free_solids(&self.free, arm.held.as_ref())?)?;
@@ -386,8 +429,8 @@ impl FreeHand {
         settings: &ServoSettings,
         ctx: RunContext<'_, R>,
     ) -> Result<ServoRun, SceneError> {
-        let Cell { obstacles, free } = cell.into();
-        let scene = Scene { cameras, carrier: Carrier::Free(self), obstacles, free };
+        let Cell { obstacles, free, layout } = cell.into();
+        let scene = Scene { cameras, carrier: Carrier::Free(self), obstacles, free, layout };
         let (world, run) = scene.servo(setpoints, settings, ctx)?;
         self.world_T_grip = world.world_T_grip();
         Ok(run)

@@ -43,10 +43,15 @@ fn build_gives_the_world_the_truth_and_the_controller_what_it_is_told() {
         crate::collision::ObstacleShape::Box { size: Vector3::new(0.4, 0.4, 0.05) },
     );
     let cams = [cam];
-    let (world, nominal) =
-        Scene { cameras: &cams, carrier: Carrier::Arm(&arm), obstacles: vec![table.clone()], free: vec![] }
-            .build()
-            .unwrap();
+    let (world, nominal) = Scene {
+        cameras: &cams,
+        carrier: Carrier::Arm(&arm),
+        obstacles: vec![table.clone()],
+        free: vec![],
+        layout: None,
+    }
+    .build()
+    .unwrap();
     // World: true markers, true camera; controller: nominal markers, told intrinsics.
     let m = arm.markers.as_ref().unwrap();
     assert_eq!(world.markers().points(), m.truth.points());
@@ -63,8 +68,9 @@ fn build_gives_the_world_the_truth_and_the_controller_what_it_is_told() {
     assert!(d.norm() < 1e-12);
     // No markers, no scene.
     let bare = Arm { markers: None, ..arm.clone() };
-    let err =
-        Scene { cameras: &cams, carrier: Carrier::Arm(&bare), obstacles: vec![], free: vec![] }.build().unwrap_err();
+    let err = Scene { cameras: &cams, carrier: Carrier::Arm(&bare), obstacles: vec![], free: vec![], layout: None }
+        .build()
+        .unwrap_err();
     assert_eq!(err, SceneError::NoMarkers);
 }
 
@@ -272,10 +278,112 @@ fn a_link_sweeping_a_resting_part_moves_it_and_the_run_reports_the_contact() {
     };
     let mut goal = arm.q.clone();
     goal[0] += 40f64.to_radians();
-    let cell = Cell { obstacles: vec![post], free: vec![part.clone()] };
+    let cell = Cell { obstacles: vec![post], free: vec![part.clone()], layout: None };
     let run = arm.move_to(crate::sim::MoveTarget::Joints(goal), None, cell, &MoveSettings::default(), None).unwrap();
     assert!(run.stop_reason != StopReason::Collision, "{:?}", run.stop_detail);
     assert!(run.contacts.iter().any(|c| c.object == "part"), "{:?}", run.contacts);
     let moved = (run.free_objects[0].world_T_obj.translation.vector - part.world_T_obj.translation.vector).norm();
     assert!(moved > 0.02, "the part moved {moved} m");
+}
+
+/// The told halves of the mount and the layout. A mount error: the world's
+/// markers ride `5 mm` and `2 deg` off what the controller is told, exactly;
+/// the controller's setup holds the told mount. An open-loop turn of 20 deg
+/// about the gripper's own z (on exact kinematics) then misses its true goal
+/// by the closed form `|(R_delta - I) t_off|` (the told frame turns, the
+/// true one swings round it), and misses nothing without the error; a servo
+/// on the image, which the true markers make, still converges onto its
+/// goal.
+#[test]
+fn a_mount_error_moves_the_open_loop_and_not_the_servo() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let exact = ur5e();
+    let arm = exact.with_mount_error(5.0, 2.0, &mut rng).unwrap();
+    let off = arm.told_mount().inverse() * arm.tip_T_grip;
+    assert_eq!(arm.told_mount(), exact.tip_T_grip);
+    assert!((off.translation.vector.norm() - 5e-3).abs() < 1e-12);
+    assert!((off.rotation.angle().to_degrees() - 2.0).abs() < 1e-9);
+    let cams = [camera_at(Vector3::new(1.5, 0.6, 0.8), Vector3::new(0.3, 0.0, 0.4))];
+    let scene = Scene { cameras: &cams, carrier: Carrier::Arm(&arm), obstacles: vec![], free: vec![], layout: None };
+    let (_, nominal) = scene.build().unwrap();
+    assert_eq!(nominal.arm.unwrap().tip_T_grip, exact.tip_T_grip);
+    for bad in [f64::NAN, -1.0] {
+        assert!(matches!(exact.with_mount_error(bad, 0.0, &mut rng), Err(SceneError::InvalidError { .. })));
+    }
+
+    let turn = Isometry3::rotation(Vector3::z() * 20f64.to_radians());
+    let missed = |arm: &mut Arm| {
+        let (target, goal) = arm.move_goal(&MoveRequest::By(turn), MoveFrame::Tool).unwrap();
+        let run = arm.move_to(target, Some(goal), vec![], &MoveSettings::default(), None).unwrap();
+        assert!(run.converged, "{:?}", run.stop_detail);
+        run.position_error_mm.unwrap()
+    };
+    let predicted =
+        ((turn.rotation.to_rotation_matrix().matrix() - nalgebra::Matrix3::identity()) * off.translation.vector).norm()
+            * 1e3;
+    assert!(missed(&mut exact.clone()) < 0.05);
+    let mut moved = arm.clone();
+    let miss = missed(&mut moved);
+    assert!(predicted > 0.5 && (miss - predicted).abs() < 0.2, "missed {miss} mm, predicted {predicted} mm");
+
+    let mut servoed = arm.clone();
+    let start = servoed.world_T_grip().unwrap();
+    let goal = Isometry3::from_parts(
+        (start.translation.vector + Vector3::new(0.05, -0.04, 0.03)).into(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2) * start.rotation,
+    );
+    let at = goal.translation.vector;
+    let cams = [camera_at(at + Vector3::new(0.9, 0.5, 0.4), at)];
+    let sp = Setpoint::from_goal(&cams[0].truth, &servoed.markers.as_ref().unwrap().truth, goal).unwrap();
+    let ctx = RunContext { rng: &mut rng, deadline: None, images: None };
+    let run = servoed.servo(&cams, vec![], &[sp], &ServoSettings::default(), ctx).unwrap();
+    assert!(run.converged, "{:?}", run.stop_detail);
+    assert!(run.position_error_mm.unwrap() < 1.0, "{:?} mm", run.position_error_mm);
+}
+
+/// A misplaced obstacle: the ball of `scripts/arm_obstacle.rhai` on the
+/// jaws' way, with velocity dampers. Told where it is, the dampers hold the
+/// arm off it (the servo stalls in front of it, touching nothing); told it
+/// is 2 m to the side, they let the arm run into the true ball, and the
+/// world stops the run naming it. An unknown name is refused.
+#[test]
+fn a_misplaced_obstacle_is_kept_clear_of_where_the_controller_is_told() {
+    let arm = ur5e();
+    let start = arm.world_T_grip().unwrap();
+    let rz = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 20f64.to_radians());
+    let goal = Isometry3::from_parts(
+        (start.translation.vector + Vector3::new(0.10, -0.08, -0.06)).into(),
+        rz * start.rotation,
+    );
+    let at = goal.translation.vector;
+    let cams = [camera_at(at + Vector3::new(0.9, 0.6, 0.5), at)];
+    let sp = Setpoint::from_goal(&cams[0].truth, &arm.markers.as_ref().unwrap().truth, goal).unwrap();
+    let grip_T_jaw = arm.tip_T_grip.inverse() * arm.tip_T_jaw();
+    let s = (start * grip_T_jaw).translation.vector;
+    let e = (goal * grip_T_jaw).translation.vector;
+    let ball = Obstacle::new(
+        "ball",
+        Isometry3::translation(s.x + 0.9 * (e.x - s.x), s.y + 0.9 * (e.y - s.y), s.z + 0.9 * (e.z - s.z)),
+        crate::collision::ObstacleShape::Sphere { radius: 0.03 },
+    );
+    let settings = ServoSettings {
+        max_steps: 1500,
+        stall_cycles: 50,
+        dampers: Some(crate::collision::DamperSettings::default()),
+        ..Default::default()
+    };
+    let run = |layout: Cell| {
+        let mut arm = arm.clone();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(0);
+        let ctx = RunContext { rng: &mut rng, deadline: None, images: None };
+        arm.servo(&cams, layout, std::slice::from_ref(&sp), &settings, ctx).unwrap()
+    };
+    let told_truth = run(Cell::from(vec![ball.clone()]));
+    assert_eq!(told_truth.stop_reason, StopReason::Stalled, "{:?}", told_truth.stop_detail);
+    let away = Isometry3::translation(0.0, 2.0, 0.0);
+    let misplaced = run(Cell::from(vec![ball.clone()]).misplaced("ball", away).unwrap());
+    assert_eq!(misplaced.stop_reason, StopReason::Collision, "{:?}", misplaced.stop_detail);
+    assert!(misplaced.stop_detail.as_deref().unwrap_or("").contains("'ball'"), "{:?}", misplaced.stop_detail);
+    let err = Cell::from(vec![ball]).misplaced("bal", away).unwrap_err();
+    assert_eq!(err.to_string(), "no obstacle named 'bal' in the cell (its obstacles: ball)");
 }
