@@ -3,6 +3,8 @@
 
 mod house;
 mod recording;
+mod report_schema;
+mod size;
 mod tasks;
 mod util;
 mod verdicts;
