@@ -492,7 +492,7 @@ fn tracking_stage(acquire: bool, tags: bool, wall: bool, stills: bool) -> Result
         return Ok(us);
     }
     let us = time(|| {
-        let sign = if (cycle / 20) % 2 == 0 { 1.0 } else { -1.0 };
+        let sign = if (cycle / 20).is_multiple_of(2) { 1.0 } else { -1.0 };
         cycle += 1;
         let screw = Vector6::new(0.01, 0.0, 0.0, 0.0, 0.05, 0.0) * sign;
         let moved = world.apply(Command::Screw { screw, frame: ScrewFrame::Initial }, 0.1);

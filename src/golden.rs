@@ -149,7 +149,7 @@ pub fn read(path: &Path) -> Result<Option<Golden>, String> {
 
 fn moved(a: Option<f64>, b: Option<f64>, tol: f64) -> bool {
     match (a, b) {
-        (Some(x), Some(y)) => !((x - y).abs() <= tol) && !(x.is_nan() && y.is_nan()),
+        (Some(x), Some(y)) => !((x - y).abs() <= tol || (x.is_nan() && y.is_nan())),
         (None, None) => false,
         _ => true,
     }

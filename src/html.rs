@@ -123,18 +123,18 @@ fn status_class(ok: bool) -> &'static str {
 }
 
 fn section(out: &mut String, i: usize, s: &ScriptPage<'_>) {
-    let _ = write!(
+    let _ = writeln!(
         out,
-        "<section id=\"s{i}\" class=\"script\" data-ok=\"{}\"><h2>{} <span class=\"badge {}\">{}</span></h2>\n",
+        "<section id=\"s{i}\" class=\"script\" data-ok=\"{}\"><h2>{} <span class=\"badge {}\">{}</span></h2>",
         s.ok,
         esc(s.path),
         status_class(s.ok),
         if s.ok { "ok" } else { "failed" }
     );
     if let Some(e) = s.error {
-        let _ = write!(out, "<pre class=\"failed\">{}</pre>\n", esc(e));
+        let _ = writeln!(out, "<pre class=\"failed\">{}</pre>", esc(e));
     }
-    let _ = write!(out, "<p>Rerun: <code>{}</code></p>\n", esc(&s.rerun));
+    let _ = writeln!(out, "<p>Rerun: <code>{}</code></p>", esc(&s.rerun));
     if !s.phases.is_empty() || !s.events.is_empty() {
         out.push_str("<h3>Phases</h3>\n");
         out.push_str(&timeline(s.phases, s.events, s.runs));
@@ -288,11 +288,11 @@ fn plane(out: &mut String, (i, k): (usize, usize), run: &ServoRun, c: usize, ima
     });
     // `</` cannot end the JSON's script element early.
     let data = data.to_string().replace("</", "<\\/");
-    let _ = write!(
+    let _ = writeln!(
         out,
         "<div class=\"plane\" id=\"plane-{i}-{k}-{c}\" data-run=\"{k}\" data-camera=\"{c}\">\
          <div><b>{}</b>, camera {c}</div><input type=\"range\" min=\"0\" step=\"1\" style=\"width:360px\">\
-         <div class=\"cycle\"></div><script type=\"application/json\">{data}</script></div>\n",
+         <div class=\"cycle\"></div><script type=\"application/json\">{data}</script></div>",
         esc(&run.label)
     );
 }

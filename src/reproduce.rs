@@ -544,7 +544,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
 
     // 1. The servo figure.
     bar.set_message("servo figure");
-    let _ = writeln!(doc, "## 1. The servo figure\n\nThe paper's scenario (ARCHITECTURE.md): cycles to 0.5 px, ViSP 3.5 on the same scenario in brackets; peak `||e|| / ||e0||`.\n\n| displacement | Jacobian | cycles | ViSP | peak ratio |\n|---|---|---|---|---|");
+    let _ = writeln!(doc, "## 1. The servo figure\n\nThe paper's scenario (docs/architecture.md): cycles to 0.5 px, ViSP 3.5 on the same scenario in brackets; peak `||e|| / ||e0||`.\n\n| displacement | Jacobian | cycles | ViSP | peak ratio |\n|---|---|---|---|---|");
     let visp = |d: &str, j: &str| match (d, j) {
         ("large", "exact") => "103",
         ("large", "constant") => "158",
@@ -653,6 +653,7 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/ur5e.urdf"), "tool0")
             .map_err(|e| e.to_string())?,
     );
+    #[allow(clippy::approx_constant)] // the figures of docs/REPRODUCTION.md were made from this home
     let home = [0.0, -1.5707963, 1.5707963, -1.5707963, -1.5707963, 0.0];
     let _ = writeln!(
         doc,

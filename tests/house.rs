@@ -258,7 +258,7 @@ let t = trials(6, |seed| {
     let err = stderr(&o);
     let k: String = err.split("add --trial ").nth(1).expect(&err).chars().take_while(|c| c.is_ascii_digit()).collect();
     assert!(err.contains(&format!("t.rhai:6:18: trial {k} of 6 failed: too far: ")), "{err}");
-    let line = err.lines().filter(|l| l.starts_with("trial point")).last().unwrap().to_string();
+    let line = err.lines().rfind(|l| l.starts_with("trial point")).unwrap().to_string();
     let alone = vgrasp(&["run", &s, "--seed", &seed.to_string(), "--trial", &k]);
     assert_eq!(alone.status.code(), Some(1));
     let again = stderr(&alone);

@@ -456,6 +456,12 @@ fn html_report_renders_in_a_headless_browser() {
     assert!(!bare.contains("http://") && !bare.contains("https://") && !bare.contains("src=\""));
 
     let Some(browser) = chromium() else {
+        // In CI the page is checked in a real browser or the test fails;
+        // elsewhere, without one, it says so and skips that half.
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI=true and no chromium: .ci/run installs Debian's chromium for this test"
+        );
         eprintln!("html_report_renders_in_a_headless_browser: no chromium here (apt install chromium): the browser check is skipped");
         return;
     };

@@ -25,17 +25,24 @@ use vgrasp_engine::scene::{CameraSpec, CellCamera};
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraOptions {
+    /// Horizontal focal length, px.
     pub fx: f64,
+    /// Vertical focal length, px.
     pub fy: f64,
+    /// Principal point column, px. Default the image centre, `width / 2`.
     pub cx: Option<f64>,
+    /// Principal point row, px. Default the image centre, `height / 2`.
     pub cy: Option<f64>,
+    /// Image width, px. Default 512.
     pub width: Option<f64>,
+    /// Image height, px. Default 512.
     pub height: Option<f64>,
     /// Gaussian noise on each image coordinate, pixels.
     pub noise_px: Option<f64>,
     /// Radial lens distortion (dimensionless, normalised coordinates), which
     /// the pinhole controller ignores. Default 0.
     pub k1: Option<f64>,
+    /// The second radial coefficient (the `r^4` term), as `k1`. Default 0.
     pub k2: Option<f64>,
     /// Cycles between taking an image and delivering it. Default 0.
     #[serde(default, deserialize_with = "crate::convert::de_opt_count")]
@@ -47,13 +54,18 @@ pub struct CameraOptions {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IntrinsicsOverride {
+    /// Horizontal focal length the controller is told, px.
     pub fx: Option<f64>,
+    /// Vertical focal length the controller is told, px.
     pub fy: Option<f64>,
+    /// Principal point column the controller is told, px.
     pub cx: Option<f64>,
+    /// Principal point row the controller is told, px.
     pub cy: Option<f64>,
 }
 
 impl IntrinsicsOverride {
+    /// `base` with each of `fx`, `fy`, `cx`, `cy` given here replaced; the image size is `base`'s.
     pub fn apply(&self, base: &Intrinsics) -> Intrinsics {
         Intrinsics {
             fx: self.fx.unwrap_or(base.fx),
@@ -65,6 +77,8 @@ impl IntrinsicsOverride {
     }
 }
 
+/// The camera `camera(#{...})` builds from `o`: at the world origin looking down its `z` axis, the
+/// controller told the true intrinsics. Errors on invalid intrinsics, noise, distortion or latency.
 pub fn make_camera(o: &CameraOptions) -> Fallible<CellCamera> {
     let spec = CameraSpec {
         cx: o.cx,
@@ -97,6 +111,8 @@ pub fn from_camera_info(text: &str, path: &str) -> Fallible<CellCamera> {
     Ok(cam)
 }
 
+/// Registers the `Camera` type with `camera`, `camera_info` (its file found by `SessionState::find_input`),
+/// `look_at`, `placed`, `project`, the `with_*` variants and the getters (`pose`, `fx`, `nominal`, ...).
 pub fn register(engine: &mut Engine, session: &crate::Session) {
     let s = session.clone();
     engine.register_fn("camera_info", move |path: &str| -> Fallible<CellCamera> {

@@ -9,8 +9,11 @@ use std::collections::{BTreeMap, BTreeSet};
 /// One registered function: `name(params) -> ret`, in script type names.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Signature {
+    /// The name scripts call it by.
     pub name: String,
+    /// Parameter types in script names (`float`, `array`, `Camera`, ...), a method's receiver first.
     pub params: Vec<String>,
+    /// Return type in script names; empty or `"()"` when it returns nothing.
     pub ret: String,
 }
 
@@ -82,6 +85,8 @@ fn parse(sig: &str) -> Option<Signature> {
 }
 
 impl Catalog {
+    /// The catalog of `engine`'s registered functions: getters filed under their type's properties, the
+    /// rest in `functions`, both sorted and deduplicated; setters are left out of `names`.
     pub fn new(engine: &Engine) -> Self {
         let mut c = Catalog::default();
         for sig in engine.gen_fn_signatures(false).iter().filter_map(|s| parse(s)) {

@@ -118,6 +118,8 @@ pub(crate) fn open_gripper_onto(session: &Session, arm: &mut Arm, m: &Map) -> Fa
     Ok(Dynamic::from_map(release_map(&rest, ok, &detail, into.as_ref())))
 }
 
+/// Registers the `Bin` and `Region` types with `table`, `bin`, `region`, `settle`, and their getters and
+/// `contains`/`margin` tests.
 pub fn register(engine: &mut Engine) {
     engine
         .register_type_with_name::<Bin>("Bin")

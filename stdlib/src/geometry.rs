@@ -33,6 +33,8 @@ pub fn rxyz(x: f64, y: f64, z: f64) -> Rotation {
     Rotation(r(nalgebra::Vector3::x_axis(), x) * r(nalgebra::Vector3::y_axis(), y) * r(nalgebra::Vector3::z_axis(), z))
 }
 
+/// Registers the `Pose` and `Rotation` types with `pose`, `rpy`, `rxyz`, `axis_angle`, `deg` (deg to rad),
+/// composition `*`, `inverse`, `rotated`, `translated`, `apply`, `distance_to` (m), `angle_to` (rad) and getters.
 pub fn register(engine: &mut Engine) {
     engine
         .register_type_with_name::<Pose>("Pose")

@@ -34,7 +34,9 @@ use vgrasp_engine::world::texture::TextureSettings;
 /// Two cameras (script type `Rig`).
 #[derive(Debug, Clone, Copy)]
 pub struct Rig {
+    /// The first camera given to `stereo_rig`; in `plan_grasp` the lab camera `lab_camera: "left"` names.
     pub left: CellCamera,
+    /// The second camera given to `stereo_rig` (`lab_camera: "right"`).
     pub right: CellCamera,
 }
 
@@ -104,7 +106,9 @@ fn object_string(o: &Object) -> String {
 /// A set-point in both cameras of a rig (script type `StereoSetpoint`).
 #[derive(Debug, Clone)]
 pub struct StereoSetpoint {
+    /// The set-point in the rig's left camera: one pixel per marker, px.
     pub left: Setpoint,
+    /// The set-point in the rig's right camera: one pixel per marker, px.
     pub right: Setpoint,
 }
 
@@ -297,6 +301,9 @@ fn by_phase<T: Clone + Send + Sync + 'static>(phases: Vec<(&'static str, T)>) ->
     phases.into_iter().map(|(phase, s)| (phase.into(), Dynamic::from(s))).collect()
 }
 
+/// Registers the `Rig`, `Object`, `Grasp` and `StereoSetpoint` types with `stereo_rig`, `object`, `cube_points`,
+/// `plan_grasp`, `setpoint(s)`, `save`/`load_grasp`, `with_truth`, `as_obstacle` and getters; noise is drawn
+/// from the session's streams.
 pub fn register(engine: &mut Engine, session: &Session) {
     engine
         .register_type_with_name::<Rig>("Rig")

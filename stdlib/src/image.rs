@@ -240,6 +240,8 @@ fn find(img: &Image, bright: bool) -> Array {
     find_dots(&img.0, bright).iter().map(dot_map).collect()
 }
 
+/// Registers the `Image` type with `load_image`, `photograph`, `find_dots`, `find_tags`, `detect_markers`,
+/// `save` (a PNG; a relative path is in the script's folder) and the `width`/`height` getters (px).
 pub fn register(engine: &mut Engine, session: &Session) {
     let s = session.clone();
     engine

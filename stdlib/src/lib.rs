@@ -10,6 +10,7 @@
 
 // Frame names keep their capital T (`world_T_base`), as in the engine.
 #![allow(non_snake_case)]
+#![warn(missing_docs)]
 
 pub mod atomic;
 pub mod camera;
@@ -36,8 +37,13 @@ use vgrasp_engine::sim::ServoRun;
 pub struct Event {
     /// `"grasp"`, `"release"` or `"contact"` (a link pushed a free object).
     pub kind: &'static str,
+    /// Name of the object grasped, released or pushed.
     pub object: String,
+    /// Whether it went well: for `"grasp"` the jaws caught the object; for `"release"` it came to rest (inside
+    /// `into` when given; a plain `open_gripper()` is always `true`). Always `false` for `"contact"`.
     pub ok: bool,
+    /// Human-readable account: why a grasp failed or how far off it held, where a released object came to
+    /// rest (m), or which link pushed it.
     pub detail: String,
     /// Simulated seconds since the script started (the runs' times summed).
     pub t_s: f64,
@@ -47,7 +53,9 @@ pub struct Event {
 /// ended, a count, anything the runs do not measure themselves.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Metric {
+    /// The name given to `metric`: letters, digits, `_`, `-` or `.` (it keys the JSON and the sweep).
     pub name: String,
+    /// The recorded value, finite, in `unit`.
     pub value: f64,
     /// Free text, `""` when not given (`"mm"`, `"deg"`, ...).
     pub unit: String,
@@ -59,10 +67,14 @@ pub struct Metric {
 /// from (one per purpose, [`vgrasp_engine::random`]), and the servo runs
 /// recorded in call order.
 pub struct SessionState {
+    /// The script's seed ([`RunConfig::seed`]); each trial's streams derive from it.
     pub seed: u64,
+    /// The streams the noisy primitives draw from: those of `seed`, or of the current trial's seed inside
+    /// `trials(...)`.
     pub streams: vgrasp_engine::random::Streams,
     /// `vgrasp run --trial K`: every `trials(n, f)` runs its trial `K` alone.
     pub only_trial: Option<u64>,
+    /// Servo runs and moves recorded so far, in call order (see [`SessionState::record_run`]).
     pub runs: Vec<ServoRun>,
     /// Dots printed by a run on images, by the markers' true layout: later
     /// runs with those markers print the same dots (each normal, gripper
@@ -174,14 +186,19 @@ impl SessionState {
 /// falling back to the URDF's sidecar, then to the defaults).
 #[derive(Debug, Clone, Default)]
 pub struct RobotOverride {
+    /// The URDF file (`--robot`), made absolute by the CLI.
     pub path: std::path::PathBuf,
+    /// The chain's tip link (`--tip`); `None`: the sidecar's.
     pub tip: Option<String>,
+    /// The home configuration (`--home`), one value per actuated joint, rad or m; `None`: the sidecar's,
+    /// else the model's default.
     pub home: Option<Vec<f64>>,
 }
 
 /// Shared handle to the session (scripts are single-threaded).
 pub type Session = Rc<RefCell<SessionState>>;
 
+/// A fresh session whose random streams are keyed by `seed`, with nothing recorded and no overrides.
 pub fn new_session(seed: u64) -> Session {
     Rc::new(RefCell::new(fresh_state(seed)))
 }
@@ -213,6 +230,7 @@ fn fresh_state(seed: u64) -> SessionState {
 pub struct RunConfig {
     /// Seed of every random draw.
     pub seed: u64,
+    /// Rhai operation limit of the script.
     pub limits: Limits,
     /// Load this URDF (tip, home) wherever the script calls `robot(...)`.
     pub robot: Option<RobotOverride>,
@@ -310,7 +328,7 @@ pub fn engine(session: &Session, limits: Limits) -> Engine {
     let progress = session.clone();
     engine.on_progress(move |_| {
         ticks.set(ticks.get().wrapping_add(1));
-        if ticks.get() % 4096 != 0 {
+        if !ticks.get().is_multiple_of(4096) {
             return None;
         }
         let deadline = progress.try_borrow().ok().and_then(|s| s.deadline);
@@ -423,9 +441,13 @@ pub enum ErrorStage {
 /// A script error with its position in the source (1-based).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScriptError {
+    /// Whether it failed to compile or while running.
     pub stage: ErrorStage,
+    /// 1-based source line; `None` when the error has no position.
     pub line: Option<usize>,
+    /// 1-based column within `line`; `None` when the error has no position.
     pub column: Option<usize>,
+    /// The error text, without its position.
     pub message: String,
     /// The imported module the error is in (`lib/pick_and_place`), when it
     /// is not the script itself.
@@ -555,6 +577,7 @@ pub fn check_all(source: &str) -> Vec<ScriptError> {
 /// What running a script produced: the runs recorded (even when it failed
 /// part-way) and the error, if any.
 pub struct Outcome {
+    /// Servo runs and moves recorded, in call order.
     pub runs: Vec<ServoRun>,
     /// Gripper events, in order.
     pub events: Vec<Event>,
@@ -562,6 +585,7 @@ pub struct Outcome {
     pub metrics: Vec<Metric>,
     /// Every phase run, in order.
     pub phases: Vec<phases::PhaseRecord>,
+    /// The error the script stopped on, at parse or run time; `None`: it ran to the end.
     pub error: Option<ScriptError>,
     /// The script's `print` and `debug` lines, when [`RunConfig::quiet`].
     pub output: String,

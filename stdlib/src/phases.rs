@@ -113,18 +113,22 @@ impl Snapshot {
 /// One phase run, as the JSON reports it.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct PhaseRecord {
+    /// The phase's name, as given to `phase(name, ...)`.
     pub name: String,
     /// `"ok"` or `"failed"`.
     pub status: &'static str,
     /// Why the last attempt failed (`None` when it succeeded).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// Attempts made in this run of the phase, from 1 up to `1 + retries`.
     pub attempts: usize,
     /// Simulated task time at the start and end, s.
     pub start_s: f64,
+    /// Simulated task time when the last attempt ended, s.
     pub end_s: f64,
     /// Indices into the report's `runs` and `events`.
     pub runs: Vec<usize>,
+    /// Indices into the report's `events` of the gripper events this run of the phase recorded.
     pub events: Vec<usize>,
     /// Whether this run of the phase replays it after a rewind.
     pub replay: bool,
@@ -374,6 +378,7 @@ pub fn declared(source: &str) -> Vec<String> {
     out
 }
 
+/// Registers `phase(name, f)` and `phase(name, opts, f)`, which record a [`PhaseRecord`] per run of a phase.
 pub fn register(engine: &mut Engine, session: &Session) {
     let s = session.clone();
     engine.register_fn("phase", move |ctx: NativeCallContext, name: &str, f: FnPtr| {

@@ -54,6 +54,7 @@ pub struct ArmSnapshot {
 }
 
 impl ScriptArm {
+    /// A handle on a new arm in `state`, made known to the phases so that a retry or rewind puts it back.
     pub fn new(state: Arm) -> Self {
         let arm = Rc::new(RefCell::new(state));
         crate::phases::live_arm(&arm);
@@ -234,6 +235,8 @@ fn objects_arg(v: Dynamic) -> Fallible<Vec<Object>> {
     crate::convert::typed_list(list, "close_gripper", "objects", "an object")
 }
 
+/// Registers the `Robot`, `ArmSnapshot` and `Obstacle` types with `robot`, the `obstacle_*` shapes, the open-loop
+/// moves `move_by`/`move_joints`, kinematics, limits, `attach`, the gripper (recorded as events) and getters.
 pub fn register(engine: &mut Engine, session: &Session) {
     engine
         .register_type_with_name::<Obstacle>("Obstacle")

@@ -28,6 +28,8 @@ use vgrasp_engine::sim::{self, Markers, ServoRun, ServoSettings, Setpoint};
 pub struct ScriptGripper(std::rc::Rc<std::cell::RefCell<FreeHand>>);
 
 impl ScriptGripper {
+    /// A handle on a new free gripper carrying `markers`, its marker frame at `world_T_grip`, made known to the
+    /// phases so that a retry or rewind puts it back.
     pub fn new(markers: MarkerModel, world_T_grip: nalgebra::Isometry3<f64>) -> Self {
         let hand = std::rc::Rc::new(std::cell::RefCell::new(FreeHand { markers, world_T_grip }));
         crate::phases::live_hand(&hand);
@@ -303,6 +305,9 @@ fn stereo(sp: &StereoSetpoint) -> [Setpoint; 2] {
     [sp.left.clone(), sp.right.clone()]
 }
 
+/// Registers the `Markers`, `Gripper`, `Setpoint` and `Run` types with `markers`, `apriltags`, `free_gripper`,
+/// `setpoint`, `shifted`, `with_error`, `servo` (gripper or arm, one camera or a rig; each run recorded in the
+/// session) and the `Run` getters.
 pub fn register(engine: &mut Engine, session: &Session) {
     engine
         .register_type_with_name::<MarkerModel>("Markers")

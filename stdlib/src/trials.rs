@@ -320,6 +320,8 @@ fn expect_quantile(t: &Trials, name: &str, q: f64, below: f64, m: &rhai::Map) ->
     Ok(out)
 }
 
+/// Registers the `Trials` type with `trials(n, f)` and its statistics: `rate`, `label`, `mean`, `median`, `min`,
+/// `max`, `quantile`, `expect_quantile` and `len`.
 pub fn register(engine: &mut Engine, session: &Session) {
     let s = session.clone();
     engine

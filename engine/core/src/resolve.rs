@@ -638,21 +638,20 @@ impl Resolver {
                 self.a_values.push(a_entry(r, c));
             }
         }
-        if self.least_squares.is_none() {
-            let p = dense_csc(n, n, true, |r, c| 2.0 * jtj(r, c));
-            let a = dense_csc(2 * n + k, n, false, a_entry);
-            let cones = [SupportedConeT::NonnegativeConeT(2 * n + k)];
-            let solver = DefaultSolver::new(&p, &self.q_values, &a, &self.b_values, &cones, solver_settings())
-                .map_err(|_| ResolveError::SolverFailed { status: "setup" })?;
-            self.least_squares = Some(solver);
-        } else {
-            let s = self.least_squares.as_mut().expect("built above");
+        if let Some(s) = self.least_squares.as_mut() {
             s.update_P(&self.p_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
             s.update_q(&self.q_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
             if k > 0 {
                 s.update_A(&self.a_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
             }
             s.update_b(&self.b_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
+        } else {
+            let p = dense_csc(n, n, true, |r, c| 2.0 * jtj(r, c));
+            let a = dense_csc(2 * n + k, n, false, a_entry);
+            let cones = [SupportedConeT::NonnegativeConeT(2 * n + k)];
+            let solver = DefaultSolver::new(&p, &self.q_values, &a, &self.b_values, &cones, solver_settings())
+                .map_err(|_| ResolveError::SolverFailed { status: "setup" })?;
+            self.least_squares = Some(solver);
         }
         let s = self.least_squares.as_mut().expect("built above");
         let iterations = solve_into(s, &self.lo, &self.hi, qd)?;
@@ -709,7 +708,10 @@ impl Resolver {
         self.b_values.extend(self.lo.iter().map(|l| finite_bound(-l)));
         self.b_values.extend_from_slice(&[1.0, 0.0]);
         self.b_values.extend((0..k).map(|r| rows.bound(r)));
-        if self.direction.is_none() {
+        if let Some(s) = self.direction.as_mut() {
+            s.update_A(&self.a_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
+            s.update_b(&self.b_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
+        } else {
             // P = 2 lambda I on qd (a tiny weight on a keeps P's pattern square).
             let p = dense_csc(n + 1, n + 1, true, |r, c| if r == c { 2.0 * lambda } else { 0.0 });
             let mut q = vec![0.0; n + 1];
@@ -719,10 +721,6 @@ impl Resolver {
             let solver = DefaultSolver::new(&p, &q, &a, &self.b_values, &cones, solver_settings())
                 .map_err(|_| ResolveError::SolverFailed { status: "setup" })?;
             self.direction = Some(solver);
-        } else {
-            let s = self.direction.as_mut().expect("built above");
-            s.update_A(&self.a_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
-            s.update_b(&self.b_values).map_err(|_| ResolveError::SolverFailed { status: "update" })?;
         }
         let s = self.direction.as_mut().expect("built above");
         let iterations = solve_into(s, &self.lo, &self.hi, qd)?;

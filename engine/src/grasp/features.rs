@@ -118,7 +118,7 @@ impl LabMatching {
     /// their epipolar lines. Records their RMS distance.
     ///
     /// # Errors
-    /// [`GraspError::Features`] above [`MAX_LABELLED_RMS_PX`].
+    /// [`GraspError::Features`] above `MAX_LABELLED_RMS_PX` (3 px).
     pub fn check_labelled(&mut self, plan: &super::GraspPlan) -> Result<(), GraspError> {
         let left = [plan.object.left.as_slice(), plan.gripper.left.as_slice()].concat();
         let right = [plan.object.right.as_slice(), plan.gripper.right.as_slice()].concat();

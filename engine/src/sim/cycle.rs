@@ -72,7 +72,7 @@ impl Clock for SimClock {
     }
 
     fn tick(&mut self, step: usize) -> Result<(), SimError> {
-        if step > 0 && step % 64 == 0 && self.passed() {
+        if step > 0 && step.is_multiple_of(64) && self.passed() {
             return Err(SimError::Timeout);
         }
         Ok(())

@@ -69,7 +69,7 @@ pub enum MarkerTracker {
     /// Dots: windows, identity by a pose-hypothesis search.
     Dots(Box<Tracker>),
     /// Tags: whole frames, identity by the tags' ids.
-    Tags(TagTracker),
+    Tags(Box<TagTracker>),
 }
 
 impl MarkerTrack for MarkerTracker {
@@ -197,7 +197,7 @@ pub fn tracker(run: &ImageRun, nominal: &super::Nominal) -> Result<MarkerTracker
                 )));
             }
             let ids: Vec<u16> = tags.iter().map(|t| t.id).collect();
-            TagTracker::new(&ids, nominal.markers.points(), &intrinsics).map(MarkerTracker::Tags)
+            TagTracker::new(&ids, nominal.markers.points(), &intrinsics).map(|t| MarkerTracker::Tags(Box::new(t)))
         }
     }
 }

@@ -116,13 +116,8 @@ fn a_test_controller_runs_through_the_one_loop_on_its_closed_form() {
 fn the_loop_tells_the_truth_only_to_an_oracle_run() {
     let (start, sensor, _) = super::scenario(30.0, 0.7);
     for poses in [PoseSource::Estimated, PoseSource::Oracle] {
-        let mut world = World::new(
-            vec![sensor.clone(), sensor.clone()],
-            Body::Free(FreeGripper::new(start)),
-            tetrahedron(),
-            vec![],
-        )
-        .unwrap();
+        let mut world =
+            World::new(vec![sensor, sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![]).unwrap();
         let mut probe = Probe::new(true, vec![], 5);
         let mut clock = SimClock::new(None);
         clock.start(0.1).unwrap();

@@ -39,7 +39,7 @@ pub(crate) fn six_markers(h: f64) -> Markers {
     .unwrap()
 }
 
-/// ARCHITECTURE.md's cross-check scenario: tetrahedron on a 10 cm cube,
+/// docs/architecture.md's cross-check scenario: tetrahedron on a 10 cm cube,
 /// goal at 1 m, start rotated `angle_deg` about (1,1,1) and `depth` further away.
 fn scenario(angle_deg: f64, depth: f64) -> (Isometry3<f64>, Sensor, Setpoint) {
     let d = f64::to_radians;
@@ -164,8 +164,8 @@ fn run_is_invariant_to_the_world_frame() {
     for pose in [PoseSource::Estimated, PoseSource::Oracle] {
         for jacobian in [JacobianMode::Exact, JacobianMode::Constant, JacobianMode::PaperConstant] {
             let st = ServoSettings { pose, jacobian, until_px: 1.0, max_steps: 200, ..Default::default() };
-            let r1 = free_run(start, &m, &[s1], &[sp1.clone()], vec![], &st, 3);
-            let r2 = free_run(shift * start, &m, &[s2], &[sp2.clone()], vec![], &st, 3);
+            let r1 = free_run(start, &m, &[s1], std::slice::from_ref(&sp1), vec![], &st, 3);
+            let r2 = free_run(shift * start, &m, &[s2], std::slice::from_ref(&sp2), vec![], &st, 3);
             assert!(r1.converged, "{pose:?} {jacobian:?}: {:?}", r1.stop_reason);
             assert_same_screws(&r1, &r2, &format!("{pose:?} {jacobian:?}"));
         }
@@ -185,8 +185,8 @@ fn the_goal_pose_is_read_only_by_the_oracle() {
     };
     let m = tetrahedron();
     let est = ServoSettings { jacobian: JacobianMode::Constant, ..Default::default() };
-    let a = free_run(start, &m, &[s], &[sp.clone()], vec![], &est, 0);
-    let b = free_run(start, &m, &[s], &[moved.clone()], vec![], &est, 0);
+    let a = free_run(start, &m, &[s], std::slice::from_ref(&sp), vec![], &est, 0);
+    let b = free_run(start, &m, &[s], std::slice::from_ref(&moved), vec![], &est, 0);
     assert_same_screws(&a, &b, "estimated");
     assert!((b.position_error_mm.unwrap() - 50.0).abs() < 5.0, "{:?}", b.position_error_mm);
     let oracle = ServoSettings { pose: PoseSource::Oracle, ..est };
@@ -202,7 +202,7 @@ fn estimated_pose_matches_the_oracle_noise_free() {
     let (start, s, sp) = scenario(30.0, 0.7);
     let go = |pose| {
         let st = ServoSettings { pose, ..Default::default() };
-        free_run(start, &tetrahedron(), &[s], &[sp.clone()], vec![], &st, 0)
+        free_run(start, &tetrahedron(), &[s], std::slice::from_ref(&sp), vec![], &st, 0)
     };
     let (a, b) = (go(PoseSource::Estimated), go(PoseSource::Oracle));
     assert_eq!((a.steps, a.pose_failures), (b.steps, 0));
@@ -302,13 +302,13 @@ fn misuse_is_an_error_and_outcomes_are_reasons() {
     let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(start)), m.clone(), vec![]).unwrap();
     let nominal = Nominal::exact(&world);
     let bad = ServoSettings { gain: -1.0, ..Default::default() };
-    assert!(servo(&mut world, &nominal, &[sp.clone()], &bad, &mut rng(0)).is_err());
+    assert!(servo(&mut world, &nominal, std::slice::from_ref(&sp), &bad, &mut rng(0)).is_err());
     // A huge gain overshoots the markers out of the image.
     let wild = ServoSettings { gain: 25.0, ..Default::default() };
-    let r = free_run(start, &m, &[sensor], &[sp.clone()], vec![], &wild, 0);
+    let r = free_run(start, &m, &[sensor], std::slice::from_ref(&sp), vec![], &wild, 0);
     assert!(!r.converged, "{:?}", r.stop_reason);
     let few = ServoSettings { max_steps: 3, ..Default::default() };
-    let r = free_run(start, &m, &[sensor], &[sp.clone()], vec![], &few, 0);
+    let r = free_run(start, &m, &[sensor], std::slice::from_ref(&sp), vec![], &few, 0);
     assert_eq!((r.stop_reason, r.steps, r.error_norm_px.len()), (StopReason::MaxSteps, 3, 4));
     assert!(r.stop_detail.unwrap().contains("3 cycles"));
 }
@@ -324,7 +324,7 @@ fn a_blind_start_stops_as_features_lost() {
         (Isometry3::translation(2.0, 0.0, 1.0), "outside the image"),
         (Isometry3::translation(0.0, 0.0, -1.0), "behind the camera"),
     ] {
-        let r = free_run(start, &m, &[sensor], &[sp.clone()], vec![], &ServoSettings::default(), 0);
+        let r = free_run(start, &m, &[sensor], std::slice::from_ref(&sp), vec![], &ServoSettings::default(), 0);
         assert_eq!((r.stop_reason, r.steps, r.min_visible), (StopReason::FeaturesLost, 0, 0));
         let detail = r.stop_detail.unwrap();
         assert!(detail.contains("marker 0") && detail.contains(why) && detail.contains("cycle 0"), "{detail}");
@@ -514,6 +514,7 @@ mod arm {
         six_markers(0.04)
     }
 
+    #[allow(clippy::approx_constant)] // the home of robots/ur5e.vgrasp.json, as written there
     pub(super) const UR5E_HOME: [f64; 6] = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0];
 
     /// The marker cube sits 10 cm beyond the tool flange, clear of the wrist
@@ -935,7 +936,7 @@ fn a_replayed_recording_reproduces_the_run() {
     let mut live_world = world();
     let nominal = Nominal::exact(&live_world);
     let mut recorder = Recorder::new(&mut live_world);
-    let live = servo_cell(&mut recorder, &nominal, &[sp.clone()], &settings, &mut rng(3), None).unwrap();
+    let live = servo_cell(&mut recorder, &nominal, std::slice::from_ref(&sp), &settings, &mut rng(3), None).unwrap();
     let frames = recorder.frames;
     assert_eq!(frames.len(), live.steps + 1);
 

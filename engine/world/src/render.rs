@@ -696,7 +696,7 @@ pub fn render_frame<R: Rng + ?Sized>(
 }
 
 /// A whole frame of `k`'s size: the background with `noise`, each of
-/// `shades` laid over it ([`Shade::lay`]: for bright dots the brighter
+/// `shades` laid over it ([`Shade::lay_levels`]: for bright dots the brighter
 /// level where they overlap, the darker for dark ones).
 ///
 /// # Errors
@@ -1398,6 +1398,7 @@ mod tests {
 
     /// The pixel's area below a line, against 400 x 400 samples.
     #[test]
+    #[allow(clippy::approx_constant)] // just short of a quarter turn, not one
     fn square_coverage_is_the_sampled_area() {
         for (s, angle) in [(0.0, 0.3), (0.2, 0.3), (-0.45, 1.0), (0.6, 0.7), (0.1, 0.0), (-0.3, 1.5707963)] {
             let (nx, ny) = (f64::cos(angle), f64::sin(angle));

@@ -2,7 +2,7 @@
 //! black-and-white cells on the faces of its box, rendered through the
 //! camera's true intrinsics and lens, then through the sensor model of
 //! [`crate::render`]. The cells' corners are what the lab's corner detector
-//! and matcher ([`vgrasp_controller::features`]) find: the paper's "large
+//! and matcher (`vgrasp_controller::features`) find: the paper's "large
 //! set of point correspondences".
 //!
 //! ## The model

@@ -179,6 +179,54 @@ pub fn refine_homography_3d(
     })
 }
 
+/// The image homography `x' ~ H x` that best fits the matches
+/// `left[i] <-> right[i]` (normalised DLT, Hartley & Zisserman alg. 4.2),
+/// and the RMS of its transfer error `|x' - H x|` over the matches, px.
+///
+/// A plane homography explains two views exactly when every point lies on
+/// one plane or the two cameras share a centre; then the epipolar geometry
+/// is not fixed by the points. Comparing this residual with the image noise
+/// tells the two apart from a scene with parallax.
+///
+/// # Errors
+/// Fewer than 4 matches, unequal lengths, non-finite coordinates, or a
+/// failed SVD.
+pub fn homography_2d(
+    left: &[nalgebra::Vector2<f64>],
+    right: &[nalgebra::Vector2<f64>],
+) -> Result<(nalgebra::Matrix3<f64>, f64), ProjectiveError> {
+    use super::normalise::hartley_2d;
+    const WHAT: &str = "image homography";
+    check_matches(WHAT, left, right, 4, finite2, finite2)?;
+    let (t, tp) = (hartley_2d(left)?, hartley_2d(right)?);
+    let n = left.len();
+    let mut a = DMatrix::zeros(2 * n, 9);
+    for (i, (x, xp)) in left.iter().zip(right).enumerate() {
+        let x = t * nalgebra::Vector3::new(x.x, x.y, 1.0);
+        let xp = tp * nalgebra::Vector3::new(xp.x, xp.y, 1.0);
+        let (u, v, w) = (xp.x / xp.z, xp.y / xp.z, 1.0);
+        for k in 0..3 {
+            // Rows of [x']_x H x = 0 (two independent of three).
+            a[(2 * i, 3 + k)] = -w * x[k];
+            a[(2 * i, 6 + k)] = v * x[k];
+            a[(2 * i + 1, k)] = w * x[k];
+            a[(2 * i + 1, 6 + k)] = -u * x[k];
+        }
+    }
+    let (_, _, v) =
+        svd(&a).ok_or(ProjectiveError::Degenerate { what: WHAT, why: "the SVD of the DLT system did not converge" })?;
+    let h_n = nalgebra::Matrix3::from_fn(|r, c| v[(3 * r + c, 8)]);
+    let h =
+        tp.try_inverse().ok_or(ProjectiveError::Degenerate { what: WHAT, why: "singular normalisation" })? * h_n * t;
+    let mut sum = 0.0;
+    for (x, xp) in left.iter().zip(right) {
+        let y = h * nalgebra::Vector3::new(x.x, x.y, 1.0);
+        let e = nalgebra::Vector2::new(y.x / y.z, y.y / y.z) - xp;
+        sum += if e.iter().all(|c| c.is_finite()) { e.norm_squared() } else { f64::INFINITY };
+    }
+    Ok((h, (sum / n as f64).sqrt()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -347,52 +395,4 @@ mod tests {
         nan[2].x = f64::NAN;
         assert!(matches!(homography_3d_linear(&src, &nan), Err(ProjectiveError::NonFinite { index: 2, .. })));
     }
-}
-
-/// The image homography `x' ~ H x` that best fits the matches
-/// `left[i] <-> right[i]` (normalised DLT, Hartley & Zisserman alg. 4.2),
-/// and the RMS of its transfer error `|x' - H x|` over the matches, px.
-///
-/// A plane homography explains two views exactly when every point lies on
-/// one plane or the two cameras share a centre; then the epipolar geometry
-/// is not fixed by the points. Comparing this residual with the image noise
-/// tells the two apart from a scene with parallax.
-///
-/// # Errors
-/// Fewer than 4 matches, unequal lengths, non-finite coordinates, or a
-/// failed SVD.
-pub fn homography_2d(
-    left: &[nalgebra::Vector2<f64>],
-    right: &[nalgebra::Vector2<f64>],
-) -> Result<(nalgebra::Matrix3<f64>, f64), ProjectiveError> {
-    use super::normalise::hartley_2d;
-    const WHAT: &str = "image homography";
-    check_matches(WHAT, left, right, 4, finite2, finite2)?;
-    let (t, tp) = (hartley_2d(left)?, hartley_2d(right)?);
-    let n = left.len();
-    let mut a = DMatrix::zeros(2 * n, 9);
-    for (i, (x, xp)) in left.iter().zip(right).enumerate() {
-        let x = t * nalgebra::Vector3::new(x.x, x.y, 1.0);
-        let xp = tp * nalgebra::Vector3::new(xp.x, xp.y, 1.0);
-        let (u, v, w) = (xp.x / xp.z, xp.y / xp.z, 1.0);
-        for k in 0..3 {
-            // Rows of [x']_x H x = 0 (two independent of three).
-            a[(2 * i, 3 + k)] = -w * x[k];
-            a[(2 * i, 6 + k)] = v * x[k];
-            a[(2 * i + 1, k)] = w * x[k];
-            a[(2 * i + 1, 6 + k)] = -u * x[k];
-        }
-    }
-    let (_, _, v) =
-        svd(&a).ok_or(ProjectiveError::Degenerate { what: WHAT, why: "the SVD of the DLT system did not converge" })?;
-    let h_n = nalgebra::Matrix3::from_fn(|r, c| v[(3 * r + c, 8)]);
-    let h =
-        tp.try_inverse().ok_or(ProjectiveError::Degenerate { what: WHAT, why: "singular normalisation" })? * h_n * t;
-    let mut sum = 0.0;
-    for (x, xp) in left.iter().zip(right) {
-        let y = h * nalgebra::Vector3::new(x.x, x.y, 1.0);
-        let e = nalgebra::Vector2::new(y.x / y.z, y.y / y.z) - xp;
-        sum += if e.iter().all(|c| c.is_finite()) { e.norm_squared() } else { f64::INFINITY };
-    }
-    Ok((h, (sum / n as f64).sqrt()))
 }
