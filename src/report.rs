@@ -23,7 +23,7 @@ use vgrasp_stdlib::Outcome;
 pub const SCHEMA: u32 = 1;
 
 /// `{"schema", "script", "ok", "seed", ["error",] "runs": [...], "events": [...], "metrics": [...]}`
-/// (ARCHITECTURE.md).
+/// (docs/cli.md; its contract: docs/report.schema.json).
 #[derive(Serialize)]
 struct Report<'a> {
     schema: u32,

@@ -1,7 +1,8 @@
-//! End-to-end tests: the CLI contract of ARCHITECTURE.md and the task
+//! End-to-end tests: the CLI contract of docs/cli.md and the task
 //! scripts under `scripts/`.
 
 mod house;
+mod readme;
 mod recording;
 mod report_schema;
 mod size;
@@ -250,7 +251,7 @@ fn image_plane_plot_and_trace_pixels_are_written() {
     // The pre-grasp leg's last row: the marker sits on its set-point (the
     // run converged below 0.8 px overall).
     let rows: Vec<Vec<&str>> = trace.lines().skip(1).map(|l| l.split(',').collect()).collect();
-    let last = rows.iter().filter(|r| r[1] == "pre-grasp").last().unwrap();
+    let last = rows.iter().rfind(|r| r[1] == "pre-grasp").unwrap();
     let (now, goal): (f64, f64) = (last[u].parse().unwrap(), last[target_u].parse().unwrap());
     assert!((now - goal).abs() < 1.0, "{now} vs {goal}");
     // A move has no image pixels.

@@ -3,7 +3,7 @@
 // AWAY from the camera. A fixed camera with the paper's intrinsics watches
 // four markers on alternate corners of a 10 cm cube (a regular tetrahedron)
 // centred on the gripper origin; the goal is 1 m in front of the camera.
-// Same scenario as ViSP's cross-check in ARCHITECTURE.md (exact 103 cycles,
+// Same scenario as ViSP's cross-check in docs/architecture.md (exact 103 cycles,
 // constant 158 with the error growing to 1.86x first, mean 134).
 
 let cam = camera(#{ fx: 1500.0, fy: 1000.0, cx: 256.0, cy: 256.0, width: 512, height: 512 });

@@ -3,7 +3,7 @@
 // AWAY from the camera. A fixed camera with the paper's intrinsics watches
 // four markers on alternate corners of a 10 cm cube (a regular tetrahedron)
 // centred on the gripper origin; the goal is 1 m in front of the camera.
-// Same scenario as ViSP's cross-check in ARCHITECTURE.md (exact 93 cycles,
+// Same scenario as ViSP's cross-check in docs/architecture.md (exact 93 cycles,
 // constant 125).
 
 // max - min of the per-cycle ratio ||e_k+1|| / ||e_k||.
