@@ -311,3 +311,36 @@ fn worlds_are_built_by_the_scene_builder_alone() {
     }
     assert!(offenders.is_empty(), "{offenders:#?}");
 }
+
+/// A script outside the repository finds the bundled arms by name or by
+/// their repository path, and arms of its own through `VGRASP_ROBOTS`, as
+/// ROS finds packages; a name found nowhere says where it looked and what
+/// to set. (Issue 35: "tried 9 places" for `robots/panda.urdf`.)
+#[test]
+fn a_script_anywhere_finds_the_bundled_arms_and_its_own() {
+    let outside = std::env::temp_dir().join(format!("vgrasp-outside-{}", std::process::id()));
+    let own = outside.join("my_robots");
+    std::fs::create_dir_all(&own).unwrap();
+    let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("robots");
+    for ext in ["urdf", "vgrasp.json"] {
+        std::fs::copy(robots.join(format!("ur5e.{ext}")), own.join(format!("cell_arm.{ext}"))).unwrap();
+    }
+    let source = "let a = robot(\"panda\");\nlet b = robot(\"robots/ur5e.urdf\");\nlet c = robot(\"cell_arm\");\n\
+                  assert(a.dof == 7 && b.dof == 6 && c.dof == 6, \"dofs\");\n";
+    let path = script(&outside, "anywhere.rhai", source);
+    let run = |robots_var: Option<&std::path::Path>| {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_vgrasp"));
+        cmd.args(["run", &path]).current_dir(&outside).env_remove("VGRASP_ROBOTS");
+        if let Some(dir) = robots_var {
+            cmd.env("VGRASP_ROBOTS", dir);
+        }
+        cmd.output().unwrap()
+    };
+    let found = run(Some(&own));
+    assert!(found.status.success(), "{}", stderr(&found));
+    let lost = run(None);
+    assert!(!lost.status.success());
+    let err = stderr(&lost);
+    assert!(err.contains("cannot find 'cell_arm'") && err.contains("VGRASP_ROBOTS"), "{err}");
+    let _ = std::fs::remove_dir_all(&outside);
+}

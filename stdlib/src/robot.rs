@@ -131,7 +131,7 @@ fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<Arm> {
             (r.path.clone(), RobotOptions { tip: r.tip.clone(), home: r.home.clone() })
         }
         None => (
-            session.borrow().find_input(path, "robot").map_err(error)?,
+            session.borrow().find_robot(path).map_err(error)?,
             RobotOptions { tip: o.tip.clone(), home: o.home.clone() },
         ),
     };
