@@ -427,6 +427,28 @@ impl PoseEstimator {
     /// Errors: size mismatch, non-finite pixels / intrinsics / warm pose,
     /// a marker at or behind the camera at the start pose
     /// (`BehindCamera`), or an LM that cannot make progress (`NotConverged`).
+    ///
+    /// # Example
+    ///
+    /// The paper's four markers (a regular tetrahedron on a 10 cm cube) 1 m
+    /// in front of its camera, imaged without noise: a cold estimate gives
+    /// back the pose to 1e-9 m and a reprojection error of zero.
+    ///
+    /// ```
+    /// use nalgebra::{Isometry3, Point3, Vector3};
+    /// use vgrasp_core::camera::Intrinsics;
+    /// use vgrasp_core::pose::{PoseEstimator, PoseSettings};
+    /// let h = 0.05;
+    /// let markers = [Point3::new(h, h, h), Point3::new(h, -h, -h), Point3::new(-h, h, -h), Point3::new(-h, -h, h)];
+    /// let cam_T_grip = Isometry3::new(Vector3::new(0.02, -0.03, 1.0), Vector3::new(0.2, -0.1, 0.3));
+    /// let k = Intrinsics::PAPER;
+    /// let pixels: Vec<_> = markers.iter().map(|m| k.project(&(cam_T_grip * m)).unwrap()).collect();
+    /// let mut estimator = PoseEstimator::new(&markers, PoseSettings::default()).unwrap();
+    /// let e = estimator.estimate(&k, &pixels, None).unwrap();
+    /// assert!(e.converged && e.rms_px < 1e-6);
+    /// assert!((e.cam_T_grip.translation.vector - cam_T_grip.translation.vector).norm() < 1e-9);
+    /// assert!(e.cam_T_grip.rotation.angle_to(&cam_T_grip.rotation) < 1e-9);
+    /// ```
     pub fn estimate(
         &mut self,
         k: &Intrinsics,

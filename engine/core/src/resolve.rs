@@ -356,6 +356,30 @@ impl Resolver {
     /// Resolves the tip twist `V` (base frame, tip origin, `[v; w]`) into
     /// joint rates `qd` for an arm at `q` with limits `q_lo, q_hi, qd_max`
     /// over a cycle of `dt` seconds.
+    ///
+    /// # Example
+    ///
+    /// Six joints that each drive one component of the twist (`J = I`):
+    /// free of its bounds the answer is the damped least squares
+    /// `qd = V / (1 + lambda)`; with joint 0's rate capped at 0.05 the QP
+    /// holds it at its bound (least squares: the other joints are
+    /// unchanged, `J` being diagonal).
+    ///
+    /// ```
+    /// use nalgebra::{DMatrix, Vector6};
+    /// use vgrasp_core::resolve::{ResolveSettings, ResolveStatus, Resolver};
+    /// let mut r = Resolver::new(6, ResolveSettings::default()).unwrap();
+    /// let (j, twist) = (DMatrix::<f64>::identity(6, 6), Vector6::new(0.1, -0.02, 0.0, 0.0, 0.0, 0.2));
+    /// let (q, lo, hi) = ([0.0; 6], [-3.0; 6], [3.0; 6]);
+    /// let mut qd = [0.0; 6];
+    /// let free = r.solve(&j, &twist, &q, &lo, &hi, &[1.0; 6], 0.1, &mut qd).unwrap();
+    /// assert_eq!(free, ResolveStatus::Unconstrained);
+    /// assert!((qd[0] - 0.1 / (1.0 + 1e-4)).abs() < 1e-12 && (qd[5] - 0.2 / (1.0 + 1e-4)).abs() < 1e-12);
+    /// let capped = [0.05, 1.0, 1.0, 1.0, 1.0, 1.0];
+    /// let bound = r.solve(&j, &twist, &q, &lo, &hi, &capped, 0.1, &mut qd).unwrap();
+    /// assert!(matches!(bound, ResolveStatus::Constrained { .. }));
+    /// assert!((qd[0] - 0.05).abs() < 1e-9 && (qd[5] - 0.2 / (1.0 + 1e-4)).abs() < 1e-6, "{qd:?}");
+    /// ```
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &mut self,

@@ -996,6 +996,38 @@ impl KinematicsData {
 ///
 /// No allocation. Errors if `q` or `data` does not fit `model`, or `q` holds
 /// a NaN or infinity (the workspace is then left unchanged).
+///
+/// # Example
+///
+/// A planar arm of two revolute joints about z, links of 0.5 m and 0.3 m:
+/// the tip is at `(0.5 cos q1 + 0.3 cos(q1 + q2), 0.5 sin q1 + 0.3 sin(q1 + q2))`,
+/// and the tip Jacobian's first column is `[-y, x, 0, 0, 0, 1]`.
+///
+/// ```
+/// use vgrasp_core::robot::{forward_kinematics, tip_jacobian, KinematicsData, RobotModel};
+/// let urdf = r#"<robot name="planar">
+///   <link name="base"/><link name="upper"/><link name="tip"/>
+///   <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/>
+///     <origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" velocity="1" effort="1"/></joint>
+///   <joint name="elbow" type="revolute"><parent link="upper"/><child link="tip"/>
+///     <origin xyz="0.5 0 0"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" velocity="1" effort="1"/></joint>
+///   <link name="tcp"/>
+///   <joint name="flange" type="fixed"><parent link="tip"/><child link="tcp"/><origin xyz="0.3 0 0"/></joint>
+/// </robot>"#;
+/// let model = RobotModel::from_urdf_str(urdf, "tcp").unwrap();
+/// let mut data = KinematicsData::new(&model);
+/// let q = [0.3, 0.4];
+/// forward_kinematics(&model, &mut data, &q).unwrap();
+/// let (x, y) = (0.5 * 0.3f64.cos() + 0.3 * 0.7f64.cos(), 0.5 * 0.3f64.sin() + 0.3 * 0.7f64.sin());
+/// let p = data.base_T_tip.translation.vector;
+/// assert!((p.x - x).abs() < 1e-12 && (p.y - y).abs() < 1e-12 && p.z.abs() < 1e-12);
+/// tip_jacobian(&model, &mut data).unwrap();
+/// let j0 = data.jacobian.column(0);
+/// assert!((j0[0] + y).abs() < 1e-12 && (j0[1] - x).abs() < 1e-12 && (j0[5] - 1.0).abs() < 1e-12);
+/// // The elbow's column: the tip about the elbow at (0.5 cos q1, 0.5 sin q1).
+/// let j1 = data.jacobian.column(1);
+/// assert!((j1[0] + 0.3 * 0.7f64.sin()).abs() < 1e-12 && (j1[1] - 0.3 * 0.7f64.cos()).abs() < 1e-12);
+/// ```
 pub fn forward_kinematics(model: &RobotModel, data: &mut KinematicsData, q: &[f64]) -> Result<(), RobotError> {
     data.check(model)?;
     check_len("q", q.len(), model.dof())?;

@@ -307,6 +307,37 @@ pub enum Stacking {
 ///
 /// Allocation-free. Errors if a needed input is missing or mis-sized, a point
 /// is behind the camera, or `J` has rank < 6.
+///
+/// # Example
+///
+/// The paper's markers 1 m in front of the camera, the gripper frame
+/// aligned with it (so `F_g^0` has the camera's axes), observed 1 mm to the
+/// right (+x) of their set-point: the exact law commands, to first order,
+/// `v = -g (1 mm, 0, 0)` and no rotation; at the set-point it commands
+/// nothing.
+///
+/// ```
+/// use nalgebra::{Isometry3, Point3};
+/// use vgrasp_core::camera::Intrinsics;
+/// use vgrasp_core::servo::{control_screw, CameraCycle, CameraTask, JacobianMode};
+/// let h = 0.05;
+/// let markers = [Point3::new(h, h, h), Point3::new(h, -h, -h), Point3::new(-h, h, -h), Point3::new(-h, -h, h)];
+/// let k = Intrinsics::PAPER;
+/// let goal = Isometry3::translation(0.0, 0.0, 1.0);
+/// let now = Isometry3::translation(0.001, 0.0, 1.0);
+/// let setpoint: Vec<_> = markers.iter().map(|m| k.project(&(goal * m)).unwrap()).collect();
+/// let observed: Vec<_> = markers.iter().map(|m| k.project(&(now * m)).unwrap()).collect();
+/// let p_cam: Vec<_> = markers.iter().map(|m| now * m).collect();
+/// let task = CameraTask::new(k, setpoint.clone(), None, &now, None).unwrap();
+/// let cycle = CameraCycle { observed: &observed, current_p_cam: Some(&p_cam), visible: &[] };
+/// let g = 0.5;
+/// let screw = control_screw(std::slice::from_ref(&task), &[cycle], JacobianMode::Exact, g).unwrap();
+/// assert!((screw[0] + g * 0.001).abs() < 2e-6, "{screw}"); // second order: g (1 mm)^2 / 1 m
+/// assert!(screw.rows(1, 5).norm() < 2e-6, "{screw}");
+/// let still = CameraCycle { observed: &setpoint, current_p_cam: Some(&p_cam), visible: &[] };
+/// let zero = control_screw(&[task], &[still], JacobianMode::Exact, g).unwrap();
+/// assert!(zero.norm() < 1e-15);
+/// ```
 pub fn control_screw(
     tasks: &[CameraTask],
     cycles: &[CameraCycle<'_>],

@@ -349,6 +349,36 @@ impl Scene<'_> {
     /// An arm's held object rides with the gripper as a carried obstacle (it
     /// hides markers and collides); the controller's obstacles are the
     /// scene's, in the arm's base frame.
+    ///
+    /// # Example
+    ///
+    /// A free gripper whose markers sit up to 1 mm off their model, watched
+    /// by a camera whose focal length the controller is told 10 % wrong:
+    /// the world gets the truth, the nominal model what is told.
+    ///
+    /// ```
+    /// use vgrasp_engine::camera::{Camera, Intrinsics, PixelNoise};
+    /// use vgrasp_engine::markers::Markers;
+    /// use vgrasp_engine::nalgebra::{Isometry3, Point3};
+    /// use vgrasp_engine::scene::{Carrier, CellCamera, FreeHand, MarkerModel, Scene};
+    /// use vgrasp_engine::world::Sensor;
+    /// use rand::SeedableRng;
+    /// let h = 0.05;
+    /// let model = Markers::new(vec![Point3::new(h, h, h), Point3::new(h, -h, -h), Point3::new(-h, h, -h), Point3::new(-h, -h, h)]).unwrap();
+    /// let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    /// let markers = MarkerModel::exact(model).displaced(1.0, &mut rng).unwrap();
+    /// let hand = FreeHand { markers, world_T_grip: Isometry3::translation(0.0, 0.0, 1.0) };
+    /// let camera = CellCamera::exact(Sensor::new(Camera::new(Intrinsics::PAPER), PixelNoise::none()))
+    ///     .with_nominal(Intrinsics { fx: 1650.0, ..Intrinsics::PAPER }).unwrap();
+    /// let cameras = [camera];
+    /// let scene = Scene { cameras: &cameras, carrier: Carrier::Free(&hand), obstacles: vec![], free: vec![], layout: None };
+    /// let (world, nominal) = scene.build().unwrap();
+    /// assert_eq!((world.sensors()[0].camera.intrinsics.fx, nominal.intrinsics()[0].fx), (1500.0, 1650.0));
+    /// let off = world.markers().points().iter().zip(nominal.markers().points()).map(|(t, n)| (t - n).norm());
+    /// let worst = off.fold(0.0, f64::max);
+    /// assert!(worst > 0.0 && worst <= 1e-3 + 1e-12, "{worst} m");
+    /// assert!(nominal.arm().is_none());
+    /// ```
     pub fn build(self) -> Result<(World, Nominal), SceneError> {
         let sensors = self.cameras.iter().map(|c| c.truth).collect();
         let intrinsics: Vec<Intrinsics> = self.cameras.iter().map(CellCamera::told).collect();

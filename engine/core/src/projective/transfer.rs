@@ -152,6 +152,44 @@ fn lab_reconstruction(
 /// The whole transfer between two stereo rigs: lab observations of object
 /// and gripper points (both images), runtime observations of the object
 /// points (both images) -> the gripper set-point in both runtime images.
+///
+/// # Example
+///
+/// The paper's section 4 without noise: a lab rig sees 12 object points
+/// and 4 gripper points in their grasp; at runtime another rig, with other
+/// intrinsics and other poses, sees the object alone, moved. No camera's
+/// calibration is used, and the transferred set-point is where the gripper
+/// would be seen in the runtime images, to 1e-6 px.
+///
+/// ```
+/// use nalgebra::{Isometry3, Point3, Vector3};
+/// use vgrasp_core::camera::{Camera, Intrinsics};
+/// use vgrasp_core::projective::transfer::{transfer_stereo, TransferSettings};
+/// use vgrasp_core::projective::StereoPoints;
+/// let object: Vec<Point3<f64>> = (0..12)
+///     .map(|i| { let t = i as f64; Point3::new(0.08 * (1.3 * t).sin(), 0.08 * (0.7 * t).cos(), 0.06 * (2.1 * t).sin()) })
+///     .collect();
+/// let grip = [Point3::new(0.04, 0.0, 0.12), Point3::new(-0.04, 0.0, 0.12), Point3::new(0.0, 0.05, 0.13), Point3::new(0.0, -0.05, 0.14)];
+/// let rig = |fx: f64, eyes: [[f64; 3]; 2]| {
+///     let k = Intrinsics::new(fx, 0.95 * fx, 320.0, 240.0, 640.0, 480.0).unwrap();
+///     eyes.map(|e| Camera::look_at(k, &Point3::from(e), &Point3::origin(), &Vector3::z()).unwrap())
+/// };
+/// let images = |cams: &[Camera; 2], points: &[Point3<f64>]| StereoPoints {
+///     left: points.iter().map(|p| cams[0].project_world(p).unwrap()).collect(),
+///     right: points.iter().map(|p| cams[1].project_world(p).unwrap()).collect(),
+/// };
+/// let lab = rig(900.0, [[1.0, 0.3, 0.5], [0.9, -0.4, 0.6]]);
+/// let runtime = rig(1400.0, [[0.2, 1.1, 0.7], [-0.6, 0.9, 0.5]]);
+/// let moved = Isometry3::new(Vector3::new(0.03, -0.02, 0.01), Vector3::new(0.0, 0.0, 0.4));
+/// let moved_object: Vec<_> = object.iter().map(|p| moved * p).collect();
+/// let moved_grip: Vec<_> = grip.iter().map(|p| moved * p).collect();
+/// let t = transfer_stereo(&images(&lab, &object), &images(&lab, &grip), &images(&runtime, &moved_object),
+///                         &TransferSettings::default()).unwrap();
+/// let truth = images(&runtime, &moved_grip);
+/// for (got, want) in t.setpoint.left.iter().zip(&truth.left).chain(t.setpoint.right.iter().zip(&truth.right)) {
+///     assert!((got - want).norm() < 1e-6, "{got} vs {want}");
+/// }
+/// ```
 pub fn transfer_stereo(
     lab_object: &StereoPoints,
     lab_gripper: &StereoPoints,
