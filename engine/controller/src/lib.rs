@@ -77,6 +77,7 @@ mod moves;
 pub mod perceive;
 mod settings;
 pub mod tag_edges;
+pub mod tag_tracker;
 pub mod tags;
 pub mod track;
 

@@ -1,6 +1,6 @@
 //! The seam between a run's images and the law: a tracker of the markers.
 
-use crate::tags::TagTracker;
+use crate::tag_tracker::TagTracker;
 use crate::track::{TrackStats, Tracker};
 use nalgebra::Vector2;
 use rand::Rng;

@@ -7,7 +7,7 @@
 use super::Cell;
 use crate::camera::Intrinsics;
 use crate::controller::marker_track::MarkerTrack;
-use crate::controller::tags::TagTracker;
+use crate::controller::tag_tracker::TagTracker;
 use crate::controller::track::{TrackError, TrackStats, Tracker};
 use crate::image::Frame;
 use crate::signals::{Command, Imager, Observation, Plant, Sensor, Stop, Visibility};

@@ -1704,7 +1704,7 @@ fn a_tag_tracking_cycle_allocates_nothing() {
     let (corners, tags, k) = gripper_tags(&ids, &places, 0.06);
     let frame = tag_still(&tags, &k, 0);
     let mut imager = crate::signals::Stills { frames: vec![frame], outside: 40 };
-    let mut tracker = crate::controller::tags::TagTracker::new(&ids, &corners, &[k]).unwrap();
+    let mut tracker = crate::controller::tag_tracker::TagTracker::new(&ids, &corners, &[k]).unwrap();
     let mut r = rng(1);
     for _ in 0..4 {
         tracker.update(&mut imager, &mut r).unwrap();
@@ -1727,7 +1727,7 @@ fn a_hidden_tag_is_sought_where_the_others_put_it_and_the_whole_frame_only_now_a
     // the other two in their windows, seeks tag 2 where their pose puts it,
     // and reads the whole frame only every WHOLE_FRAME_EVERY cycles; back,
     // tag 2 is found in its window in the first cycle.
-    use crate::controller::tags::{TagTracker, WHOLE_FRAME_EVERY};
+    use crate::controller::tag_tracker::{TagTracker, WHOLE_FRAME_EVERY};
     let places = [
         Isometry3::translation(-0.08, 0.0, 0.0),
         Isometry3::from_parts(Vector3::new(0.0, 0.0, 0.03).into(), UnitQuaternion::from_euler_angles(0.0, 0.4, 0.0)),
