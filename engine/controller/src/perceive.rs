@@ -264,49 +264,63 @@ pub fn find_dots(frame: &Frame, bright: bool) -> Vec<DotDetection> {
     let extreme = if bright { frame.pixels.iter().max() } else { frame.pixels.iter().min() };
     let third = extreme.map_or(0.0, |&e| (e as f64 - b).abs() / 3.0);
     let step = MIN_CONTRAST.max(6.0 * s).max(third);
-    let past = |g: u8| if bright { g as f64 > b + step } else { (g as f64) < b - step };
+    // `g > b + step` (bright) or `g < b - step` (dark) on whole grey levels:
+    // `g > t` is `g > floor(t)` and `g < t` is `g < ceil(t)`, so the scan
+    // compares integers (the float test, exactly; a test checks all 256).
+    let above = (b + step).floor().clamp(-1.0, 256.0) as i16;
+    let below = (b - step).ceil().clamp(-1.0, 256.0) as i16;
+    let past = |g: u8| if bright { g as i16 > above } else { (g as i16) < below };
     let mut seen = vec![false; w * h];
     let mut found = Vec::new();
     let mut stack = Vec::new();
-    for start in 0..w * h {
-        if seen[start] || !past(frame.pixels[start]) {
+    // Most of a frame is background: a run of SCAN pixels none of which is
+    // past the step is passed over in one vectorised test.
+    const SCAN: usize = 32;
+    for (base, run) in (0..).step_by(SCAN).zip(frame.pixels.chunks(SCAN)) {
+        if !run.iter().fold(false, |any, &g| any | past(g)) {
             continue;
         }
-        seen[start] = true;
-        stack.push(start);
-        let (mut c0, mut c1, mut r0, mut r1, mut n) = (w, 0, h, 0, 0usize);
-        while let Some(k) = stack.pop() {
-            let (c, r) = (k % w, k / w);
-            (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
-            n += 1;
-            let mut push = |m: usize| {
-                if !seen[m] && past(frame.pixels[m]) {
-                    seen[m] = true;
-                    stack.push(m);
+        for (i, &g) in run.iter().enumerate() {
+            let start = base + i;
+            if !past(g) || seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            stack.push(start);
+            let (mut c0, mut c1, mut r0, mut r1, mut n) = (w, 0, h, 0, 0usize);
+            while let Some(k) = stack.pop() {
+                let (c, r) = (k % w, k / w);
+                (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
+                n += 1;
+                let mut push = |m: usize| {
+                    if !seen[m] && past(frame.pixels[m]) {
+                        seen[m] = true;
+                        stack.push(m);
+                    }
+                };
+                if c > 0 {
+                    push(k - 1);
                 }
-            };
-            if c > 0 {
-                push(k - 1);
+                if c + 1 < w {
+                    push(k + 1);
+                }
+                if r > 0 {
+                    push(k - w);
+                }
+                if r + 1 < h {
+                    push(k + w);
+                }
             }
-            if c + 1 < w {
-                push(k + 1);
+            if n < 2 {
+                continue;
             }
-            if r > 0 {
-                push(k - w);
+            let grow = (GROW + 2) as i64;
+            let (x0, y0) = (c0 as i64 - grow, r0 as i64 - grow);
+            let (ww, hh) = (c1 - c0 + 1 + 2 * (GROW + 2), r1 - r0 + 1 + 2 * (GROW + 2));
+            let outside = b.round().clamp(0.0, 255.0) as u8;
+            if let Some(d) = detect_dot(&frame.window(x0, y0, ww, hh, outside), bright) {
+                found.push(d);
             }
-            if r + 1 < h {
-                push(k + w);
-            }
-        }
-        if n < 2 {
-            continue;
-        }
-        let grow = (GROW + 2) as i64;
-        let (x0, y0) = (c0 as i64 - grow, r0 as i64 - grow);
-        let (ww, hh) = (c1 - c0 + 1 + 2 * (GROW + 2), r1 - r0 + 1 + 2 * (GROW + 2));
-        let outside = b.round().clamp(0.0, 255.0) as u8;
-        if let Some(d) = detect_dot(&frame.window(x0, y0, ww, hh, outside), bright) {
-            found.push(d);
         }
     }
     found.sort_by(|a, b| {
@@ -320,6 +334,20 @@ pub fn find_dots(frame: &Frame, bright: bool) -> Vec<DotDetection> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The scan's integer threshold is the float test it replaces, for
+    /// every grey level and thresholds on, between and off the levels.
+    #[test]
+    fn the_integer_step_test_is_the_float_one() {
+        for t in [-3.0, -0.5, 0.0, 0.25, 17.0, 17.5, 99.999, 254.5, 255.0, 300.0] {
+            let (above, below) =
+                ((t as f64).floor().clamp(-1.0, 256.0) as i16, (t as f64).ceil().clamp(-1.0, 256.0) as i16);
+            for g in 0..=255u8 {
+                assert_eq!(g as i16 > above, g as f64 > t, "bright, g {g}, t {t}");
+                assert_eq!((g as i16) < below, (g as f64) < t, "dark, g {g}, t {t}");
+            }
+        }
+    }
 
     /// A synthetic square blob of known coverage: the centroid is its
     /// centre, whatever the background.
