@@ -339,12 +339,11 @@ mod tests {
     /// every grey level and thresholds on, between and off the levels.
     #[test]
     fn the_integer_step_test_is_the_float_one() {
-        for t in [-3.0, -0.5, 0.0, 0.25, 17.0, 17.5, 99.999, 254.5, 255.0, 300.0] {
-            let (above, below) =
-                ((t as f64).floor().clamp(-1.0, 256.0) as i16, (t as f64).ceil().clamp(-1.0, 256.0) as i16);
+        for t in [-3.0f64, -0.5, 0.0, 0.25, 17.0, 17.5, 99.999, 254.5, 255.0, 300.0] {
+            let (above, below) = (t.floor().clamp(-1.0, 256.0) as i16, t.ceil().clamp(-1.0, 256.0) as i16);
             for g in 0..=255u8 {
-                assert_eq!(g as i16 > above, g as f64 > t, "bright, g {g}, t {t}");
-                assert_eq!((g as i16) < below, (g as f64) < t, "dark, g {g}, t {t}");
+                assert_eq!(g as i16 > above, f64::from(g) > t, "bright, g {g}, t {t}");
+                assert_eq!((g as i16) < below, f64::from(g) < t, "dark, g {g}, t {t}");
             }
         }
     }
