@@ -344,3 +344,34 @@ fn a_script_anywhere_finds_the_bundled_arms_and_its_own() {
     assert!(err.contains("cannot find 'cell_arm'") && err.contains("VGRASP_ROBOTS"), "{err}");
     let _ = std::fs::remove_dir_all(&outside);
 }
+
+/// A mount error from a script: `with_errors(#{ mount_mm, mount_deg })`
+/// moves the markers off their told mount on the arm it returns. An
+/// open-loop turn about the tool's own axis then misses its true goal by
+/// `|(R - I) t_off|`, at most `2 sin(10 deg) 5 mm = 1.74 mm` (1.42-1.72 mm
+/// under seeds 0-3 and 7; the move stops within 0.1 mm), nothing without it,
+/// and a bad size is refused naming it.
+#[test]
+fn a_mount_error_is_a_scripts_knob() {
+    let dir = scratch("mount_error");
+    let source = r#"
+let arm = robot("ur5e");
+arm.set_joints(arm.home());
+let h = 0.04;
+arm.attach(markers([[h, h, h], [h, -h, -h], [-h, h, -h], [-h, -h, h]]), pose([0.0, 0.0, 0.10]));
+let off = arm.with_errors(#{ mount_mm: 5.0, mount_deg: 2.0 });
+let turn = pose([0.0, 0.0, 0.0], rpy(0.0, 0.0, deg(20)));
+let exact = arm.move_by(turn, #{ frame: "tool" });
+let moved = off.move_by(turn, #{ frame: "tool" });
+print("exact " + exact.position_error_mm + " mm, mount error " + moved.position_error_mm + " mm");
+assert(exact.position_error_mm < 0.05, "exact: " + exact.position_error_mm);
+assert(moved.position_error_mm > 0.01 && moved.position_error_mm < 1.74 + 0.15, "off: " + moved.position_error_mm);
+"#;
+    let path = script(&dir, "mount.rhai", source);
+    let o = vgrasp(&["run", &path]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bad = script(&dir, "bad_mount.rhai", "let a = robot(\"ur5e\");\nlet b = a.with_errors(#{ mount_mm: -1.0 });\n");
+    let o = vgrasp(&["run", &bad]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("mount_mm = -1: must be finite and >= 0"), "{}", stderr(&o));
+}

@@ -111,6 +111,11 @@ struct ArmErrors {
     link_deg: f64,
     /// First-order joint-rate tracking lag (time constant), s.
     lag_s: f64,
+    /// The markers truly mounted this far (mm) off what the controller is
+    /// told, along a random direction.
+    mount_mm: f64,
+    /// ... and turned this far (degrees) about a random axis.
+    mount_deg: f64,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -304,7 +309,14 @@ pub fn register(engine: &mut Engine, session: &Session) {
         let mut rng = s.borrow_mut().streams.next(Purpose::KinematicErrors);
         let truth = a.model.with_kinematic_error(&k, &mut rng).map_err(engine_error("with_errors"))?;
         // A new arm (a builder, like `placed`): the original keeps its truth.
-        Ok(ScriptArm::new(Arm { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() }))
+        let arm = Arm { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() };
+        // The mount's draws come after the kinematics' (unchanged by them).
+        let arm = if e.mount_mm == 0.0 && e.mount_deg == 0.0 {
+            arm
+        } else {
+            arm.with_mount_error(e.mount_mm, e.mount_deg, &mut rng).map_err(engine_error("with_errors"))?
+        };
+        Ok(ScriptArm::new(arm))
     });
     let s = session.clone();
     engine
