@@ -108,6 +108,20 @@ fn a_test_controller_runs_through_the_one_loop_on_its_closed_form() {
     assert!((cycles.trace_qdot[0] - 2.0 * 0.2).abs() < 1e-12);
 }
 
+/// The probe, reading images, on a still free gripper at `start` seen by
+/// `sensors`, for up to 5 cycles of 0.1 s: the stop, the record, the probe.
+fn probe_a_free_gripper(start: Isometry3<f64>, sensors: &[Sensor], poses: PoseSource) -> (Stop, Cycles, Probe) {
+    let mut world = World::new(sensors.to_vec(), Body::Free(FreeGripper::new(start)), tetrahedron(), vec![]).unwrap();
+    let mut probe = Probe::new(true, vec![], 5);
+    let mut clock = SimClock::new(None);
+    clock.start(0.1).unwrap();
+    world.begin(0.1);
+    world.acquire(&mut rng(1)).unwrap();
+    let mut cycles = Cycles::with_capacity(5, 0, vec![]);
+    let stop = cycle::run(&mut world, &mut probe, &mut clock, poses, &mut rng(1), &mut cycles).unwrap();
+    (stop, cycles, probe)
+}
+
 /// The loop hands a controller that reads images every delivered image,
 /// and the truth only under `pose: oracle`, then exactly the gripper's
 /// delivered pose in each camera before each command; with poses
@@ -116,15 +130,7 @@ fn a_test_controller_runs_through_the_one_loop_on_its_closed_form() {
 fn the_loop_tells_the_truth_only_to_an_oracle_run() {
     let (start, sensor, _) = super::scenario(30.0, 0.7);
     for poses in [PoseSource::Estimated, PoseSource::Oracle] {
-        let mut world =
-            World::new(vec![sensor, sensor], Body::Free(FreeGripper::new(start)), tetrahedron(), vec![]).unwrap();
-        let mut probe = Probe::new(true, vec![], 5);
-        let mut clock = SimClock::new(None);
-        clock.start(0.1).unwrap();
-        world.begin(0.1);
-        world.acquire(&mut rng(1)).unwrap();
-        let mut cycles = Cycles::with_capacity(5, 0, vec![]);
-        let stop = cycle::run(&mut world, &mut probe, &mut clock, poses, &mut rng(1), &mut cycles).unwrap();
+        let (stop, cycles, probe) = probe_a_free_gripper(start, &[sensor, sensor], poses);
         assert_eq!((stop.reason, cycles.steps), (StopReason::MaxSteps, 5));
         assert_eq!(probe.images_seen, 2 * 6, "two cameras, six cycles");
         match poses {
@@ -149,14 +155,7 @@ fn the_loop_tells_the_truth_only_to_an_oracle_run() {
 fn the_loop_stops_on_lost_features_and_on_its_clock() {
     let (start, sensor, _) = super::scenario(0.0, 0.0);
     let behind = Isometry3::translation(0.0, 0.0, -2.0) * start;
-    let mut world = World::new(vec![sensor], Body::Free(FreeGripper::new(behind)), tetrahedron(), vec![]).unwrap();
-    let mut probe = Probe::new(true, vec![], 5);
-    let mut clock = SimClock::new(None);
-    clock.start(0.1).unwrap();
-    world.begin(0.1);
-    world.acquire(&mut rng(1)).unwrap();
-    let mut cycles = Cycles::with_capacity(5, 0, vec![]);
-    let stop = cycle::run(&mut world, &mut probe, &mut clock, PoseSource::Estimated, &mut rng(1), &mut cycles).unwrap();
+    let (stop, cycles, _) = probe_a_free_gripper(behind, &[sensor], PoseSource::Estimated);
     assert_eq!((stop.reason, cycles.steps, cycles.trace.len()), (StopReason::FeaturesLost, 0, 1));
     assert!(stop.detail.contains("camera 0 sees 0 of 4"), "{}", stop.detail);
     let past = std::time::Instant::now() - std::time::Duration::from_secs(1);
