@@ -542,6 +542,31 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         mode
     );
 
+    servo_figure(o, &mut doc, &bar)?;
+    cycle_time(&mut doc, &bar)?;
+    let mut failures: Vec<String> = Vec::new();
+    let mut samples = precision(o, &mut doc, &bar, &cells, precision_trials, &mut failures);
+    robustness(o, &mut doc, &bar, &kinds, robust_trials, &mut failures, &mut samples)?;
+    if !failures.is_empty() {
+        let _ = writeln!(doc, "\nTrials that could not run (counted out of the cells above):\n");
+        for f in &failures {
+            let _ = writeln!(doc, "- {f}");
+        }
+    }
+    let svg = o.out.join("reproduction_precision.svg");
+    let curves: Vec<(&str, &[f64])> =
+        samples.iter().map(|(l, v): (&String, &Vec<f64>)| (l.as_str(), v.as_slice())).collect();
+    vgrasp_stdlib::atomic::with_temporary(&svg, |tmp| crate::plot::cdf(tmp, "grasp error", &curves))
+        .map_err(|e| format!("{}: {e}", svg.display()))?;
+    bar.finish_and_clear();
+    let path = o.out.join("REPRODUCTION.md");
+    vgrasp_stdlib::atomic::write(&path, doc.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(path)
+}
+
+/// Section 1: the paper's two displacements, each Jacobian's cycles against
+/// ViSP's, and their error plots.
+fn servo_figure(o: &Options, doc: &mut String, bar: &indicatif::ProgressBar) -> Result<(), String> {
     // 1. The servo figure.
     bar.set_message("servo figure");
     let _ = writeln!(doc, "## 1. The servo figure\n\nThe paper's scenario (docs/architecture.md): cycles to 0.5 px, ViSP 3.5 on the same scenario in brackets; peak `||e|| / ||e0||`.\n\n| displacement | Jacobian | cycles | ViSP | peak ratio |\n|---|---|---|---|---|");
@@ -581,7 +606,11 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         doc,
         "\n![small displacement](reproduction_small.svg)\n![large displacement](reproduction_large.svg)\n"
     );
+    Ok(())
+}
 
+/// Section 2: the cycle's stages against the paper's Sparc10.
+fn cycle_time(doc: &mut String, bar: &indicatif::ProgressBar) -> Result<(), String> {
     // 2. The cycle time.
     bar.set_message("cycle time");
     let stages = crate::bench::stages()?;
@@ -594,15 +623,26 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
         us("joint_rates_panda_unbound"), us("joint_rates_panda_bound"), us("ml_setpoint_one_camera"),
         us("full_cycle_panda_unbound"), us("full_cycle_panda_bound"), us("full_cycle_ur5e_unbound"), us("full_cycle_ur5e_bound"),
     );
+    Ok(())
+}
 
+/// Section 3: the calibration-free grasp's precision, cell by cell; the
+/// baseline cells' errors for the CDF plot.
+fn precision(
+    o: &Options,
+    doc: &mut String,
+    bar: &indicatif::ProgressBar,
+    cells: &[Cell],
+    precision_trials: usize,
+    failures: &mut Vec<String>,
+) -> BTreeMap<String, Vec<f64>> {
     // 3. Precision.
-    let mut failures: Vec<String> = Vec::new();
     let mut results = Vec::new();
     for (c, cell) in cells.iter().enumerate() {
         bar.set_message(cell.label.clone());
         let trials =
-            parallel(precision_trials, o.jobs, trial_seed(o.seed, 1000 + c as u64), &bar, |s| precision_trial(cell, s));
-        let ok = successes(trials, &cell.label, &mut failures);
+            parallel(precision_trials, o.jobs, trial_seed(o.seed, 1000 + c as u64), bar, |s| precision_trial(cell, s));
+        let ok = successes(trials, &cell.label, failures);
         let errors: Vec<f64> = ok.iter().map(|t| t.0).collect();
         let converged = ok.iter().filter(|t| t.1).count();
         let (sq, n): (f64, usize) = ok.iter().fold((0.0, 0), |(a, b), t| (a + t.2, b + t.3));
@@ -647,7 +687,20 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
             samples.insert(cell.label.clone(), r.errors.clone());
         }
     }
+    samples
+}
 
+/// Section 4: the closed loop against calibrated look-then-move under each
+/// error kind and level; the highest levels' errors join `samples`.
+fn robustness(
+    o: &Options,
+    doc: &mut String,
+    bar: &indicatif::ProgressBar,
+    kinds: &[ErrorKind],
+    robust_trials: usize,
+    failures: &mut Vec<String>,
+    samples: &mut BTreeMap<String, Vec<f64>>,
+) -> Result<(), String> {
     // 4. Robustness against look-then-move.
     let model = Arc::new(
         RobotModel::from_urdf_file(Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/ur5e.urdf"), "tool0")
@@ -664,11 +717,10 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
     for (k, kind) in kinds.iter().enumerate() {
         for level in 0..3 {
             bar.set_message(format!("{} {}", kind.name(), kind.level(level)));
-            let trials =
-                parallel(robust_trials, o.jobs, trial_seed(o.seed, 5000 + (3 * k + level) as u64), &bar, |s| {
-                    robustness_trial(&model, &home, *kind, level, s)
-                });
-            let ok = successes(trials, &format!("{} {}", kind.name(), kind.level(level)), &mut failures);
+            let trials = parallel(robust_trials, o.jobs, trial_seed(o.seed, 5000 + (3 * k + level) as u64), bar, |s| {
+                robustness_trial(&model, &home, *kind, level, s)
+            });
+            let ok = successes(trials, &format!("{} {}", kind.name(), kind.level(level)), failures);
             let n = ok.len().max(1) as f64;
             let rate = |m: usize| 100.0 * ok.iter().filter(|t| t[m].1).count() as f64 / n;
             let med = |m: usize| median(&ok.iter().map(|t| t[m].0).collect::<Vec<_>>());
@@ -694,19 +746,5 @@ fn reproduce(o: &Options) -> Result<PathBuf, String> {
     );
     samples.insert("closed loop, highest error levels".into(), closed_samples);
     samples.insert("look-then-move, highest error levels".into(), ltm_samples);
-    if !failures.is_empty() {
-        let _ = writeln!(doc, "\nTrials that could not run (counted out of the cells above):\n");
-        for f in &failures {
-            let _ = writeln!(doc, "- {f}");
-        }
-    }
-    let svg = o.out.join("reproduction_precision.svg");
-    let curves: Vec<(&str, &[f64])> =
-        samples.iter().map(|(l, v): (&String, &Vec<f64>)| (l.as_str(), v.as_slice())).collect();
-    vgrasp_stdlib::atomic::with_temporary(&svg, |tmp| crate::plot::cdf(tmp, "grasp error", &curves))
-        .map_err(|e| format!("{}: {e}", svg.display()))?;
-    bar.finish_and_clear();
-    let path = o.out.join("REPRODUCTION.md");
-    vgrasp_stdlib::atomic::write(&path, doc.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(path)
+    Ok(())
 }

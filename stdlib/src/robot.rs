@@ -127,6 +127,28 @@ struct RobotOptions {
     home: Option<Vec<f64>>,
 }
 
+/// `arm.with_errors(#{...})`: a new arm whose truth is off its URDF (and its
+/// markers off their told mount), drawn from the kinematic-errors stream.
+fn with_errors(s: &Session, a: &ScriptArm, m: &Map) -> Fallible<ScriptArm> {
+    let e: ArmErrors = options(m, "with_errors")?;
+    if !(e.lag_s.is_finite() && e.lag_s >= 0.0) {
+        return Err(error(format!("with_errors: lag_s {} must be finite and >= 0", e.lag_s)));
+    }
+    let k = KinematicError { joint_offset_deg: e.joint_offset_deg, link_mm: e.link_mm, link_deg: e.link_deg };
+    let a = a.state()?;
+    let mut rng = s.borrow_mut().streams.next(Purpose::KinematicErrors);
+    let truth = a.model.with_kinematic_error(&k, &mut rng).map_err(engine_error("with_errors"))?;
+    // A new arm (a builder, like `placed`): the original keeps its truth.
+    let arm = Arm { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() };
+    // The mount's draws come after the kinematics' (unchanged by them).
+    let arm = if e.mount_mm == 0.0 && e.mount_deg == 0.0 {
+        arm
+    } else {
+        arm.with_mount_error(e.mount_mm, e.mount_deg, &mut rng).map_err(engine_error("with_errors"))?
+    };
+    Ok(ScriptArm::new(arm))
+}
+
 fn load(session: &Session, path: &str, o: &RobotOptions) -> Fallible<Arm> {
     let (path, o) = match &session.borrow().robot_override {
         Some(r) => {
@@ -299,25 +321,7 @@ pub fn register(engine: &mut Engine, session: &Session) {
         crate::cell::open_gripper_onto(&s, &mut *a.state_mut()?, &m)
     });
     let s = session.clone();
-    engine.register_fn("with_errors", move |a: &mut ScriptArm, m: Map| -> Fallible<ScriptArm> {
-        let e: ArmErrors = options(&m, "with_errors")?;
-        if !(e.lag_s.is_finite() && e.lag_s >= 0.0) {
-            return Err(error(format!("with_errors: lag_s {} must be finite and >= 0", e.lag_s)));
-        }
-        let k = KinematicError { joint_offset_deg: e.joint_offset_deg, link_mm: e.link_mm, link_deg: e.link_deg };
-        let a = a.state()?;
-        let mut rng = s.borrow_mut().streams.next(Purpose::KinematicErrors);
-        let truth = a.model.with_kinematic_error(&k, &mut rng).map_err(engine_error("with_errors"))?;
-        // A new arm (a builder, like `placed`): the original keeps its truth.
-        let arm = Arm { truth: Arc::new(truth), lag_s: e.lag_s, ..a.clone() };
-        // The mount's draws come after the kinematics' (unchanged by them).
-        let arm = if e.mount_mm == 0.0 && e.mount_deg == 0.0 {
-            arm
-        } else {
-            arm.with_mount_error(e.mount_mm, e.mount_deg, &mut rng).map_err(engine_error("with_errors"))?
-        };
-        Ok(ScriptArm::new(arm))
-    });
+    engine.register_fn("with_errors", move |a: &mut ScriptArm, m: Map| with_errors(&s, a, &m));
     let s = session.clone();
     engine
         .register_type_with_name::<ScriptArm>("Robot")
