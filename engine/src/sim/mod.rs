@@ -34,7 +34,7 @@ use crate::se3;
 use crate::servo::JacobianMode;
 use crate::signals::{Observation, Plant, Sensor as ImageSensor, Stop};
 use crate::world::WorldError;
-pub use cycle::{Clock, Cycles, SimClock};
+use cycle::{Clock, Cycles, SimClock};
 
 pub mod cycle;
 mod imaged;
