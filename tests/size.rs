@@ -1,6 +1,7 @@
-//! Files that hold one idea: no library file over 800 lines and no
-//! function over 100 (a file's own `#[cfg(test)]` tail and test files
-//! excluded), ratcheted. `.ci/sizes.allow` lists what is over today with
+//! Files that hold one idea: no library file over 800 lines (all of it,
+//! its own tests included, as issue 35 counts) and no function over 100
+//! (library code: a file's `#[cfg(test)]` tail and test files excluded),
+//! ratcheted. `.ci/sizes.allow` lists what is over today with
 //! its size; an entry may only shrink, a new one may not appear, and one
 //! back under the limit must leave the list (so the list can only get
 //! shorter).
@@ -55,12 +56,12 @@ fn sizes(root: &Path) -> BTreeMap<String, usize> {
     out
 }
 
-/// The file `rel`'s library lines (up to its `#[cfg(test)]`) and each of
-/// its functions' lines (`rel::name`, the longest of a name), into `out`.
+/// The file `rel`'s lines and each of its library functions' lines (up to
+/// its `#[cfg(test)]`; `rel::name`, the longest of a name), into `out`.
 fn measure(rel: &str, text: &str, out: &mut BTreeMap<String, usize>) {
     let lines: Vec<&str> = text.lines().collect();
     let lib = &lines[..lines.iter().position(|l| l.trim() == "#[cfg(test)]").unwrap_or(lines.len())];
-    out.insert(rel.to_string(), lib.len());
+    out.insert(rel.to_string(), lines.len());
     for (i, line) in lib.iter().enumerate() {
         let Some(name) = opens_fn(line) else { continue };
         let indent = &line[..line.len() - line.trim_start().len()];
@@ -72,15 +73,15 @@ fn measure(rel: &str, text: &str, out: &mut BTreeMap<String, usize>) {
     }
 }
 
-/// The measure itself: a file's lines stop at its tests, a function runs
-/// from its `fn` line to its own closing brace, methods included.
+/// The measure itself: a file counts all its lines, a function runs from
+/// its `fn` line to its own closing brace, methods included, tests not.
 #[test]
 fn the_measure_counts_files_and_functions() {
     let text = "use x;\n\npub fn a() {\n    1;\n}\n\nimpl T {\n    pub(crate) fn b(\n        x: u8,\n    ) -> u8 {\n        x\n    }\n    fn decl();\n}\n#[cfg(test)]\nmod tests {\n    fn c() {}\n}\n";
     let mut out = BTreeMap::new();
     measure("f.rs", text, &mut out);
     let want: BTreeMap<String, usize> =
-        [("f.rs", 14), ("f.rs::a", 3), ("f.rs::b", 5)].map(|(k, v)| (k.to_string(), v)).into();
+        [("f.rs", 18), ("f.rs::a", 3), ("f.rs::b", 5)].map(|(k, v)| (k.to_string(), v)).into();
     assert_eq!(out, want);
 }
 
