@@ -74,9 +74,9 @@ fn build_gives_the_world_the_truth_and_the_controller_what_it_is_told() {
     assert_eq!(err, SceneError::NoMarkers);
 }
 
-#[test]
-fn a_servo_leaves_the_arm_where_the_run_ended_and_a_move_goes_by_its_delta() {
-    let mut arm = ur5e();
+/// A servo of `arm` to a goal 5 cm and 0.2 rad from where its markers are,
+/// seen by one camera looking at it: the run and the goal's origin.
+fn servo_nearby(arm: &mut Arm, rng: &mut rand::rngs::StdRng) -> (crate::sim::ServoRun, Vector3<f64>) {
     let start = arm.world_T_grip().unwrap();
     let goal = Isometry3::from_parts(
         (start.translation.vector + Vector3::new(0.05, -0.04, 0.03)).into(),
@@ -85,9 +85,14 @@ fn a_servo_leaves_the_arm_where_the_run_ended_and_a_move_goes_by_its_delta() {
     let at = goal.translation.vector;
     let cams = [camera_at(at + Vector3::new(0.9, 0.5, 0.4), at)];
     let sp = Setpoint::from_goal(&cams[0].truth, &arm.markers.as_ref().unwrap().truth, goal).unwrap();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(0);
-    let ctx = RunContext { rng: &mut rng, deadline: None, images: None };
-    let run = arm.servo(&cams, vec![], &[sp], &ServoSettings::default(), ctx).unwrap();
+    let ctx = RunContext { rng, deadline: None, images: None };
+    (arm.servo(&cams, vec![], &[sp], &ServoSettings::default(), ctx).unwrap(), at)
+}
+
+#[test]
+fn a_servo_leaves_the_arm_where_the_run_ended_and_a_move_goes_by_its_delta() {
+    let mut arm = ur5e();
+    let (run, at) = servo_nearby(&mut arm, &mut rand::rngs::StdRng::seed_from_u64(0));
     assert!(run.converged, "{:?}", run.stop_reason);
     assert_eq!(run.joints.as_deref(), Some(arm.q.as_slice()));
     assert!((arm.world_T_grip().unwrap().translation.vector - at).norm() < 1e-3);
@@ -326,17 +331,7 @@ fn a_mount_error_moves_the_open_loop_and_not_the_servo() {
     let miss = missed(&mut moved);
     assert!(predicted > 0.5 && (miss - predicted).abs() < 0.2, "missed {miss} mm, predicted {predicted} mm");
 
-    let mut servoed = arm.clone();
-    let start = servoed.world_T_grip().unwrap();
-    let goal = Isometry3::from_parts(
-        (start.translation.vector + Vector3::new(0.05, -0.04, 0.03)).into(),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.2) * start.rotation,
-    );
-    let at = goal.translation.vector;
-    let cams = [camera_at(at + Vector3::new(0.9, 0.5, 0.4), at)];
-    let sp = Setpoint::from_goal(&cams[0].truth, &servoed.markers.as_ref().unwrap().truth, goal).unwrap();
-    let ctx = RunContext { rng: &mut rng, deadline: None, images: None };
-    let run = servoed.servo(&cams, vec![], &[sp], &ServoSettings::default(), ctx).unwrap();
+    let (run, _) = servo_nearby(&mut arm.clone(), &mut rng);
     assert!(run.converged, "{:?}", run.stop_detail);
     assert!(run.position_error_mm.unwrap() < 1.0, "{:?} mm", run.position_error_mm);
 }
